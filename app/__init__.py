@@ -1,0 +1,1 @@
+"""The study site (FastAPI) and the ``leaderid`` command line."""

@@ -1,0 +1,116 @@
+"""The leader–follower goal task: a frozen description plus its pure pieces (sampling, obs, reward).
+
+Internally the leader is always agent 0. Anything shown to an observer uses a random display order
+(``display_permutation``) so that the internal index never leaks.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import torch
+
+from sim.physics import PhysicsParams
+
+__all__ = ["LeaderFollowerConfig", "sample_starts", "sample_goals", "observe", "progress_reward",
+           "display_permutation", "OBS_DIM"]
+
+OBS_DIM = 6  # own velocity (2), own position (2), goal - own position (2; zeros for followers)
+
+
+@dataclass(frozen=True)
+class LeaderFollowerConfig:
+    """One leader that knows the goal, n - 1 followers that do not; a fixed-length episode."""
+
+    n_agents: int = 6
+    steps: int = 50
+    start_x: tuple[float, float] = (-0.25, 0.25)
+    start_y: tuple[float, float] = (-1.0, -0.9)
+    goal_x: tuple[float, float] = (-1.0, 1.0)
+    goal_y: tuple[float, float] = (0.0, 0.9)
+    goal_at_top: bool = False
+    """Test sets for people: goal y fixed at ``top_y`` so that episodes take about as long to watch."""
+    top_y: float = 0.9
+    success_threshold: float = 0.12
+    reward_scale: float = 100.0
+    success_bonus: float = 50.0
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_agents, int) or self.n_agents < 2:
+            raise ValueError(f"n_agents must be an integer >= 2 (one leader and at least one follower), got {self.n_agents!r}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps!r}")
+
+    def replace(self, **changes) -> LeaderFollowerConfig:
+        data = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        data.update(changes)
+        return LeaderFollowerConfig(**data)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> LeaderFollowerConfig:
+        data = json.loads(text)
+        data["physics"] = PhysicsParams(**data.get("physics", {}))
+        for key in ("start_x", "start_y", "goal_x", "goal_y"):
+            if key in data:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+
+def _uniform(shape: tuple[int, ...], bounds: tuple[float, float], gen: torch.Generator,
+             dtype: torch.dtype) -> torch.Tensor:
+    low, high = bounds
+    return low + (high - low) * torch.rand(shape, generator=gen, dtype=dtype)
+
+
+def sample_starts(cfg: LeaderFollowerConfig, batch: int, gen: torch.Generator,
+                  dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Start positions ``(batch, n, 2)``, drawn on the CPU so that every device sees the same ones."""
+    x = _uniform((batch, cfg.n_agents), cfg.start_x, gen, dtype)
+    y = _uniform((batch, cfg.n_agents), cfg.start_y, gen, dtype)
+    return torch.stack([x, y], dim=-1)
+
+
+def sample_goals(cfg: LeaderFollowerConfig, batch: int, gen: torch.Generator,
+                 dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Goals ``(batch, 2)``: the training region, or x uniform at y = top_y for goal-at-top sets."""
+    x = _uniform((batch,), cfg.goal_x, gen, dtype)
+    if cfg.goal_at_top:
+        y = torch.full((batch,), cfg.top_y, dtype=dtype)
+    else:
+        y = _uniform((batch,), cfg.goal_y, gen, dtype)
+    return torch.stack([x, y], dim=-1)
+
+
+def observe(pos: torch.Tensor, vel: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """Per-agent observations ``(B, n, 6)``: [vel, pos, goal - pos], the goal term for agent 0 only."""
+    rel = torch.zeros_like(pos)
+    rel[:, 0] = goal - pos[:, 0]
+    return torch.cat([vel, pos, rel], dim=-1)
+
+
+def goal_distance(pos: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """Distance of every agent to its episode's goal, ``(B, n)``."""
+    return (pos - goal.unsqueeze(-2)).norm(dim=-1)
+
+
+def progress_reward(prev_dist: torch.Tensor, dist: torch.Tensor, cfg: LeaderFollowerConfig,
+                    first_step: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-agent reward ``(B, n)`` and team success ``(B,)`` after a step.
+
+    Progress is reward_scale × (previous − current distance), 0 on the first step as in the
+    reference; every agent gets success_bonus on each step at which all agents are within the
+    threshold.
+    """
+    success = (dist < cfg.success_threshold).all(dim=-1)
+    progress = torch.zeros_like(dist) if first_step else cfg.reward_scale * (prev_dist - dist)
+    return progress + cfg.success_bonus * success.unsqueeze(-1).to(dist.dtype), success
+
+
+def display_permutation(batch: int, n: int, gen: torch.Generator) -> torch.Tensor:
+    """Random display order ``(batch, n)``: slot j shows internal agent ``perm[:, j]``."""
+    return torch.argsort(torch.rand((batch, n), generator=gen), dim=-1)

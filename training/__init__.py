@@ -1,0 +1,1 @@
+"""Controllers, training stages and evaluations of leaderid (imports ``sim``, never ``app``)."""
