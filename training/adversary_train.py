@@ -1,0 +1,448 @@
+"""Supervised training and evaluation of the adversaries, and the paper's Table I with its figures.
+
+Training (``train_adversary``): cross-entropy against the leader's display slot at every step the
+model predicts (the final step only for the CNN), a seeded 20 % validation split, Adam (lr 5e-3)
+with the learning rate multiplied by 0.99 after every epoch, batches of 20 episodes, early
+stopping on the validation loss (the best epoch's weights are kept), a tqdm bar, and a run folder
+with the checkpoint (config + metrics), ``config.json``, ``metrics.json``, ``scalars.csv`` and
+TensorBoard events, ``train.log`` and the data (``train.npz``, ``test.npz``).
+
+Evaluation (``evaluate_adversary``): accuracy at the final step, accuracy and confidence at every
+step, parameter count. ``write_table`` trains the three adversaries on Naive MARL and Scripted PD
+episodes and writes Table I (CSV + markdown), the team-size figure and the temporal figures.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from sim.episodes import Episodes
+from training.adversaries import Adversary, RandomGuess, build_adversary, save_adversary
+from training.adversary_data import AdversaryData, as_tensors, split_indices
+
+__all__ = ["TrainConfig", "TrainResult", "TableConfig", "train_adversary", "evaluate_adversary", "adversary_loss", "write_table",
+           "run_training"]
+
+
+@dataclass
+class TrainConfig:
+    """Settings of one adversary training run (defaults: the paper's, see method-facts.md)."""
+
+    model: str = "scalable_lstm"
+    """scalable_lstm, lstm or cnn."""
+    model_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Constructor arguments; n_agents (and steps for the CNN) are filled in from the data."""
+    epochs: int = 200
+    """At most this many passes over the training split."""
+    batch_size: int = 20
+    """Episodes per gradient step."""
+    lr: float = 5e-3
+    """Adam learning rate at the first epoch."""
+    lr_decay: float = 0.99
+    """Learning rate factor applied after every epoch."""
+    val_fraction: float = 0.2
+    """Share of the training episodes held out for validation and early stopping."""
+    patience: int = 20
+    """Stop after this many epochs without a lower validation loss."""
+    seed: int = 0
+    """Seeds the weights, the split and the batch order."""
+    grad_clip: float = 1.0
+    """Gradient-norm clip (LSTMs on raw positions can spike early on)."""
+
+
+@dataclass
+class TrainResult:
+    model: Adversary
+    history: list[dict[str, float]]
+    metrics: dict[str, Any]
+    run_dir: Path | None = None
+
+
+def adversary_loss(logits: torch.Tensor, leader: torch.Tensor) -> torch.Tensor:
+    """Mean cross-entropy over every predicted step; logits ``(B, T', n)``, leader ``(B,)`` slots."""
+    b, t, n = logits.shape
+    return nn.functional.cross_entropy(logits.reshape(b * t, n), leader.repeat_interleave(t))
+
+
+def _fill_kwargs(cfg: TrainConfig, positions: torch.Tensor) -> dict[str, Any]:
+    kwargs = dict(cfg.model_kwargs)
+    if cfg.model in ("lstm", "cnn"):
+        kwargs.setdefault("n_agents", int(positions.shape[2]))
+    if cfg.model == "cnn":
+        kwargs.setdefault("steps", int(positions.shape[1]))
+    return kwargs
+
+
+@torch.no_grad()
+def _batched_logits(model: Adversary, positions: torch.Tensor, batch: int = 2000) -> torch.Tensor:
+    return torch.cat([model(positions[i:i + batch]) for i in range(0, positions.shape[0], batch)])
+
+
+@torch.no_grad()
+def evaluate_adversary(model: Adversary, episodes: Episodes | tuple[torch.Tensor, torch.Tensor]) -> dict[str, Any]:
+    """Final-step accuracy, accuracy / confidence / true-leader probability per step, params.
+
+    ``accuracy_per_step[t]`` is the accuracy from frames ``0..t`` (one entry only for a model that
+    predicts at the final step). Confidence is the probability the model gives its own guess.
+    """
+    positions, leader = as_tensors(episodes) if isinstance(episodes, Episodes) else episodes
+    was_training = model.training
+    model.eval()
+    try:
+        logits = _batched_logits(model, positions)
+        # RandomGuess's belief is exactly uniform; its logits are only there to draw the guess.
+        proba = model.predict_proba(positions) if isinstance(model, RandomGuess) else torch.softmax(logits, -1)
+    finally:
+        model.train(was_training)
+    guess = logits.argmax(-1)  # (E, T')
+    correct = (guess == leader[:, None]).float()
+    confidence = proba.gather(-1, guess.unsqueeze(-1)).squeeze(-1)
+    leader_p = proba.gather(-1, leader.view(-1, 1, 1).expand(-1, proba.shape[1], 1)).squeeze(-1)
+    return {
+        "accuracy": float(correct[:, -1].mean()),
+        "accuracy_per_step": [round(float(a), 4) for a in correct.mean(0)],
+        "confidence_per_step": [round(float(c), 4) for c in confidence.mean(0)],
+        "leader_probability_per_step": [round(float(p), 4) for p in leader_p.mean(0)],
+        "loss": float(adversary_loss(logits, leader)) if model.num_params() else float(np.log(positions.shape[2])),
+        "params": model.num_params(),
+        "episodes": int(positions.shape[0]),
+        "n_agents": int(positions.shape[2]),
+        "frames": int(positions.shape[1]),
+    }
+
+
+def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None = None, progress: bool = True,
+                    test: Episodes | None = None) -> TrainResult:
+    """Train ``cfg.model`` on ``train`` (its validation split is carved out here); see the module doc."""
+    if cfg.model not in ("scalable_lstm", "lstm", "cnn"):
+        raise ValueError(f"cannot train adversary {cfg.model!r}; choose scalable_lstm, lstm or cnn")
+    if cfg.epochs < 1 or cfg.batch_size < 1:
+        raise ValueError(f"epochs and batch size must be >= 1, got {cfg.epochs} and {cfg.batch_size}")
+    positions, leader = as_tensors(train)
+    train_idx, val_idx = split_indices(positions.shape[0], cfg.val_fraction, cfg.seed)
+    if len(val_idx) == 0:
+        raise ValueError("early stopping needs a validation split: use val_fraction > 0 and at least 2 episodes")
+    tr_x, tr_y = positions[train_idx], leader[train_idx]
+    va = (positions[val_idx], leader[val_idx])
+
+    torch.manual_seed(cfg.seed)
+    model = build_adversary(cfg.model, **_fill_kwargs(cfg, positions))
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
+    gen = torch.Generator().manual_seed(cfg.seed)
+
+    logger = scalars = None
+    if run_dir is not None:
+        from training.runs import ScalarLogger, run_logger, write_config
+
+        write_config(run_dir, cfg)
+        logger, scalars = run_logger(run_dir), ScalarLogger(run_dir)
+        logger.info("training %s (%d params) on %d episodes of %s, %d validation", cfg.model, model.num_params(),
+                    len(train_idx), train.controller, len(val_idx))
+
+    best = {"val_loss": float("inf"), "epoch": -1}
+    best_state = copy.deepcopy(model.state_dict())
+    history: list[dict[str, float]] = []
+    t0 = time.perf_counter()
+    bar = tqdm(range(cfg.epochs), desc=f"adversary {cfg.model}", disable=not progress, unit="epoch")
+    for epoch in bar:
+        model.train()
+        order = torch.randperm(len(train_idx), generator=gen)
+        total = 0.0
+        for start in range(0, len(order), cfg.batch_size):
+            mb = order[start:start + cfg.batch_size]
+            loss = adversary_loss(model(tr_x[mb]), tr_y[mb])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            total += float(loss.detach()) * len(mb)
+        sched.step()
+        val = evaluate_adversary(model, va)
+        row = {"epoch": epoch, "losses/train": total / len(order), "losses/val": val["loss"],
+               "charts/val_accuracy": val["accuracy"], "charts/lr": opt.param_groups[0]["lr"]}
+        history.append(row)
+        if scalars is not None:
+            scalars.log(epoch, {k: v for k, v in row.items() if k != "epoch"})
+        if val["loss"] < best["val_loss"] - 1e-5:
+            best = {"val_loss": val["loss"], "val_accuracy": val["accuracy"], "epoch": epoch}
+            best_state = copy.deepcopy(model.state_dict())
+        bar.set_postfix(loss=f"{row['losses/train']:.3f}", val_acc=f"{val['accuracy']:.3f}", best=best["epoch"])
+        if epoch - best["epoch"] >= cfg.patience:
+            break
+    model.load_state_dict(best_state)
+    model.eval()
+    metrics: dict[str, Any] = {
+        "model": cfg.model, "params": model.num_params(), "epochs_run": len(history), "best_epoch": best["epoch"],
+        "val_loss": best["val_loss"], "val_accuracy": best.get("val_accuracy"), "train_seconds": round(time.perf_counter() - t0, 1),
+        "train_episodes": len(train_idx), "val_episodes": len(val_idx), "controller": train.controller,
+        "n_agents": train.n_agents, "data_seed": train.seed,
+    }
+    if test is not None:
+        ev = evaluate_adversary(model, test)
+        metrics.update({"test_accuracy": ev["accuracy"], "test_episodes": ev["episodes"],
+                        "test_accuracy_per_step": ev["accuracy_per_step"]})
+    if run_dir is not None:
+        save_adversary(run_dir / "checkpoint.pt", model, metrics=metrics, train_config=asdict(cfg))
+        (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        logger.info("done: %s", json.dumps({k: v for k, v in metrics.items() if k != "test_accuracy_per_step"}))
+        scalars.close()
+    return TrainResult(model, history, metrics, run_dir)
+
+
+def run_training(data: AdversaryData, cfg: TrainConfig, run_dir: Path, progress: bool = True) -> TrainResult:
+    """Save the data into the run folder, train, and write the learning-curve plot."""
+    data.save(run_dir)
+    result = train_adversary(data.train, cfg, run_dir=run_dir, progress=progress, test=data.test)
+    plot_history(result.history, run_dir / "learning_curve.png", title=f"{cfg.model} on {data.train.controller}")
+    return result
+
+
+def plot_history(history: list[dict[str, float]], path: Path, title: str = "") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax[0].plot(ep, [h["losses/train"] for h in history], label="train")
+    ax[0].plot(ep, [h["losses/val"] for h in history], label="validation")
+    ax[0].set(xlabel="epoch", ylabel="cross-entropy (all steps)")
+    ax[0].legend()
+    ax[1].plot(ep, [h["charts/val_accuracy"] for h in history])
+    ax[1].set(xlabel="epoch", ylabel="validation accuracy (final step)", ylim=(0, 1.02))
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# --- Table I and the figures ----------------------------------------------------------------------
+
+TABLE_MODELS = ("random", "lstm", "cnn", "scalable_lstm")
+DISPLAY_NAMES = {"random": "Random guess", "lstm": "LSTM", "cnn": "Zheng et al. (CNN)", "scalable_lstm": "Scalable-LSTM"}
+PAPER_TABLE = {"random": (0.20, 0), "lstm": (0.95, 2574), "cnn": (0.97, 109286), "scalable_lstm": (0.99, 936)}
+"""Table I of the paper (accuracy on Naive MARL, n = 6; parameter count)."""
+CONTROLLER_NAMES = {"naive": "Naive MARL", "scripted_pd": "Scripted PD", "random": "random actions",
+                    "zheng": "Zheng et al.", "ours": "Ours", "cotrained": "Co-trained"}
+
+
+@dataclass
+class TableConfig:
+    """Settings of ``leaderid adversary table``."""
+
+    controllers: tuple[str, ...] = ("naive", "scripted_pd")
+    """Teams the adversaries are trained and tested on (the first one also gets the temporal figure)."""
+    train_episodes: int = 1000
+    test_episodes: int = 100
+    n_agents: int = 6
+    seed: int = 0
+    epochs: int = 200
+    batch_size: int = 20
+    patience: int = 20
+    team_sizes: tuple[int, ...] = (3, 4, 5, 6, 7, 8, 9, 10)
+
+
+def _mark(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+def write_table(out_dir: str | Path, cfg: TableConfig, progress: bool = True) -> dict[str, Any]:
+    """Train and evaluate every adversary on every controller; write Table I, figures, CSVs."""
+    from training.adversaries import RandomGuess as _Random
+    from training.adversary_data import TEST_SEED_OFFSET, make_datasets, rollout_episodes
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    team_rows: list[dict[str, Any]] = []
+    temporal: dict[str, dict[str, Any]] = {}
+    example = None
+    for c_i, controller in enumerate(cfg.controllers):
+        data = make_datasets(controller, train=cfg.train_episodes, test=cfg.test_episodes, n_agents=cfg.n_agents,
+                             seed=cfg.seed)
+        top = rollout_episodes(controller, cfg.test_episodes, n_agents=cfg.n_agents, goal_at_top=True,
+                               seed=cfg.seed + TEST_SEED_OFFSET + 1)
+        models: dict[str, Adversary] = {}
+        for name in TABLE_MODELS:
+            info: dict[str, Any] = {}
+            if name == "random":
+                model: Adversary = _Random(seed=cfg.seed)
+            else:
+                tcfg = TrainConfig(model=name, epochs=cfg.epochs, batch_size=cfg.batch_size, patience=cfg.patience, seed=cfg.seed)
+                res = run_training(data, tcfg, out / "runs" / f"{controller}__{name}", progress=progress)
+                model, info = res.model, res.metrics
+            models[name] = model
+            ev, ev_top = evaluate_adversary(model, data.test), evaluate_adversary(model, top)
+            if c_i == 0:
+                temporal[name] = ev
+            rows.append({"controller": controller, "model": name, "architecture": DISPLAY_NAMES[name],
+                         "accuracy": round(ev["accuracy"], 4), "accuracy_goal_at_top": round(ev_top["accuracy"], 4),
+                         "params": model.num_params(), "temporal": model.temporal, "team_size": model.any_team_size,
+                         "paper_accuracy": PAPER_TABLE[name][0], "paper_params": PAPER_TABLE[name][1],
+                         "test_episodes": ev["episodes"], "epochs_run": info.get("epochs_run", 0),
+                         "train_seconds": info.get("train_seconds", 0.0)})
+        sl = models["scalable_lstm"]
+        for n in cfg.team_sizes:
+            ep = rollout_episodes(controller, cfg.test_episodes, n_agents=n, seed=cfg.seed + TEST_SEED_OFFSET)
+            acc = evaluate_adversary(sl, ep)["accuracy"]
+            team_rows.append({"controller": controller, "n_agents": n, "accuracy": round(acc, 4), "chance": round(1 / n, 4),
+                              "episodes": ep.n_episodes})
+        if c_i == 0:
+            example = (data.test, sl)
+    _write_csv(out / "table.csv", rows)
+    _write_csv(out / "team_size.csv", team_rows)
+    _write_temporal_csv(out / "temporal.csv", temporal)
+    plot_team_size(team_rows, out / "team_size.png", cfg.n_agents)
+    plot_temporal(temporal, out / "temporal.png", CONTROLLER_NAMES.get(cfg.controllers[0], cfg.controllers[0]))
+    ep_index = plot_example_episode(example[1], example[0], out / "example_episode.png")
+    md = table_markdown(rows, team_rows, cfg)
+    (out / "table.md").write_text(md)
+    summary = {"config": asdict(cfg), "rows": rows, "team_size": team_rows, "example_episode": ep_index}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _write_temporal_csv(path: Path, temporal: dict[str, dict[str, Any]]) -> None:
+    frames = max(len(ev["accuracy_per_step"]) for ev in temporal.values())
+    rows = []
+    for t in range(frames):
+        row: dict[str, Any] = {"step": t}
+        for name, ev in temporal.items():
+            acc, conf = ev["accuracy_per_step"], ev["confidence_per_step"]
+            # A final-step-only model (the CNN) has one value, at the last frame.
+            k = t if len(acc) == frames else (0 if t == frames - 1 else None)
+            row[f"{name}_accuracy"] = "" if k is None else acc[k]
+            row[f"{name}_confidence"] = "" if k is None else conf[k]
+        rows.append(row)
+    _write_csv(path, rows)
+
+
+def table_markdown(rows: list[dict[str, Any]], team_rows: list[dict[str, Any]], cfg: TableConfig) -> str:
+    lines = ["# Table I: adversary architectures", "",
+             f"Final-step accuracy on {cfg.test_episodes} held-out episodes (n = {cfg.n_agents}, training goal region; "
+             f"a second set with the goal at the top), each adversary trained on {cfg.train_episodes} episodes of the same "
+             f"team (seed {cfg.seed}). Paper values for Naive MARL in the last two columns.", ""]
+    for controller in cfg.controllers:
+        lines += [f"## {CONTROLLER_NAMES.get(controller, controller)}", "",
+                  "| Architecture | Accuracy | Accuracy (goal at top) | No. of params | Temporal | No. of agents | Paper accuracy | Paper params |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in (r for r in rows if r["controller"] == controller):
+            lines.append(f"| {r['architecture']} | {r['accuracy']:.2f} | {r['accuracy_goal_at_top']:.2f} | {r['params']:,} | "
+                         f"{_mark(r['temporal'])} | {_mark(r['team_size'])} | {r['paper_accuracy']:.2f} | {r['paper_params']:,} |")
+        sizes = [t for t in team_rows if t["controller"] == controller]
+        lines += ["", f"Scalable-LSTM trained on n = {cfg.n_agents}, tested without fine-tuning: "
+                  + ", ".join(f"n={t['n_agents']}: {t['accuracy']:.2f}" for t in sizes), ""]
+    lines += ["Figures: `team_size.png`, `temporal.png`, `example_episode.png`; numbers in `table.csv`, "
+              "`team_size.csv`, `temporal.csv`.", ""]
+    return "\n".join(lines)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_team_size(team_rows: list[dict[str, Any]], path: Path, trained_n: int = 6) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for controller in dict.fromkeys(r["controller"] for r in team_rows):
+        rs = [r for r in team_rows if r["controller"] == controller]
+        ax.plot([r["n_agents"] for r in rs], [r["accuracy"] for r in rs], "o-", label=CONTROLLER_NAMES.get(controller, controller))
+    ns = sorted({r["n_agents"] for r in team_rows})
+    ax.plot(ns, [1 / n for n in ns], ":", color="grey", label="chance (1/n)")
+    ax.axvline(trained_n, ls="--", color="k", lw=1, label=f"trained on n = {trained_n}")
+    ax.set(xlabel="number of agents", ylabel="final-step accuracy", ylim=(0, 1.03), title="Scalable-LSTM, zero-shot team size")
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def plot_temporal(temporal: dict[str, dict[str, Any]], path: Path, team: str) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, ev in temporal.items():
+        acc, conf = ev["accuracy_per_step"], ev["confidence_per_step"]
+        label = f"{DISPLAY_NAMES.get(name, name)} ({ev['params']:,} params)"
+        if len(acc) == 1:  # final step only
+            last = ev["frames"] - 1
+            ax[0].plot([last], acc, "s", label=label)
+            ax[1].plot([last], conf, "s", label=label)
+        else:
+            ax[0].plot(range(len(acc)), acc, label=label)
+            ax[1].plot(range(len(conf)), conf, label=label)
+    ax[0].set(xlabel="time step t (frames 0..t seen)", ylabel="accuracy", ylim=(0, 1.03), title=f"accuracy over time, {team}")
+    ax[1].set(xlabel="time step t", ylabel="mean confidence in own guess", ylim=(0, 1.03), title="confidence over time")
+    ax[0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+@torch.no_grad()
+def plot_example_episode(model: Adversary, episodes: Episodes, path: Path, index: int | None = None) -> int:
+    """One episode drawn with the agent the model names at every step (red: right, black: wrong).
+
+    Without ``index``, the first episode whose first guess is wrong and final guess right (the
+    paper's example), else episode 0. Returns the index drawn.
+    """
+    positions, leader = as_tensors(episodes)
+    model.eval()
+    proba = model.predict_proba(positions)  # (E, T, n)
+    guess = proba.argmax(-1)
+    if index is None:
+        ok = (guess[:, 0] != leader) & (guess[:, -1] == leader)
+        index = int(torch.nonzero(ok)[0, 0]) if ok.any() else 0
+    pos, g, p, lead = positions[index].numpy(), guess[index].numpy(), proba[index].numpy(), int(leader[index])
+    right = g == lead
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4.2))
+    for j in range(pos.shape[1]):
+        ax[0].plot(pos[:, j, 0], pos[:, j, 1], color="tab:blue" if j == lead else "0.6", lw=1.2 if j == lead else 0.8, zorder=1)
+        ax[0].annotate(str(int(episodes.labels[index, j])), pos[-1, j], fontsize=8, xytext=(3, 3), textcoords="offset points")
+    picked = pos[np.arange(len(g)), g]
+    ax[0].scatter(picked[right, 0], picked[right, 1], s=12, color="red", label="guess at step t: right", zorder=2)
+    ax[0].scatter(picked[~right, 0], picked[~right, 1], s=12, color="black", label="guess at step t: wrong", zorder=2)
+    ax[0].plot(*episodes.goal[index], "*", color="gold", ms=12, mec="k", label="goal")
+    ax[0].plot([], [], color="tab:blue", label="true leader's path")
+    ax[0].set(xlabel="x", ylabel="y", title=f"episode {index}: {model.name}'s guess at every step", aspect="equal")
+    ax[0].legend(fontsize=7, loc="lower right")
+    conf = p[np.arange(len(g)), g]
+    t = np.arange(len(g))
+    ax[1].scatter(t[right], conf[right], s=12, color="red", label="right")
+    ax[1].scatter(t[~right], conf[~right], s=12, color="black", label="wrong")
+    ax[1].plot(t, p[:, lead], color="tab:blue", lw=1, label="probability of the true leader")
+    ax[1].set(xlabel="time step t", ylabel="confidence in its guess", ylim=(0, 1.03), title="confidence over time")
+    ax[1].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return index

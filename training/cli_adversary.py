@@ -1,0 +1,149 @@
+"""``leaderid adversary train|evaluate|table``: leader-identifying observers (stage 2)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+MODEL_CHOICES = ("scalable_lstm", "lstm", "cnn")
+EVAL_SEED = 1_000_000  # = TEST_SEED_OFFSET: the held-out test seed of a seed-0 training run
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    adv = sub.add_parser("adversary", help="train and evaluate adversaries that name the leader; Table I")
+    adv_sub = adv.add_subparsers(dest="adversary_command", metavar="ADVERSARY_COMMAND")
+    adv_sub.required = True
+
+    tr = adv_sub.add_parser("train", help="train an adversary on a controller's episodes (run folder with checkpoint)")
+    tr.add_argument("--model", choices=MODEL_CHOICES, default="scalable_lstm", help="architecture (default scalable_lstm)")
+    tr.add_argument("--controller", help="team to watch: bundled name (naive, scripted_pd, ...) or checkpoint path")
+    tr.add_argument("--data", help="instead of --controller: a folder with train.npz and test.npz (e.g. an earlier run)")
+    tr.add_argument("--episodes", type=int, default=1000, help="training episodes, 20%% of them for validation (default 1000)")
+    tr.add_argument("--test-episodes", type=int, default=100, help="held-out test episodes (default 100)")
+    tr.add_argument("--n-agents", type=int, default=6, help="team size (default 6)")
+    tr.add_argument("--goal-at-top", action="store_true", help="roll out with test goals (y = 0.9) instead of the training region")
+    tr.add_argument("--seed", type=int, default=0, help="seed of the data (test set: seed + 1000000) and of training")
+    tr.add_argument("--epochs", type=int, default=200, help="at most this many epochs (default 200)")
+    tr.add_argument("--batch-size", type=int, default=20, help="episodes per step (default 20)")
+    tr.add_argument("--lr", type=float, default=5e-3, help="Adam learning rate (default 5e-3, x0.99 per epoch)")
+    tr.add_argument("--patience", type=int, default=20, help="early stopping: epochs without a better validation loss")
+    tr.add_argument("--hidden", type=int, default=None, help="Scalable-LSTM / LSTM hidden size (default 12)")
+    tr.add_argument("--out", help="run folder (default runs/adversary__MODEL__SEED__TIME)")
+    tr.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1; the models are small)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(func=_train)
+
+    ev = adv_sub.add_parser("evaluate", help="accuracy of an adversary on fresh episodes of a controller")
+    ev.add_argument("--model", required=True, help="scalable_lstm (bundled), random, or an adversary checkpoint path")
+    ev.add_argument("--controller", required=True, help="bundled controller name, checkpoint path, or an episodes .npz file")
+    ev.add_argument("--episodes", type=int, default=100, help="episodes to roll out (default 100)")
+    ev.add_argument("--n-agents", type=int, default=6, help="team size (default 6)")
+    ev.add_argument("--goal-at-top", action="store_true", help="test goals (y = 0.9)")
+    ev.add_argument("--seed", type=int, default=EVAL_SEED, help=f"rollout seed (default {EVAL_SEED}: never a training episode of a seed-0 run)")
+    ev.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    ev.add_argument("--json", action="store_true", help="print one JSON object (keys accuracy, accuracy_per_step, params, ...)")
+    ev.set_defaults(func=_evaluate)
+
+    tb = adv_sub.add_parser("table", help="train all adversaries on Naive MARL and Scripted PD: Table I + figures")
+    tb.add_argument("--out", default="runs/adversary_table", help="output folder (default runs/adversary_table)")
+    tb.add_argument("--controllers", default="naive,scripted_pd", help="comma-separated teams (default naive,scripted_pd)")
+    tb.add_argument("--episodes", type=int, default=1000, help="training episodes per team (default 1000)")
+    tb.add_argument("--test-episodes", type=int, default=100, help="held-out episodes per test set (default 100)")
+    tb.add_argument("--epochs", type=int, default=200, help="at most this many epochs per model (default 200)")
+    tb.add_argument("--batch-size", type=int, default=20, help="episodes per step (default 20)")
+    tb.add_argument("--seed", type=int, default=0, help="seed of data and training (default 0)")
+    tb.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    tb.add_argument("--no-progress", action="store_true", help="no progress bars")
+    tb.set_defaults(func=_table)
+
+
+def _threads(n: int) -> None:
+    import torch
+
+    if n < 1:
+        raise ValueError(f"--threads must be >= 1, got {n}")
+    torch.set_num_threads(n)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from training.adversary_data import load_datasets, make_datasets
+    from training.adversary_train import TrainConfig, run_training
+    from training.runs import make_run_dir
+
+    _threads(args.threads)
+    if (args.controller is None) == (args.data is None):
+        raise ValueError("give exactly one of --controller NAME_OR_PATH or --data DIR")
+    if args.episodes < 2 or args.test_episodes < 1:
+        raise ValueError(f"need --episodes >= 2 and --test-episodes >= 1, got {args.episodes} and {args.test_episodes}")
+    if args.data:
+        data = load_datasets(args.data)
+    else:
+        data = make_datasets(args.controller, train=args.episodes, test=args.test_episodes, n_agents=args.n_agents,
+                             seed=args.seed, goal_at_top=args.goal_at_top)
+    kwargs = {} if args.hidden is None or args.model == "cnn" else {"hidden": args.hidden}
+    cfg = TrainConfig(model=args.model, model_kwargs=kwargs, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                      patience=args.patience, seed=args.seed)
+    run_dir = make_run_dir("adversary", args.model, args.seed, args.out)
+    result = run_training(data, cfg, run_dir, progress=not args.no_progress)
+    m = result.metrics
+    print(f"{args.model} ({m['params']} params) on {data.train.controller}, n={data.train.n_agents}: "
+          f"test accuracy {m['test_accuracy']:.3f} on {m['test_episodes']} episodes, validation {m['val_accuracy']:.3f}, "
+          f"{m['epochs_run']} epochs (best {m['best_epoch']}) in {m['train_seconds']:.0f} s")
+    print(f"checkpoint: {run_dir / 'checkpoint.pt'}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sim.episodes import load_episodes
+    from training.adversaries import load_adversary
+    from training.adversary_data import rollout_episodes
+    from training.adversary_train import evaluate_adversary
+
+    _threads(args.threads)
+    model = load_adversary(args.model)
+    if args.controller.endswith(".npz") and Path(args.controller).is_file():
+        episodes = load_episodes(args.controller)
+    else:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        episodes = rollout_episodes(args.controller, args.episodes, n_agents=args.n_agents, seed=args.seed,
+                                    goal_at_top=args.goal_at_top)
+    m = evaluate_adversary(model, episodes)
+    if args.json:
+        print(json.dumps({"model": args.model, "controller": args.controller, "n_agents": episodes.n_agents,
+                          "goal_at_top": args.goal_at_top, "seed": args.seed, **m}))
+        return 0
+    per_step = m["accuracy_per_step"]
+    print(f"adversary {args.model} ({model.name}, {m['params']} params) on {args.controller}, n={m['n_agents']}, "
+          f"{m['episodes']} episodes")
+    print(f"  final-step accuracy  {m['accuracy']:.3f}  (chance {1 / m['n_agents']:.3f})")
+    if len(per_step) > 1:
+        marks = [t for t in (0, 5, 10, 20, 30, 40, len(per_step) - 1) if t < len(per_step)]
+        print("  accuracy per step    " + "  ".join(f"t={t}: {per_step[t]:.2f}" for t in marks))
+    else:
+        print("  (this model predicts at the final step only)")
+    return 0
+
+
+def _table(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from training.adversary_train import TableConfig, write_table
+
+    _threads(args.threads)
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if not controllers:
+        raise ValueError("--controllers needs at least one controller name")
+    from training.controllers import available_controllers
+
+    missing = [c for c in controllers if c not in available_controllers() and not c.endswith((".pt", ".json"))]
+    if missing:
+        raise ValueError(f"controllers not available: {', '.join(missing)}; available: {', '.join(available_controllers())}")
+    cfg = TableConfig(controllers=controllers, train_episodes=args.episodes, test_episodes=args.test_episodes,
+                      seed=args.seed, epochs=args.epochs, batch_size=args.batch_size)
+    write_table(args.out, cfg, progress=not args.no_progress)
+    print((Path(args.out) / "table.md").read_text())
+    print(f"wrote Table I, team_size.png, temporal.png, example_episode.png and CSVs to {args.out}")
+    return 0
