@@ -1,0 +1,46 @@
+"""μ_t is computed with the leader in a shuffled slot and mapped back correctly."""
+
+import torch
+from torch import nn
+
+from training.identity import identity_hiding_reward, leader_slots, to_display
+
+
+class ScriptedAdversary(nn.Module):
+    """Names, at each step, the slot that shows internal agent ``guess[t]``: right exactly where guess[t] == 0."""
+
+    def __init__(self, guess, display_order):
+        super().__init__()
+        self.guess = guess
+        self.display_order = display_order
+
+    def forward(self, positions):  # (B, T+1, n, 2)
+        b, t1, n, _ = positions.shape
+        logits = torch.zeros(b, t1, n)
+        for e in range(b):
+            for t in range(t1):
+                slot = int((self.display_order[e] == self.guess[t]).nonzero())
+                logits[e, t, slot] = 1.0
+        return logits
+
+
+def test_to_display_and_leader_slot():
+    pos = torch.randn(4, 2, 3, 2)
+    order = torch.tensor([[2, 0, 1], [0, 1, 2]])
+    disp = to_display(pos, order)
+    assert disp.shape == (2, 4, 3, 2)
+    torch.testing.assert_close(disp[0, :, 1], pos[:, 0, 0])  # slot 1 of env 0 shows internal agent 0
+    assert leader_slots(order).tolist() == [1, 0]
+
+
+def test_mu_is_minus_one_exactly_where_the_adversary_names_the_leader():
+    t_len, b, n = 5, 3, 4
+    gen = torch.Generator().manual_seed(0)
+    order = torch.stack([torch.randperm(n, generator=gen) for _ in range(b)])
+    positions = torch.randn(t_len + 1, b, n, 2, generator=gen)
+    guess = [0, 2, 0, 0, 3, 0]  # internal agent named at each of the T+1 position frames
+    mu = identity_hiding_reward(ScriptedAdversary(guess, order), positions, order, lam=1.0)
+    expected = torch.tensor([-1.0 if g == 0 else 0.0 for g in guess[1:]]).unsqueeze(1).expand(t_len, b)
+    torch.testing.assert_close(mu, expected)
+    mu2 = identity_hiding_reward(ScriptedAdversary(guess, order), positions, order, lam=0.5)
+    torch.testing.assert_close(mu2, 0.5 * expected)

@@ -1,0 +1,102 @@
+"""The team policy's structure, GAE by hand, a short PPO run that learns, checkpoints."""
+
+import pytest
+import torch
+
+from sim import LeaderFollowerConfig, LeaderFollowerEnv, rollout
+from sim.rollout import episode_metrics
+from training.checkpoint import CheckpointError, save_checkpoint
+from training.policy import PolicyController, TeamPolicy
+from training.ppo import PPOConfig, compute_gae, save_policy, train_ppo
+
+
+def test_gae_by_hand_with_and_without_time_limit_bootstrap():
+    rewards = torch.tensor([[[1.0]], [[2.0]]])  # (T=2, B=1, n=1)
+    values = torch.tensor([[[0.5]], [[1.0]], [[3.0]]])
+    adv, ret = compute_gae(rewards, values, gamma=0.9, lam=0.8, bootstrap=True)
+    torch.testing.assert_close(adv.flatten(), torch.tensor([4.064, 3.7]))
+    torch.testing.assert_close(ret.flatten(), torch.tensor([4.564, 4.7]))
+    adv, ret = compute_gae(rewards, values, gamma=0.9, lam=0.8, bootstrap=False)
+    torch.testing.assert_close(adv.flatten(), torch.tensor([2.12, 1.0]))
+    torch.testing.assert_close(ret.flatten(), torch.tensor([2.62, 2.0]))
+
+
+def _obs(n, seed=0, b=4):
+    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=n), b)
+    return env.reset(seed)
+
+
+def test_paper_size_and_param_count_independent_of_n():
+    policy = TeamPolicy()
+    assert 90_000 < policy.num_params() < 96_000
+    for n in (2, 3, 6, 12):
+        logits, values = policy(_obs(n))
+        assert logits.shape == (4, n, 5) and values.shape == (4, n)
+        assert torch.isfinite(logits).all()
+
+
+def test_followers_ignore_the_goal():
+    torch.manual_seed(0)
+    policy = TeamPolicy()
+    obs = _obs(6)
+    moved = obs.clone()
+    moved[:, 0, 4:6] += torch.tensor([0.7, -0.3])  # only the goal changes
+    a, va = policy(obs)
+    b, vb = policy(moved)
+    torch.testing.assert_close(a[:, 1:], b[:, 1:])
+    torch.testing.assert_close(va[:, 1:], vb[:, 1:])
+    assert not torch.allclose(a[:, 0], b[:, 0])
+
+
+def test_permuting_followers_permutes_outputs():
+    torch.manual_seed(1)
+    policy = TeamPolicy()
+    obs = _obs(6, seed=3)
+    perm = torch.tensor([0, 4, 2, 5, 1, 3])  # leader stays first
+    a, va = policy(obs)
+    b, vb = policy(obs[:, perm])
+    torch.testing.assert_close(a[:, perm], b, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(va[:, perm], vb, atol=1e-5, rtol=1e-5)
+
+
+def test_greedy_and_stochastic_modes():
+    policy = TeamPolicy()
+    obs = _obs(3)
+    greedy = PolicyController(policy)
+    assert torch.equal(greedy.act(obs), greedy.act(obs))
+    sto = PolicyController(policy, greedy=False)
+    g1, g2 = torch.Generator().manual_seed(0), torch.Generator().manual_seed(0)
+    assert torch.equal(sto.act(obs, g1), sto.act(obs, g2))
+
+
+@pytest.mark.slow
+def test_short_training_improves_progress_and_is_reproducible(tmp_path):
+    cfg = PPOConfig(frames=40_000, n_envs=100, n_agents=3, seed=0, minibatch_teams=1000)
+    before = episode_metrics(rollout(PolicyController(TeamPolicy()), LeaderFollowerConfig(n_agents=3), 200, 1))
+    first = train_ppo(cfg, progress=False)
+    after = episode_metrics(rollout(PolicyController(first.policy), LeaderFollowerConfig(n_agents=3), 200, 1))
+    assert after["task_reward"] > before["task_reward"] + 30
+    again = train_ppo(cfg, progress=False)
+    for p, q in zip(first.policy.parameters(), again.policy.parameters(), strict=True):
+        assert torch.equal(p, q)
+    # Checkpoint round trip is exact.
+    path = save_policy(tmp_path / "c.pt", first.policy, cfg, "naive", {"x": 1})
+    loaded = PolicyController.from_checkpoint(path)
+    for p, q in zip(first.policy.parameters(), loaded.policy.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert loaded.name == "naive"
+
+
+def test_wrong_checkpoints_are_refused(tmp_path):
+    other = save_checkpoint(tmp_path / "adv.pt", kind="adversary", config={}, state_dict={})
+    with pytest.raises(CheckpointError, match="expected 'policy'"):
+        PolicyController.from_checkpoint(other)
+    small = TeamPolicy(embed=32)
+    wrong = save_checkpoint(tmp_path / "w.pt", kind="policy", config={"policy": {"embed": 64, "hidden": 128}},
+                            state_dict=small.state_dict())
+    with pytest.raises(CheckpointError, match="wrong shape"):
+        PolicyController.from_checkpoint(wrong)
+    broken = tmp_path / "b.pt"
+    broken.write_bytes(wrong.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        PolicyController.from_checkpoint(broken)

@@ -1,0 +1,89 @@
+"""The identity-hiding reward of stage 3 and the adapting adversary of stage 4 (co-training).
+
+After each rollout an adversary looks at the team exactly as an outside observer would: positions
+only, with the leader in the random display slot the environment drew. At every step t it names
+the agent it believes leads, from the positions up to t; μ_t = −1 when that is the true leader,
+else 0, given to every agent and scaled by λ_μ. In co-training the adversary also keeps learning
+from the newest trajectories, so the team faces an observer that adapts.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from training.ppo import Rollout
+
+__all__ = ["to_display", "leader_slots", "identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
+
+
+def to_display(positions: torch.Tensor, display_order: torch.Tensor) -> torch.Tensor:
+    """(T+1, B, n, 2) internal order → (B, T+1, n, 2) display order (slot j = internal display_order[:, j])."""
+    pos = positions.transpose(0, 1)
+    idx = display_order.view(display_order.shape[0], 1, -1, 1).expand_as(pos)
+    return torch.gather(pos, 2, idx)
+
+
+def leader_slots(display_order: torch.Tensor) -> torch.Tensor:
+    """(B,) the display slot that shows internal agent 0, the leader."""
+    return torch.argmin(display_order, dim=1)
+
+
+@torch.no_grad()
+def identity_hiding_reward(adversary: nn.Module, positions: torch.Tensor, display_order: torch.Tensor,
+                           lam: float = 1.0) -> torch.Tensor:
+    """μ (T, B): −λ where the adversary's prediction after step t+1 names the true leader.
+
+    The adversary maps display-order positions (B, T+1, n, 2) to logits (B, T+1, n), each step's
+    logits depending only on positions so far; the reward of step t uses the prediction made from
+    positions 0..t+1 (the state the step led to).
+    """
+    was_training = adversary.training
+    adversary.eval()
+    logits = adversary(to_display(positions, display_order))
+    adversary.train(was_training)
+    pred = logits[:, 1:].argmax(dim=-1)  # (B, T)
+    caught = pred == leader_slots(display_order).unsqueeze(1)
+    return -lam * caught.t().to(positions.dtype)
+
+
+class IdentityHidingReward:
+    """The PPO reward hook: a finished rollout → μ (T, B) from a (frozen) adversary."""
+
+    def __init__(self, adversary: nn.Module, lam: float = 1.0) -> None:
+        self.adversary = adversary
+        self.lam = lam
+
+    def __call__(self, ro: Rollout) -> torch.Tensor:
+        return identity_hiding_reward(self.adversary, ro.positions, ro.display_order, self.lam)
+
+
+class AdversaryCoTrainer:
+    """Stage 4: after each PPO update, a few supervised steps of the adversary on that rollout."""
+
+    def __init__(self, adversary: nn.Module, lr: float = 5e-3, steps: int = 2, batch: int = 256, seed: int = 0) -> None:
+        self.adversary = adversary
+        self.optim = torch.optim.Adam(adversary.parameters(), lr=lr)
+        self.steps = steps
+        self.batch = batch
+        self.gen = torch.Generator().manual_seed(seed)
+        self.history: list[dict[str, float]] = []
+
+    def __call__(self, update: int, ro: Rollout) -> None:
+        pos = to_display(ro.positions, ro.display_order)  # (B, T+1, n, 2)
+        label = leader_slots(ro.display_order)
+        self.adversary.train()
+        loss = acc = torch.tensor(0.0)
+        for _ in range(self.steps):
+            mb = torch.randperm(pos.shape[0], generator=self.gen)[: self.batch]
+            logits = self.adversary(pos[mb])  # (b, T+1, n): cross-entropy at every step
+            t_len = logits.shape[1]
+            target = label[mb].unsqueeze(1).expand(-1, t_len)
+            loss = nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1))
+            self.optim.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optim.step()
+            with torch.no_grad():
+                acc = (logits[:, -1].argmax(-1) == label[mb]).float().mean()
+        self.adversary.eval()
+        self.history.append({"update": update, "adversary_loss": float(loss), "adversary_final_accuracy": float(acc)})

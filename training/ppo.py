@@ -1,0 +1,255 @@
+"""PPO for the team policy on the batched simulator (stage 1, and stage 3 through the reward hook).
+
+Reads top to bottom: arguments, derived sizes, seeding, rollout of every parallel environment for
+one whole 50-step episode, extra per-step team rewards from the finished rollout (the hook), GAE
+with the value bootstrapped at the time limit, clipped PPO updates over whole-team minibatches,
+logging. All episodes of a rollout start and end together, so no episode crosses an update.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from sim.env import LeaderFollowerEnv
+from sim.physics import N_ACTIONS
+from sim.scenario import LeaderFollowerConfig
+from training.policy import TeamPolicy
+
+__all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "PPOResult"]
+
+
+@dataclass
+class PPOConfig:
+    frames: int = 2_000_000
+    """Environment frames (env steps summed over parallel environments) to train for."""
+    n_envs: int = 400
+    """Parallel environments; each runs one whole episode per update."""
+    n_agents: int = 6
+    """Team size during training (leader included)."""
+    seed: int = 0
+    """Seed of torch, the environments and the sampling."""
+    lr: float = 1e-3
+    """Adam learning rate (the reference's value)."""
+    anneal_lr: bool = True
+    """Decay the learning rate linearly to 0 over training."""
+    epochs: int = 4
+    """Passes over each rollout."""
+    minibatch_teams: int = 2000
+    """Team samples (one env at one time step, all its agents together) per minibatch."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE λ."""
+    clip: float = 0.2
+    """PPO ratio clip, also used for the clipped value loss."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    max_grad_norm: float = 0.5
+    """Gradient-norm clip."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch (the reference did not; it speeds up large-batch training)."""
+    reward_scale: float = 0.01
+    """Multiply rewards by this before GAE (values stay O(1)); does not change the optimal policy."""
+    threads: int = 0
+    """torch threads (0: leave torch's default)."""
+    log_every: int = 1
+    """Log scalars every this many updates."""
+
+    @property
+    def steps(self) -> int:
+        return LeaderFollowerConfig().steps
+
+    @property
+    def frames_per_update(self) -> int:
+        return self.n_envs * self.steps
+
+    @property
+    def updates(self) -> int:
+        return max(1, self.frames // self.frames_per_update)
+
+
+@dataclass
+class Rollout:
+    """One finished batch of episodes, internal order (leader = agent 0)."""
+
+    obs: torch.Tensor  # (T, B, n, 6) observation before each step
+    last_obs: torch.Tensor  # (B, n, 6) after the last step (for the time-limit bootstrap)
+    actions: torch.Tensor  # (T, B, n)
+    logp: torch.Tensor  # (T, B, n)
+    values: torch.Tensor  # (T + 1, B, n); the last row is V(s_T)
+    rewards: torch.Tensor  # (T, B, n) task rewards
+    positions: torch.Tensor  # (T + 1, B, n, 2)
+    display_order: torch.Tensor  # (B, n): slot j shows internal agent display_order[:, j]
+    success: torch.Tensor  # (B,) team success at the last step
+
+
+ExtraReward = Callable[[Rollout], torch.Tensor]
+"""Hook: a finished rollout → extra per-step team reward (T, B), added to every agent's reward."""
+
+
+def compute_gae(rewards: torch.Tensor, values: torch.Tensor, gamma: float, lam: float,
+                bootstrap: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """Advantages and returns for episodes that all end after ``T = rewards.shape[0]`` steps.
+
+    ``values`` has T + 1 rows. With ``bootstrap`` the episode end is a time limit, so the value of
+    the state after the last step stands in for the rest of the episode; without it that state
+    is terminal (value 0).
+    """
+    t_len = rewards.shape[0]
+    next_value = values[t_len] if bootstrap else torch.zeros_like(values[t_len])
+    adv = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(t_len)):
+        delta = rewards[t] + gamma * next_value - values[t]
+        last = delta + gamma * lam * last
+        adv[t] = last
+        next_value = values[t]
+    return adv, adv + values[:t_len]
+
+
+@torch.no_grad()
+def collect(policy: TeamPolicy, env: LeaderFollowerEnv, gen: torch.Generator) -> Rollout:
+    obs = env.reset(generator=gen)
+    steps = env.config.steps
+    obs_buf, act_buf, logp_buf, val_buf, rew_buf, pos_buf = [], [], [], [], [], [env.pos]
+    for _ in range(steps):
+        logits, value = policy(obs)
+        logp_all = torch.log_softmax(logits, dim=-1)
+        action = torch.multinomial(logp_all.exp().reshape(-1, N_ACTIONS), 1, generator=gen).view(logits.shape[:2])
+        obs_buf.append(obs)
+        act_buf.append(action)
+        logp_buf.append(logp_all.gather(-1, action.unsqueeze(-1)).squeeze(-1))
+        val_buf.append(value)
+        result = env.step(action)
+        rew_buf.append(result.reward)
+        pos_buf.append(env.pos)
+        obs = result.obs
+    _, last_value = policy(obs)
+    val_buf.append(last_value)
+    return Rollout(torch.stack(obs_buf), obs, torch.stack(act_buf), torch.stack(logp_buf), torch.stack(val_buf),
+                   torch.stack(rew_buf), torch.stack(pos_buf), env.display_order, result.success)
+
+
+@dataclass
+class PPOResult:
+    policy: TeamPolicy
+    history: list[dict[str, float]]
+    seconds: float
+    rollout_frames_per_s: float
+    update_frames_per_s: float
+
+
+def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger=None,
+              policy: TeamPolicy | None = None, progress: bool = True, desc: str = "ppo",
+              on_update: Callable[[int, Rollout], None] | None = None) -> PPOResult:
+    """Train a team policy; ``extra_reward`` adds per-step team rewards computed from each rollout."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents), cfg.n_envs)
+    policy = policy if policy is not None else TeamPolicy()
+    optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
+    t_len, b, n = cfg.steps, cfg.n_envs, cfg.n_agents
+    team_samples = t_len * b
+    history: list[dict[str, float]] = []
+    t_rollout = t_update = 0.0
+    start = time.perf_counter()
+    bar = tqdm(range(cfg.updates), desc=desc, unit="update", disable=not progress, dynamic_ncols=True)
+    for update in bar:
+        if cfg.anneal_lr:
+            optim.param_groups[0]["lr"] = cfg.lr * (1.0 - update / cfg.updates)
+        t0 = time.perf_counter()
+        ro = collect(policy, env, gen)
+        rewards = ro.rewards
+        extra_mean = 0.0
+        if extra_reward is not None:
+            extra = extra_reward(ro)  # (T, B), the same for every agent
+            extra_mean = float(extra.sum(0).mean())
+            rewards = rewards + extra.unsqueeze(-1)
+        # Values are learned on the scaled reward; the time limit is not a terminal state.
+        adv, ret = compute_gae(rewards * cfg.reward_scale, ro.values, cfg.gamma, cfg.gae_lambda, bootstrap=True)
+        t1 = time.perf_counter()
+
+        b_obs = ro.obs.reshape(team_samples, n, -1)
+        b_act = ro.actions.reshape(team_samples, n)
+        b_logp = ro.logp.reshape(team_samples, n)
+        b_adv = adv.reshape(team_samples, n)
+        b_ret = ret.reshape(team_samples, n)
+        b_val = ro.values[:-1].reshape(team_samples, n)
+        stats = {"losses/policy": 0.0, "losses/value": 0.0, "losses/entropy": 0.0, "losses/approx_kl": 0.0,
+                 "losses/clip_frac": 0.0}
+        count = 0
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(team_samples, generator=gen)
+            for mb in perm.split(cfg.minibatch_teams):  # whole teams: one env at one step, all agents
+                logits, value = policy(b_obs[mb])
+                logp_all = torch.log_softmax(logits, dim=-1)
+                logp = logp_all.gather(-1, b_act[mb].unsqueeze(-1)).squeeze(-1)
+                entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
+                mb_adv = b_adv[mb]
+                if cfg.norm_adv:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                log_ratio = logp - b_logp[mb]
+                ratio = log_ratio.exp()
+                pg_loss = torch.max(-mb_adv * ratio, -mb_adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
+                v_clipped = b_val[mb] + (value - b_val[mb]).clamp(-cfg.clip, cfg.clip)
+                v_loss = 0.5 * torch.max((value - b_ret[mb]) ** 2, (v_clipped - b_ret[mb]) ** 2).mean()
+                loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                optim.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+                optim.step()
+                with torch.no_grad():
+                    stats["losses/policy"] += float(pg_loss)
+                    stats["losses/value"] += float(v_loss)
+                    stats["losses/entropy"] += float(entropy)
+                    stats["losses/approx_kl"] += float(((ratio - 1) - log_ratio).mean())
+                    stats["losses/clip_frac"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
+                count += 1
+        t2 = time.perf_counter()
+        t_rollout += t1 - t0
+        t_update += t2 - t1
+        if on_update is not None:
+            on_update(update, ro)
+        frames = (update + 1) * cfg.frames_per_update
+        success = float(ro.success.float().mean())
+        row = {k: v / count for k, v in stats.items()}
+        row.update({
+            "charts/success_rate": success,
+            "charts/task_return": float(ro.rewards.sum(0).mean()),
+            "charts/extra_return": extra_mean,
+            "charts/lr": optim.param_groups[0]["lr"],
+            "perf/frames_per_s": frames / (time.perf_counter() - start),
+            "perf/rollout_frames_per_s": frames / t_rollout,
+            "perf/update_frames_per_s": frames / t_update,
+        })
+        history.append({"frames": frames, **row})
+        if logger is not None and update % cfg.log_every == 0:
+            logger.log(frames, row)
+        bar.set_postfix(fps=f"{row['perf/frames_per_s']:,.0f}", success=f"{success:.2f}",
+                        ret=f"{row['charts/task_return']:.0f}")
+    bar.close()
+    total = time.perf_counter() - start
+    frames = cfg.updates * cfg.frames_per_update
+    return PPOResult(policy, history, total, frames / max(t_rollout, 1e-9), frames / max(t_update, 1e-9))
+
+
+def config_dict(cfg: PPOConfig) -> dict:
+    return asdict(cfg)
+
+
+def save_policy(path: Path, policy: TeamPolicy, cfg: PPOConfig, algo: str, metrics: dict) -> Path:
+    from training.checkpoint import save_checkpoint
+
+    return save_checkpoint(path, kind="policy", config={"algo": algo, "policy": policy.config(), "ppo": asdict(cfg)},
+                           state_dict=policy.state_dict(), metrics=metrics)

@@ -1,0 +1,100 @@
+"""``leaderid train naive``: stage 1, Naive MARL (PPO on the task reward alone)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from training.ppo import PPOConfig
+
+DEFAULT_FRAMES = PPOConfig().frames
+
+
+def register(train_sub: argparse._SubParsersAction) -> None:
+    p = train_sub.add_parser("naive", help="stage 1: Naive MARL, PPO on the task reward")
+    add_ppo_arguments(p)
+    p.set_defaults(func=_train_naive)
+
+
+def add_ppo_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help=f"environment frames (default {DEFAULT_FRAMES:,}; the paper used 1e6)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run folder (default runs/{task}__{algo}__{seed}__{time})")
+    p.add_argument("--n-envs", type=int, default=PPOConfig().n_envs, help="parallel environments")
+    p.add_argument("--eval-episodes", type=int, default=1000, help="test episodes at the end (n = 6 and 12, goal at top)")
+
+
+def evaluate_policy(controller, episodes: int, seed: int = 0) -> dict:
+    """Greedy team metrics at n = 6 and zero-shot n = 12, goal at top."""
+    from sim.rollout import episode_metrics, rollout
+    from sim.scenario import LeaderFollowerConfig
+
+    out = {}
+    for n in (6, 12):
+        out[f"n{n}"] = episode_metrics(rollout(controller, LeaderFollowerConfig(n_agents=n, goal_at_top=True), episodes, seed))
+    return out
+
+
+def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frames = [h["frames"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(frames, [h["charts/task_return"] for h in history], label="task return")
+    if any(h.get("charts/extra_return") for h in history):
+        ax[0].plot(frames, [h["charts/extra_return"] for h in history], label="identity-hiding return")
+    ax[0].set_xlabel("environment frames")
+    ax[0].set_ylabel("per-agent return (training rollouts)")
+    ax[0].legend()
+    ax[1].plot(frames, [h["charts/success_rate"] for h in history])
+    ax[1].set_ylim(-0.02, 1.02)
+    ax[1].set_xlabel("environment frames")
+    ax[1].set_ylabel("team success (stochastic policy)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int, extra_reward=None,
+                  on_update=None, policy=None) -> tuple[Path, dict]:
+    """Train, save the checkpoint, curve and metrics into the run folder; return (folder, metrics)."""
+    from training.policy import PolicyController
+    from training.ppo import save_policy, train_ppo
+    from training.runs import ScalarLogger, make_run_dir, run_logger, write_config
+
+    run_dir = make_run_dir("goal", algo, cfg.seed, out)
+    write_config(run_dir, cfg)
+    log = run_logger(run_dir)
+    log.info("training %s: %s", algo, cfg)
+    scalars = ScalarLogger(run_dir)
+    result = train_ppo(cfg, extra_reward=extra_reward, logger=scalars, desc=f"train {algo}", on_update=on_update,
+                       policy=policy)
+    scalars.close()
+    metrics = {"train_seconds": round(result.seconds, 1), "frames": cfg.updates * cfg.frames_per_update,
+               "rollout_frames_per_s": round(result.rollout_frames_per_s), "update_frames_per_s": round(result.update_frames_per_s),
+               "params": result.policy.num_params()}
+    metrics["eval"] = evaluate_policy(PolicyController(result.policy, name=algo), eval_episodes)
+    save_policy(run_dir / "checkpoint.pt", result.policy, cfg, algo, metrics)
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    plot_learning_curve(result.history, run_dir / "learning_curve.png", f"{algo}: PPO, {metrics['frames']:,} frames")
+    log.info("done: %s", json.dumps(metrics))
+    return run_dir, metrics
+
+
+def _train_naive(args: argparse.Namespace) -> int:
+    if args.frames < 1:
+        raise ValueError(f"--frames must be positive, got {args.frames}")
+    cfg = PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs)
+    run_dir, m = run_ppo_stage("naive", cfg, args.out, args.eval_episodes)
+    print(f"run folder: {run_dir}")
+    print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s "
+          f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
+    for key, e in m["eval"].items():
+        print(f"  {key}: team success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+    return 0
