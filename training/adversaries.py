@@ -102,7 +102,7 @@ class ScalableLSTM(Adversary):
         if hidden < 1:
             raise ValueError(f"hidden must be >= 1, got {hidden}")
         self.hidden = hidden
-        self.lstm = nn.LSTM(2, hidden, batch_first=True)
+        self.lstm = nn.LSTM(2, hidden)
         self.fc = nn.Linear(hidden, hidden)
         self.leader_embedding = nn.Parameter(torch.randn(hidden) / hidden ** 0.5)
 
@@ -112,13 +112,14 @@ class ScalableLSTM(Adversary):
     def forward(self, positions: torch.Tensor) -> torch.Tensor:
         self.check_input(positions)
         b, t, n, _ = positions.shape
-        # Every agent is one sequence of the batch: one cuDNN-style call for all B·n agents.
-        seq = positions.permute(0, 2, 1, 3).reshape(b * n, t, 2)
-        h, _ = self.lstm(seq)  # (B·n, T, hidden)
+        # Every agent is one sequence of the batch: one cuDNN-style call for all B·n agents,
+        # time-major (the LSTM's native layout), so (T, B, n) needs no copy on the way in.
+        seq = positions.transpose(0, 1).reshape(t, b * n, 2)
+        h, _ = self.lstm(seq)  # (T, B·n, hidden)
         # tanh keeps FC meaningful: a linear FC before a dot product collapses into one vector.
         e = torch.tanh(self.fc(h))
-        logits = e @ self.leader_embedding  # (B·n, T)
-        return logits.view(b, n, t).transpose(1, 2)
+        logits = e @ self.leader_embedding  # (T, B·n)
+        return logits.view(t, b, n).transpose(0, 1)
 
 
 class LSTMAdversary(Adversary):
