@@ -58,6 +58,8 @@ class TrainConfig:
     """Seeds the weights, the split and the batch order."""
     grad_clip: float = 1.0
     """Gradient-norm clip (LSTMs on raw positions can spike early on)."""
+    mirror: bool = False
+    """Augment: flip x of a random half of every batch (the task is symmetric about x = 0)."""
 
 
 @dataclass
@@ -161,7 +163,12 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
         total = 0.0
         for start in range(0, len(order), cfg.batch_size):
             mb = order[start:start + cfg.batch_size]
-            loss = adversary_loss(model(tr_x[mb]), tr_y[mb])
+            x = tr_x[mb]
+            if cfg.mirror:
+                flip = torch.rand(len(mb), generator=gen) < 0.5
+                x = x.clone()
+                x[flip, ..., 0] *= -1.0
+            loss = adversary_loss(model(x), tr_y[mb])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
