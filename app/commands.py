@@ -1,0 +1,43 @@
+"""``leaderid serve`` (the study site) and ``leaderid migrate``; registered by app/cli.py."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from app.server import serve
+    from app.settings import get_settings
+
+    settings = get_settings()
+    return serve(settings, args.host, args.port, [Path(p) for p in args.study] or None)
+
+
+def _migrate(args: argparse.Namespace) -> int:
+    from app.migrate import upgrade
+    from app.settings import get_settings
+
+    url = get_settings().resolved_database_url()
+    upgrade(url, args.revision)
+    print(f"database at {url.split('@')[-1]} is at revision {args.revision}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    serve = subparsers.add_parser(
+        "serve", help="run the study site (migrates, builds the default study's videos if missing)",
+        description="Migrate the database, build missing stimulus sets, start the study site and "
+                    "print its links. Settings: LEADERID_DATA_DIR (default ./data), DATABASE_URL "
+                    "(PostgreSQL; default SQLite in the data folder), LEADERID_ENV.")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    serve.add_argument("--study", action="append", default=[], metavar="FILE",
+                       help="study definition (TOML/YAML); repeat for several; default: the bundled "
+                            "study or LEADERID_STUDY_FILES")
+    serve.set_defaults(func=_serve)
+    migrate = subparsers.add_parser("migrate", help="bring the study database to the latest schema")
+    migrate.add_argument("--revision", default="head", help="target revision (default head)")
+    migrate.set_defaults(func=_migrate)

@@ -1,0 +1,88 @@
+"""Request and response bodies of the participant JSON API."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["AnswerIn", "AnswerOut", "StateOut", "StopIn", "StopOut", "TrialOut", "VideoUrls"]
+
+_MS = Field(None, ge=0, le=1e10, description="browser performance.now() in milliseconds")
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class StopIn(_In):
+    video_time: float = Field(ge=0, le=3600, description="video currentTime (s) at the space press")
+    client_ms: float | None = _MS
+
+
+class AnswerIn(_In):
+    idempotency_key: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
+                                 description="one random key per answer; resend it on every retry")
+    choice: int = Field(ge=0, le=1000, description="the number drawn on the chosen agent")
+    confidence: int = Field(ge=-1000, le=1000, description="the slider's value (study range)")
+    video_time: float | None = Field(
+        None, ge=0, le=3600, description="currentTime (s) at the space press; null if the video "
+        "ended unstopped")
+    loaded_ms: float | None = _MS
+    play_ms: float | None = _MS
+    space_ms: float | None = _MS
+    click_ms: float | None = _MS
+    submit_ms: float | None = _MS
+    replays: int = Field(0, ge=0, le=1000)
+
+
+class VideoUrls(BaseModel):
+    webm: str | None = None
+    mp4: str | None = None
+
+
+class TrialOut(BaseModel):
+    token: str
+    position: int
+    is_demo: bool
+    number: int = Field(description="1-based number within the practice or the scored trials")
+    of: int
+    n_agents: int
+    labels: list[int]
+    video: VideoUrls
+    poster: str
+    seconds: float
+    stopped: bool
+    stop_video_time: float | None
+
+
+class StopOut(BaseModel):
+    token: str
+    stopped: bool
+    stop_video_time: float
+
+
+class StateOut(BaseModel):
+    stage: str
+    next_url: str
+    answered: int
+    total: int
+    demos: int
+    score: int
+    max_score: int
+    trial: TrialOut | None = None
+
+
+class AnswerOut(BaseModel):
+    token: str
+    replayed: bool
+    is_demo: bool
+    choice: int
+    leader: int
+    correct: bool
+    score: int
+    confidence: int
+    total_score: int
+    answered: int
+    total: int
+    review: VideoUrls
+    next_stage: str
+    next_url: str

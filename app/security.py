@@ -1,0 +1,79 @@
+"""Session tokens, CSRF tokens and pseudonymous ids.
+
+A participant's browser holds a random session token (HttpOnly cookie); the database keeps only its
+SHA-256. CSRF tokens are an HMAC of the session token under the site's secret, so they need no
+storage and change when the session does. The start form of a direct link (no session yet) carries
+a time-stamped HMAC instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+import time
+
+__all__ = [
+    "csrf_for_session",
+    "csrf_for_start",
+    "hash_token",
+    "new_public_id",
+    "new_session_token",
+    "new_token",
+    "pseudonym",
+    "verify_csrf_for_session",
+    "verify_csrf_for_start",
+]
+
+START_TOKEN_MAX_AGE_S = 24 * 3600
+
+
+def new_session_token() -> str:
+    return secrets.token_urlsafe(32)
+
+
+def new_token() -> str:
+    """An opaque 16-hex id (trial tokens)."""
+    return secrets.token_hex(8)
+
+
+def new_public_id() -> str:
+    return secrets.token_hex(8)
+
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def _mac(secret: str, message: str) -> str:
+    return hmac.new(secret.encode(), message.encode(), hashlib.sha256).hexdigest()
+
+
+def csrf_for_session(secret: str, session_token: str) -> str:
+    return _mac(secret, "csrf:" + session_token)
+
+
+def verify_csrf_for_session(secret: str, session_token: str, given: str | None) -> bool:
+    return bool(given) and hmac.compare_digest(csrf_for_session(secret, session_token), given or "")
+
+
+def csrf_for_start(secret: str, slug: str, now: float | None = None) -> str:
+    stamp = str(int(now if now is not None else time.time()))
+    return f"{stamp}.{_mac(secret, f'start:{slug}:{stamp}')}"
+
+
+def verify_csrf_for_start(secret: str, slug: str, given: str | None, now: float | None = None) -> bool:
+    if not given or "." not in given:
+        return False
+    stamp, mac = given.split(".", 1)
+    if not stamp.isdigit():
+        return False
+    age = (now if now is not None else time.time()) - int(stamp)
+    if not 0 <= age <= START_TOKEN_MAX_AGE_S:
+        return False
+    return hmac.compare_digest(_mac(secret, f"start:{slug}:{stamp}"), mac)
+
+
+def pseudonym(secret: str, value: str) -> str:
+    """A keyed hash of an identifier, for exports that must not carry the identifier itself."""
+    return _mac(secret, "pid:" + value)[:16]

@@ -1,0 +1,107 @@
+"""What ``leaderid serve`` does before and while serving: migrate, make sure every study has its
+stimulus set (building the default one from the bundled controllers when missing), put the studies
+in the database, print the links, run uvicorn."""
+
+from __future__ import annotations
+
+import secrets
+import sys
+from pathlib import Path
+from urllib.parse import urlencode
+
+from app.db import Database
+from app.migrate import upgrade
+from app.services.studies import sync_study
+from app.settings import Settings
+from app.stimulus_set import StimulusSet, load_stimulus_set
+from app.study_def import StudyDefinition, load_study_definition
+
+__all__ = ["links", "prepare", "serve"]
+
+EXCLUDED_CONDITIONS = ("random",)
+
+
+def default_algorithms() -> list[str]:
+    from training.controllers import available_controllers
+
+    names = [n for n in available_controllers() if n not in EXCLUDED_CONDITIONS]
+    if not names:
+        raise ValueError("no bundled controller is available to build the study's videos")
+    return names
+
+
+def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bool = True) -> StimulusSet:
+    """The study's stimulus set, built with ``training.stimuli.build_stimulus_set`` if missing."""
+    root = definition.stimuli_dir(settings.stimuli_dir())
+    if not (root / "manifest.json").is_file():
+        algorithms = (default_algorithms() if definition.conditions == "auto"
+                      else list(definition.conditions))
+        try:
+            from training.stimuli import build_stimulus_set
+        except ModuleNotFoundError as exc:
+            raise ValueError(f"the stimulus set of study {definition.name!r} is missing at {root} "
+                             f"and this installation cannot build it ({exc})") from exc
+        print(f"Building the videos of study {definition.name!r} ({', '.join(algorithms)}) in "
+              f"{root}; this happens once.", flush=True)
+        build_stimulus_set(
+            root, algorithms, demos=definition.demos, trials=definition.trials,
+            n_agents=definition.n_agents, seed=definition.seed, size=definition.video.size,
+            seconds=definition.video.seconds, fps=definition.video.fps,
+            formats=tuple(definition.video.formats), progress=progress)
+    return load_stimulus_set(root)
+
+
+def prepare(settings: Settings, study_files: list[Path] | None = None,
+            progress: bool = True) -> tuple[Database, list[StudyDefinition]]:
+    """Migrate the database and sync every study; returns the database and the definitions."""
+    url = settings.resolved_database_url()
+    upgrade(url)
+    db = Database(url, pool_size=settings.db_pool_size, max_overflow=settings.db_max_overflow)
+    definitions = [load_study_definition(p) for p in (study_files or settings.study_files)]
+    names = [d.name for d in definitions]
+    if len(set(names)) != len(names):
+        raise ValueError(f"two study files use the same name: {', '.join(names)}")
+    for definition in definitions:
+        stimuli = ensure_stimuli(definition, settings, progress)
+        with db.write() as session:
+            sync_study(session, definition, stimuli)
+    return db, definitions
+
+
+def links(base: str, definition: StudyDefinition) -> dict[str, str]:
+    study = f"{base}/study/{definition.name}"
+    mturk = urlencode({"assignmentId": "TEST" + secrets.token_hex(6).upper(),
+                       "hitId": "TESTHIT" + secrets.token_hex(4).upper(),
+                       "workerId": "TESTWORKER" + secrets.token_hex(4).upper(),
+                       "turkSubmitTo": "https://workersandbox.mturk.com"})
+    prolific = urlencode({"PROLIFIC_PID": secrets.token_hex(12), "STUDY_ID": "test",
+                          "SESSION_ID": secrets.token_hex(6)})
+    return {"participant": study, "mturk": f"{study}?{mturk}", "prolific": f"{study}?{prolific}",
+            "mturk_preview": f"{study}?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=TESTHIT"}
+
+
+def serve(settings: Settings, host: str, port: int, study_files: list[Path] | None = None) -> int:
+    import uvicorn
+
+    from app.web.main import create_app
+
+    db, definitions = prepare(settings, study_files)
+    shown_host = "localhost" if host in ("0.0.0.0", "::", "") else host
+    base = (settings.public_url or f"http://{shown_host}:{port}").rstrip("/")
+    out = sys.stdout
+    print(f"\nleaderid study site — database: {db.dialect}, data folder: {settings.data_dir.resolve()}",
+          file=out)
+    for definition in definitions:
+        found = links(base, definition)
+        print(f"\nStudy {definition.name!r} ({definition.title})", file=out)
+        print(f"  participant link : {found['participant']}", file=out)
+        print(f"  MTurk test link  : {found['mturk']}", file=out)
+        print(f"  MTurk preview    : {found['mturk_preview']}", file=out)
+        print(f"  Prolific test    : {found['prolific']}", file=out)
+    app = create_app(settings, db)
+    researcher = getattr(app.state, "researcher_help", None)
+    if researcher:
+        print(f"\n{researcher(base)}", file=out)
+    print("\nPress Ctrl+C to stop.\n", file=out, flush=True)
+    uvicorn.run(app, host=host, port=port, log_level="warning", proxy_headers=True)
+    return 0

@@ -1,0 +1,75 @@
+"""Errors the services raise for a request that cannot be served; each carries its HTTP status.
+
+They are ValueErrors (the project's convention for user errors) with messages that say what was
+wrong and what to do. The messages are constants so tests can assert them.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "Conflict",
+    "Forbidden",
+    "Gone",
+    "Invalid",
+    "NotFound",
+    "ServiceError",
+    "StudyFull",
+    "Unauthenticated",
+    "Msg",
+]
+
+
+class Msg:
+    NO_SESSION = ("No participant session for this study in this browser; open the study link "
+                  "again to continue.")
+    UNKNOWN_STUDY = "There is no study at this address; check the link you were given."
+    STUDY_CLOSED = "This study is not taking part in new participants at the moment."
+    STUDY_FULL = "This study has all the participants it needs; thank you for your interest."
+    UNKNOWN_TRIAL = "No such trial for this participant; reload the page to get the current trial."
+    NOT_ISSUED = "This trial has not been shown yet; reload the page to get the current trial."
+    ALREADY_ANSWERED = ("This trial was already answered; an answer cannot be changed. Reload the "
+                        "page to continue with the next trial.")
+    KEY_REUSED = "This idempotency_key was already used for another trial; send a new key per answer."
+    NOT_IN_TASK = "The trials are not open at this step of the study; reload the page to continue."
+    WITHDRAWN = "You have withdrawn from this study; your answers were deleted."
+    BAD_CSRF = "The form or request has expired or did not come from this site; reload the page and try again."
+    REPEAT_WORKER = "Our records show you have already taken part in this study, so you cannot take part again."
+    TRIALS_LEFT = "Please finish all the videos first."
+    MEDIA_NOT_FOUND = "No such video or picture."
+    REVIEW_LOCKED = "This review video is shown only after you have answered its trial."
+
+
+class ServiceError(ValueError):
+    status_code = 400
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+class Invalid(ServiceError):
+    status_code = 422
+
+
+class Unauthenticated(ServiceError):
+    status_code = 401
+
+
+class Forbidden(ServiceError):
+    status_code = 403
+
+
+class NotFound(ServiceError):
+    status_code = 404
+
+
+class Conflict(ServiceError):
+    status_code = 409
+
+
+class Gone(ServiceError):
+    status_code = 410
+
+
+class StudyFull(ServiceError):
+    status_code = 409

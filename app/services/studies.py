@@ -1,0 +1,169 @@
+"""Studies in the database: put a definition + stimulus set in (``sync_study``), read them back.
+
+A study row keeps a snapshot of its definition; its conditions and stimuli (with the true leaders)
+are rows of their own. Re-syncing an unchanged study only refreshes texts (title, consent, ...);
+changing what participants see (conditions, numbers of trials, the stimulus set) is refused once
+anyone has taken part, because it would mix two designs in one data set.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import delete, func, select
+from sqlalchemy.orm import Session
+
+from app.models import Condition, Participant, Stimulus, Study
+from app.stimulus_set import StimulusSet
+from app.study_def import StudyDefinition
+
+__all__ = ["StudyContext", "StudyRegistry", "resolve_conditions", "sync_study"]
+
+
+@dataclass(frozen=True)
+class StudyContext:
+    """What a request needs to know about a study, read once and cached."""
+
+    id: int
+    slug: str
+    definition: StudyDefinition
+    seconds: float
+    formats: tuple[str, ...]
+    conditions: tuple[tuple[int, str], ...]
+    media_dir: Path
+    is_open: bool
+
+    @property
+    def title(self) -> str:
+        return self.definition.title
+
+    @property
+    def total_trials(self) -> int:
+        return self.definition.demos + self.definition.trials
+
+    @staticmethod
+    def from_row(study: Study) -> StudyContext:
+        resolved = study.definition["resolved"]
+        definition = StudyDefinition.model_validate(study.definition["definition"])
+        return StudyContext(
+            id=study.id, slug=study.slug, definition=definition, seconds=float(resolved["seconds"]),
+            formats=tuple(resolved["formats"]),
+            conditions=tuple((c.id, c.algorithm) for c in study.conditions),
+            media_dir=Path(resolved["media_dir"]), is_open=study.is_open)
+
+
+def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tuple[str, ...]:
+    if definition.conditions == "auto":
+        return stimuli.algorithms
+    missing = [a for a in definition.conditions if a not in stimuli.algorithms]
+    if missing:
+        raise ValueError(
+            f"study {definition.name!r}: the stimulus set at {stimuli.root} has no videos for "
+            f"{', '.join(missing)} (it has {', '.join(stimuli.algorithms)}); rebuild it or change "
+            f"the study's conditions")
+    return tuple(definition.conditions)
+
+
+def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[str, ...]) -> dict[str, Any]:
+    chosen = {}
+    for algorithm in conditions:
+        demos = stimuli.of(algorithm, "demo")
+        trials = stimuli.of(algorithm, "trial")
+        if len(demos) < definition.demos or len(trials) < definition.trials:
+            raise ValueError(
+                f"study {definition.name!r}: {algorithm} has {len(demos)} demo and {len(trials)} "
+                f"trial videos in {stimuli.root}, the study needs {definition.demos} and "
+                f"{definition.trials}; rebuild the set or lower demos/trials")
+        chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:definition.trials]]
+    return {"conditions": list(conditions), "stimuli": chosen}
+
+
+def _fingerprint(plan: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(plan, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusSet) -> Study:
+    """Create or update the study from its definition and stimulus set; returns the row."""
+    conditions = resolve_conditions(definition, stimuli)
+    sizes = {e.n_agents for e in stimuli.entries if e.algorithm in conditions}
+    if sizes != {definition.n_agents}:
+        raise ValueError(f"study {definition.name!r} wants {definition.n_agents} agents; the "
+                         f"stimulus set at {stimuli.root} has {sorted(sizes)}")
+    plan = _plan(definition, stimuli, conditions)
+    fingerprint = _fingerprint(plan)
+    snapshot = {
+        "definition": definition.model_dump(mode="json"),
+        "resolved": {"seconds": stimuli.seconds, "formats": list(stimuli.formats),
+                     "media_dir": str(stimuli.media_dir.resolve()), "fingerprint": fingerprint,
+                     "conditions": list(conditions)},
+    }
+    study = session.scalar(select(Study).where(Study.slug == definition.name))
+    if study is not None:
+        if study.definition.get("resolved", {}).get("fingerprint") == fingerprint:
+            study.title = definition.title
+            study.definition = snapshot
+            study.manifest_path = str((stimuli.root / "manifest.json").resolve())
+            return study
+        taken = session.scalar(select(func.count()).select_from(Participant)
+                               .where(Participant.study_id == study.id))
+        if taken:
+            raise ValueError(
+                f"study {definition.name!r} already has {taken} participants with other conditions "
+                f"or videos; give the changed study a new name (the data of the two designs must "
+                f"not mix)")
+        session.execute(delete(Stimulus).where(Stimulus.study_id == study.id))
+        session.execute(delete(Condition).where(Condition.study_id == study.id))
+        session.flush()
+        study.title = definition.title
+        study.definition = snapshot
+        study.manifest_path = str((stimuli.root / "manifest.json").resolve())
+    else:
+        study = Study(slug=definition.name, title=definition.title, definition=snapshot,
+                      manifest_path=str((stimuli.root / "manifest.json").resolve()), is_open=True)
+        session.add(study)
+        session.flush()
+    by_key = {e.key: e for e in stimuli.entries}
+    for position, algorithm in enumerate(conditions):
+        condition = Condition(study_id=study.id, algorithm=algorithm, position=position)
+        session.add(condition)
+        session.flush()
+        for key in plan["stimuli"][algorithm]:
+            entry = by_key[key]
+            session.add(Stimulus(
+                study_id=study.id, condition_id=condition.id, stimulus_key=entry.key,
+                role=entry.role, index=entry.index, leader_label=entry.leader_label,
+                labels=list(entry.labels), n_agents=entry.n_agents, seed=entry.seed,
+                success=entry.success,
+                question_token=entry.token(next(iter(entry.question.values()))),
+                review_token=entry.token(next(iter(entry.review.values()))),
+                poster_token=entry.token(entry.poster), formats=list(stimuli.formats)))
+    session.flush()
+    session.refresh(study)
+    return study
+
+
+class StudyRegistry:
+    """Study contexts by slug, loaded from the database on first use."""
+
+    def __init__(self) -> None:
+        self._by_slug: dict[str, StudyContext] = {}
+
+    def get(self, session: Session, slug: str) -> StudyContext | None:
+        found = self._by_slug.get(slug)
+        if found is None:
+            study = session.scalar(select(Study).where(Study.slug == slug))
+            if study is None:
+                return None
+            found = StudyContext.from_row(study)
+            self._by_slug[slug] = found
+        return found
+
+    def forget(self, slug: str | None = None) -> None:
+        if slug is None:
+            self._by_slug.clear()
+        else:
+            self._by_slug.pop(slug, None)

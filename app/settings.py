@@ -1,0 +1,108 @@
+"""Settings of the study site, read once from environment variables and an optional ``.env``.
+
+``LEADERID_DATA_DIR`` (default ``./data``) holds the SQLite database, the stimulus sets and the
+generated development secrets. ``DATABASE_URL`` (or ``LEADERID_DATABASE_URL``) switches to
+PostgreSQL: ``postgresql://…`` is rewritten to the psycopg 3 driver (``postgresql+psycopg://…``).
+Outside development (``LEADERID_ENV=production``) the secret key and the researcher token must be
+given explicitly; the generated development ones are refused.
+"""
+
+from __future__ import annotations
+
+import secrets
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import AliasChoices, Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from app.paths import DEFAULT_STUDY_FILE
+
+__all__ = ["Settings", "get_settings", "normalise_database_url"]
+
+DEV_SECRET_FILE = "secret_key"
+DEV_TOKEN_FILE = "researcher_token"
+
+
+def normalise_database_url(url: str) -> str:
+    """``postgres://`` and ``postgresql://`` URLs use psycopg 3; anything else is left alone."""
+    for prefix in ("postgres://", "postgresql://"):
+        if url.startswith(prefix):
+            return "postgresql+psycopg://" + url[len(prefix):]
+    return url
+
+
+class Settings(BaseSettings):
+    """Everything configurable about a running site (one instance, read through ``get_settings``)."""
+
+    model_config = SettingsConfigDict(env_prefix="LEADERID_", env_file=".env", extra="ignore")
+
+    env: Literal["development", "production"] = "development"
+    data_dir: Path = Path("data")
+    database_url: str | None = Field(
+        default=None, validation_alias=AliasChoices("DATABASE_URL", "LEADERID_DATABASE_URL"))
+    secret_key: SecretStr | None = None
+    researcher_token: SecretStr | None = None
+    study_files: list[Path] = Field(default_factory=lambda: [DEFAULT_STUDY_FILE])
+    # None: Secure cookies exactly when the request came over HTTPS (behind a proxy, run uvicorn
+    # with --proxy-headers so the scheme is right).
+    cookie_secure: bool | None = None
+    # MTurk hosts a completion form may be posted to; development also accepts any http(s) host so a
+    # local test link works.
+    turk_submit_hosts: list[str] = Field(
+        default_factory=lambda: ["www.mturk.com", "workersandbox.mturk.com"])
+    public_url: str | None = None
+    db_pool_size: int = 20
+    db_max_overflow: int = 20
+
+    @field_validator("database_url")
+    @classmethod
+    def _normalise(cls, value: str | None) -> str | None:
+        return normalise_database_url(value) if value else None
+
+    @property
+    def is_development(self) -> bool:
+        return self.env == "development"
+
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'leaderid.sqlite3').resolve()}"
+
+    def stimuli_dir(self) -> Path:
+        return self.data_dir / "stimuli"
+
+    def _dev_secret(self, name: str) -> str:
+        path = self.data_dir / name
+        if path.is_file():
+            return path.read_text().strip()
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        value = secrets.token_urlsafe(24)
+        path.write_text(value + "\n")
+        path.chmod(0o600)
+        return value
+
+    def secret(self) -> str:
+        """The key for CSRF tokens and pseudonymous ids; generated (and kept) in development."""
+        if self.secret_key is not None and self.secret_key.get_secret_value():
+            return self.secret_key.get_secret_value()
+        if not self.is_development:
+            raise ValueError(
+                "LEADERID_SECRET_KEY is not set; outside development a secret key must be given "
+                "(e.g. LEADERID_SECRET_KEY=$(python -c 'import secrets; print(secrets.token_urlsafe(32))'))")
+        return self._dev_secret(DEV_SECRET_FILE)
+
+    def researcher_secret(self) -> str:
+        """The researcher sign-in token; generated (and kept) in development."""
+        if self.researcher_token is not None and self.researcher_token.get_secret_value():
+            return self.researcher_token.get_secret_value()
+        if not self.is_development:
+            raise ValueError("LEADERID_RESEARCHER_TOKEN is not set; outside development a researcher "
+                             "sign-in token must be given")
+        return self._dev_secret(DEV_TOKEN_FILE)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,143 @@
+"""The one loader through which the site reads a stimulus set (``DIR/manifest.json`` + ``DIR/media``).
+
+The manifest format is written by ``training.stimuli``; this module only checks what the site relies
+on (format, schema version, every stimulus entry and every media file it names) so that a broken
+set fails at start-up with a message, not in front of a participant.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["MANIFEST_FORMAT", "ManifestError", "StimulusEntry", "StimulusSet", "load_stimulus_set"]
+
+MANIFEST_FORMAT = "leaderid-stimuli"
+SCHEMA_VERSION = 1
+TOKEN_FILE = re.compile(r"^([0-9a-f]{16})\.(webm|mp4|png)$")
+
+
+class ManifestError(ValueError):
+    """A stimulus set the site cannot use; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class StimulusEntry:
+    key: str
+    algorithm: str
+    role: str
+    index: int
+    leader_label: int
+    labels: tuple[int, ...]
+    n_agents: int
+    seed: int | None
+    success: bool | None
+    question: dict[str, str]   # format -> file name
+    review: dict[str, str]
+    poster: str
+
+    @staticmethod
+    def token(file_name: str) -> str:
+        return file_name.split(".", 1)[0]
+
+
+@dataclass(frozen=True)
+class StimulusSet:
+    root: Path
+    manifest: dict[str, Any]
+    entries: tuple[StimulusEntry, ...]
+
+    @property
+    def media_dir(self) -> Path:
+        return self.root / "media"
+
+    @property
+    def algorithms(self) -> tuple[str, ...]:
+        return tuple(self.manifest["algorithms"])
+
+    @property
+    def formats(self) -> tuple[str, ...]:
+        return tuple(self.manifest["video"]["formats"])
+
+    @property
+    def seconds(self) -> float:
+        return float(self.manifest["video"]["seconds"])
+
+    def of(self, algorithm: str, role: str) -> list[StimulusEntry]:
+        return sorted((e for e in self.entries if e.algorithm == algorithm and e.role == role),
+                      key=lambda e: e.index)
+
+
+def _require(cond: bool, where: Path, message: str) -> None:
+    if not cond:
+        raise ManifestError(f"{where}: {message}")
+
+
+def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Path) -> StimulusEntry:
+    sid = raw.get("id", "?")
+    here = f"stimulus {sid}"
+    for key in ("id", "algorithm", "role", "index", "leader_label", "labels", "files"):
+        _require(key in raw, where, f"{here} has no {key!r}")
+    _require(raw["role"] in ("demo", "trial"), where, f"{here}: role must be demo or trial")
+    labels = tuple(int(x) for x in raw["labels"])
+    n = int(raw.get("n_agents", len(labels)))
+    _require(len(labels) == n and len(set(labels)) == n, where, f"{here}: labels must be {n} distinct numbers")
+    _require(int(raw["leader_label"]) in labels, where, f"{here}: leader_label is not one of its labels")
+    files = raw["files"]
+    names: list[str] = []
+    parts: dict[str, dict[str, str]] = {}
+    for part in ("question", "review"):
+        _require(isinstance(files.get(part), dict), where, f"{here}: files.{part} missing")
+        for fmt in formats:
+            _require(fmt in files[part], where, f"{here}: files.{part} has no {fmt}")
+        parts[part] = {fmt: str(files[part][fmt]) for fmt in formats}
+        names += parts[part].values()
+    _require(isinstance(files.get("poster"), str), where, f"{here}: files.poster missing")
+    names.append(files["poster"])
+    for name in names:
+        _require(bool(TOKEN_FILE.match(name)), where, f"{here}: media file name {name!r} is not <16 hex>.<ext>")
+        _require((media / name).is_file(), where, f"{here}: media file {media / name} is missing")
+    q_tok = {StimulusEntry.token(v) for v in parts["question"].values()}
+    r_tok = {StimulusEntry.token(v) for v in parts["review"].values()}
+    p_tok = StimulusEntry.token(files["poster"])
+    _require(len(q_tok) == 1 and len(r_tok) == 1, where,
+             f"{here}: the question files (and the review files) must share one token")
+    _require(len(q_tok | r_tok | {p_tok}) == 3, where,
+             f"{here}: question, review and poster need three different tokens")
+    return StimulusEntry(
+        key=str(raw["id"]), algorithm=str(raw["algorithm"]), role=str(raw["role"]),
+        index=int(raw["index"]), leader_label=int(raw["leader_label"]), labels=labels, n_agents=n,
+        seed=raw.get("seed"), success=raw.get("success"), question=parts["question"],
+        review=parts["review"], poster=str(files["poster"]))
+
+
+def load_stimulus_set(root: str | Path) -> StimulusSet:
+    """Read and check ``root/manifest.json`` (``root`` may also be the manifest itself)."""
+    root = Path(root)
+    path = root if root.name == "manifest.json" else root / "manifest.json"
+    root = path.parent
+    if not path.is_file():
+        raise FileNotFoundError(f"no stimulus set at {root} (manifest.json is missing)")
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ManifestError(f"{path}: not valid JSON ({exc})") from exc
+    _require(isinstance(manifest, dict) and manifest.get("format") == MANIFEST_FORMAT, path,
+             f"not a {MANIFEST_FORMAT} manifest")
+    _require(manifest.get("schema_version") == SCHEMA_VERSION, path,
+             f"schema_version {manifest.get('schema_version')!r}; this site reads version {SCHEMA_VERSION}")
+    for key in ("algorithms", "video", "stimuli", "demos", "trials"):
+        _require(key in manifest, path, f"no {key!r}")
+    formats = tuple(manifest["video"].get("formats", ()))
+    _require(bool(formats) and set(formats) <= {"webm", "mp4"}, path, "video.formats must list webm and/or mp4")
+    entries = tuple(_entry(raw, path, formats, root / "media") for raw in manifest["stimuli"])
+    keys = [e.key for e in entries]
+    _require(len(set(keys)) == len(keys), path, "two stimuli share an id")
+    for algorithm in manifest["algorithms"]:
+        for role, count in (("demo", manifest["demos"]), ("trial", manifest["trials"])):
+            have = sum(1 for e in entries if e.algorithm == algorithm and e.role == role)
+            _require(have == count, path, f"{algorithm}: {have} {role} stimuli, manifest says {count}")
+    return StimulusSet(root=root, manifest=manifest, entries=entries)

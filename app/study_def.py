@@ -1,0 +1,179 @@
+"""A study's definition, read from a TOML (or YAML) file and checked with pydantic.
+
+A definition names the study (its URL slug), its conditions (the algorithms, or ``"auto"``: every
+bundled controller available when the stimulus set is built, except ``random``), the numbers of demo
+and scored trials, the video, the score rule, the confidence slider, the consent text and version,
+the comprehension check, the end questionnaire and the completion code rule. See
+``app/studies/default.toml`` for a commented example.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+__all__ = ["StudyDefinition", "ScoreRule", "load_study_definition"]
+
+SLUG_PATTERN = r"^[a-z0-9][a-z0-9-]{0,62}$"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class VideoSpec(_Strict):
+    seconds: float = Field(5.0, gt=0, le=60)
+    fps: int = Field(30, ge=1, le=120)
+    size: int = Field(480, ge=32, le=2048)
+    formats: tuple[Literal["webm", "mp4"], ...] = ("webm", "mp4")
+
+
+class ScoreRule(_Strict):
+    """Points for a correct answer from the time left on the countdown; a wrong answer scores 0.
+
+    ``rounding="ceil"`` is the authors' countdown in whole seconds: the counter starts at
+    ``max_points`` and drops by ``max_points / seconds`` at each whole second of video watched, so
+    stopping at 0.4 s gives 100 and at 4.6 s gives 20 (5-s video), and 0 once the video has ended.
+    ``"floor"`` counts only whole seconds still ahead; ``"exact"`` is proportional to the time left.
+    ``grace_seconds`` is how far the browser's reported stop may run ahead of the server's own clock
+    (network and video start-up) before the server's clock is used instead.
+    """
+
+    max_points: int = Field(100, ge=1, le=10_000)
+    rounding: Literal["ceil", "floor", "exact"] = "ceil"
+    grace_seconds: float = Field(1.0, ge=0, le=10)
+
+    def points(self, correct: bool, time_left: float, seconds: float) -> int:
+        if not correct:
+            return 0
+        left = min(max(time_left, 0.0), seconds)
+        per_second = self.max_points / seconds
+        if self.rounding == "exact":
+            return int(round(per_second * left))
+        # Tolerate float noise so that 4.0000001 s watched still counts as 4 s.
+        whole = math.floor(left + 1e-6) if self.rounding == "floor" else math.ceil(left - 1e-6)
+        return int(round(per_second * max(whole, 0)))
+
+
+class Confidence(_Strict):
+    min: int = 0
+    max: int = 100
+    start: int = 50
+    label: str = "How sure are you?"
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Confidence:
+        if not self.min <= self.start <= self.max or self.min >= self.max:
+            raise ValueError("confidence needs min < max and min <= start <= max")
+        return self
+
+
+class Assignment(_Strict):
+    participants_per_condition: int | None = Field(30, ge=1)
+    active_minutes: float = Field(30.0, gt=0)
+
+
+class Consent(_Strict):
+    version: str = Field(min_length=1, max_length=64)
+    text: str = Field(min_length=1)
+
+
+class ComprehensionQuestion(_Strict):
+    key: str = Field(pattern=r"^[a-z0-9_]{1,32}$")
+    question: str
+    options: tuple[str, ...] = Field(min_length=2)
+    answer: int = Field(ge=0)
+
+    @model_validator(mode="after")
+    def _answer_in_range(self) -> ComprehensionQuestion:
+        if self.answer >= len(self.options):
+            raise ValueError(f"comprehension question {self.key!r}: answer {self.answer} is not an "
+                             f"index of its {len(self.options)} options")
+        return self
+
+
+class Question(_Strict):
+    key: str = Field(pattern=r"^[a-z0-9_]{1,32}$")
+    question: str
+    required: bool = True
+    max_length: int = Field(2000, ge=1, le=20_000)
+
+
+class Completion(_Strict):
+    """The code shown at the end: a random code per participant (MTurk, direct), and the Prolific
+    study's fixed completion code for the Prolific redirect (set it from Prolific's study page)."""
+
+    prefix: str = Field("", max_length=16)
+    length: int = Field(10, ge=6, le=32)
+    prolific_code: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+
+
+class StudyDefinition(_Strict):
+    name: str = Field(pattern=SLUG_PATTERN)
+    title: str = Field(min_length=1, max_length=200)
+    description: str = "Watch short videos of a robot team and guess which robot is the leader."
+    conditions: Literal["auto"] | tuple[str, ...] = "auto"
+    demos: int = Field(3, ge=0, le=20)
+    trials: int = Field(50, ge=1, le=500)
+    n_agents: int = Field(6, ge=2, le=20)
+    seed: int = 0
+    stimuli: Path | None = None
+    video: VideoSpec = VideoSpec()
+    score: ScoreRule = ScoreRule()
+    confidence: Confidence = Confidence()
+    assignment: Assignment = Assignment()
+    consent: Consent
+    comprehension: tuple[ComprehensionQuestion, ...] = ()
+    questionnaire: tuple[Question, ...] = Field(min_length=1)
+    completion: Completion = Completion()
+
+    @field_validator("conditions")
+    @classmethod
+    def _conditions(cls, value: str | tuple[str, ...]) -> str | tuple[str, ...]:
+        if isinstance(value, tuple):
+            if not value:
+                raise ValueError("conditions: give at least one algorithm, or \"auto\"")
+            if len(set(value)) != len(value):
+                raise ValueError("conditions: an algorithm is listed twice")
+        return value
+
+    def stimuli_dir(self, default_root: Path) -> Path:
+        """Folder of the stimulus set: ``stimuli`` if given, else ``default_root/<name>``."""
+        return self.stimuli if self.stimuli is not None else default_root / self.name
+
+
+def _read(path: Path) -> dict:
+    text = path.read_text(encoding="utf-8")
+    if path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        data = yaml.safe_load(text)
+    else:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a study definition is a table of settings")
+    return data
+
+
+def load_study_definition(path: str | Path) -> StudyDefinition:
+    """Read and check a study file; relative ``stimuli`` paths are relative to the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no study definition at {path}")
+    data = _read(path)
+    try:
+        definition = StudyDefinition.model_validate(data)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in err['loc']) or 'file'}: {err['msg']}" for err in exc.errors())
+        raise ValueError(f"{path}: {problems}") from None
+    if definition.stimuli is not None and not definition.stimuli.is_absolute():
+        definition = definition.model_copy(update={"stimuli": (path.parent / definition.stimuli)})
+    return definition

@@ -1,0 +1,1 @@
+"""The FastAPI application: participant pages, the participant JSON API, media, researcher pages."""

@@ -1,0 +1,67 @@
+"""``create_app()``: the FastAPI application of the study site.
+
+Routers: participant pages (``pages``), the participant API (``api``), stimulus files (``media``),
+researcher pages (``researcher``). ``uvicorn --factory app.web.main:create_app`` reads the settings
+from the environment; ``leaderid serve`` migrates and syncs the studies first.
+"""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.db import Database
+from app.paths import STATIC_DIR, require_dir
+from app.settings import Settings, get_settings
+from app.web import api, errors, media, pages
+from app.web.site import Site
+
+__all__ = ["create_app"]
+
+CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+       "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
+       "frame-ancestors 'self' https://*.mturk.com")
+
+
+class SecurityHeaders:
+    """Headers for every response; dynamic responses are never cached by the browser or a proxy."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                names = {k.lower() for k, _ in headers}
+                extra = [(b"x-content-type-options", b"nosniff"),
+                         (b"referrer-policy", b"same-origin"),
+                         (b"content-security-policy", CSP.encode())]
+                if b"cache-control" not in names:
+                    extra.append((b"cache-control", b"no-store"))
+                headers += [(k, v) for k, v in extra if k not in names]
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
+def create_app(settings: Settings | None = None, db: Database | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    db = db or Database(settings.resolved_database_url(), pool_size=settings.db_pool_size,
+                        max_overflow=settings.db_max_overflow)
+    app = FastAPI(title="leaderid study site", docs_url=None, redoc_url=None,
+                  openapi_url="/openapi.json" if settings.is_development else None)
+    app.state.site = Site.create(settings, db)
+    errors.install(app)
+    app.include_router(pages.router)
+    app.include_router(api.router)
+    app.include_router(media.router)
+    app.mount("/static", StaticFiles(directory=str(require_dir(STATIC_DIR, "static"))), name="static")
+    app.add_middleware(SecurityHeaders)
+    return app

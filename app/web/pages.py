@@ -1,0 +1,340 @@
+"""The participant's pages (server-rendered): entry, consent, instructions, task, questionnaire, end.
+
+The server keeps each participant's step; opening any page of a study redirects to the step the
+participant is at, so reloads and returns resume where they left off.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import RedirectResponse
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+from starlette.responses import Response
+
+from app.models import Participant, Stimulus, Trial
+from app.security import (
+    csrf_for_session,
+    csrf_for_start,
+    verify_csrf_for_session,
+    verify_csrf_for_start,
+)
+from app.services import participants as P
+from app.services.entry import parse_entry
+from app.services.errors import Forbidden, Invalid, Msg, StudyFull
+from app.services.participants import Stage
+from app.services.studies import StudyContext
+from app.web.site import COOKIE_NAME, Site, get_site
+from app.web.urls import api_url, media_url, stage_url, study_url
+
+router = APIRouter()
+
+
+def _redirect(url: str) -> RedirectResponse:
+    return RedirectResponse(url, status_code=303)
+
+
+def _base(study: StudyContext, participant: Participant | None, site: Site,
+          token: str | None) -> dict[str, Any]:
+    return {
+        "study": study, "definition": study.definition, "participant": participant,
+        "csrf_token": csrf_for_session(site.secret, token) if token else "",
+        "withdraw_url": study_url(study.slug, "withdraw") if participant is not None else None,
+    }
+
+
+def _page_for(site: Site, request: Request, slug: str, wanted: str, extra=None) -> Any:
+    """Common path of a stage page: the participant, or a redirect to the step they are at."""
+    token = request.cookies.get(COOKIE_NAME)
+
+    def load(session: Session) -> Any:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, site.now(),
+                                     allow_withdrawn=wanted == Stage.WITHDRAWN)
+        current = P.stage(session, study, participant)
+        if current != wanted:
+            return stage_url(slug, current)
+        context = _base(study, participant, site, token)
+        if extra is not None:
+            context.update(extra(session, study, participant))
+        return context
+    return load
+
+
+async def _show(request: Request, site: Site, slug: str, wanted: str, template: str,
+                extra=None) -> Response:
+    result = await site.write(_page_for(site, request, slug, wanted, extra))
+    if isinstance(result, str):
+        return _redirect(result)
+    return site.render(request, template, result)
+
+
+async def _form(request: Request) -> dict[str, str]:
+    form = await request.form()
+    return {k: v for k, v in form.items() if isinstance(v, str)}
+
+
+def _check_csrf(site: Site, request: Request, form: dict[str, str]) -> str:
+    token = request.cookies.get(COOKIE_NAME)
+    if not token:
+        raise Forbidden(Msg.NO_SESSION)
+    if not verify_csrf_for_session(site.secret, token, form.get("csrf_token")):
+        raise Forbidden(Msg.BAD_CSRF)
+    return token
+
+
+@router.get("/study/{slug}", name="entry")
+async def entry(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    settings = site.settings
+    params = parse_entry(dict(request.query_params), allowed_turk_hosts=settings.turk_submit_hosts,
+                         development=settings.is_development)
+    cookie = request.cookies.get(COOKIE_NAME)
+
+    def run(session: Session) -> tuple[StudyContext, P.Entry, str | None]:
+        study = site.study(session, slug)
+        outcome = P.enter(session, study, params, cookie, site.now())
+        current = P.stage(session, study, outcome.participant) if outcome.participant else None
+        return study, outcome, current
+
+    study, outcome, current = await site.write(run)
+    context = {"study": study, "definition": study.definition, "participant": None}
+    if outcome.kind == "preview":
+        return site.render(request, "preview.html", context)
+    if outcome.kind == "refused":
+        return site.render(request, "message.html", {**context, "heading": "Thank you",
+                           "message": Msg.REPEAT_WORKER, "platform": params.platform}, 403)
+    if outcome.kind in ("full", "closed"):
+        message = Msg.STUDY_FULL if outcome.kind == "full" else Msg.STUDY_CLOSED
+        return site.render(request, "message.html", {**context, "heading": "Study not open",
+                           "message": message, "platform": params.platform}, 409)
+    if outcome.kind == "start":
+        return site.render(request, "welcome.html",
+                           {**context, "start_token": csrf_for_start(site.secret, slug),
+                            "start_url": study_url(slug, "start")})
+    response = _redirect(stage_url(slug, current))
+    if outcome.session_token:
+        site.set_session_cookie(request, response, slug, outcome.session_token)
+    return response
+
+
+@router.post("/study/{slug}/start", name="start")
+async def start(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    form = await _form(request)
+    if not verify_csrf_for_start(site.secret, slug, form.get("start_token")):
+        raise Forbidden(Msg.BAD_CSRF)
+    cookie = request.cookies.get(COOKIE_NAME)
+
+    def run(session: Session) -> str | None:
+        study = site.study(session, slug)
+        if P.find_participant(session, study, cookie) is not None:
+            return None  # pressed Start twice: keep the session already made
+        _, token = P.start_direct(session, study, site.now())
+        return token
+
+    token = await site.write(run)
+    response = _redirect(study_url(slug, "consent"))
+    if token:
+        site.set_session_cookie(request, response, slug, token)
+    return response
+
+
+@router.get("/study/{slug}/consent", name="consent")
+async def consent_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    return await _show(request, site, slug, Stage.CONSENT, "consent.html")
+
+
+@router.post("/study/{slug}/consent")
+async def consent_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    form = await _form(request)
+    token = _check_csrf(site, request, form)
+    decision = form.get("decision")
+    if decision not in ("agree", "decline"):
+        raise Invalid("Please choose whether you agree to take part.")
+
+    def run(session: Session) -> tuple[StudyContext, str, str | None]:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, site.now())
+        platform = participant.platform
+        if decision == "decline":
+            P.decline_consent(session, study, participant)
+            return study, "declined", platform
+        try:
+            P.give_consent(session, study, participant, form.get("consent_version", ""), site.now())
+        except StudyFull:
+            P.decline_consent(session, study, participant)
+            return study, "full", platform
+        return study, P.stage(session, study, participant), platform
+
+    study, outcome, platform = await site.write(run)
+    context = {"study": study, "definition": study.definition, "participant": None,
+               "platform": platform}
+    if outcome == "declined":
+        response = site.render(request, "message.html", {**context, "heading": "You did not consent",
+                               "message": "Nothing about you has been stored. You may close this "
+                               "window." + (" Please return the HIT." if platform == "mturk" else "")})
+        response.delete_cookie(COOKIE_NAME, path=f"/study/{slug}")
+        return response
+    if outcome == "full":
+        return site.render(request, "message.html", {**context, "heading": "Study not open",
+                           "message": Msg.STUDY_FULL}, 409)
+    return _redirect(stage_url(slug, outcome))
+
+
+def _instructions_extra(session: Session, study: StudyContext, participant: Participant) -> dict:
+    poster = session.scalar(
+        select(Stimulus.poster_token).join(Trial, Trial.stimulus_id == Stimulus.id)
+        .where(Trial.participant_id == participant.id).order_by(Trial.position).limit(1))
+    return {"poster_url": media_url(study.slug, poster, "png") if poster else None,
+            "attempts": participant.comprehension_attempts}
+
+
+@router.get("/study/{slug}/instructions", name="instructions")
+async def instructions_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    return await _show(request, site, slug, Stage.INSTRUCTIONS, "instructions.html",
+                       _instructions_extra)
+
+
+@router.post("/study/{slug}/instructions")
+async def instructions_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    form = await _form(request)
+    token = _check_csrf(site, request, form)
+    answers = {k.removeprefix("q_"): v for k, v in form.items() if k.startswith("q_")}
+
+    def run(session: Session) -> Any:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, site.now())
+        if P.stage(session, study, participant) != Stage.INSTRUCTIONS:
+            return stage_url(slug, P.stage(session, study, participant))
+        wrong = P.check_comprehension(session, study, participant, answers, site.now())
+        if not wrong:
+            return stage_url(slug, Stage.TASK)
+        context = _base(study, participant, site, token)
+        context.update(_instructions_extra(session, study, participant))
+        context.update(wrong=wrong, given=answers)
+        return context
+
+    result = await site.write(run)
+    if isinstance(result, str):
+        return _redirect(result)
+    return site.render(request, "instructions.html", result, 422)
+
+
+def _task_extra(session: Session, study: StudyContext, participant: Participant) -> dict:
+    definition = study.definition
+    config = {
+        "state_url": api_url(study.slug, "state"), "trial_url": api_url(study.slug, "trial"),
+        "trials_url": api_url(study.slug, "trials"), "next_url": study_url(study.slug, "next"),
+        "seconds": study.seconds, "score": definition.score.model_dump(),
+        "confidence": definition.confidence.model_dump(), "demos": definition.demos,
+        "trials": definition.trials, "public_id": participant.public_id,
+    }
+    return {"config": config}
+
+
+@router.get("/study/{slug}/task", name="task")
+async def task_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    return await _show(request, site, slug, Stage.TASK, "task.html", _task_extra)
+
+
+@router.get("/study/{slug}/next", name="next")
+async def next_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    token = request.cookies.get(COOKIE_NAME)
+
+    def run(session: Session) -> str:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, allow_withdrawn=True)
+        return stage_url(slug, P.stage(session, study, participant))
+    return _redirect(await site.read(run))
+
+
+@router.get("/study/{slug}/questionnaire", name="questionnaire")
+async def questionnaire_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    return await _show(request, site, slug, Stage.QUESTIONNAIRE, "questionnaire.html",
+                       lambda s, st, p: {"given": {}, "error": None})
+
+
+@router.post("/study/{slug}/questionnaire")
+async def questionnaire_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    form = await _form(request)
+    token = _check_csrf(site, request, form)
+    answers = {k.removeprefix("a_"): v for k, v in form.items() if k.startswith("a_")}
+
+    def run(session: Session) -> Any:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, site.now())
+        current = P.stage(session, study, participant)
+        if current != Stage.QUESTIONNAIRE:
+            return stage_url(slug, current)
+        P.submit_questionnaire(session, study, participant, answers, site.now())
+        return stage_url(slug, Stage.DONE)
+
+    try:
+        return _redirect(await site.write(run))
+    except Invalid as exc:
+        message = exc.message
+
+        def again(session: Session) -> Any:
+            study = site.study(session, slug)
+            participant = P.authenticate(session, study, token)
+            return {**_base(study, participant, site, token), "given": answers,
+                    "error": message}
+        return site.render(request, "questionnaire.html", await site.read(again), 422)
+
+
+def _done_extra(session: Session, study: StudyContext, participant: Participant) -> dict:
+    identity = participant.identity
+    done = P.progress(session, study, participant)
+    context: dict[str, Any] = {"code": participant.completion_code, "progress": done,
+                               "mturk": None, "prolific_url": None}
+    if participant.platform == "mturk" and identity is not None and identity.turk_submit_to:
+        context["mturk"] = {"action": identity.turk_submit_to + "/mturk/externalSubmit",
+                            "assignment_id": identity.assignment_id}
+    code = study.definition.completion.prolific_code
+    if participant.platform == "prolific" and code:
+        context["prolific_url"] = f"https://app.prolific.com/submissions/complete?cc={code}"
+    return context
+
+
+@router.get("/study/{slug}/done", name="done")
+async def done_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    return await _show(request, site, slug, Stage.DONE, "done.html", _done_extra)
+
+
+@router.get("/study/{slug}/withdraw", name="withdraw")
+async def withdraw_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    token = request.cookies.get(COOKIE_NAME)
+
+    def run(session: Session) -> Any:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, allow_withdrawn=True)
+        if P.stage(session, study, participant) == Stage.WITHDRAWN:
+            return stage_url(slug, Stage.WITHDRAWN)
+        return _base(study, participant, site, token)
+
+    result = await site.read(run)
+    if isinstance(result, str):
+        return _redirect(result)
+    return site.render(request, "withdraw.html", result)
+
+
+@router.post("/study/{slug}/withdraw")
+async def withdraw_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    form = await _form(request)
+    token = _check_csrf(site, request, form)
+
+    def run(session: Session) -> None:
+        study = site.study(session, slug)
+        participant = P.authenticate(session, study, token, allow_withdrawn=True)
+        P.withdraw(session, study, participant, site.now())
+
+    await site.write(run)
+    return _redirect(stage_url(slug, Stage.WITHDRAWN))
+
+
+@router.get("/study/{slug}/withdrawn", name="withdrawn")
+async def withdrawn_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+    return await _show(request, site, slug, Stage.WITHDRAWN, "withdrawn.html",
+                       lambda s, st, p: {"withdraw_url": None})
+

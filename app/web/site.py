@@ -1,0 +1,106 @@
+"""The running site's shared state (settings, database, study cache, templates) and request helpers."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any, TypeVar
+
+from fastapi import Request
+from fastapi.templating import Jinja2Templates
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
+from starlette.responses import Response
+
+from app.db import Database
+from app.models import utcnow
+from app.paths import STATIC_DIR, TEMPLATES_DIR
+from app.services.errors import Msg, NotFound
+from app.services.studies import StudyContext, StudyRegistry
+from app.settings import Settings
+
+__all__ = ["COOKIE_NAME", "Site", "get_site"]
+
+T = TypeVar("T")
+COOKIE_NAME = "leaderid_session"
+COOKIE_MAX_AGE_S = 60 * 24 * 3600
+WRITE_ATTEMPTS = 3
+
+
+def _static_version() -> str:
+    digest = hashlib.sha256()
+    for path in sorted(STATIC_DIR.glob("*")):
+        if path.is_file():
+            digest.update(path.name.encode())
+            digest.update(str(path.stat().st_mtime_ns).encode())
+    return digest.hexdigest()[:10]
+
+
+@dataclass
+class Site:
+    settings: Settings
+    db: Database
+    registry: StudyRegistry
+    templates: Jinja2Templates
+    secret: str
+
+    @staticmethod
+    def create(settings: Settings, db: Database) -> Site:
+        templates = Jinja2Templates(directory=str(TEMPLATES_DIR))
+        templates.env.globals["static_version"] = _static_version()
+        return Site(settings=settings, db=db, registry=StudyRegistry(), templates=templates,
+                    secret=settings.secret())
+
+    @staticmethod
+    def now() -> datetime:
+        return utcnow()
+
+    async def write(self, fn: Callable[[Session], T]) -> T:
+        """Run ``fn`` in a write transaction off the event loop; a unique-constraint race (two
+        copies of one request at once) is retried so the second sees what the first stored."""
+        def run() -> T:
+            for attempt in range(WRITE_ATTEMPTS):
+                try:
+                    with self.db.write() as session:
+                        return fn(session)
+                except IntegrityError:
+                    if attempt == WRITE_ATTEMPTS - 1:
+                        raise
+            raise AssertionError("unreachable")
+        return await run_in_threadpool(run)
+
+    async def read(self, fn: Callable[[Session], T]) -> T:
+        def run() -> T:
+            with self.db.read() as session:
+                return fn(session)
+        return await run_in_threadpool(run)
+
+    def study(self, session: Session, slug: str) -> StudyContext:
+        found = self.registry.get(session, slug)
+        if found is None:
+            raise NotFound(Msg.UNKNOWN_STUDY)
+        return found
+
+    def cookie_secure(self, request: Request) -> bool:
+        if self.settings.cookie_secure is not None:
+            return self.settings.cookie_secure
+        return request.url.scheme == "https"
+
+    def set_session_cookie(self, request: Request, response: Response, slug: str, token: str) -> None:
+        secure = self.cookie_secure(request)
+        # Over HTTPS the cookie must also work inside MTurk's cross-site iframe (SameSite=None,
+        # partitioned); every state-changing request carries a CSRF token, so that is safe.
+        response.set_cookie(COOKIE_NAME, token, max_age=COOKIE_MAX_AGE_S, path=f"/study/{slug}",
+                            httponly=True, secure=secure, samesite="none" if secure else "lax",
+                            partitioned=secure)
+
+    def render(self, request: Request, name: str, context: dict[str, Any],
+               status_code: int = 200) -> Response:
+        return self.templates.TemplateResponse(request, name, context, status_code=status_code)
+
+
+def get_site(request: Request) -> Site:
+    return request.app.state.site

@@ -1,0 +1,30 @@
+"""URLs of the participant side, in one place."""
+
+from __future__ import annotations
+
+from app.services.participants import Stage
+
+STAGE_PAGES = {
+    Stage.CONSENT: "consent",
+    Stage.INSTRUCTIONS: "instructions",
+    Stage.TASK: "task",
+    Stage.QUESTIONNAIRE: "questionnaire",
+    Stage.DONE: "done",
+    Stage.WITHDRAWN: "withdrawn",
+}
+
+
+def study_url(slug: str, page: str = "") -> str:
+    return f"/study/{slug}/{page}" if page else f"/study/{slug}"
+
+
+def stage_url(slug: str, stage: str) -> str:
+    return study_url(slug, STAGE_PAGES[stage])
+
+
+def media_url(slug: str, token: str, ext: str) -> str:
+    return f"/study/{slug}/media/{token}.{ext}"
+
+
+def api_url(slug: str, path: str) -> str:
+    return f"/study/{slug}/api/{path}"

@@ -1,0 +1,103 @@
+"""A scripted participant for the HTTP tests: one TestClient (one cookie jar) per person."""
+
+from __future__ import annotations
+
+import re
+import secrets
+from typing import Any
+
+from fastapi.testclient import TestClient
+from httpx import Response
+
+CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
+START = re.compile(r'name="start_token" value="([^"]+)"')
+
+
+class Person:
+    def __init__(self, app: Any, slug: str = "test-study") -> None:
+        self.client = TestClient(app, raise_server_exceptions=False)
+        self.slug = slug
+        self.base = f"/study/{slug}"
+        self.csrf: str | None = None
+
+    # -- pages -----------------------------------------------------------------------------------
+    def get(self, path: str = "", **params: str) -> Response:
+        return self.client.get(self.base + path, params=params, follow_redirects=False)
+
+    def follow(self, path: str = "", **params: str) -> Response:
+        return self.client.get(self.base + path, params=params, follow_redirects=True)
+
+    def page_csrf(self, path: str) -> str:
+        page = self.follow(path)
+        found = CSRF.search(page.text)
+        assert found, f"no CSRF token on {path}: {page.status_code} {page.text[:300]}"
+        self.csrf = found.group(1)
+        return self.csrf
+
+    def post_form(self, path: str, data: dict[str, str]) -> Response:
+        return self.client.post(self.base + path, data=data, follow_redirects=False)
+
+    def start_direct(self) -> Response:
+        page = self.get()
+        token = START.search(page.text).group(1)
+        return self.post_form("/start", {"start_token": token})
+
+    def enter_mturk(self, worker: str | None = None, assignment: str | None = None,
+                    submit: str = "https://workersandbox.mturk.com") -> Response:
+        return self.get("", assignmentId=assignment or "A" + secrets.token_hex(6).upper(),
+                        hitId="HIT1", workerId=worker or "W" + secrets.token_hex(6).upper(),
+                        turkSubmitTo=submit)
+
+    def consent(self, version: str = "v1") -> Response:
+        csrf = self.page_csrf("/consent")
+        return self.post_form("/consent", {"csrf_token": csrf, "consent_version": version,
+                                           "decision": "agree"})
+
+    def pass_check(self, answer: str = "0") -> Response:
+        csrf = self.page_csrf("/instructions")
+        return self.post_form("/instructions", {"csrf_token": csrf, "q_stop": answer})
+
+    def begin(self) -> None:
+        """Direct link → consent → check: ready for the trials."""
+        assert self.start_direct().status_code == 303
+        assert self.consent().status_code == 303
+        assert self.pass_check().status_code == 303
+        self.page_csrf("/task")
+
+    # -- API -------------------------------------------------------------------------------------
+    def api_headers(self) -> dict[str, str]:
+        return {"X-CSRF-Token": self.csrf or ""}
+
+    def trial(self) -> Response:
+        return self.client.get(self.base + "/api/trial")
+
+    def stop(self, token: str, video_time: float = 0.5) -> Response:
+        return self.client.post(f"{self.base}/api/trials/{token}/stop",
+                                json={"video_time": video_time, "client_ms": 1000.0},
+                                headers=self.api_headers())
+
+    def answer(self, token: str, choice: int, confidence: int = 70, key: str | None = None,
+               video_time: float | None = 0.5, **extra: Any) -> Response:
+        body = {"idempotency_key": key or secrets.token_hex(8), "choice": choice,
+                "confidence": confidence, "video_time": video_time, "loaded_ms": 10.0,
+                "play_ms": 50.0, "space_ms": 550.0, "click_ms": 1300.0, "submit_ms": 2000.0,
+                "replays": 0, **extra}
+        return self.client.post(f"{self.base}/api/trials/{token}/answer", json=body,
+                                headers=self.api_headers())
+
+    def play_all(self, choice: int = 1) -> list[dict]:
+        """Answer every trial (stop at 0.5 s, pick ``choice``); returns the answer responses."""
+        results = []
+        while True:
+            state = self.trial().json()
+            if state["trial"] is None:
+                return results
+            token = state["trial"]["token"]
+            assert self.stop(token).status_code == 200
+            response = self.answer(token, choice)
+            assert response.status_code == 200, response.text
+            results.append(response.json())
+
+    def questionnaire(self, text: str = "The leader moved first.") -> Response:
+        csrf = self.page_csrf("/questionnaire")
+        return self.post_form("/questionnaire", {"csrf_token": csrf, "a_differences": text})
