@@ -124,8 +124,12 @@ def evaluate_adversary(model: Adversary, episodes: Episodes | tuple[torch.Tensor
 
 
 def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None = None, progress: bool = True,
-                    test: Episodes | None = None) -> TrainResult:
-    """Train ``cfg.model`` on ``train`` (its validation split is carved out here); see the module doc."""
+                    test: Episodes | None = None, extra_tests: dict[str, Episodes] | None = None) -> TrainResult:
+    """Train ``cfg.model`` on ``train`` (its validation split is carved out here); see the module doc.
+
+    ``test`` gives ``test_accuracy`` in the metrics; every ``extra_tests[name]`` (another team size,
+    goals at the top) gives ``test_accuracy_{name}``, where the model can take those episodes.
+    """
     if cfg.model not in ("scalable_lstm", "lstm", "cnn"):
         raise ValueError(f"cannot train adversary {cfg.model!r}; choose scalable_lstm, lstm or cnn")
     if cfg.epochs < 1 or cfg.batch_size < 1:
@@ -199,6 +203,13 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
         ev = evaluate_adversary(model, test)
         metrics.update({"test_accuracy": ev["accuracy"], "test_episodes": ev["episodes"],
                         "test_accuracy_per_step": ev["accuracy_per_step"]})
+    for name, episodes in (extra_tests or {}).items():
+        try:
+            metrics[f"test_accuracy_{name}"] = evaluate_adversary(model, episodes)["accuracy"]
+        except ValueError as exc:  # a fixed-size model shown another team size or length
+            metrics[f"test_accuracy_{name}"] = None
+            if logger is not None:
+                logger.info("no %s accuracy: %s", name, exc)
     if run_dir is not None:
         save_adversary(run_dir / "checkpoint.pt", model, metrics=metrics, train_config=asdict(cfg))
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -207,10 +218,11 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
     return TrainResult(model, history, metrics, run_dir)
 
 
-def run_training(data: AdversaryData, cfg: TrainConfig, run_dir: Path, progress: bool = True) -> TrainResult:
+def run_training(data: AdversaryData, cfg: TrainConfig, run_dir: Path, progress: bool = True,
+                 extra_tests: dict[str, Episodes] | None = None) -> TrainResult:
     """Save the data into the run folder, train, and write the learning-curve plot."""
     data.save(run_dir)
-    result = train_adversary(data.train, cfg, run_dir=run_dir, progress=progress, test=data.test)
+    result = train_adversary(data.train, cfg, run_dir=run_dir, progress=progress, test=data.test, extra_tests=extra_tests)
     plot_history(result.history, run_dir / "learning_curve.png", title=f"{cfg.model} on {data.train.controller}")
     return result
 

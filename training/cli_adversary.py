@@ -28,6 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--lr", type=float, default=5e-3, help="Adam learning rate (default 5e-3, x0.99 per epoch)")
     tr.add_argument("--patience", type=int, default=20, help="early stopping: epochs without a better validation loss")
     tr.add_argument("--hidden", type=int, default=None, help="Scalable-LSTM / LSTM hidden size (default 12)")
+    tr.add_argument("--mirror", action="store_true", help="augment: flip x of a random half of every batch")
+    tr.add_argument("--extra-tests", default="goal_at_top,n3-10",
+                    help="also test on held-out goal-at-top episodes and other team sizes (default goal_at_top,n3-10; "
+                         "'' for none); fixed-size models skip other sizes")
     tr.add_argument("--out", help="run folder (default runs/adversary__MODEL__SEED__TIME)")
     tr.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1; the models are small)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -82,15 +86,42 @@ def _train(args: argparse.Namespace) -> int:
                              seed=args.seed, goal_at_top=args.goal_at_top)
     kwargs = {} if args.hidden is None or args.model == "cnn" else {"hidden": args.hidden}
     cfg = TrainConfig(model=args.model, model_kwargs=kwargs, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                      patience=args.patience, seed=args.seed)
+                      patience=args.patience, seed=args.seed, mirror=args.mirror)
+    extra = _extra_tests(args) if args.controller else {}
     run_dir = make_run_dir("adversary", args.model, args.seed, args.out)
-    result = run_training(data, cfg, run_dir, progress=not args.no_progress)
+    result = run_training(data, cfg, run_dir, progress=not args.no_progress, extra_tests=extra)
     m = result.metrics
     print(f"{args.model} ({m['params']} params) on {data.train.controller}, n={data.train.n_agents}: "
           f"test accuracy {m['test_accuracy']:.3f} on {m['test_episodes']} episodes, validation {m['val_accuracy']:.3f}, "
           f"{m['epochs_run']} epochs (best {m['best_epoch']}) in {m['train_seconds']:.0f} s")
+    for name in extra:
+        if m.get(f"test_accuracy_{name}") is not None:
+            print(f"  test accuracy {name}: {m[f'test_accuracy_{name}']:.3f}")
     print(f"checkpoint: {run_dir / 'checkpoint.pt'}")
     return 0
+
+
+def _extra_tests(args: argparse.Namespace) -> dict:
+    """Held-out episodes named in --extra-tests: goal_at_top and nA-B (team sizes A..B)."""
+    from training.adversary_data import TEST_SEED_OFFSET, rollout_episodes
+
+    seed = args.seed + TEST_SEED_OFFSET
+    tests = {}
+    for item in (x.strip() for x in args.extra_tests.split(",") if x.strip()):
+        if item == "goal_at_top":
+            tests[item] = rollout_episodes(args.controller, args.test_episodes, n_agents=args.n_agents, seed=seed + 1,
+                                           goal_at_top=True)
+            continue
+        try:
+            low, _, high = item.removeprefix("n").partition("-")
+            sizes = range(int(low), int(high or low) + 1)
+        except ValueError:
+            raise ValueError(f"--extra-tests: cannot read {item!r}; use goal_at_top and/or nA-B like n3-10") from None
+        for n in sizes:
+            if args.model == "scalable_lstm" or n == args.n_agents:
+                tests[f"n{n}"] = rollout_episodes(args.controller, args.test_episodes, n_agents=n, seed=seed,
+                                                  goal_at_top=args.goal_at_top)
+    return tests
 
 
 def _evaluate(args: argparse.Namespace) -> int:
