@@ -51,8 +51,7 @@ def _page_for(site: Site, request: Request, slug: str, wanted: str, extra=None) 
 
     def load(session: Session) -> Any:
         study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now(),
-                                     allow_withdrawn=wanted == Stage.WITHDRAWN)
+        participant = P.authenticate(session, study, token, site.now(), allow_withdrawn=True)
         current = P.stage(session, study, participant)
         if current != wanted:
             return stage_url(slug, current)

@@ -1,0 +1,80 @@
+"""Stimulus files: range requests, cache headers, and who may fetch which file."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+
+from app.models import Participant, Stimulus
+from app.services.errors import Msg
+from tests.app.conftest import Env
+from tests.app.flow import Person
+
+
+def test_question_video_supports_range_requests_and_caching(sqlite_env: Env) -> None:
+    person = Person(sqlite_env.client.app)
+    person.begin()
+    url = person.trial().json()["trial"]["video"]["webm"]
+    full = person.client.get(url)
+    assert full.status_code == 200 and full.headers["content-type"] == "video/webm"
+    assert full.headers["accept-ranges"] == "bytes"
+    assert full.headers["cache-control"] == "private, max-age=604800, immutable"
+    assert full.headers.get("etag") and full.headers.get("last-modified")
+    part = person.client.get(url, headers={"Range": "bytes=10-99"})
+    assert part.status_code == 206
+    assert part.headers["content-range"] == f"bytes 10-99/{len(full.content)}"
+    assert part.content == full.content[10:100]
+    tail = person.client.get(url, headers={"Range": "bytes=-16"})
+    assert tail.status_code == 206 and tail.content == full.content[-16:]
+    head = person.client.head(url)
+    assert head.status_code == 200 and head.content == b""
+    assert int(head.headers["content-length"]) == len(full.content)
+    bad = person.client.get(url, headers={"Range": f"bytes={len(full.content) + 10}-"})
+    assert bad.status_code == 416
+
+
+def test_review_video_only_after_answering(sqlite_env: Env) -> None:
+    person = Person(sqlite_env.client.app)
+    person.begin()
+    trial = person.trial().json()["trial"]
+    with sqlite_env.db.read() as s:
+        stimulus = s.scalar(select(Stimulus).where(Stimulus.question_token ==
+                                                   trial["video"]["webm"].rsplit("/", 1)[1][:16]))
+    review_url = f"{person.base}/media/{stimulus.review_token}.webm"
+    locked = person.client.get(review_url)
+    assert locked.status_code == 403 and locked.json()["detail"] == Msg.REVIEW_LOCKED
+    answer = person.answer(trial["token"], 1).json()
+    assert answer["review"]["webm"] == review_url
+    assert person.client.get(review_url).status_code == 200
+    assert person.client.get(review_url, headers={"Range": "bytes=0-9"}).status_code == 206
+    # Someone else in the same condition who has not answered that trial cannot fetch it.
+    other = Person(sqlite_env.client.app)
+    other.begin()
+    with sqlite_env.db.read() as s:
+        conditions = [p.condition_id for p in s.scalars(select(Participant).order_by(Participant.id))]
+    status = other.client.get(review_url).status_code
+    assert status == (403 if conditions[0] == conditions[1] else 404)
+    assert Person(sqlite_env.client.app).client.get(review_url).status_code == 401
+
+
+def test_media_of_another_condition_and_bad_names(sqlite_env: Env) -> None:
+    person = Person(sqlite_env.client.app)
+    person.begin()
+    with sqlite_env.db.read() as s:
+        mine = s.scalars(select(Participant)).one().condition_id
+        foreign = s.scalars(select(Stimulus).where(Stimulus.condition_id != mine)).first()
+        own = s.scalars(select(Stimulus).where(Stimulus.condition_id == mine)).first()
+    assert person.client.get(f"{person.base}/media/{foreign.question_token}.webm").status_code == 404
+    assert person.client.get(f"{person.base}/media/{own.poster_token}.png").status_code == 200
+    assert person.client.get(f"{person.base}/media/{own.poster_token}.webm").status_code == 404
+    assert person.client.get(f"{person.base}/media/{own.question_token}.png").status_code == 404
+    for name in ("..%2F..%2Fmanifest.json", "manifest.json", "ABCDEF0123456789.webm"):
+        response = person.client.get(f"{person.base}/media/{name}")
+        assert response.status_code == 404 and response.json()["detail"]
+
+
+def test_pages_send_security_headers(sqlite_env: Env) -> None:
+    person = Person(sqlite_env.client.app)
+    response = person.get()
+    assert "frame-ancestors 'self' https://*.mturk.com" in response.headers["content-security-policy"]
+    assert response.headers["cache-control"] == "no-store"
+    assert response.headers["x-content-type-options"] == "nosniff"
