@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                 continue
             raise
         module.register(train_sub)
+    from training.pipeline_cli import register_report
+
+    register_report(sub)
 
 
 def rollout_from_args(args: argparse.Namespace):

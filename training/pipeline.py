@@ -1,0 +1,223 @@
+"""``leaderid train all``: every stage of the paper into one run folder, resumable.
+
+    RUN/naive/        stage 1: PPO on the task reward (Naive MARL)
+    RUN/adversary/    stage 2: Scalable-LSTM trained on Naive MARL episodes (frozen afterwards)
+    RUN/ours/         stage 3: PPO on task reward + λ_μ·μ_t from the frozen adversary
+    RUN/cotrained/    stage 4: the same while the adversary keeps learning (co-training)
+    RUN/zheng/        the Zheng et al. GA baseline, co-optimised against its CNN
+    RUN/evaluation/   task metrics and the adversaries' accuracy on every method, three ways
+
+A stage that finished wrote ``RUN/<stage>/stage.json``; running the command again skips it, so an
+interrupted pipeline picks up at the stage it was in.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["Budget", "BUDGETS", "run_pipeline", "METHODS"]
+
+METHODS = ("scripted_pd", "zheng", "naive", "ours", "cotrained")
+
+
+@dataclass(frozen=True)
+class Budget:
+    frames: int
+    """PPO environment frames for each of stages 1, 3 and 4."""
+    n_envs: int
+    """Parallel environments in PPO."""
+    adversary_train: int
+    """Episodes the stage-2 adversary (and each fresh adversary of check (b)) is trained on."""
+    adversary_test: int
+    """Held-out episodes for every adversary accuracy."""
+    adversary_epochs: int
+    """At most this many epochs (early stopping on a validation split)."""
+    adversary_batch: int
+    """Episodes per adversary gradient step."""
+    zheng_generations: int
+    """GA generations of the Zheng baseline."""
+    eval_episodes: int
+    """Test episodes for the task metrics (goal at top)."""
+
+
+BUDGETS = {
+    "smoke": Budget(frames=15_000, n_envs=100, adversary_train=80, adversary_test=30, adversary_epochs=3,
+                    adversary_batch=20, zheng_generations=1, eval_episodes=50),
+    "default": Budget(frames=2_000_000, n_envs=400, adversary_train=1000, adversary_test=100, adversary_epochs=60,
+                      adversary_batch=50, zheng_generations=20, eval_episodes=1000),
+    "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=100, adversary_epochs=200,
+                    adversary_batch=20, zheng_generations=20, eval_episodes=1000),
+}
+
+
+def _done(stage_dir: Path) -> dict[str, Any] | None:
+    marker = stage_dir / "stage.json"
+    return json.loads(marker.read_text()) if marker.is_file() else None
+
+
+def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
+    stage_dir.mkdir(parents=True, exist_ok=True)
+    (stage_dir / "stage.json").write_text(json.dumps(info, indent=2, default=float))
+    return info
+
+
+def _ppo_config(budget: Budget, seed: int, threads: int):
+    from training.ppo import PPOConfig
+
+    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads)
+
+
+def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
+    from training.ppo_cli import run_ppo_stage
+
+    _, metrics = run_ppo_stage("naive", _ppo_config(budget, seed, threads), str(run / "naive"), budget.eval_episodes)
+    return {"checkpoint": "naive/checkpoint.pt", "metrics": metrics}
+
+
+def _adv_config(budget: Budget, seed: int):
+    from training.adversary_train import TrainConfig
+
+    return TrainConfig(model="scalable_lstm", epochs=budget.adversary_epochs, batch_size=budget.adversary_batch,
+                       patience=max(3, budget.adversary_epochs // 5), seed=seed)
+
+
+def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
+    from training.adversary_data import make_datasets
+    from training.adversary_train import train_adversary
+
+    data = make_datasets(str(run / "naive" / "checkpoint.pt"), train=budget.adversary_train, test=budget.adversary_test,
+                         seed=seed + 100, out_dir=run / "adversary" / "data")
+    res = train_adversary(data.train, _adv_config(budget, seed), run_dir=run / "adversary", test=data.test)
+    return {"checkpoint": "adversary/checkpoint.pt", "metrics": {k: v for k, v in res.metrics.items()
+                                                                 if k != "test_accuracy_per_step"}}
+
+
+def stage_ours(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
+    from training.adversaries import load_adversary
+    from training.identity import IdentityHidingReward
+    from training.ppo_cli import run_ppo_stage
+
+    adversary = load_adversary(run / "adversary" / "checkpoint.pt")
+    _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
+                               extra_reward=IdentityHidingReward(adversary, lam=1.0))
+    return {"checkpoint": "ours/checkpoint.pt", "metrics": metrics}
+
+
+def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
+    from training.adversaries import load_adversary, save_adversary
+    from training.identity import AdversaryCoTrainer, IdentityHidingReward
+    from training.ppo_cli import run_ppo_stage
+
+    adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
+    cotrainer = AdversaryCoTrainer(adversary, seed=seed)
+    _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads), str(run / "cotrained"), budget.eval_episodes,
+                               extra_reward=IdentityHidingReward(adversary, lam=1.0), on_update=cotrainer)
+    save_adversary(run / "cotrained" / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
+    (run / "cotrained" / "adversary_history.json").write_text(json.dumps(cotrainer.history))
+    return {"checkpoint": "cotrained/checkpoint.pt", "adversary": "cotrained/adversary.pt", "metrics": metrics}
+
+
+def stage_zheng(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
+    from training.zheng_ga import run_zheng_stage
+
+    return run_zheng_stage(run / "zheng", generations=budget.zheng_generations, seed=seed)
+
+
+def method_controller(run: Path, method: str):
+    from training.controllers import load_controller
+
+    if method == "scripted_pd":
+        return load_controller("scripted_pd")
+    if method == "zheng":
+        return load_controller(str(run / "zheng" / "genome.json"))
+    return load_controller(str(run / method / "checkpoint.pt"))
+
+
+def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, ...]) -> dict[str, Any]:
+    """Task metrics and leader-identification accuracy for every method, three ways."""
+    from sim.rollout import episode_metrics
+    from training.adversaries import load_adversary
+    from training.adversary_data import as_tensors, make_datasets, rollout_episodes
+    from training.adversary_train import evaluate_adversary, train_adversary
+    from training.observers import observer_accuracies
+
+    frozen = load_adversary(run / "adversary" / "checkpoint.pt")
+    out: dict[str, Any] = {}
+    for method in methods:
+        ctrl = method_controller(run, method)
+        test = rollout_episodes(ctrl, budget.eval_episodes, goal_at_top=True, seed=seed + 7000)
+        task = episode_metrics(test)
+        pos, leader = as_tensors(test)
+        logits = frozen(pos)
+        caught = (logits.argmax(-1)[:, 1:] == leader[:, None]).float()  # (E, T) after each step
+        row: dict[str, Any] = {
+            "task": task,
+            # Normalised to 0–1 (see report): share of the start distance covered; share of steps hidden.
+            "task_reward_normalized": float(_progress_share(test).mean()),
+            "identity_hiding_reward": float(-caught.sum(1).mean()),
+            "identity_hiding_normalized": float(1.0 - caught.mean()),
+            "frozen_adversary_accuracy": evaluate_adversary(frozen, test)["accuracy"],
+            "observers": observer_accuracies(test.positions, test.leader),
+        }
+        # (b) a fresh Scalable-LSTM trained on this method's own episodes.
+        data = make_datasets(ctrl, train=budget.adversary_train, test=budget.adversary_test, seed=seed + 9000)
+        fresh = train_adversary(data.train, _adv_config(budget, seed), test=data.test, progress=True)
+        row["fresh_adversary_accuracy"] = fresh.metrics["test_accuracy"]
+        if method in ("naive", "ours", "cotrained"):
+            big = rollout_episodes(ctrl, budget.eval_episodes, n_agents=12, goal_at_top=True, seed=seed + 7100)
+            row["zero_shot_n12"] = {**episode_metrics(big), "frozen_adversary_accuracy": evaluate_adversary(frozen, big)["accuracy"]}
+        out[method] = row
+    return out
+
+
+def _progress_share(ep) -> np.ndarray:
+    d = np.linalg.norm(ep.positions - ep.goal[:, None, None, :], axis=-1)  # (E, T+1, n)
+    return np.clip((d[:, 0] - d[:, -1]) / np.maximum(d[:, 0], 1e-9), 0.0, 1.0).mean(axis=1)
+
+
+def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, threads: int = 0,
+                 skip_zheng: bool = False) -> Path:
+    if budget_name not in BUDGETS:
+        raise ValueError(f"unknown budget {budget_name!r}; choose one of {', '.join(BUDGETS)}")
+    budget = BUDGETS[budget_name]
+    run = Path(out)
+    run.mkdir(parents=True, exist_ok=True)
+    meta = {"budget_name": budget_name, "budget": asdict(budget), "seed": seed}
+    old = run / "pipeline.json"
+    if old.is_file():
+        prev = json.loads(old.read_text())
+        if prev.get("budget_name") != budget_name or prev.get("seed") != seed:
+            raise ValueError(f"{run} holds a pipeline with budget {prev.get('budget_name')!r} and seed {prev.get('seed')}; "
+                             f"resume it with those, or give another --out")
+    old.write_text(json.dumps(meta, indent=2))
+    if threads:
+        torch.set_num_threads(threads)
+    methods = tuple(m for m in METHODS if not (skip_zheng and m == "zheng"))
+    stages = [
+        ("naive", lambda: stage_naive(run, budget, seed, threads)),
+        ("adversary", lambda: stage_adversary(run, budget, seed)),
+        ("ours", lambda: stage_ours(run, budget, seed, threads)),
+        ("cotrained", lambda: stage_cotrained(run, budget, seed, threads)),
+    ]
+    if not skip_zheng:
+        stages.append(("zheng", lambda: stage_zheng(run, budget, seed)))
+    stages.append(("evaluation", lambda: stage_evaluation(run, budget, seed, methods)))
+    for i, (name, fn) in enumerate(stages, 1):
+        stage_dir = run / name
+        if _done(stage_dir) is not None:
+            print(f"[{i}/{len(stages)}] {name}: already done, skipped", flush=True)
+            continue
+        print(f"[{i}/{len(stages)}] {name} ...", flush=True)
+        t0 = time.perf_counter()
+        info = fn()
+        _finish(stage_dir, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
+        print(f"[{i}/{len(stages)}] {name}: done in {time.perf_counter() - t0:.0f} s", flush=True)
+    return run

@@ -1,0 +1,40 @@
+"""``leaderid train all`` and ``leaderid report``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(train_sub: argparse._SubParsersAction) -> None:
+    p = train_sub.add_parser("all", help="stage 1 → 2 → 3 → 4 and the Zheng baseline into one run folder (resumable)")
+    p.add_argument("--budget", default="default", choices=["default", "paper", "smoke"],
+                   help="default: the README's; paper: 1e6 PPO frames and 200 adversary epochs; smoke: a couple of minutes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run folder (default runs/goal__all__{seed}__{budget})")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
+    p.add_argument("--skip-zheng", action="store_true", help="leave out the Zheng et al. GA baseline")
+    p.set_defaults(func=_train_all)
+
+
+def register_report(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="markdown report with figures from one or more `train all` run folders")
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one folder per training seed")
+    p.add_argument("--out", default=None, help="report folder (default RUN_DIR/report)")
+    p.set_defaults(func=_report)
+
+
+def _train_all(args: argparse.Namespace) -> int:
+    from training.pipeline import run_pipeline
+
+    out = args.out or f"runs/goal__all__{args.seed}__{args.budget}"
+    run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng)
+    print(f"pipeline done: {run}\nnext: leaderid report {run}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from training.report import write_report
+
+    path = write_report([*args.run_dirs], args.out)
+    print(f"wrote {path}")
+    return 0
