@@ -1,0 +1,165 @@
+"""A real participant in Chromium (Playwright): MTurk entry → consent → instructions check → a demo
+and two scored trials (space bar, the Stop button, and a video left to run out) → questionnaire →
+completion code; then the database is checked."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from sqlalchemy import select
+
+from app.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
+from tests.app.conftest import Env, build_env
+
+CHROMIUM = "/usr/bin/chromium"
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def live(tmp_path: Path, sqlite_url: str, fake_set: Path) -> Iterator[tuple[Env, str]]:
+    import uvicorn
+
+    env = build_env(tmp_path, sqlite_url, fake_set, conditions='["scripted_pd"]')
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(env.client.app, host="127.0.0.1", port=port,
+                                           log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.time() + 20
+    while not server.started and time.time() < deadline:
+        time.sleep(0.05)
+    assert server.started, "uvicorn did not start"
+    yield env, f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(timeout=10)
+    env.db.dispose()
+
+
+@pytest.fixture
+def page() -> Iterator:
+    if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
+        pytest.skip("Chromium is not installed (apt-get install -y chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+            "--autoplay-policy=no-user-gesture-required"])
+        context = browser.new_context()
+        page = context.new_page()
+        page.set_default_timeout(15_000)
+        errors: list[str] = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        yield page
+        browser.close()
+        assert not errors, f"JavaScript errors: {errors}"
+
+
+def _current_leader(env: Env) -> int:
+    with env.db.read() as s:
+        trial = s.scalars(select(Trial).outerjoin(Answer, Answer.trial_id == Trial.id)
+                          .where(Trial.issued_at.is_not(None), Answer.id.is_(None))).one()
+        return trial.stimulus.leader_label
+
+
+def _play_and_answer(page, how: str, label: int, slider_steps: int) -> str:  # noqa: ANN001
+    page.wait_for_selector("#stop:not([disabled])")  # the video is playing
+    if how == "space":
+        page.wait_for_timeout(300)
+        page.keyboard.press("Space")
+    elif how == "button":
+        page.wait_for_timeout(600)
+        page.click("#stop")
+    # how == "wait": let the video run to its end
+    page.wait_for_selector("#choices button")
+    buttons = page.locator("#choices button")
+    assert buttons.count() == 6
+    page.click(f"#choices button[data-label='{label}']")
+    slider = page.locator("#confidence")
+    assert slider.input_value() == "50"
+    slider.focus()
+    for _ in range(slider_steps):
+        page.keyboard.press("ArrowRight")
+    page.click("#submit")
+    page.wait_for_selector("#feedback:not(.hidden)")
+    text = page.locator("#feedback-text").inner_text()
+    page.wait_for_function("() => !document.getElementById('video').paused || "
+                           "document.getElementById('video').ended")
+    return text
+
+
+def test_participant_in_a_real_browser(live, page) -> None:  # noqa: ANN001
+    env, base = live
+    submit_to = "https://workersandbox.mturk.com"
+    page.goto(f"{base}/study/test-study?assignmentId=ASSIGNB1&hitId=HITB1&workerId=WORKERB1"
+              f"&turkSubmitTo={submit_to}")
+    page.wait_for_selector("#agree")
+    assert "Test consent <b>text</b>." in page.locator(".consent-text").inner_text()
+    page.click("#agree")
+    page.wait_for_selector("#check")
+    assert page.locator(".instructions img").evaluate("img => img.complete && img.naturalWidth > 0")
+    page.check("input[name=q_stop][value='0']")
+    page.click("#check-submit")
+
+    page.wait_for_selector("#task")
+    assert "Practice 1 of 1" in page.locator("#trial-label").inner_text()
+    feedback = [_play_and_answer(page, "space", 1, 10)]
+    page.click("#next")
+    page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 1 of 2')")
+    leader = _current_leader(env)
+    feedback.append(_play_and_answer(page, "button", leader, 0))
+    page.click("#next")
+    page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 2 of 2')")
+    feedback.append(_play_and_answer(page, "wait", 6, 3))
+    page.click("#next")
+
+    page.wait_for_selector("#questionnaire")
+    page.fill("#a_differences", "The leader moved first; the others followed it.")
+    page.click("#finish")
+    page.wait_for_selector("#completion-code")
+    code = page.locator("#completion-code").inner_text().strip()
+    form = page.locator("#mturk-submit")
+    assert form.get_attribute("action") == f"{submit_to}/mturk/externalSubmit"
+    assert page.locator("#mturk-submit input[name=assignmentId]").get_attribute("value") == "ASSIGNB1"
+
+    with env.db.read() as s:
+        participant = s.scalars(select(Participant)).one()
+        assert participant.status == ParticipantStatus.COMPLETED
+        assert participant.completion_code == code
+        assert participant.questionnaire["differences"].startswith("The leader moved first")
+        assert s.scalars(select(WorkerIdentity)).one().worker_id == "WORKERB1"
+        rows = s.execute(select(Answer, Trial).join(Trial, Trial.id == Answer.trial_id)
+                         .order_by(Trial.position)).all()
+        answers = [a for a, _ in rows]
+        assert [a.is_demo for a in answers] == [True, False, False]
+        assert [a.confidence for a in answers] == [60, 50, 53]
+        assert [a.choice_label for a in answers] == [1, leader, 6]
+        space, button, waited = answers
+        rule = env.definition.score
+        for stopped in (space, button):
+            assert stopped.reported_video_time is not None and 0 < stopped.reported_video_time < 2.0
+            assert stopped.client_space_ms is not None and stopped.space_to_click_ms > 0
+            assert stopped.server_stop_elapsed_ms <= stopped.server_elapsed_ms
+            assert not stopped.clamped and stopped.time_left_used == stopped.reported_time_left
+            assert stopped.score == rule.points(stopped.correct, stopped.time_left_used, 2.0)
+        assert button.correct and button.score > 0  # right, and stopped before the end
+        assert waited.reported_video_time is None and waited.client_space_ms is None
+        assert waited.score == 0 and waited.time_left_used == 0
+        for answer, text in zip(answers, feedback, strict=True):
+            assert f"The leader was {answer.leader_label}." in text
+            assert f"You chose {answer.choice_label}." in text
+            assert ("Right!" if answer.correct else "Wrong.") in text
+        assert re.search(r"Points: \d+", feedback[1]) and "Practice" in feedback[0]

@@ -1,0 +1,133 @@
+"""``leaderid serve``: migrate, build a missing stimulus set, sync the studies, print the links."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import httpx
+import pytest
+from sqlalchemy import select
+
+from app.models import Condition, Stimulus, Study
+from app.server import links, prepare
+from tests.app.conftest import make_settings, write_study_file
+from tests.app.fakeset import write_fake_stimulus_set
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
+    calls = []
+
+    def build_stimulus_set(out_dir, algorithms, **kw):  # noqa: ANN001, ANN202
+        calls.append((Path(out_dir), list(algorithms), kw))
+        return write_fake_stimulus_set(Path(out_dir), tuple(algorithms), demos=kw["demos"],
+                                       trials=kw["trials"], seconds=kw["seconds"])
+
+    monkeypatch.setitem(sys.modules, "training.stimuli",
+                        types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
+    import training.controllers
+
+    monkeypatch.setattr(training.controllers, "available_controllers",
+                        lambda: ["random", "scripted_pd", "ours"])
+    study_file = write_study_file(tmp_path / "s.toml", tmp_path, conditions='"auto"')
+    text = study_file.read_text().replace(f'stimuli = "{tmp_path}"\n', "")
+    study_file.write_text(text + '\n[video]\nseconds = 2.0\nfps = 10\nsize = 64\n')
+    url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
+    settings = make_settings(tmp_path, url, study_file)
+    db, definitions = prepare(settings, progress=False)
+    assert len(calls) == 1
+    out_dir, algorithms, kw = calls[0]
+    assert out_dir == settings.stimuli_dir() / "test-study"
+    assert algorithms == ["scripted_pd", "ours"]  # random is never a condition
+    assert (kw["demos"], kw["trials"], kw["n_agents"], kw["seconds"], kw["fps"], kw["size"]) == (
+        1, 2, 6, 2.0, 10, 64)
+    with db.read() as s:
+        study = s.scalars(select(Study)).one()
+        assert [c.algorithm for c in s.scalars(select(Condition).order_by(Condition.position))] == [
+            "scripted_pd", "ours"]
+        assert len(s.scalars(select(Stimulus)).all()) == 6
+        assert study.definition["resolved"]["seconds"] == 2.0
+    # A second start finds the set and the study, and changes nothing.
+    db.dispose()
+    db, _ = prepare(settings, progress=False)
+    assert len(calls) == 1
+    db.dispose()
+    found = links("http://localhost:8000", definitions[0])
+    assert found["participant"] == "http://localhost:8000/study/test-study"
+    assert all(k in found["mturk"] for k in ("assignmentId=", "hitId=", "workerId=", "turkSubmitTo="))
+
+
+def test_changed_design_after_participants_is_refused(tmp_path: Path, fake_set: Path) -> None:
+    from app.db import Database
+    from app.migrate import upgrade
+    from app.models import utcnow
+    from app.services.participants import start_direct
+    from app.services.studies import StudyContext, sync_study
+    from app.stimulus_set import load_stimulus_set
+    from app.study_def import load_study_definition
+
+    url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
+    upgrade(url)
+    db = Database(url)
+    definition = load_study_definition(write_study_file(tmp_path / "a.toml", fake_set))
+    with db.write() as s:
+        study = StudyContext.from_row(sync_study(s, definition, load_stimulus_set(fake_set)))
+        start_direct(s, study, utcnow())
+    changed = load_study_definition(write_study_file(tmp_path / "b.toml", fake_set,
+                                                     conditions='["naive"]'))
+    with db.write() as s, pytest.raises(ValueError, match="already has 1 participants"):
+        sync_study(s, changed, load_stimulus_set(fake_set))
+    db.dispose()
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
+    study_file = write_study_file(tmp_path / "s.toml", fake_set)
+    port = _free_port()
+    env = {**os.environ, "LEADERID_DATA_DIR": str(tmp_path / "data"), "LEADERID_ENV": "development"}
+    env.pop("DATABASE_URL", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--study", str(study_file)],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines: list[str] = []
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "Press Ctrl+C" in line:
+                break
+        output = "".join(lines)
+        assert f"participant link : http://127.0.0.1:{port}/study/test-study" in output, output
+        mturk = re.search(r"MTurk test link  : (\S+)", output).group(1)
+        for _ in range(50):
+            try:
+                response = httpx.get(mturk, follow_redirects=True, timeout=5)
+                break
+            except httpx.TransportError:
+                time.sleep(0.1)
+        assert response.status_code == 200 and "Consent to take part" in response.text
+        assert (tmp_path / "data" / "leaderid.sqlite3").is_file()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
