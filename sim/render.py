@@ -65,7 +65,7 @@ LEADER_COLOUR = (224, 100, 36)
 LEADER_EDGE = (128, 52, 12)
 TEXT_COLOUR = (255, 255, 255)
 GOAL_COLOUR = (40, 150, 70)
-TRAIL_SECONDS = 0.7
+TRAIL_SECONDS = 0.5
 """Trail length in seconds of video."""
 
 _PHASES = 4  # sprite positions are quantised to 1/4 pixel
@@ -198,69 +198,67 @@ def _glyph(text: str, radius: float) -> np.ndarray:
 
 
 class _Planes:
-    """How a frame is stored: ``rgb`` (3 full planes) or ``yuv`` (yuv420p: Y full, U and V halved)."""
+    """How a frame is stored: groups of planes ``(channels, size/k, size/k)`` uint8.
+
+    ``rgb``: one group, R, G, B at full size. ``yuv`` (yuv420p, what ffmpeg reads): Y at full size,
+    then U and V at half size; the bytes of the groups in order are one yuv420p frame.
+    """
 
     def __init__(self, size: int, mode: str) -> None:
         if mode not in ("rgb", "yuv"):
             raise ValueError(f"mode must be 'rgb' or 'yuv', got {mode!r}")
         self.size, self.mode = size, mode
-        self.scales = (1, 1, 1) if mode == "rgb" else (1, 2, 2)
+        self.scales = (1,) if mode == "rgb" else (1, 2)
 
     def convert(self, premul: np.ndarray, alpha: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Premultiplied RGB ``(h, w, 3)`` (0..255) and alpha → per plane (premultiplied value, alpha)."""
+        """Premultiplied RGB ``(h, w, 3)`` (0..255) and alpha → per group (premultiplied values (c, h/k, w/k), alpha)."""
         if self.mode == "rgb":
-            return [(premul[..., c], alpha) for c in range(3)]
+            return [(np.moveaxis(premul, -1, 0), alpha)]
         full = (premul @ _YUV.T) * _YUV_SCALE + alpha[..., None] * _YUV_OFFSET
-        half_a = _block_mean(alpha, 2)
         half = _block_mean(full[..., 1:], 2)
-        return [(full[..., 0], alpha), (half[..., 0], half_a), (half[..., 1], half_a)]
+        return [(full[None, ..., 0], alpha), (np.moveaxis(half, -1, 0), _block_mean(alpha, 2))]
 
     def opaque(self, rgb: np.ndarray) -> list[np.ndarray]:
-        """An opaque RGB image → uint8 planes."""
-        planes = self.convert(rgb.astype(np.float64), np.ones(rgb.shape[:2]))
-        return [np.ascontiguousarray(np.clip(np.rint(v), 0, 255).astype(np.uint8)) for v, _ in planes]
+        """An opaque RGB image → uint8 plane groups."""
+        groups = self.convert(rgb.astype(np.float64), np.ones(rgb.shape[:2]))
+        return [np.ascontiguousarray(np.clip(np.rint(v), 0, 255).astype(np.uint8)) for v, _ in groups]
 
-    def flat(self, colour: Sequence[int]) -> list[float]:
-        """A flat colour's value on every plane."""
-        return [float(v[0, 0]) for v, _ in self.convert(np.full((2, 2, 3), colour, dtype=np.float64), np.ones((2, 2)))]
+    def flat(self, colour: Sequence[int]) -> list[np.ndarray]:
+        """A flat colour's value in every group, shaped (c, 1, 1)."""
+        groups = self.convert(np.full((2, 2, 3), colour, dtype=np.float64), np.ones((2, 2)))
+        return [v[:, :1, :1].astype(np.float32) for v, _ in groups]
 
     def sprite(self, premul: np.ndarray, alpha: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per plane (inverse alpha × 256, premultiplied value × 256 + rounding) as uint16, for ``_blit``."""
+        """Per group (inverse alpha × 256 (h, w), premultiplied values × 256 + rounding (c, h, w)), uint16, for ``_blit``."""
         out = []
         for value, a in self.convert(premul, alpha):
-            inv = np.rint((1.0 - a) * 256.0).astype(np.uint16)
-            val = np.clip(np.rint(value * 256.0 + 128.0), 0, 65535 - 255 * inv.astype(np.float64)).astype(np.uint16)
-            out.append((inv, val))
+            inv = np.rint((1.0 - a) * 256.0)
+            val = np.clip(np.rint(value * 256.0 + 128.0), 0, 65535 - 255 * inv)
+            out.append((inv.astype(np.uint16), val.astype(np.uint16)))
         return out
 
 
-def _blit(planes: list[np.ndarray], scales: Sequence[int], sprite: list[tuple[np.ndarray, np.ndarray]],
+def _blit(groups: list[np.ndarray], scales: Sequence[int], sprite: list[tuple[np.ndarray, np.ndarray]],
           x0: int, y0: int) -> None:
-    """Composite a sprite (top-left at even pixel ``x0, y0``) onto uint8 planes, clipped to the frame."""
-    for plane, k, (inv, val) in zip(planes, scales, sprite, strict=True):
+    """Composite a sprite (top-left at even pixel ``x0, y0``) onto the plane groups, clipped to the frame."""
+    for plane, k, (inv, val) in zip(groups, scales, sprite, strict=True):
         h, w = inv.shape
         px, py = x0 // k, y0 // k
         ax, ay = max(0, -px), max(0, -py)
-        bx, by = min(w, plane.shape[1] - px), min(h, plane.shape[0] - py)
+        bx, by = min(w, plane.shape[2] - px), min(h, plane.shape[1] - py)
         if ax >= bx or ay >= by:
             continue
-        dst = plane[py + ay: py + by, px + ax: px + bx]
-        dst[...] = ((dst * inv[ay:by, ax:bx] + val[ay:by, ax:bx]) >> 8).astype(np.uint8)
+        dst = plane[:, py + ay: py + by, px + ax: px + bx]
+        dst[...] = ((dst * inv[ay:by, ax:bx] + val[:, ay:by, ax:bx]) >> 8).astype(np.uint8)
 
 
-def _tint(planes: list[np.ndarray], scales: Sequence[int], alpha: np.ndarray, values: Sequence[float],
+def _tint(groups: list[np.ndarray], scales: Sequence[int], alpha: np.ndarray, values: Sequence[np.ndarray],
           x0: int, y0: int) -> None:
-    """Blend a flat colour with coverage ``alpha`` (even-sized, even ``x0, y0``, inside the frame) into the planes."""
-    half = None
-    for plane, k, value in zip(planes, scales, values, strict=True):
-        if k == 1:
-            a = alpha
-        else:
-            if half is None:
-                half = (alpha[::2, ::2] + alpha[1::2, ::2] + alpha[::2, 1::2] + alpha[1::2, 1::2]) * 0.25
-            a = half
+    """Blend a flat colour with coverage ``alpha`` (even-sized, even ``x0, y0``, inside the frame) into the groups."""
+    for plane, k, value in zip(groups, scales, values, strict=True):
+        a = alpha if k == 1 else (alpha[::2, ::2] + alpha[1::2, ::2] + alpha[::2, 1::2] + alpha[1::2, 1::2]) * 0.25
         h, w = a.shape
-        dst = plane[y0 // k: y0 // k + h, x0 // k: x0 // k + w]
+        dst = plane[:, y0 // k: y0 // k + h, x0 // k: x0 // k + w]
         dst[...] = (dst + (value - dst) * a + 0.5).astype(np.uint8)
 
 
@@ -438,7 +436,8 @@ def render_frames(episodes: Episodes, index: int, version: str = QUESTION, spec:
                   frames: Sequence[int] | None = None) -> np.ndarray:
     """RGB frames ``(F, size, size, 3)`` uint8 of one version of an episode (all frames, or the listed ones)."""
     spec = spec or VideoSpec()
-    return np.stack([np.dstack(p) for p in _scene_frames(episodes, index, version, spec, "rgb", frames)])
+    # The scene draws every frame into the same buffers: copy each one out.
+    return np.stack([np.moveaxis(g[0], 0, -1).copy() for g in _scene_frames(episodes, index, version, spec, "rgb", frames)])
 
 
 # ---------------------------------------------------------------------------------------- encoding

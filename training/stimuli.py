@@ -330,8 +330,15 @@ def _execute(tasks: list[_Task], workers: int, progress: bool, log) -> list[dict
 
     try:
         if workers == 1 or len(tasks) == 1:
-            for i, task in enumerate(tasks):
-                done(i, _run_task(task))
+            import torch
+
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)  # batch-1 rollouts: extra threads only add waiting (10x slower here)
+            try:
+                for i, task in enumerate(tasks):
+                    done(i, _run_task(task))
+            finally:
+                torch.set_num_threads(threads)
         else:
             context = multiprocessing.get_context("spawn")  # torch and fork do not mix well
             with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context, initializer=_init_worker) as pool:
