@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import secrets
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import datetime, timedelta
 
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
@@ -37,6 +37,9 @@ __all__ = [
 ]
 
 CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"
+# last_seen_at is refreshed at most this often (it only has to be right to the minute, for the
+# assignment's activity window), which spares most requests an UPDATE.
+LAST_SEEN_RESOLUTION = timedelta(seconds=15)
 
 
 class Stage:
@@ -82,7 +85,7 @@ def authenticate(session: Session, study: StudyContext, session_token: str | Non
         raise Unauthenticated(Msg.NO_SESSION)
     if participant.status == ParticipantStatus.WITHDRAWN and not allow_withdrawn:
         raise Gone(Msg.WITHDRAWN)
-    if now is not None:
+    if now is not None and now - participant.last_seen_at >= LAST_SEEN_RESOLUTION:
         participant.last_seen_at = now
     return participant
 

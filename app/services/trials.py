@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, joinedload
 
 from app.models import Answer, Participant, Stimulus, Trial
 from app.schemas import AnswerIn
@@ -51,6 +51,7 @@ def _next_unanswered(session: Session, participant: Participant) -> Trial | None
     return session.scalar(
         select(Trial).outerjoin(Answer, Answer.trial_id == Trial.id)
         .where(Trial.participant_id == participant.id, Answer.id.is_(None))
+        .options(joinedload(Trial.stimulus))
         .order_by(Trial.position).limit(1))
 
 
@@ -72,8 +73,9 @@ def current_trial(session: Session, study: StudyContext, participant: Participan
 
 
 def _owned_trial(session: Session, participant: Participant, token: str) -> Trial:
-    trial = session.scalar(select(Trial).where(Trial.token == token,
-                                               Trial.participant_id == participant.id))
+    trial = session.scalar(
+        select(Trial).where(Trial.token == token, Trial.participant_id == participant.id)
+        .options(joinedload(Trial.stimulus), joinedload(Trial.answer)))
     if trial is None:
         raise NotFound(Msg.UNKNOWN_TRIAL)
     return trial
@@ -154,6 +156,8 @@ def submit_answer(session: Session, study: StudyContext, participant: Participan
     session.add(answer)
     session.flush()  # a concurrent duplicate fails here (unique trial_id) and is retried by the caller
     trial.answer = answer
-    if _next_unanswered(session, participant) is None:
+    done = progress(session, study, participant)
+    if done.answered >= study.total_trials:
         participant.trials_finished_at = now
-    return _result(session, study, participant, answer, stimulus, replayed=False)
+    return AnswerResult(answer=answer, stimulus=stimulus, replayed=False, progress=done,
+                        next_stage=stage(session, study, participant))

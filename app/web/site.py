@@ -102,5 +102,6 @@ class Site:
         return self.templates.TemplateResponse(request, name, context, status_code=status_code)
 
 
-def get_site(request: Request) -> Site:
+async def get_site(request: Request) -> Site:
+    # async on purpose: FastAPI runs a plain-def dependency in the thread pool, a needless hop.
     return request.app.state.site
