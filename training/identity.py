@@ -86,4 +86,4 @@ class AdversaryCoTrainer:
             with torch.no_grad():
                 acc = (logits[:, -1].argmax(-1) == label[mb]).float().mean()
         self.adversary.eval()
-        self.history.append({"update": update, "adversary_loss": float(loss), "adversary_final_accuracy": float(acc)})
+        self.history.append({"update": update, "adversary_loss": float(loss.detach()), "adversary_final_accuracy": float(acc)})

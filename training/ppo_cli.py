@@ -22,6 +22,9 @@ def add_ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run folder (default runs/{task}__{algo}__{seed}__{time})")
     p.add_argument("--n-envs", type=int, default=PPOConfig().n_envs, help="parallel environments")
+    p.add_argument("--init", default=None, help="start from the weights of this policy checkpoint (fine-tuning)")
+    p.add_argument("--lr", type=float, default=PPOConfig().lr, help="Adam learning rate")
+    p.add_argument("--ent-coef", type=float, default=PPOConfig().ent_coef, help="entropy bonus weight")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
     p.add_argument("--eval-episodes", type=int, default=1000, help="test episodes at the end (n = 6 and 12, goal at top)")
 
@@ -88,11 +91,24 @@ def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int
     return run_dir, metrics
 
 
+def ppo_config_from_args(args: argparse.Namespace) -> PPOConfig:
+    return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
+                     ent_coef=args.ent_coef)
+
+
+def initial_policy(path: str | None):
+    if path is None:
+        return None
+    from training.policy import PolicyController
+
+    return PolicyController.from_checkpoint(path).policy.train()
+
+
 def _train_naive(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ValueError(f"--frames must be positive, got {args.frames}")
-    cfg = PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads)
-    run_dir, m = run_ppo_stage("naive", cfg, args.out, args.eval_episodes)
+    cfg = ppo_config_from_args(args)
+    run_dir, m = run_ppo_stage("naive", cfg, args.out, args.eval_episodes, policy=initial_policy(args.init))
     print(f"run folder: {run_dir}")
     print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s "
           f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
