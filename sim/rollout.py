@@ -76,7 +76,8 @@ def episode_metrics(ep: Episodes) -> dict[str, float | None]:
     (progress reward plus success bonus, as in training). mean_steps_to_goal: the first step at which
     the whole team is within the threshold, over the episodes that get there (None if none do).
     task_reward: the primary task reward of the paper, per-agent progress reward summed over the
-    episode (without the bonus).
+    episode (without the bonus). agent_success_rate / leader_success_rate: share of agents / of
+    leaders within the threshold at the last step (looser views of the same outcome).
     """
     cfg = LeaderFollowerConfig.from_json(ep.config_json) if ep.config_json != "{}" else LeaderFollowerConfig(n_agents=ep.n_agents)
     dist = np.linalg.norm(ep.positions - ep.goal[:, None, None, :], axis=-1)  # (E, T+1, n)
@@ -91,5 +92,7 @@ def episode_metrics(ep: Episodes) -> dict[str, float | None]:
         "mean_return": float((progress + bonus).mean()),
         "mean_steps_to_goal": float(first[reached].mean()) if reached.any() else None,
         "task_reward": float(progress.mean()),
+        "agent_success_rate": float((dist[:, -1] < cfg.success_threshold).mean()),
+        "leader_success_rate": float((dist[np.arange(ep.n_episodes), -1, ep.leader] < cfg.success_threshold).mean()),
         "episodes": int(ep.n_episodes),
     }

@@ -86,4 +86,6 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(f"  mean return         {m['mean_return']:.2f}  (per agent, progress + success bonus)")
         print(f"  mean steps to goal  {steps}")
         print(f"  task reward         {m['task_reward']:.2f}  (per agent, progress only)")
+        print(f"  agents at the goal  {m['agent_success_rate']:.3f}  (share of agents within the threshold at the end)")
+        print(f"  leader at the goal  {m['leader_success_rate']:.3f}")
     return 0

@@ -61,6 +61,8 @@ class PPOConfig:
     """Multiply rewards by this before GAE (values stay O(1)); does not change the optimal policy."""
     threads: int = 0
     """torch threads (0: leave torch's default)."""
+    bf16: bool | None = None
+    """Run the network under bfloat16 autocast (None: where the CPU has native bf16, e.g. AMX/AVX512-BF16)."""
     log_every: int = 1
     """Log scalars every this many updates."""
 
@@ -116,13 +118,32 @@ def compute_gae(rewards: torch.Tensor, values: torch.Tensor, gamma: float, lam: 
     return adv, adv + values[:t_len]
 
 
+def cpu_has_fast_bf16() -> bool:
+    """Native bf16 matrix units (AMX or AVX512-BF16): autocast roughly halves the network's time there."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def _autocast(enabled: bool):
+    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
+
+
+def _evaluate(policy: TeamPolicy, obs: torch.Tensor, bf16: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    with _autocast(bf16):
+        logits, values = policy(obs)
+    return logits.float(), values.float()
+
+
 @torch.no_grad()
-def collect(policy: TeamPolicy, env: LeaderFollowerEnv, gen: torch.Generator) -> Rollout:
+def collect(policy: TeamPolicy, env: LeaderFollowerEnv, gen: torch.Generator, bf16: bool = False) -> Rollout:
     obs = env.reset(generator=gen)
     steps = env.config.steps
     obs_buf, act_buf, logp_buf, val_buf, rew_buf, pos_buf = [], [], [], [], [], [env.pos]
     for _ in range(steps):
-        logits, value = policy(obs)
+        logits, value = _evaluate(policy, obs, bf16)
         logp_all = torch.log_softmax(logits, dim=-1)
         action = torch.multinomial(logp_all.exp().reshape(-1, N_ACTIONS), 1, generator=gen).view(logits.shape[:2])
         obs_buf.append(obs)
@@ -133,7 +154,7 @@ def collect(policy: TeamPolicy, env: LeaderFollowerEnv, gen: torch.Generator) ->
         rew_buf.append(result.reward)
         pos_buf.append(env.pos)
         obs = result.obs
-    _, last_value = policy(obs)
+    _, last_value = _evaluate(policy, obs, bf16)
     val_buf.append(last_value)
     return Rollout(torch.stack(obs_buf), obs, torch.stack(act_buf), torch.stack(logp_buf), torch.stack(val_buf),
                    torch.stack(rew_buf), torch.stack(pos_buf), env.display_order, result.success)
@@ -154,6 +175,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     """Train a team policy; ``extra_reward`` adds per-step team rewards computed from each rollout."""
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    bf16 = cpu_has_fast_bf16() if cfg.bf16 is None else cfg.bf16
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents), cfg.n_envs)
@@ -169,7 +191,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         if cfg.anneal_lr:
             optim.param_groups[0]["lr"] = cfg.lr * (1.0 - update / cfg.updates)
         t0 = time.perf_counter()
-        ro = collect(policy, env, gen)
+        ro = collect(policy, env, gen, bf16)
         rewards = ro.rewards
         extra_mean = 0.0
         if extra_reward is not None:
@@ -192,7 +214,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         for _ in range(cfg.epochs):
             perm = torch.randperm(team_samples, generator=gen)
             for mb in perm.split(cfg.minibatch_teams):  # whole teams: one env at one step, all agents
-                logits, value = policy(b_obs[mb])
+                logits, value = _evaluate(policy, b_obs[mb], bf16)
                 logp_all = torch.log_softmax(logits, dim=-1)
                 logp = logp_all.gather(-1, b_act[mb].unsqueeze(-1)).squeeze(-1)
                 entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
