@@ -284,7 +284,19 @@ class _Scene:
         self.sprite_size = 2 * int(np.ceil(self.radius)) + 6
         self.trail_frames = max(2, int(round(TRAIL_SECONDS * spec.fps))) if version == REVIEW else 0
         self.trail_r = max(0.8, 0.3 * self.radius)
+        self.placements = self._placements().tolist()  # plain ints: the per-frame loop stays in Python
+        self.leader_flags = [bool(v) for v in self.is_leader]
         self.trail_colours = [self.planes_kind.flat(AGENT_COLOUR), self.planes_kind.flat(LEADER_COLOUR)]
+        self.trail_span = 2 * int(np.ceil(self.trail_r)) + 2
+        self.trail_grid = np.arange(self.trail_span)
+        # Two dots per frame (positions and midpoints), so that fast agents leave a line, not beads.
+        self.trail_pix = np.empty((2 * len(self.pix) - 1, n, 2))
+        self.trail_pix[0::2] = self.pix
+        self.trail_pix[1::2] = 0.5 * (self.pix[1:] + self.pix[:-1])
+        age = np.arange(1, 2 * self.trail_frames + 1)  # in half frames
+        self.trail_age = age
+        self.trail_weight = np.repeat(0.55 * (1.0 - age / (2 * self.trail_frames + 1)), n)[:, None, None]
+        self.trail_class = np.tile(self.is_leader.astype(np.int64), len(age))[:, None, None]
 
     # background ---------------------------------------------------------------------------------
     def _background(self, episodes: Episodes, index: int) -> list[np.ndarray]:
@@ -313,51 +325,46 @@ class _Scene:
             self._sprites[key] = _agent_sprite(self.planes_kind, self.sprite_size, self.radius, label, leader, qx, qy)
         return self._sprites[key]
 
-    def _place(self, cx: float, cy: float) -> tuple[int, int, int, int]:
-        """Even top-left corner and quarter-pixel phase so that the sprite's centre lands on (cx, cy)."""
-        base = self.sprite_size / 2 - 1
-        out = []
-        for c in (cx, cy):
-            u = c - base
-            origin = 2 * int(np.floor(u / 2))
-            q = int(round((u - origin) * _PHASES))
-            if q >= 2 * _PHASES:
-                q -= 2 * _PHASES
-                origin += 2
-            out += [origin, q]
-        return out[0], out[2], out[1], out[3]
+    def _placements(self) -> np.ndarray:
+        """(F, n, 4) ints: even top-left corner (x0, y0) and quarter-pixel phase (qx, qy) that put each
+        sprite's centre on the agent (the phase picks the pre-shifted sprite)."""
+        u = self.pix - (self.sprite_size / 2 - 1)
+        origin = 2 * np.floor(u / 2).astype(np.int64)
+        q = np.rint((u - origin) * _PHASES).astype(np.int64)
+        wrap = q >= 2 * _PHASES
+        q[wrap] -= 2 * _PHASES
+        origin[wrap] += 2
+        return np.concatenate([origin, q], axis=-1)
 
     def _trails(self, f: int) -> None:
+        """Fading dots at the agents' positions over the last ``trail_frames`` frames, under the discs."""
         k = self.trail_frames
         if not k or f == 0:
             return
-        j = np.arange(1, k + 1)
-        pts = self.pix[np.maximum(f - j, 0)]  # (k, n, 2)
-        weights = np.broadcast_to((0.55 * (1.0 - j / (k + 1)))[:, None], pts.shape[:2])
-        cls = np.broadcast_to(self.is_leader[None, :], pts.shape[:2]).astype(np.int64)
-        pts, weights, cls = pts.reshape(-1, 2), weights.reshape(-1), cls.reshape(-1)
-        r = self.trail_r
-        span = 2 * int(np.ceil(r)) + 2
-        ar = np.arange(span)
-        gx = np.floor(pts[:, 0] - r - 0.5).astype(np.int64)[:, None] + ar
-        gy = np.floor(pts[:, 1] - r - 0.5).astype(np.int64)[:, None] + ar
-        size = self.spec.size
-        bx0, by0 = max(0, int(gx.min())) & ~1, max(0, int(gy.min())) & ~1
-        bx1, by1 = min(size, int(gx.max()) + 2) & ~1, min(size, int(gy.max()) + 2) & ~1
+        r, span, size = self.trail_r, self.trail_span, self.spec.size
+        pts = self.trail_pix[np.maximum(2 * f - self.trail_age, 0)].reshape(-1, 2)  # (2k·n, 2)
+        corner = np.floor(pts - (r + 0.5)).astype(np.int64)  # (M, 2) top-left of each dot's box
+        lo, hi = corner.min(axis=0), corner.max(axis=0) + span
+        bx0, by0 = max(0, int(lo[0])) & ~1, max(0, int(lo[1])) & ~1
+        bx1, by1 = (min(size, int(hi[0]) + 1) + 1) & ~1, (min(size, int(hi[1]) + 1) + 1) & ~1
         if bx1 <= bx0 or by1 <= by0:
             return
         bw, bh = bx1 - bx0, by1 - by0
+        gx = corner[:, :1] + self.trail_grid  # (M, span)
+        gy = corner[:, 1:] + self.trail_grid
         dx = gx + 0.5 - pts[:, :1]
-        dy = gy + 0.5 - pts[:, 1:2]
-        cov = np.clip(r + 0.5 - np.sqrt(dx[:, None, :] ** 2 + dy[:, :, None] ** 2), 0.0, 1.0) * weights[:, None, None]
-        valid = ((gy >= by0) & (gy < by1))[:, :, None] & ((gx >= bx0) & (gx < bx1))[:, None, :]
-        flat = cls[:, None, None] * (bh * bw) + (gy - by0)[:, :, None] * bw + (gx - bx0)[:, None, :]
+        dy = gy + 0.5 - pts[:, 1:]
+        cov = np.clip(r + 0.5 - np.sqrt(dx[:, None, :] ** 2 + dy[:, :, None] ** 2), 0.0, 1.0)
+        cov *= self.trail_weight
+        flat = self.trail_class * (bh * bw) + (gy - by0)[:, :, None] * bw + (gx - bx0)[:, None, :]
+        if lo[0] < bx0 or lo[1] < by0 or hi[0] > bx1 or hi[1] > by1:  # clipped at the frame's edge
+            valid = ((gy >= by0) & (gy < by1))[:, :, None] & ((gx >= bx0) & (gx < bx1))[:, None, :]
+            flat, cov = flat[valid], cov[valid]
         buf = np.zeros(2 * bh * bw)
-        np.maximum.at(buf, flat[valid], cov[valid])
+        np.maximum.at(buf, flat.ravel(), cov.ravel())
         buf = buf.reshape(2, bh, bw).astype(np.float32)
         for c in (0, 1):
-            if buf[c].any():
-                _tint(self.frame_planes, self.planes_kind.scales, buf[c], self.trail_colours[c], bx0, by0)
+            _tint(self.frame_planes, self.planes_kind.scales, buf[c], self.trail_colours[c], bx0, by0)
 
     def frame(self, f: int) -> list[np.ndarray]:
         """Draw frame ``f`` into the scene's planes (overwritten by the next call) and return them."""
@@ -365,8 +372,8 @@ class _Scene:
             np.copyto(dst, src)
         self._trails(f)
         for slot in self.order:
-            x0, y0, qx, qy = self._place(*self.pix[f, slot])
-            sprite = self._sprite(self.labels[slot], bool(self.is_leader[slot]), qx, qy)
+            x0, y0, qx, qy = self.placements[f][slot]
+            sprite = self._sprite(self.labels[slot], self.leader_flags[slot], qx, qy)
             _blit(self.frame_planes, self.planes_kind.scales, sprite, x0, y0)
         return self.frame_planes
 
@@ -450,13 +457,15 @@ def _ffmpeg_exe() -> str:
 
 def _codec_args(fmt: str, spec: VideoSpec) -> list[str]:
     # Speed settings: a plain background and a few flat discs compress easily, so the fast modes
-    # keep them clean (about 46-47 dB PSNR at 480 px) at a fraction of the default encoding time;
-    # constant quality (crf) rather than a bitrate, so any size gets the same look.
+    # keep them clean (about 46-47 dB PSNR at 480 px, 70-90 kB per 5 s clip) at a fraction of the
+    # default encoding time; constant quality (crf) rather than a bitrate, so any size gets the
+    # same look. x264 superfast without lookahead costs ~20% less than veryfast here for the same
+    # PSNR (files ~25% larger), which the 2-minute budget for the default set needs.
     if fmt == "webm":
         return ["-c:v", "libvpx-vp9", "-deadline", "realtime", "-cpu-used", "8", "-lag-in-frames", "0",
                 "-crf", "38", "-b:v", "0", "-row-mt", "0", "-threads", "1", "-f", "webm"]
     if fmt == "mp4":
-        return ["-c:v", "libx264", "-preset", "veryfast", "-crf", "28", "-threads", "1",
+        return ["-c:v", "libx264", "-preset", "superfast", "-crf", "28", "-threads", "1",
                 "-x264-params", "rc-lookahead=0:sync-lookahead=0:bframes=0:mbtree=0",
                 "-movflags", "+faststart", "-f", "mp4"]
     raise ValueError(f"video format must be one of {', '.join(FORMATS)}, got {fmt!r}")
