@@ -17,15 +17,20 @@ __all__ = [
     "csrf_for_session",
     "csrf_for_start",
     "hash_token",
+    "media_expiry",
+    "media_signature",
     "new_public_id",
     "new_session_token",
     "new_token",
     "pseudonym",
     "verify_csrf_for_session",
     "verify_csrf_for_start",
+    "verify_media_signature",
 ]
 
 START_TOKEN_MAX_AGE_S = 24 * 3600
+# Media URLs stay valid 6 to 12 hours and are the same within a 6-hour bucket (browser caching).
+MEDIA_BUCKET_S = 6 * 3600
 
 
 def new_session_token() -> str:
@@ -72,6 +77,27 @@ def verify_csrf_for_start(secret: str, slug: str, given: str | None, now: float 
     if not 0 <= age <= START_TOKEN_MAX_AGE_S:
         return False
     return hmac.compare_digest(_mac(secret, f"start:{slug}:{stamp}"), mac)
+
+
+def media_expiry(now: float | None = None) -> int:
+    current = int(now if now is not None else time.time())
+    return (current // MEDIA_BUCKET_S + 2) * MEDIA_BUCKET_S
+
+
+def media_signature(secret: str, slug: str, name: str, expiry: int, session_token: str) -> str:
+    """Binds a media file to one participant session: only that browser's cookie matches it."""
+    return _mac(secret, f"media:{slug}:{name}:{expiry}:{hash_token(session_token)}")[:32]
+
+
+def verify_media_signature(secret: str, slug: str, name: str, expiry: str | None,
+                           signature: str | None, session_token: str | None,
+                           now: float | None = None) -> bool:
+    if not (expiry and signature and session_token and expiry.isdigit()):
+        return False
+    if int(expiry) < (now if now is not None else time.time()):
+        return False
+    expected = media_signature(secret, slug, name, int(expiry), session_token)
+    return hmac.compare_digest(expected, signature)
 
 
 def pseudonym(secret: str, value: str) -> str:

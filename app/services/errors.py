@@ -36,7 +36,8 @@ class Msg:
     REPEAT_WORKER = "Our records show you have already taken part in this study, so you cannot take part again."
     TRIALS_LEFT = "Please finish all the videos first."
     MEDIA_NOT_FOUND = "No such video or picture."
-    REVIEW_LOCKED = "This review video is shown only after you have answered its trial."
+    MEDIA_FORBIDDEN = ("This video or picture is shown only in the session it was issued to (a "
+                       "review video only after its trial is answered); reload the page.")
 
 
 class ServiceError(ValueError):

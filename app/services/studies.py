@@ -162,6 +162,10 @@ class StudyRegistry:
             self._by_slug[slug] = found
         return found
 
+    def peek(self, slug: str) -> StudyContext | None:
+        """The cached context, without touching the database."""
+        return self._by_slug.get(slug)
+
     def forget(self, slug: str | None = None) -> None:
         if slug is None:
             self._by_slug.clear()

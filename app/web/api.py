@@ -32,27 +32,32 @@ def _session_token(request: Request, site: Site, csrf: str | None, check_csrf: b
     return token
 
 
-def _videos(study: StudyContext, token: str, formats: list[str]) -> VideoUrls:
-    return VideoUrls(**{fmt: media_url(study.slug, token, fmt) for fmt in formats})
+def _videos(site: Site, study: StudyContext, token: str, formats: list[str],
+            session_token: str) -> VideoUrls:
+    return VideoUrls(**{fmt: media_url(study.slug, token, fmt, site.secret, session_token)
+                        for fmt in formats})
 
 
-def _trial_out(study: StudyContext, view: T.TrialView) -> TrialOut:
+def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token: str) -> TrialOut:
     stimulus = view.stimulus
     return TrialOut(
         token=view.trial.token, position=view.trial.position, is_demo=view.trial.is_demo,
         number=view.number, of=view.of, n_agents=stimulus.n_agents,
-        labels=sorted(stimulus.labels), video=_videos(study, stimulus.question_token, stimulus.formats),
-        poster=media_url(study.slug, stimulus.poster_token, "png"), seconds=study.seconds,
+        labels=sorted(stimulus.labels),
+        video=_videos(site, study, stimulus.question_token, stimulus.formats, session_token),
+        poster=media_url(study.slug, stimulus.poster_token, "png", site.secret, session_token),
+        seconds=study.seconds,
         stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time)
 
 
-def _state(site: Site, session: Session, study: StudyContext, participant, view=None) -> StateOut:  # noqa: ANN001
+def _state(site: Site, session: Session, study: StudyContext, participant, view=None,  # noqa: ANN001
+           session_token: str = "") -> StateOut:
     done = P.progress(session, study, participant)
     current = P.stage(session, study, participant)
     return StateOut(stage=current, next_url=stage_url(study.slug, current), answered=done.answered,
                     total=done.total, demos=done.demos_total, score=done.score,
                     max_score=done.max_score,
-                    trial=_trial_out(study, view) if view is not None else None)
+                    trial=_trial_out(site, study, view, session_token) if view is not None else None)
 
 
 @router.get("/state", response_model=StateOut)
@@ -79,7 +84,7 @@ async def current_trial(slug: str, request: Request, site: Site = Depends(get_si
         if P.stage(session, study, participant) != P.Stage.TASK:
             return _state(site, session, study, participant)
         view = T.current_trial(session, study, participant, site.now())
-        return _state(site, session, study, participant, view)
+        return _state(site, session, study, participant, view, token)
     return await site.write(run)
 
 
@@ -114,6 +119,6 @@ async def answer(slug: str, body: AnswerIn, request: Request, trial_token: str =
             choice=stored.choice_label, leader=stored.leader_label, correct=stored.correct,
             score=stored.score, confidence=stored.confidence, total_score=result.progress.score,
             answered=result.progress.answered, total=result.progress.total,
-            review=_videos(study, result.stimulus.review_token, result.stimulus.formats),
+            review=_videos(site, study, result.stimulus.review_token, result.stimulus.formats, token),
             next_stage=result.next_stage, next_url=stage_url(slug, result.next_stage))
     return await site.write(run)

@@ -181,18 +181,20 @@ async def consent_submit(slug: str, request: Request, site: Site = Depends(get_s
     return _redirect(stage_url(slug, outcome))
 
 
-def _instructions_extra(session: Session, study: StudyContext, participant: Participant) -> dict:
-    poster = session.scalar(
-        select(Stimulus.poster_token).join(Trial, Trial.stimulus_id == Stimulus.id)
-        .where(Trial.participant_id == participant.id).order_by(Trial.position).limit(1))
-    return {"poster_url": media_url(study.slug, poster, "png") if poster else None,
-            "attempts": participant.comprehension_attempts}
+def _instructions_extra(site: Site, token: str | None):  # noqa: ANN202
+    def extra(session: Session, study: StudyContext, participant: Participant) -> dict:
+        poster = session.scalar(
+            select(Stimulus.poster_token).join(Trial, Trial.stimulus_id == Stimulus.id)
+            .where(Trial.participant_id == participant.id).order_by(Trial.position).limit(1))
+        url = media_url(study.slug, poster, "png", site.secret, token) if poster and token else None
+        return {"poster_url": url, "attempts": participant.comprehension_attempts}
+    return extra
 
 
 @router.get("/study/{slug}/instructions", name="instructions")
 async def instructions_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
     return await _show(request, site, slug, Stage.INSTRUCTIONS, "instructions.html",
-                       _instructions_extra)
+                       _instructions_extra(site, request.cookies.get(COOKIE_NAME)))
 
 
 @router.post("/study/{slug}/instructions")
@@ -210,7 +212,7 @@ async def instructions_submit(slug: str, request: Request, site: Site = Depends(
         if not wrong:
             return stage_url(slug, Stage.TASK)
         context = _base(study, participant, site, token)
-        context.update(_instructions_extra(session, study, participant))
+        context.update(_instructions_extra(site, token)(session, study, participant))
         context.update(wrong=wrong, given=answers)
         return context
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from app.security import media_expiry, media_signature
 from app.services.participants import Stage
 
 STAGE_PAGES = {
@@ -22,8 +23,12 @@ def stage_url(slug: str, stage: str) -> str:
     return study_url(slug, STAGE_PAGES[stage])
 
 
-def media_url(slug: str, token: str, ext: str) -> str:
-    return f"/study/{slug}/media/{token}.{ext}"
+def media_url(slug: str, token: str, ext: str, secret: str, session_token: str) -> str:
+    """A stimulus file's URL, signed for one participant session (see app.web.media)."""
+    name = f"{token}.{ext}"
+    expiry = media_expiry()
+    signature = media_signature(secret, slug, name, expiry, session_token)
+    return f"/study/{slug}/media/{name}?e={expiry}&s={signature}"
 
 
 def api_url(slug: str, path: str) -> str:

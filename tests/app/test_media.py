@@ -17,7 +17,7 @@ def test_question_video_supports_range_requests_and_caching(sqlite_env: Env) -> 
     full = person.client.get(url)
     assert full.status_code == 200 and full.headers["content-type"] == "video/webm"
     assert full.headers["accept-ranges"] == "bytes"
-    assert full.headers["cache-control"] == "private, max-age=604800, immutable"
+    assert full.headers["cache-control"] == "private, max-age=21600, immutable"
     assert full.headers.get("etag") and full.headers.get("last-modified")
     part = person.client.get(url, headers={"Range": "bytes=10-99"})
     assert part.status_code == 206
@@ -36,39 +36,42 @@ def test_review_video_only_after_answering(sqlite_env: Env) -> None:
     person = Person(sqlite_env.client.app)
     person.begin()
     trial = person.trial().json()["trial"]
+    question = trial["video"]["webm"].split("?")[0].rsplit("/", 1)[1]
     with sqlite_env.db.read() as s:
-        stimulus = s.scalar(select(Stimulus).where(Stimulus.question_token ==
-                                                   trial["video"]["webm"].rsplit("/", 1)[1][:16]))
-    review_url = f"{person.base}/media/{stimulus.review_token}.webm"
-    locked = person.client.get(review_url)
-    assert locked.status_code == 403 and locked.json()["detail"] == Msg.REVIEW_LOCKED
+        stimulus = s.scalar(select(Stimulus).where(Stimulus.question_token == question[:16]))
+    # Before the answer the page has no review URL; one made up from the stored token is refused.
+    unsigned = f"{person.base}/media/{stimulus.review_token}.webm"
+    locked = person.client.get(unsigned)
+    assert locked.status_code == 403 and locked.json()["detail"] == Msg.MEDIA_FORBIDDEN
+    forged = person.client.get(unsigned + "?e=99999999999&s=" + "0" * 32)
+    assert forged.status_code == 403
     answer = person.answer(trial["token"], 1).json()
-    assert answer["review"]["webm"] == review_url
+    review_url = answer["review"]["webm"]
+    assert review_url.startswith(unsigned + "?")
     assert person.client.get(review_url).status_code == 200
     assert person.client.get(review_url, headers={"Range": "bytes=0-9"}).status_code == 206
-    # Someone else in the same condition who has not answered that trial cannot fetch it.
+    # Another participant (another cookie) cannot use that URL, nor can a browser with no session.
     other = Person(sqlite_env.client.app)
     other.begin()
-    with sqlite_env.db.read() as s:
-        conditions = [p.condition_id for p in s.scalars(select(Participant).order_by(Participant.id))]
-    status = other.client.get(review_url).status_code
-    assert status == (403 if conditions[0] == conditions[1] else 404)
+    assert other.client.get(review_url).status_code == 403
+    assert other.client.get(trial["video"]["webm"]).status_code == 403
     assert Person(sqlite_env.client.app).client.get(review_url).status_code == 401
 
 
-def test_media_of_another_condition_and_bad_names(sqlite_env: Env) -> None:
+def test_signature_covers_the_file_name(sqlite_env: Env) -> None:
     person = Person(sqlite_env.client.app)
     person.begin()
+    trial = person.trial().json()["trial"]
+    url = trial["video"]["webm"]
+    assert person.client.get(url.replace(".webm?", ".mp4?")).status_code == 403
     with sqlite_env.db.read() as s:
         mine = s.scalars(select(Participant)).one().condition_id
         foreign = s.scalars(select(Stimulus).where(Stimulus.condition_id != mine)).first()
-        own = s.scalars(select(Stimulus).where(Stimulus.condition_id == mine)).first()
-    assert person.client.get(f"{person.base}/media/{foreign.question_token}.webm").status_code == 404
-    assert person.client.get(f"{person.base}/media/{own.poster_token}.png").status_code == 200
-    assert person.client.get(f"{person.base}/media/{own.poster_token}.webm").status_code == 404
-    assert person.client.get(f"{person.base}/media/{own.question_token}.png").status_code == 404
+    query = url.split("?", 1)[1]
+    assert person.client.get(f"{person.base}/media/{foreign.question_token}.webm?{query}").status_code == 403
+    assert person.client.get(trial["poster"]).headers["content-type"] == "image/png"
     for name in ("..%2F..%2Fmanifest.json", "manifest.json", "ABCDEF0123456789.webm"):
-        response = person.client.get(f"{person.base}/media/{name}")
+        response = person.client.get(f"{person.base}/media/{name}?{query}")
         assert response.status_code == 404 and response.json()["detail"]
 
 

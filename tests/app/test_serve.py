@@ -116,6 +116,8 @@ def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
                 break
         output = "".join(lines)
         assert f"participant link : http://127.0.0.1:{port}/study/test-study" in output, output
+        assert f"Researcher page  : http://127.0.0.1:{port}/researcher" in output
+        assert "researcher_token" in output  # where the development token is
         mturk = re.search(r"MTurk test link  : (\S+)", output).group(1)
         for _ in range(50):
             try:
