@@ -15,6 +15,14 @@ def register(train_sub: argparse._SubParsersAction) -> None:
     p = train_sub.add_parser("naive", help="stage 1: Naive MARL, PPO on the task reward")
     add_ppo_arguments(p)
     p.set_defaults(func=_train_naive)
+    for algo, text in (("ours", "stage 3: PPO on task reward + identity-hiding reward from a frozen adversary"),
+                       ("cotrained", "stage 4: like stage 3 while the adversary keeps learning (co-training)")):
+        q = train_sub.add_parser(algo, help=text)
+        add_ppo_arguments(q)
+        q.add_argument("--adversary", default="scalable_lstm",
+                       help="adversary name or checkpoint (default: the bundled Scalable-LSTM trained on Naive MARL)")
+        q.add_argument("--lambda-mu", type=float, default=1.0, help="weight λ_μ of the identity-hiding reward")
+        q.set_defaults(func=_train_identity, algo=algo)
 
 
 def add_ppo_arguments(p: argparse.ArgumentParser) -> None:
@@ -114,6 +122,26 @@ def _train_naive(args: argparse.Namespace) -> int:
     print(f"run folder: {run_dir}")
     print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s "
           f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
+    for key, e in m["eval"].items():
+        print(f"  {key}: team success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+    return 0
+
+
+def _train_identity(args: argparse.Namespace) -> int:
+    import copy
+
+    from training.adversaries import load_adversary, save_adversary
+    from training.identity import AdversaryCoTrainer, IdentityHidingReward
+
+    adversary = copy.deepcopy(load_adversary(args.adversary))
+    cotrainer = AdversaryCoTrainer(adversary, seed=args.seed) if args.algo == "cotrained" else None
+    cfg = ppo_config_from_args(args)
+    run_dir, m = run_ppo_stage(args.algo, cfg, args.out, args.eval_episodes, policy=initial_policy(args.init),
+                               extra_reward=IdentityHidingReward(adversary, lam=args.lambda_mu), on_update=cotrainer)
+    if cotrainer is not None:
+        save_adversary(run_dir / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
+    print(f"run folder: {run_dir}")
+    print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s")
     for key, e in m["eval"].items():
         print(f"  {key}: team success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
     return 0
