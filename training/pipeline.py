@@ -2,6 +2,7 @@
 
     RUN/naive/        stage 1: PPO on the task reward (Naive MARL)
     RUN/adversary/    stage 2: Scalable-LSTM trained on Naive MARL episodes (frozen afterwards)
+    RUN/table/        Table I: every adversary on Naive MARL and Scripted PD, team-size and temporal figures
     RUN/ours/         stage 3: PPO on task reward + λ_μ·μ_t from the frozen adversary
     RUN/cotrained/    stage 4: the same while the adversary keeps learning (co-training)
     RUN/zheng/        the Zheng et al. GA baseline, co-optimised against its CNN
@@ -98,6 +99,17 @@ def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
     res = train_adversary(data.train, _adv_config(budget, seed), run_dir=run / "adversary", test=data.test)
     return {"checkpoint": "adversary/checkpoint.pt", "metrics": {k: v for k, v in res.metrics.items()
                                                                  if k != "test_accuracy_per_step"}}
+
+
+def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
+    """Table I and the team-size / temporal figures, on this run's Naive MARL and on Scripted PD."""
+    from training.adversary_train import TableConfig, write_table
+
+    cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"), "scripted_pd"), train_episodes=budget.adversary_train,
+                      test_episodes=budget.adversary_test, seed=seed, epochs=budget.adversary_epochs,
+                      batch_size=budget.adversary_batch, patience=max(3, budget.adversary_epochs // 5))
+    summary = write_table(run / "table", cfg)
+    return {"table": "table/table.md", "rows": summary["rows"]}
 
 
 def stage_ours(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
@@ -204,6 +216,7 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     stages = [
         ("naive", lambda: stage_naive(run, budget, seed, threads)),
         ("adversary", lambda: stage_adversary(run, budget, seed)),
+        ("table", lambda: stage_table(run, budget, seed)),
         ("ours", lambda: stage_ours(run, budget, seed, threads)),
         ("cotrained", lambda: stage_cotrained(run, budget, seed, threads)),
     ]

@@ -20,7 +20,7 @@ def _zheng_available() -> bool:
 def test_smoke_pipeline_and_report(tmp_path):
     skip_zheng = not _zheng_available()
     run = run_pipeline(tmp_path / "run", "smoke", seed=0, threads=1, skip_zheng=skip_zheng)
-    for stage in ("naive", "adversary", "ours", "cotrained", "evaluation"):
+    for stage in ("naive", "adversary", "table", "ours", "cotrained", "evaluation"):
         assert (run / stage / "stage.json").is_file(), stage
     evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
     expected = [m for m in METHODS if not (skip_zheng and m == "zheng")]
@@ -37,6 +37,7 @@ def test_smoke_pipeline_and_report(tmp_path):
     for m in expected:
         assert NAMES[m] in report
     assert (run / "report" / "rewards.png").is_file()
+    assert "Table I" in report and (run / "report" / "team_size.png").is_file()
 
 
 def test_resume_refuses_another_budget(tmp_path):
