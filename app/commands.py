@@ -13,7 +13,8 @@ def _serve(args: argparse.Namespace) -> int:
     from app.settings import get_settings
 
     settings = get_settings()
-    return serve(settings, args.host, args.port, [Path(p) for p in args.study] or None)
+    return serve(settings, args.host, args.port, [Path(p) for p in args.study] or None,
+                 workers=args.workers)
 
 
 def _migrate(args: argparse.Namespace) -> int:
@@ -37,6 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     serve.add_argument("--study", action="append", default=[], metavar="FILE",
                        help="study definition (TOML/YAML); repeat for several; default: the bundled "
                             "study or LEADERID_STUDY_FILES")
+    serve.add_argument("--workers", type=int, default=1,
+                       help="server processes (default 1; more only with PostgreSQL)")
     serve.set_defaults(func=_serve)
     migrate = subparsers.add_parser("migrate", help="bring the study database to the latest schema")
     migrate.add_argument("--revision", default="head", help="target revision (default head)")

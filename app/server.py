@@ -4,6 +4,8 @@ in the database, print the links, run uvicorn."""
 
 from __future__ import annotations
 
+import logging
+import os
 import secrets
 import sys
 from pathlib import Path
@@ -80,17 +82,26 @@ def links(base: str, definition: StudyDefinition) -> dict[str, str]:
             "mturk_preview": f"{study}?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=TESTHIT"}
 
 
-def serve(settings: Settings, host: str, port: int, study_files: list[Path] | None = None) -> int:
+def serve(settings: Settings, host: str, port: int, study_files: list[Path] | None = None,
+          workers: int = 1) -> int:
+    """Serve until Ctrl+C. With ``workers`` > 1 uvicorn runs that many processes, each building
+    the app from the environment's settings (meant for PostgreSQL; SQLite serialises writers)."""
     import uvicorn
 
+    from app.logs import setup_logging
     from app.web.main import create_app
 
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1 (got {workers})")
+    log_path = setup_logging(settings)
     db, definitions = prepare(settings, study_files)
+    logging.getLogger("leaderid.server").info(
+        "serving %s on %s:%s (%s)", ", ".join(d.name for d in definitions), host, port, db.dialect)
     shown_host = "localhost" if host in ("0.0.0.0", "::", "") else host
     base = (settings.public_url or f"http://{shown_host}:{port}").rstrip("/")
     out = sys.stdout
-    print(f"\nleaderid study site — database: {db.dialect}, data folder: {settings.data_dir.resolve()}",
-          file=out)
+    print(f"\nleaderid study site — database: {db.dialect}, data folder: {settings.data_dir.resolve()}"
+          f", log: {log_path.resolve()}", file=out)
     for definition in definitions:
         found = links(base, definition)
         print(f"\nStudy {definition.name!r} ({definition.title})", file=out)
@@ -103,5 +114,14 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
     if researcher:
         print(f"\n{researcher(base)}", file=out)
     print("\nPress Ctrl+C to stop.\n", file=out, flush=True)
-    uvicorn.run(app, host=host, port=port, log_level="warning", proxy_headers=True)
+    if workers == 1:
+        uvicorn.run(app, host=host, port=port, log_level="warning", proxy_headers=True)
+        return 0
+    db.dispose()
+    # The worker processes read the same settings from the environment.
+    os.environ["LEADERID_DATA_DIR"] = str(settings.data_dir)
+    if settings.database_url:
+        os.environ["DATABASE_URL"] = settings.database_url
+    uvicorn.run("app.web.main:create_app", factory=True, host=host, port=port, workers=workers,
+                log_level="warning", proxy_headers=True)
     return 0

@@ -190,14 +190,15 @@ class Participant:
                 self.stats.completed += 1
 
 
-def start_server(folder: Path, study: Path, database_url: str | None, port: int) -> subprocess.Popen:
+def start_server(folder: Path, study: Path, database_url: str | None, port: int,
+                 workers: int = 1) -> subprocess.Popen:
     env = {**os.environ, "LEADERID_DATA_DIR": str(folder / "data"), "LEADERID_ENV": "development",
            "LEADERID_SECRET_KEY": "bench", "LEADERID_RESEARCHER_TOKEN": "bench"}
     env.pop("DATABASE_URL", None)
     if database_url:
         env["DATABASE_URL"] = database_url
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-                             "--study", str(study)], cwd=folder, env=env, stdout=subprocess.PIPE,
+                             "--study", str(study), "--workers", str(workers)], cwd=folder, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 120
     output = []
@@ -217,10 +218,29 @@ def start_server(folder: Path, study: Path, database_url: str | None, port: int)
     raise RuntimeError("server did not answer")
 
 
+def _stat(pid: int) -> list[str]:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
 def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """User + system CPU time of a process and its live descendants (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                children.setdefault(int(_stat(int(entry.name))[1]), []).append(int(entry.name))
+            except (OSError, IndexError):
+                continue
+    total, todo = 0.0, [pid]
+    while todo:
+        current = todo.pop()
+        try:
+            fields = _stat(current)
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        todo += children.get(current, [])
+    return total
 
 
 def stop_server(proc: subprocess.Popen) -> None:
@@ -277,7 +297,8 @@ def run_backend(backend: str, args: argparse.Namespace) -> dict:
             conn.execute(text(f'CREATE DATABASE "{name}"'))
         database_url = f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
     port = free_port()
-    proc = start_server(folder, study, database_url, port)
+    workers = args.workers if backend == "postgres" else 1
+    proc = start_server(folder, study, database_url, port, workers)
     try:
         cpu_before, client_before = cpu_seconds(proc.pid), time.process_time()
         stats, wall = asyncio.run(drive(f"http://127.0.0.1:{port}", args.participants, args.think,
@@ -296,7 +317,8 @@ def run_backend(backend: str, args: argparse.Namespace) -> dict:
     span = (stats.last_answer or 0) - (stats.first_answer or 0)
     expected = args.participants * (args.demos + args.trials)
     return {
-        "backend": backend, "participants": args.participants, "completed": completed,
+        "backend": backend, "workers": workers, "think_s": args.think,
+        "participants": args.participants, "completed": completed,
         "expected_answers": expected, "acknowledged": len(stats.acknowledged), "stored": stored,
         "stored_distinct_trials": distinct, "answer_requests": len(stats.answer_ms),
         "answers_per_s": round(len(stats.acknowledged) / span, 1) if span > 0 else None,
@@ -326,13 +348,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="mean seconds per trial spent watching and choosing (people: ~8)")
     parser.add_argument("--ramp", type=float, default=5.0,
                         help="seconds over which the participants arrive")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="server processes for PostgreSQL (SQLite always runs one)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="also write the results to this file")
     args = parser.parse_args(argv)
     backends = ["sqlite", "postgres"] if args.backend == "both" else [args.backend]
     results = []
     for backend in backends:
-        print(f"[{backend}] {args.participants} participants × {args.demos}+{args.trials} trials …",
+        print(f"[{backend}] {args.participants} participants × {args.demos}+{args.trials} trials, "
+              f"think {args.think} s per trial …",
               flush=True)
         result = run_backend(backend, args)
         results.append(result)

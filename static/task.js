@@ -272,6 +272,7 @@
     $("total-score").textContent = data.total_score;
     show($("feedback"), true);
     show($("review-replay"), false);
+    $("next").textContent = data.next_stage === "task" ? "Next video" : "Continue";
     setSources(data.review, null);
     video.play().catch(function () { show($("review-replay"), true); });
     $("next").focus();

@@ -53,6 +53,10 @@ class SecurityHeaders:
 
 def create_app(settings: Settings | None = None, db: Database | None = None) -> FastAPI:
     settings = settings or get_settings()
+    if db is None:  # a process of its own (uvicorn --factory / --workers): log to the data folder
+        from app.logs import setup_logging
+
+        setup_logging(settings)
     db = db or Database(settings.resolved_database_url(), pool_size=settings.db_pool_size,
                         max_overflow=settings.db_max_overflow)
     app = FastAPI(title="leaderid study site", docs_url=None, redoc_url=None,
