@@ -419,7 +419,7 @@ def plot_temporal(temporal: dict[str, dict[str, Any]], path: Path, team: str) ->
             ax[1].plot(range(len(conf)), conf, label=label)
     ax[0].set(xlabel="time step t (frames 0..t seen)", ylabel="accuracy", ylim=(0, 1.03), title=f"accuracy over time, {team}")
     ax[1].set(xlabel="time step t", ylabel="mean confidence in own guess", ylim=(0, 1.03), title="confidence over time")
-    ax[0].legend(fontsize=8, loc="lower right")
+    ax[0].legend(fontsize=8, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -452,8 +452,9 @@ def plot_example_episode(model: Adversary, episodes: Episodes, path: Path, index
     ax[0].scatter(picked[~right, 0], picked[~right, 1], s=12, color="black", label="guess at step t: wrong", zorder=2)
     ax[0].plot(*episodes.goal[index], "*", color="gold", ms=12, mec="k", label="goal")
     ax[0].plot([], [], color="tab:blue", label="true leader's path")
-    ax[0].set(xlabel="x", ylabel="y", title=f"episode {index}: {model.name}'s guess at every step", aspect="equal")
-    ax[0].legend(fontsize=7, loc="lower right")
+    ax[0].set(xlabel="x", ylabel="y", title=f"episode {index}: {model.name}'s guess at every step", aspect="equal",
+              xlim=(-1.05, 1.05), ylim=(-1.05, 1.05))  # the whole arena; starts are at the bottom centre
+    ax[0].legend(fontsize=7, loc="lower left")
     conf = p[np.arange(len(g)), g]
     t = np.arange(len(g))
     ax[1].scatter(t[right], conf[right], s=12, color="red", label="right")
