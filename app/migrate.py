@@ -11,7 +11,15 @@ from alembic.config import Config
 
 from app.paths import MIGRATIONS_DIR, require_dir
 
-__all__ = ["alembic_config", "upgrade"]
+__all__ = ["alembic_config", "ensure_sqlite_folder", "upgrade"]
+
+
+def ensure_sqlite_folder(url: str) -> None:
+    """SQLite creates the database file but not its folder."""
+    if url.startswith("sqlite:///"):
+        from pathlib import Path
+
+        Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
 
 
 def alembic_config(url: str) -> Config:
@@ -24,8 +32,5 @@ def alembic_config(url: str) -> Config:
 
 def upgrade(url: str, revision: str = "head") -> None:
     """Bring the database at ``url`` to ``revision`` (creating it on SQLite)."""
-    if url.startswith("sqlite:///"):
-        from pathlib import Path
-
-        Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    ensure_sqlite_folder(url)
     command.upgrade(alembic_config(url), revision)
