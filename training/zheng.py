@@ -37,7 +37,7 @@ import torch
 
 from sim.physics import ACTION_VECTORS, PhysicsParams
 
-__all__ = ["GENE_NAMES", "GENE_BOUNDS", "N_GENES", "POSITION_GAIN", "ARRIVAL_GAIN", "ZhengFlocking",
+__all__ = ["GENE_NAMES", "GENE_BOUNDS", "N_GENES", "POSITION_GAIN", "ARRIVAL_GAIN", "DEADBAND", "ZhengFlocking",
            "check_genes", "clip_genes", "genes_to_dict", "genes_from_dict", "load_genome_controller",
            "save_genome", "GENOME_FORMAT"]
 
@@ -59,10 +59,12 @@ GENE_BOUNDS: tuple[tuple[float, float], ...] = (
     (0.1, 2.0), (0.1, 2.0), (0.1, 2.0),
 )
 
-POSITION_GAIN = 2.0
+POSITION_GAIN = 3.0
 """K (1/s): a position error of 1 asks for a speed of K in the separation and cohesion rules."""
-ARRIVAL_GAIN = 3.0
+ARRIVAL_GAIN = 10.0
 """K_ARRIVE (1/s): the leader's goal speed shrinks linearly inside v_leader / K_ARRIVE of the goal."""
+DEADBAND = 0.07
+"""Speed units: an agent thrusts only when that brings its velocity error down by more than this."""
 
 GENOME_FORMAT = "leaderid-zheng-genome"
 
@@ -195,6 +197,7 @@ class ZhengFlocking:
     name: str = "zheng"
     position_gain: float = POSITION_GAIN
     arrival_gain: float = ARRIVAL_GAIN
+    deadband: float = DEADBAND
 
     def __post_init__(self) -> None:
         self.genes = check_genes(self.genes)
@@ -215,16 +218,16 @@ class ZhengFlocking:
             raise ValueError(f"obs must have shape (B, n, 6), got {tuple(obs.shape)}")
         genes = self.env_genes(obs.shape[0]).to(obs.device)
         v_des = desired_velocity(obs, genes, self.position_gain, self.arrival_gain)
-        return velocity_to_action(v_des, obs[..., 0:2], self.physics)
+        return velocity_to_action(v_des, obs[..., 0:2], self.physics, self.deadband)
 
 
 def save_genome(path: str | Path, genome: torch.Tensor, *, position_gain: float = POSITION_GAIN,
-                arrival_gain: float = ARRIVAL_GAIN, **extra) -> Path:
+                arrival_gain: float = ARRIVAL_GAIN, deadband: float = DEADBAND, **extra) -> Path:
     """Write a genome JSON (format, genes by name, the controller's fixed gains, plus any extra keys
     such as metrics and the command that made it)."""
     path = Path(path)
     data = {"format": GENOME_FORMAT, "schema_version": 1, "genes": genes_to_dict(genome),
-            "controller": {"position_gain": position_gain, "arrival_gain": arrival_gain}, **extra}
+            "controller": {"position_gain": position_gain, "arrival_gain": arrival_gain, "deadband": deadband}, **extra}
     path.write_text(json.dumps(data, indent=2))
     return path
 
@@ -246,8 +249,11 @@ def load_genome_controller(path: str | Path, name: str = "zheng") -> ZhengFlocki
     try:
         position_gain = float(gains.get("position_gain", POSITION_GAIN))
         arrival_gain = float(gains.get("arrival_gain", ARRIVAL_GAIN))
+        deadband = float(gains.get("deadband", DEADBAND))
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: position_gain and arrival_gain must be numbers ({exc})") from exc
-    if not (position_gain > 0 and arrival_gain > 0):
-        raise ValueError(f"{path}: position_gain and arrival_gain must be > 0, got {position_gain}, {arrival_gain}")
-    return ZhengFlocking(genes_from_dict(data["genes"]), name=name, position_gain=position_gain, arrival_gain=arrival_gain)
+        raise ValueError(f"{path}: position_gain, arrival_gain and deadband must be numbers ({exc})") from exc
+    if not (position_gain > 0 and arrival_gain > 0 and deadband >= 0):
+        raise ValueError(f"{path}: need position_gain > 0, arrival_gain > 0 and deadband >= 0, "
+                         f"got {position_gain}, {arrival_gain}, {deadband}")
+    return ZhengFlocking(genes_from_dict(data["genes"]), name=name, position_gain=position_gain,
+                         arrival_gain=arrival_gain, deadband=deadband)

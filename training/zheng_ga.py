@@ -41,6 +41,7 @@ from sim.env import LeaderFollowerEnv
 from sim.scenario import LeaderFollowerConfig
 from training.zheng import (
     ARRIVAL_GAIN,
+    DEADBAND,
     GENE_BOUNDS,
     GENE_NAMES,
     N_GENES,
@@ -108,7 +109,11 @@ class GAConfig:
     eval_episodes: int = 1000
     """Test episodes (fresh seeds) of the best genome for the reported metrics."""
     position_gain: float = POSITION_GAIN
+    """Controller constant (not a gene): speed asked per unit of position error in cohesion/separation."""
     arrival_gain: float = ARRIVAL_GAIN
+    """Controller constant (not a gene): the leader slows down inside v_leader / arrival_gain of the goal."""
+    deadband: float = DEADBAND
+    """Controller constant (not a gene): velocity-error improvement below which an agent does not thrust."""
     threads: int = 0
     """torch CPU threads (0: leave torch's default)."""
 
@@ -217,13 +222,15 @@ class PopulationRollout:
 
 @torch.no_grad()
 def rollout_population(genes: torch.Tensor, episodes: int, config: LeaderFollowerConfig, seed: int,
-                       position_gain: float = POSITION_GAIN, arrival_gain: float = ARRIVAL_GAIN) -> PopulationRollout:
+                       position_gain: float = POSITION_GAIN, arrival_gain: float = ARRIVAL_GAIN,
+                       deadband: float = DEADBAND) -> PopulationRollout:
     """Roll out every genome of ``genes (P, 13)`` on ``episodes`` environments each, as one batch."""
     from training.identity import leader_slots, to_display
 
     genes = check_genes(genes)
     p = genes.shape[0]
-    controller = ZhengFlocking(genes, physics=config.physics, position_gain=position_gain, arrival_gain=arrival_gain)
+    controller = ZhengFlocking(genes, physics=config.physics, position_gain=position_gain, arrival_gain=arrival_gain,
+                               deadband=deadband)
     env = LeaderFollowerEnv(config, p * episodes)
     obs = env.reset(seed)
     frames = [env.pos]
@@ -309,7 +316,7 @@ def _scenario(cfg: GAConfig) -> LeaderFollowerConfig:
 def score_population(pop: torch.Tensor, cfg: GAConfig, observer: Observer, episodes: int, seed: int
                      ) -> tuple[PopulationRollout, dict[str, torch.Tensor]]:
     """Roll the population out as one batch and compute task, CE, privacy and fitness per genome."""
-    ro = rollout_population(pop, episodes, _scenario(cfg), seed, cfg.position_gain, cfg.arrival_gain)
+    ro = rollout_population(pop, episodes, _scenario(cfg), seed, cfg.position_gain, cfg.arrival_gain, cfg.deadband)
     task = task_objective(ro.success, ro.worst_distance)
     ce = observer.cross_entropy(ro.positions, ro.leader).view(pop.shape[0], episodes).mean(-1)
     fit = fitness(task, ce, cfg.beta, cfg.task_poor)
@@ -364,7 +371,8 @@ def evaluate_genome(genome: torch.Tensor, cfg: GAConfig, observer: Observer | No
     from sim.rollout import episode_metrics, rollout
 
     scenario = _scenario(cfg)
-    controller = ZhengFlocking(genome, physics=scenario.physics, position_gain=cfg.position_gain, arrival_gain=cfg.arrival_gain)
+    controller = ZhengFlocking(genome, physics=scenario.physics, position_gain=cfg.position_gain,
+                               arrival_gain=cfg.arrival_gain, deadband=cfg.deadband)
     ep = rollout(controller, scenario, cfg.eval_episodes, seed=cfg.seed + 5_000_000)
     m = episode_metrics(ep)
     out: dict[str, Any] = {"eval_episodes": cfg.eval_episodes, "eval_seed": cfg.seed + 5_000_000,
@@ -457,7 +465,7 @@ def train_zheng(cfg: GAConfig, run_dir: Path, *, progress: bool = True, command:
                    train_config={"lr": cfg.cnn_lr, "steps_per_generation": cfg.cnn_steps, "batch": cfg.cnn_batch,
                                  "generations": cfg.generations})
     save_genome(run_dir / "genome.json", result.best_genome, position_gain=cfg.position_gain,
-                arrival_gain=cfg.arrival_gain, metrics=result.metrics, ga=asdict(cfg), command=command)
+                arrival_gain=cfg.arrival_gain, deadband=cfg.deadband, metrics=result.metrics, ga=asdict(cfg), command=command)
     log.info("zheng GA done: %s", json.dumps(result.metrics))
     return result
 
