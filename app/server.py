@@ -21,6 +21,9 @@ from app.study_def import StudyDefinition, load_study_definition
 __all__ = ["links", "prepare", "serve"]
 
 EXCLUDED_CONDITIONS = ("random",)
+# A participant's browser is idle for several seconds between requests (watching, choosing); with
+# uvicorn's 5-s default the server would close connections just as the next request goes out.
+KEEP_ALIVE_S = 75
 
 
 def default_algorithms() -> list[str]:
@@ -115,7 +118,8 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
         print(f"\n{researcher(base)}", file=out)
     print("\nPress Ctrl+C to stop.\n", file=out, flush=True)
     if workers == 1:
-        uvicorn.run(app, host=host, port=port, log_level="warning", proxy_headers=True)
+        uvicorn.run(app, host=host, port=port, log_level="warning", proxy_headers=True,
+                    timeout_keep_alive=KEEP_ALIVE_S)
         return 0
     db.dispose()
     # The worker processes read the same settings from the environment.
@@ -123,5 +127,5 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
     if settings.database_url:
         os.environ["DATABASE_URL"] = settings.database_url
     uvicorn.run("app.web.main:create_app", factory=True, host=host, port=port, workers=workers,
-                log_level="warning", proxy_headers=True)
+                log_level="warning", proxy_headers=True, timeout_keep_alive=KEEP_ALIVE_S)
     return 0

@@ -49,6 +49,8 @@ SLUG = "bench"
 
 @dataclass
 class Stats:
+    start: float = field(default_factory=time.perf_counter)
+    answer_at: list[float] = field(default_factory=list)
     answer_ms: list[float] = field(default_factory=list)
     request_ms: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
@@ -143,6 +145,7 @@ class Participant:
                 continue
             elapsed = (time.perf_counter() - start) * 1000
             self.stats.answer_ms.append(elapsed)
+            self.stats.answer_at.append(start - self.stats.start)
             self.stats.request_ms.append(elapsed)
             now = time.perf_counter()
             self.stats.first_answer = self.stats.first_answer or now
@@ -278,9 +281,8 @@ async def drive(base: str, n: int, think: float, seed: int, ramp: float) -> tupl
         await asyncio.sleep(ramp * i / max(n, 1))
         await Participant(base, stats, think, random.Random(rng.random())).run()
 
-    start = time.perf_counter()
     await asyncio.gather(*(one(i) for i in range(n)))
-    return stats, time.perf_counter() - start
+    return stats, time.perf_counter() - stats.start
 
 
 def run_backend(backend: str, args: argparse.Namespace) -> dict:
@@ -314,6 +316,8 @@ def run_backend(backend: str, args: argparse.Namespace) -> dict:
             conn.execute(text(f"SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '{name}'"))
             conn.execute(text(f'DROP DATABASE IF EXISTS "{name}"'))
         admin.dispose()
+    if args.plot:
+        plot(stats, backend, args.plot.with_name(f"{args.plot.stem}_{backend}{args.plot.suffix}"))
     span = (stats.last_answer or 0) - (stats.first_answer or 0)
     expected = args.participants * (args.demos + args.trials)
     return {
@@ -338,6 +342,26 @@ def run_backend(backend: str, args: argparse.Namespace) -> dict:
     }
 
 
+def plot(stats: Stats, backend: str, path: Path) -> None:
+    """Answer latency over the run (each answer a dot) and its distribution, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    left.scatter(stats.answer_at, stats.answer_ms, s=2, alpha=0.4)
+    left.set(xlabel="time since start (s)", ylabel="answer latency (ms)", yscale="log",
+             title=f"{backend}: answer requests")
+    right.hist(stats.answer_ms, bins=60)
+    right.set(xlabel="answer latency (ms)", ylabel="answers", yscale="log",
+              title=f"p50 {percentile(stats.answer_ms, 50):.0f} ms, p99 {percentile(stats.answer_ms, 99):.0f} ms")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"[{backend}] plot: {path}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--backend", choices=["sqlite", "postgres", "both"], default="both")
@@ -352,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="server processes for PostgreSQL (SQLite always runs one)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="also write the results to this file")
+    parser.add_argument("--plot", type=Path, help="PNG of answer latency (one file per database: "
+                        "NAME_sqlite.png, NAME_postgres.png)")
     args = parser.parse_args(argv)
     backends = ["sqlite", "postgres"] if args.backend == "both" else [args.backend]
     results = []

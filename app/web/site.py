@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from contextlib import nullcontext
+from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any, TypeVar
 
@@ -46,6 +48,10 @@ class Site:
     registry: StudyRegistry
     templates: Jinja2Templates
     secret: str
+    # SQLite has one writer at a time: writers queue here, in arrival order, before taking a
+    # thread (a thread lock wakes waiters in no particular order, which starved some for seconds).
+    # (One gate per event loop: a TestClient runs each client on a loop of its own.)
+    _write_gates: dict[int, asyncio.Lock] = field(default_factory=dict, repr=False)
 
     @staticmethod
     def create(settings: Settings, db: Database) -> Site:
@@ -70,7 +76,11 @@ class Site:
                     if attempt == WRITE_ATTEMPTS - 1:
                         raise
             raise AssertionError("unreachable")
-        return await run_in_threadpool(run)
+        gate = None
+        if self.db.is_sqlite:
+            gate = self._write_gates.setdefault(id(asyncio.get_running_loop()), asyncio.Lock())
+        async with gate or nullcontext():
+            return await run_in_threadpool(run)
 
     async def read(self, fn: Callable[[Session], T]) -> T:
         def run() -> T:
