@@ -6,7 +6,8 @@ speed ``v_leader`` (slowing down as it arrives) and adds its own weighted flocki
 
 Every rule yields a *desired velocity*; the action is the one of the 5 discrete actions whose
 predicted next velocity (the physics' damping and acceleration, contacts ignored) is closest to it,
-so no-op comes out by itself when the agent already moves as it wants.
+kept at no-op unless it cuts the velocity error by more than ``DEADBAND`` (which stops agents from
+shoving each other endlessly inside a tight group).
 
 The controller is batched over environments *and* over a population of genomes: with genes of
 shape ``(P, 13)`` and observations of ``P·B`` environments, environment ``e`` uses genome
@@ -22,9 +23,17 @@ Rules for agent i over its neighbours j ≠ i at distance d_ij (each zero when n
 follower:  v* = w_sep·S + w_ali·A + w_coh·C
 leader:    v* = (1 − w_ali_L)·G + w_ali_L·A + w_sep_L·S + w_coh_L·C
 (the leader's alignment weight, in [0, 1], blends its goal velocity with its neighbours').
+K = POSITION_GAIN, K_ARRIVE = ARRIVAL_GAIN and DEADBAND are fixed constants of the controller, not genes;
+they were chosen by an evolution-strategy search over them together with the genes and are saved in
+every genome file.
 
 Genomes outside the bounds of :data:`GENE_BOUNDS` (the facts file's) are **refused** with a
-ValueError naming the gene; :func:`clip_genes` is there for callers (the GA) that want clipping.
+ValueError naming the gene; :func:`clip_genes` is there for callers that want clipping (the GA
+clips its children into its own search box, which lies inside these bounds).
+
+In the seed authors' adaptation the code that set the genes wrote attribute names the controller
+never read, so only 3 of the 13 genes took effect. Here every gene is read by ``desired_velocity``
+and tests/training/test_zheng.py checks that perturbing any one of them changes the actions.
 """
 
 from __future__ import annotations

@@ -70,11 +70,11 @@ DEFAULT_SEARCH_BOUNDS: tuple[tuple[float, float], ...] = tuple(
 class GAConfig:
     """Settings of ``leaderid train zheng`` (saved as config.json in the run folder)."""
 
-    generations: int = 60
-    """GA generations."""
+    generations: int = 300
+    """GA generations (about 4 minutes on a 2-core laptop at the defaults)."""
     population: int = 10
     """Genomes per generation (facts: 10)."""
-    episodes: int = 64
+    episodes: int = 128
     """Episodes per genome and generation (B); the population runs as one batch of P·B."""
     crossover: float = 0.9
     """Probability that a child is a blend of two parents rather than a copy of one (facts: 0.9)."""
@@ -88,8 +88,9 @@ class GAConfig:
     """Blend crossover reaches this far beyond the parents (BLX-α)."""
     beta: float = 0.5
     """Weight of the task objective once the task is good (facts: 0.5)."""
-    task_poor: float = 0.6
-    """The task is poor while the task objective is above this."""
+    task_poor: float = 0.55
+    """The task is poor while the task objective is above this (0.55: e.g. success 0.05 with the worst agent
+    0.1 from the goal on average, or success 0.1 at 0.2)."""
     n_agents: int = 6
     goal_at_top: bool = True
     """Goals as in the test sets for people (y = 0.9), where the bundled genome is measured."""
@@ -159,7 +160,7 @@ def privacy_term(cross_entropy: torch.Tensor) -> torch.Tensor:
     return 1.0 / (cross_entropy + 1.0)
 
 
-def fitness(task: torch.Tensor, cross_entropy: torch.Tensor, beta: float = 0.5, task_poor: float = 0.6) -> torch.Tensor:
+def fitness(task: torch.Tensor, cross_entropy: torch.Tensor, beta: float = 0.5, task_poor: float = 0.55) -> torch.Tensor:
     """Fitness to minimise ``(P,)``: ``1 + task`` while the task is poor, else ``β·task + (1 − β)·privacy``."""
     good = beta * task + (1.0 - beta) * privacy_term(cross_entropy)
     return torch.where(task > task_poor, 1.0 + task, good)
