@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import os
 import random
@@ -52,6 +53,7 @@ class Stats:
     start: float = field(default_factory=time.perf_counter)
     answer_at: list[float] = field(default_factory=list)
     answer_ms: list[float] = field(default_factory=list)
+    answer_server_ms: list[float] = field(default_factory=list)
     request_ms: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     acknowledged: set[str] = field(default_factory=set)
@@ -150,6 +152,9 @@ class Participant:
             now = time.perf_counter()
             self.stats.first_answer = self.stats.first_answer or now
             self.stats.last_answer = now
+            timing = response.headers.get("server-timing", "")
+            if "dur=" in timing:
+                self.stats.answer_server_ms.append(float(timing.split("dur=", 1)[1]))
             if response.status_code == 200:
                 self.stats.acknowledged.add(token)
                 return
@@ -274,6 +279,11 @@ def percentile(values: list[float], q: float) -> float:
 
 
 async def drive(base: str, n: int, think: float, seed: int, ramp: float) -> tuple[Stats, float]:
+    # The client's own garbage collection would pause every request in flight at once and show as
+    # server latency; collect rarely.
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(200_000, 50, 100)
     stats = Stats()
     rng = random.Random(seed)
 
@@ -332,6 +342,8 @@ def run_backend(backend: str, args: argparse.Namespace) -> dict:
         "answer_p95_ms": round(percentile(stats.answer_ms, 95), 1),
         "answer_p99_ms": round(percentile(stats.answer_ms, 99), 1),
         "answer_max_ms": round(max(stats.answer_ms, default=float("nan")), 1),
+        "answer_server_p50_ms": round(percentile(stats.answer_server_ms, 50), 1),
+        "answer_server_p99_ms": round(percentile(stats.answer_server_ms, 99), 1),
         "mean_answer_ms": round(statistics.fmean(stats.answer_ms), 1) if stats.answer_ms else None,
         "all_requests_p99_ms": round(percentile(stats.request_ms, 99), 1),
         "server_cpu_ms_per_request": round(server_cpu * 1000 / max(len(stats.request_ms), 1), 2),
@@ -391,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
               == result["expected_answers"])
         print(f"[{backend}] answers/s {result['answers_per_s']}  answer latency p50 "
               f"{result['answer_p50_ms']} ms, p95 {result['answer_p95_ms']} ms, p99 "
-              f"{result['answer_p99_ms']} ms, max {result['answer_max_ms']} ms  errors "
+              f"{result['answer_p99_ms']} ms, max {result['answer_max_ms']} ms (inside the server: "
+              f"p50 {result['answer_server_p50_ms']} ms, p99 {result['answer_server_p99_ms']} ms)  errors "
               f"{result['errors']}  stored {result['stored']} / acknowledged "
               f"{result['acknowledged']} / expected {result['expected_answers']}  completed "
               f"{result['completed']}/{result['participants']}  requests/s "

@@ -7,6 +7,8 @@ from the environment; ``leaderid serve`` migrates and syncs the studies first.
 
 from __future__ import annotations
 
+import time
+
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -25,7 +27,8 @@ CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' 
 
 
 class SecurityHeaders:
-    """Headers for every response; dynamic responses are never cached by the browser or a proxy."""
+    """Headers for every response; dynamic responses are never cached by the browser or a proxy.
+    ``Server-Timing`` says how long the server took (load tests separate it from client delays)."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -35,9 +38,13 @@ class SecurityHeaders:
             await self.app(scope, receive, send)
             return
 
+        started = time.perf_counter()
+
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
+                took = (time.perf_counter() - started) * 1000
+                headers.append((b"server-timing", f"app;dur={took:.1f}".encode()))
                 names = {k.lower() for k, _ in headers}
                 extra = [(b"x-content-type-options", b"nosniff"),
                          (b"referrer-policy", b"same-origin"),
