@@ -111,20 +111,28 @@
   var state = "idle";  // idle | playing | stopped | ended | choosing | sent | feedback
   var choice = null, replays = 0, videoTime = null, answerKey = null, feedback = null, frame = 0;
 
-  function setSources(urls, poster) {
+  function setSources(urls, poster, onFail) {
     video.pause();
     while (video.firstChild) { video.removeChild(video.firstChild); }
     video.removeAttribute("src");
     if (poster) { video.poster = poster; } else { video.removeAttribute("poster"); }
-    ["webm", "mp4"].forEach(function (fmt) {
-      if (urls[fmt]) {
-        var s = document.createElement("source");
-        s.src = urls[fmt];
-        s.type = fmt === "webm" ? "video/webm" : "video/mp4";
-        video.appendChild(s);
+    var sources = ["webm", "mp4"].filter(function (fmt) { return urls[fmt]; });
+    sources.forEach(function (fmt, i) {
+      var s = document.createElement("source");
+      s.src = urls[fmt];
+      s.type = fmt === "webm" ? "video/webm" : "video/mp4";
+      if (i === sources.length - 1 && onFail) {
+        // The last source failing means none could play (network or an expired link).
+        s.addEventListener("error", onFail);
       }
+      video.appendChild(s);
     });
     video.load();
+  }
+  function questionFailed() {
+    if (state !== "idle" && state !== "playing") { return; }
+    setSaving("The video did not load; trying again…");
+    setTimeout(nextTrial, 2000);
   }
   function tick() {
     if (state === "playing") {
@@ -203,7 +211,7 @@
     $("conf-min").textContent = config.confidence.min;
     $("conf-max").textContent = config.confidence.max;
     $("submit").disabled = false;
-    setSources(tr.video, tr.poster);
+    setSources(tr.video, tr.poster, questionFailed);
     if (tr.stopped) {
       // Reloaded after the space press: the score was fixed then; go straight to the choice.
       state = "stopped";

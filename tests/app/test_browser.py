@@ -163,3 +163,40 @@ def test_participant_in_a_real_browser(live, page) -> None:  # noqa: ANN001
             assert f"You chose {answer.choice_label}." in text
             assert ("Right!" if answer.correct else "Wrong.") in text
         assert re.search(r"Points: \d+", feedback[1]) and "Practice" in feedback[0]
+
+
+def test_page_retries_failed_requests_with_the_same_key(live, page) -> None:  # noqa: ANN001
+    env, base = live
+    seen: list[dict] = []
+    failures = {"stop": 1, "answer": 2}
+
+    def flaky(route, request) -> None:  # noqa: ANN001
+        kind = request.url.rsplit("/", 1)[1]
+        if kind == "answer":
+            seen.append(request.post_data_json)
+        if failures.get(kind, 0) > 0:
+            failures[kind] -= 1
+            if kind == "answer" and failures[kind] == 0:
+                # The server stores it, but the response is lost on the way back.
+                route.fetch()
+                route.abort("connectionreset")
+            else:
+                route.fulfill(status=503, body='{"detail": "down"}', content_type="application/json")
+            return
+        route.continue_()
+
+    page.route("**/api/trials/*/*", flaky)
+    page.goto(f"{base}/study/test-study")
+    page.click("#start")
+    page.click("#agree")
+    page.check("input[name=q_stop][value='0']")
+    page.click("#check-submit")
+    text = _play_and_answer(page, "space", 2, 0)
+    assert "You chose 2." in text
+    with env.db.read() as s:
+        answers = s.scalars(select(Answer)).all()
+        trial = s.scalars(select(Trial).where(Trial.position == 0)).one()
+    assert len(answers) == 1 and answers[0].choice_label == 2
+    assert trial.stopped_at is not None  # the stop went through on its retry
+    keys = {body["idempotency_key"] for body in seen}
+    assert len(seen) == 3 and keys == {answers[0].idempotency_key}
