@@ -43,9 +43,16 @@ def signed_in(site: Site, request: Request) -> bool:
 
 
 def help_text(site: Site, base: str) -> str:
-    where = ("LEADERID_RESEARCHER_TOKEN" if site.settings.researcher_token is not None
-             else f"the file {(site.settings.data_dir / 'researcher_token').resolve()}")
-    return f"Researcher page  : {base}/researcher  (sign in with the token in {where})"
+    """How to reach and sign in to the researcher page (printed by ``leaderid serve``)."""
+    settings = site.settings
+    if settings.researcher_token is not None:
+        how = "sign in with the token in LEADERID_RESEARCHER_TOKEN"
+    else:
+        token = settings.researcher_secret()  # generated on first start, kept in the data folder
+        how = (f"sign in with the development token {token} (kept in "
+               f"{(settings.data_dir / 'researcher_token').resolve()}; set "
+               f"LEADERID_RESEARCHER_TOKEN to choose your own)")
+    return f"Researcher page  : {base}/researcher\n                   {how}"
 
 
 def _redirect(url: str) -> RedirectResponse:

@@ -99,8 +99,9 @@ def _free_port() -> int:
 def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
     study_file = write_study_file(tmp_path / "s.toml", fake_set)
     port = _free_port()
-    env = {**os.environ, "LEADERID_DATA_DIR": str(tmp_path / "data"), "LEADERID_ENV": "development"}
-    env.pop("DATABASE_URL", None)
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith("LEADERID_") and k != "DATABASE_URL"}
+    env.update(LEADERID_DATA_DIR=str(tmp_path / "data"), LEADERID_ENV="development")
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--study", str(study_file)],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -117,7 +118,8 @@ def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
         output = "".join(lines)
         assert f"participant link : http://127.0.0.1:{port}/study/test-study" in output, output
         assert f"Researcher page  : http://127.0.0.1:{port}/researcher" in output
-        assert "researcher_token" in output  # where the development token is
+        token = (tmp_path / "data" / "researcher_token").read_text().strip()
+        assert f"sign in with the development token {token}" in output
         mturk = re.search(r"MTurk test link  : (\S+)", output).group(1)
         for _ in range(50):
             try:
