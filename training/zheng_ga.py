@@ -430,7 +430,7 @@ def plot_history(history: list[dict[str, float]], path: Path) -> Path:
     ax2.plot(g, [r["best_task"] for r in history], label="task objective (best genome)")
     ax2.set_xlabel("generation")
     ax2.set_ylim(0, 1.05)
-    ax2.legend(fontsize=8)
+    ax2.legend(fontsize=8, loc="center right")
     fig.suptitle("Zheng et al. GA: fitness per generation")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
