@@ -32,6 +32,8 @@ class LeaderFollowerConfig:
     goal_at_top: bool = False
     """Test sets for people: goal y fixed at ``top_y`` so that episodes take about as long to watch."""
     top_y: float = 0.9
+    top_goal_share: float = 0.0
+    """Share of training episodes whose goal is drawn as for goal_at_top (a mixed training set)."""
     success_threshold: float = 0.12
     reward_scale: float = 100.0
     success_bonus: float = 50.0
@@ -40,6 +42,8 @@ class LeaderFollowerConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.n_agents, int) or self.n_agents < 2:
             raise ValueError(f"n_agents must be an integer >= 2 (one leader and at least one follower), got {self.n_agents!r}")
+        if not 0.0 <= self.top_goal_share <= 1.0:
+            raise ValueError(f"top_goal_share must be in [0, 1], got {self.top_goal_share!r}")
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps!r}")
 
@@ -83,6 +87,9 @@ def sample_goals(cfg: LeaderFollowerConfig, batch: int, gen: torch.Generator,
         y = torch.full((batch,), cfg.top_y, dtype=dtype)
     else:
         y = _uniform((batch,), cfg.goal_y, gen, dtype)
+        if cfg.top_goal_share > 0:
+            top = torch.rand((batch,), generator=gen) < cfg.top_goal_share
+            y = torch.where(top, torch.full_like(y, cfg.top_y), y)
     return torch.stack([x, y], dim=-1)
 
 

@@ -45,17 +45,19 @@ class Budget:
     """Episodes per adversary gradient step."""
     zheng_generations: int
     """GA generations of the Zheng baseline."""
+    zheng_episodes: int = 128
+    """Episodes per genome and generation in the GA."""
     eval_episodes: int
     """Test episodes for the task metrics (goal at top)."""
 
 
 BUDGETS = {
     "smoke": Budget(frames=15_000, n_envs=100, adversary_train=80, adversary_test=30, adversary_epochs=3,
-                    adversary_batch=20, zheng_generations=1, eval_episodes=50),
+                    adversary_batch=20, zheng_generations=1, zheng_episodes=8, eval_episodes=50),
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=1000, adversary_test=100, adversary_epochs=60,
-                      adversary_batch=50, zheng_generations=20, eval_episodes=1000),
+                      adversary_batch=50, zheng_generations=300, eval_episodes=1000),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=100, adversary_epochs=200,
-                    adversary_batch=20, zheng_generations=20, eval_episodes=1000),
+                    adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
 
 
@@ -70,10 +72,16 @@ def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
     return info
 
 
-def _ppo_config(budget: Budget, seed: int, threads: int):
+# Stages 3 and 4 see the study's goals (at the top) in half of their training episodes: trained on
+# the paper's region alone, Ours hid the leader there (frozen adversary 0.27) but not with the goal
+# at the top (0.86), which is what people watch.
+HIDING_TOP_GOAL_SHARE = 0.5
+
+
+def _ppo_config(budget: Budget, seed: int, threads: int, top_goal_share: float = 0.0):
     from training.ppo import PPOConfig
 
-    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads)
+    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads, top_goal_share=top_goal_share)
 
 
 def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
@@ -118,7 +126,7 @@ def stage_ours(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, 
     from training.ppo_cli import run_ppo_stage
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
-    _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
+    _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads, HIDING_TOP_GOAL_SHARE), str(run / "ours"), budget.eval_episodes,
                                extra_reward=IdentityHidingReward(adversary, lam=1.0))
     return {"checkpoint": "ours/checkpoint.pt", "metrics": metrics}
 
@@ -130,7 +138,7 @@ def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int) -> dict[
 
     adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
     cotrainer = AdversaryCoTrainer(adversary, seed=seed)
-    _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads), str(run / "cotrained"), budget.eval_episodes,
+    _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads, HIDING_TOP_GOAL_SHARE), str(run / "cotrained"), budget.eval_episodes,
                                extra_reward=IdentityHidingReward(adversary, lam=1.0), on_update=cotrainer)
     save_adversary(run / "cotrained" / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
     (run / "cotrained" / "adversary_history.json").write_text(json.dumps(cotrainer.history))
@@ -140,7 +148,9 @@ def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int) -> dict[
 def stage_zheng(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
     from training.zheng_ga import run_zheng_stage
 
-    return run_zheng_stage(run / "zheng", generations=budget.zheng_generations, seed=seed)
+    small = {"final_episodes": budget.eval_episodes, "eval_episodes": budget.eval_episodes}
+    return run_zheng_stage(run / "zheng", generations=budget.zheng_generations, seed=seed,
+                           episodes=budget.zheng_episodes, **small)
 
 
 def method_controller(run: Path, method: str):

@@ -33,6 +33,8 @@ class PPOConfig:
     """Parallel environments; each runs one whole episode per update."""
     n_agents: int = 6
     """Team size during training (leader included)."""
+    top_goal_share: float = 0.0
+    """Share of training episodes with the goal at the top (the study's goals); 0 = the paper's region."""
     seed: int = 0
     """Seed of torch, the environments and the sampling."""
     lr: float = 1e-3
@@ -178,7 +180,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     bf16 = cpu_has_fast_bf16() if cfg.bf16 is None else cfg.bf16
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents), cfg.n_envs)
+    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share), cfg.n_envs)
     policy = policy if policy is not None else TeamPolicy()
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
     t_len, b, n = cfg.steps, cfg.n_envs, cfg.n_agents

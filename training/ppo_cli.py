@@ -35,6 +35,8 @@ def add_ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ent-coef", type=float, default=PPOConfig().ent_coef, help="entropy bonus weight")
     p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                    help="bfloat16 autocast for the network (default: on where the CPU has native bf16)")
+    p.add_argument("--top-goal-share", type=float, default=0.0,
+                   help="share of training episodes with the goal at the top, as in the study (default 0: the paper's region)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
     p.add_argument("--eval-episodes", type=int, default=1000, help="test episodes at the end (n = 6 and 12, goal at top)")
 
@@ -103,7 +105,7 @@ def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int
 
 def ppo_config_from_args(args: argparse.Namespace) -> PPOConfig:
     return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
-                     ent_coef=args.ent_coef, bf16=args.bf16)
+                     ent_coef=args.ent_coef, bf16=args.bf16, top_goal_share=args.top_goal_share)
 
 
 def initial_policy(path: str | None):
