@@ -164,7 +164,8 @@ def method_controller(run: Path, method: str):
 
 
 def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, ...]) -> dict[str, Any]:
-    """Task metrics and leader-identification accuracy for every method, three ways."""
+    """Task metrics and leader-identification accuracy for every method, three ways, all on goal-at-top
+    episodes (the ones people watch)."""
     from sim.rollout import episode_metrics
     from training.adversaries import load_adversary
     from training.adversary_data import as_tensors, make_datasets, rollout_episodes
@@ -190,7 +191,8 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
             "observers": observer_accuracies(test.positions, test.leader),
         }
         # (b) a fresh Scalable-LSTM trained on this method's own episodes.
-        data = make_datasets(ctrl, train=budget.adversary_train, test=budget.adversary_test, seed=seed + 9000)
+        data = make_datasets(ctrl, train=budget.adversary_train, test=budget.adversary_test, seed=seed + 9000,
+                             goal_at_top=True)
         fresh = train_adversary(data.train, _adv_config(budget, seed), test=data.test, progress=True)
         row["fresh_adversary_accuracy"] = fresh.metrics["test_accuracy"]
         if method in ("naive", "ours", "cotrained"):
