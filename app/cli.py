@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "training.cli_adversary",
     "training.cli_render",
     "app.commands",
+    "app.commands_research",
 )
 
 
