@@ -314,11 +314,29 @@ def write_table(out_dir: str | Path, cfg: TableConfig, progress: bool = True) ->
                          "test_episodes": ev["episodes"], "epochs_run": info.get("epochs_run", 0),
                          "train_seconds": info.get("train_seconds", 0.0)})
         sl = models["scalable_lstm"]
+        scalable = {"scalable_lstm": sl}
+        bundled = _bundled_for(controller)
+        if bundled is not None:
+            ev, ev_top = evaluate_adversary(bundled, data.test), evaluate_adversary(bundled, top)
+            m = bundled.metrics
+            episodes = m.get("train_episodes", 0) + m.get("val_episodes", 0)
+            rows.append({"controller": controller, "model": "scalable_lstm_bundled",
+                         "architecture": f"Scalable-LSTM, bundled ({episodes} training episodes)",
+                         "accuracy": round(ev["accuracy"], 4), "accuracy_goal_at_top": round(ev_top["accuracy"], 4),
+                         "params": bundled.num_params(), "temporal": True, "team_size": True,
+                         "paper_accuracy": PAPER_TABLE["scalable_lstm"][0], "paper_params": PAPER_TABLE["scalable_lstm"][1],
+                         "test_episodes": ev["episodes"], "epochs_run": m.get("epochs_run", 0),
+                         "train_seconds": m.get("train_seconds", 0.0)})
+            scalable["scalable_lstm_bundled"] = bundled
         for n in cfg.team_sizes:
             ep = rollout_episodes(controller, cfg.test_episodes, n_agents=n, seed=cfg.seed + TEST_SEED_OFFSET)
-            acc = evaluate_adversary(sl, ep)["accuracy"]
-            team_rows.append({"controller": controller, "n_agents": n, "accuracy": round(acc, 4), "chance": round(1 / n, 4),
-                              "episodes": ep.n_episodes})
+            ep_top = rollout_episodes(controller, cfg.test_episodes, n_agents=n, seed=cfg.seed + TEST_SEED_OFFSET + 1,
+                                      goal_at_top=True)
+            for name, model in scalable.items():
+                team_rows.append({"controller": controller, "model": name, "n_agents": n,
+                                  "accuracy": round(evaluate_adversary(model, ep)["accuracy"], 4),
+                                  "accuracy_goal_at_top": round(evaluate_adversary(model, ep_top)["accuracy"], 4),
+                                  "chance": round(1 / n, 4), "episodes": ep.n_episodes})
         if c_i == 0:
             example = (data.test, sl)
     _write_csv(out / "table.csv", rows)
@@ -332,6 +350,16 @@ def write_table(out_dir: str | Path, cfg: TableConfig, progress: bool = True) ->
     summary = {"config": asdict(cfg), "rows": rows, "team_size": team_rows, "example_episode": ep_index}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _bundled_for(controller: str) -> Adversary | None:
+    """The bundled Scalable-LSTM when it was trained on this controller's episodes."""
+    from training.adversaries import BUNDLED_ADVERSARY, load_adversary
+
+    if not BUNDLED_ADVERSARY.is_file():
+        return None
+    model = load_adversary("scalable_lstm")
+    return model if model.metrics.get("controller") == controller else None
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -370,9 +398,14 @@ def table_markdown(rows: list[dict[str, Any]], team_rows: list[dict[str, Any]], 
         for r in (r for r in rows if r["controller"] == controller):
             lines.append(f"| {r['architecture']} | {r['accuracy']:.2f} | {r['accuracy_goal_at_top']:.2f} | {r['params']:,} | "
                          f"{_mark(r['temporal'])} | {_mark(r['team_size'])} | {r['paper_accuracy']:.2f} | {r['paper_params']:,} |")
-        sizes = [t for t in team_rows if t["controller"] == controller]
-        lines += ["", f"Scalable-LSTM trained on n = {cfg.n_agents}, tested without fine-tuning: "
-                  + ", ".join(f"n={t['n_agents']}: {t['accuracy']:.2f}" for t in sizes), ""]
+        lines += ["", f"Scalable-LSTM trained on n = {cfg.n_agents}, tested without fine-tuning "
+                  "(accuracy with training-region goals / with the goal at the top):", ""]
+        for model in dict.fromkeys(t["model"] for t in team_rows if t["controller"] == controller):
+            sizes = [t for t in team_rows if t["controller"] == controller and t["model"] == model]
+            label = "bundled checkpoint" if model.endswith("bundled") else f"trained on {cfg.train_episodes} episodes here"
+            lines.append(f"- {label}: " + ", ".join(
+                f"n={t['n_agents']}: {t['accuracy']:.2f} / {t['accuracy_goal_at_top']:.2f}" for t in sizes))
+        lines.append("")
     lines += ["Figures: `team_size.png`, `temporal.png`, `example_episode.png`; numbers in `table.csv`, "
               "`team_size.csv`, `temporal.csv`.", ""]
     return "\n".join(lines)
@@ -389,15 +422,19 @@ def _plt():
 
 def plot_team_size(team_rows: list[dict[str, Any]], path: Path, trained_n: int = 6) -> Path:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    for controller in dict.fromkeys(r["controller"] for r in team_rows):
-        rs = [r for r in team_rows if r["controller"] == controller]
-        ax.plot([r["n_agents"] for r in rs], [r["accuracy"] for r in rs], "o-", label=CONTROLLER_NAMES.get(controller, controller))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    keys = dict.fromkeys((r["controller"], r["model"]) for r in team_rows)
+    for i, (controller, model) in enumerate(keys):
+        rs = [r for r in team_rows if (r["controller"], r["model"]) == (controller, model)]
+        label = CONTROLLER_NAMES.get(controller, controller) + (" (bundled)" if model.endswith("bundled") else "")
+        ns = [r["n_agents"] for r in rs]
+        ax.plot(ns, [r["accuracy"] for r in rs], "o-", color=f"C{i}", label=f"{label}, training goals")
+        ax.plot(ns, [r["accuracy_goal_at_top"] for r in rs], "s--", color=f"C{i}", ms=4, label=f"{label}, goal at top")
     ns = sorted({r["n_agents"] for r in team_rows})
     ax.plot(ns, [1 / n for n in ns], ":", color="grey", label="chance (1/n)")
     ax.axvline(trained_n, ls="--", color="k", lw=1, label=f"trained on n = {trained_n}")
     ax.set(xlabel="number of agents", ylabel="final-step accuracy", ylim=(0, 1.03), title="Scalable-LSTM, zero-shot team size")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
