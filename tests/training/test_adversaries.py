@@ -191,3 +191,14 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert cli_main(["adversary", "evaluate", "--model", str(path), "--controller", "scripted_pd", "--episodes", "3",
                      "--n-agents", "4"]) == 2
     assert "built for n = 6" in capsys.readouterr().err
+
+
+def test_bundled_scalable_lstm_loads_by_name():
+    from training.adversaries import BUNDLED_ADVERSARY
+
+    if not BUNDLED_ADVERSARY.is_file():
+        pytest.skip("no bundled Scalable-LSTM in this checkout")
+    model = load_adversary("scalable_lstm")
+    assert isinstance(model, ScalableLSTM) and model.num_params() == 936 and not model.training
+    assert model.metrics["controller"] == "naive"
+    assert model(positions(2, 51, 3)).shape == (2, 51, 3)
