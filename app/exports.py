@@ -1,0 +1,470 @@
+"""A study's data as tidy CSV files, a data dictionary and the human-study figure.
+
+``collect(session, study, secret, now)`` reads the database once and builds:
+
+- ``trials.csv``: one row per stored answer (demo and scored);
+- ``participants.csv``: one row per participant (withdrawn ones keep a row without research data);
+- ``summary.csv``: per sample and condition, n, accuracy (Wilson 95 %), mean score and mean
+  confidence (t 95 %);
+- ``condition-tests.csv``: the tests between conditions (see ``app.export_stats``);
+- ``data-dictionary.csv``: every column of every file, its type, unit and meaning.
+
+``write_export`` writes them (and ``human-study.png``) into a folder; the researcher pages serve the
+same bytes. Participants appear under a pseudonym (a keyed hash of their public id under the site's
+secret), never a platform id. Every file has a header. A text cell that a spreadsheet would run as
+a formula (starting with ``= + - @``, tab or CR) gets a leading apostrophe.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.export_stats import (
+    Estimate,
+    TestResult,
+    chi_square,
+    compare_conditions,
+    t_interval,
+    wilson,
+)
+from app.models import Answer, Condition, Participant, ParticipantStatus, Stimulus, Trial
+from app.security import pseudonym
+from app.services.studies import StudyContext
+
+__all__ = [
+    "ABANDONED",
+    "Column",
+    "ConditionSummary",
+    "StudyExport",
+    "Table",
+    "collect",
+    "data_dictionary",
+    "derived_status",
+    "neutralise",
+    "answer_rows",
+    "table_csv",
+    "write_export",
+]
+
+ABANDONED = "abandoned"
+SAMPLES = ("completed", "all")
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+MEASURES = (("accuracy", "accuracy (share of scored answers correct)"),
+            ("mean_score", "mean points per scored video"),
+            ("mean_confidence", "mean confidence per scored video"))
+
+
+@dataclass(frozen=True)
+class Column:
+    name: str
+    type: str
+    unit: str
+    description: str
+
+
+@dataclass
+class Table:
+    name: str
+    columns: list[Column]
+    rows: list[list[Any]] = field(default_factory=list)
+
+    @property
+    def header(self) -> list[str]:
+        return [c.name for c in self.columns]
+
+    def dicts(self) -> list[dict[str, Any]]:
+        return [dict(zip(self.header, row, strict=True)) for row in self.rows]
+
+
+@dataclass(frozen=True)
+class ConditionSummary:
+    sample: str
+    condition: str
+    participants: int
+    completed: int
+    answers: int
+    correct: int
+    accuracy: Estimate
+    score: Estimate
+    confidence: Estimate
+    total_score: Estimate
+
+
+@dataclass
+class StudyExport:
+    study: StudyContext
+    created_at: datetime
+    trials: Table
+    participants: Table
+    summary: Table
+    tests: Table
+    summaries: list[ConditionSummary]
+    test_results: dict[str, list[TestResult]]
+
+    def tables(self) -> list[Table]:
+        return [self.trials, self.participants, self.summary, self.tests]
+
+    def summary_for(self, sample: str) -> list[ConditionSummary]:
+        return [s for s in self.summaries if s.sample == sample]
+
+
+# ----------------------------------------------------------------------------------- cells
+
+def neutralise(text: str) -> str:
+    """A text cell a spreadsheet would evaluate as a formula gets a leading apostrophe."""
+    return "'" + text if text.startswith(FORMULA_STARTS) else text
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    if isinstance(value, datetime):
+        return value.isoformat()
+    return neutralise(str(value))
+
+
+def table_csv(table: Table) -> str:
+    """The table as CSV text: a header row, then one line per row (``\\n`` line ends, UTF-8)."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(table.header)
+    for row in table.rows:
+        writer.writerow([_cell(v) for v in row])
+    return out.getvalue()
+
+
+# ------------------------------------------------------------------------------ columns
+
+def _c(name: str, type_: str, unit: str, description: str) -> Column:
+    return Column(name, type_, unit, description)
+
+
+TIME = ("datetime", "ISO 8601, UTC")
+TRIAL_COLUMNS = [
+    _c("participant_id", "string", "", "Pseudonymous participant id: a keyed hash (HMAC-SHA256 under "
+       "the site's secret key) of the participant's random public id; never a platform id."),
+    _c("condition", "string", "", "The algorithm (between-subjects condition) whose videos the "
+       "participant saw."),
+    _c("stimulus_id", "string", "", "Id of the stimulus (video pair) in the stimulus set's manifest."),
+    _c("stimulus_seed", "integer", "", "Seed of the stimulus's episode: `leaderid episodes "
+       "--controller CONDITION --episodes 1 --goal-at-top --seed SEED` reproduces it."),
+    _c("n_agents", "integer", "agents", "Number of agents in the video."),
+    _c("trial_index", "integer", "", "Position of the video in the participant's sequence, 1-based, "
+       "demos first (scored videos are shuffled per participant)."),
+    _c("trial_number", "integer", "", "Number of the video within its phase (1..demos or 1..trials)."),
+    _c("phase", "string", "", "'demo' (practice, not scored into totals) or 'scored'."),
+    _c("true_leader", "integer", "agent number", "Number drawn on the leader in the video."),
+    _c("choice", "integer", "agent number", "Number of the agent the participant chose."),
+    _c("correct", "0/1", "", "1 if choice equals true_leader, else 0."),
+    _c("confidence", "integer", "slider 0-100", "Confidence slider at submission (starts at 50)."),
+    _c("score", "integer", "points", "Points the server gave: 0 if wrong, else from the time left "
+       "on the countdown (the study's score rule)."),
+    _c("issued_at", *TIME, "Server time the video was first issued to the participant."),
+    _c("stopped_at", *TIME, "Server time the space press (stop) was received; empty if none was "
+       "sent before the answer."),
+    _c("answered_at", *TIME, "Server time the answer was received and stored."),
+    _c("issue_count", "integer", "", "How many times the video was issued (more than 1 after reloads; "
+       "the clock keeps the first issue)."),
+    _c("server_stop_ms", "float", "ms", "Server clock: issued_at to stopped_at."),
+    _c("server_answer_ms", "float", "ms", "Server clock: issued_at to answered_at."),
+    _c("video_time_at_stop_s", "float", "s", "Browser: the video's currentTime at the space press."),
+    _c("time_left_at_stop_s", "float", "s", "Browser: video time left at the space press (video "
+       "length minus video_time_at_stop_s)."),
+    _c("time_left_scored_s", "float", "s", "Time left the score was computed from (the browser's, "
+       "or the server's clock where the browser's ran ahead by more than the grace period)."),
+    _c("clamped", "0/1", "", "1 if the server's clock replaced the browser's time for the score."),
+    _c("too_fast", "0/1", "", "1 if the answer came sooner than the video could have been seen."),
+    _c("space_to_click_ms", "float", "ms", "Browser: latency from the space press to the click on an "
+       "agent (performance.now())."),
+    _c("browser_loaded_ms", "float", "ms", "Browser performance.now() when the video was loaded."),
+    _c("browser_play_ms", "float", "ms", "Browser performance.now() when the video started playing."),
+    _c("browser_space_ms", "float", "ms", "Browser performance.now() at the space press."),
+    _c("browser_click_ms", "float", "ms", "Browser performance.now() at the click on an agent."),
+    _c("browser_submit_ms", "float", "ms", "Browser performance.now() at submission."),
+    _c("replays", "integer", "", "Times the participant replayed the question video."),
+]
+
+PARTICIPANT_COLUMNS = [
+    _c("participant_id", "string", "", TRIAL_COLUMNS[0].description),
+    _c("condition", "string", "", "Assigned algorithm; empty if the participant never consented."),
+    _c("status", "string", "", "started (entered, not consented), in_progress, completed, withdrawn, "
+       "or abandoned (started or in progress and inactive for longer than the study's "
+       "assignment.active_minutes at export time)."),
+    _c("stored_status", "string", "", "Status as stored (started, in_progress, completed, withdrawn)."),
+    _c("platform", "string", "", "mturk, prolific or direct (a plain link)."),
+    _c("mode", "string", "", "live or sandbox (MTurk), live (Prolific), direct."),
+    _c("created_at", *TIME, "Server time the participant entered the study."),
+    _c("consented_at", *TIME, "Server time consent was given."),
+    _c("consent_version", "string", "", "Version of the consent text agreed to."),
+    _c("assigned_at", *TIME, "Server time the condition was assigned."),
+    _c("comprehension_attempts", "integer", "", "Attempts at the comprehension check."),
+    _c("comprehension_passed_at", *TIME, "Server time the comprehension check was passed."),
+    _c("trials_finished_at", *TIME, "Server time the last video was answered."),
+    _c("completed_at", *TIME, "Server time the questionnaire was submitted (study completed)."),
+    _c("withdrawn_at", *TIME, "Server time of withdrawal (answers deleted)."),
+    _c("last_seen_at", *TIME, "Server time of the last request (to about 15 s)."),
+    _c("duration_s", "float", "s", "created_at to completed_at."),
+    _c("answers", "integer", "answers", "Stored answers (demo + scored)."),
+    _c("demo_answers", "integer", "answers", "Stored demo answers."),
+    _c("scored_answers", "integer", "answers", "Stored scored answers."),
+    _c("correct", "integer", "answers", "Correct scored answers."),
+    _c("accuracy", "float", "proportion 0-1", "correct / scored_answers."),
+    _c("total_score", "integer", "points", "Sum of the scored answers' points."),
+    _c("mean_score", "float", "points", "total_score / scored_answers."),
+    _c("mean_confidence", "float", "slider 0-100", "Mean confidence over scored answers."),
+    _c("too_fast_answers", "integer", "answers", "Answers flagged too_fast (demo + scored)."),
+]
+
+
+def _ci(name: str, what: str, unit: str, method: str) -> list[Column]:
+    return [_c(f"{name}_ci_low", "float", unit, f"Lower bound of the 95% {method} interval of {what}."),
+            _c(f"{name}_ci_high", "float", unit, f"Upper bound of the 95% {method} interval of {what}.")]
+
+
+SUMMARY_COLUMNS = [
+    _c("sample", "string", "", "'completed': answers of participants who completed the study (the "
+       "analysis sample, also used for the tests and the figure); 'all': every stored answer, "
+       "including participants still in progress or who abandoned (the live monitor's figures)."),
+    _c("condition", "string", "", "The algorithm."),
+    _c("participants", "integer", "participants", "Participants with at least one scored answer in "
+       "the sample."),
+    _c("participants_completed", "integer", "participants", "Of those, how many completed."),
+    _c("answers", "integer", "answers", "Scored answers in the sample (demos excluded)."),
+    _c("correct", "integer", "answers", "Correct scored answers."),
+    _c("accuracy", "float", "proportion 0-1", "correct / answers (all scored answers pooled)."),
+    *_ci("accuracy", "accuracy", "proportion 0-1", "Wilson score"),
+    _c("mean_score", "float", "points", "Mean points per scored answer."),
+    _c("score_sd", "float", "points", "Standard deviation of the points per scored answer."),
+    *_ci("score", "mean_score", "points", "t (answers as units)"),
+    _c("mean_confidence", "float", "slider 0-100", "Mean confidence per scored answer."),
+    _c("confidence_sd", "float", "slider 0-100", "Standard deviation of the confidence."),
+    *_ci("confidence", "mean_confidence", "slider 0-100", "t (answers as units)"),
+    _c("mean_total_score", "float", "points", "Mean over participants of their total scored points "
+       "(in the 'all' sample, totals so far)."),
+    *_ci("total_score", "mean_total_score", "points", "t (participants as units)"),
+]
+
+TEST_COLUMNS = [
+    _c("sample", "string", "", "Participants the test uses: 'completed' (see summary.csv)."),
+    _c("measure", "string", "", "accuracy, mean_score or mean_confidence: per-participant value over "
+       "their scored answers; 'correct' for the chi-square test on pooled answers."),
+    _c("test", "string", "", "kruskal-wallis: the omnibus test between all conditions, on one value "
+       "per participant (participants are the independent units of a between-subjects design; "
+       "per-participant accuracy, mean score and mean confidence are bounded, skewed and tied, so a "
+       "rank test rather than ANOVA). mann-whitney-u: two-sided, every pair of conditions, "
+       "Holm-corrected (p_holm). chi-square: condition x correct/wrong over all scored answers; "
+       "secondary, as it treats a person's answers as independent."),
+    _c("comparison", "string", "", "The conditions compared."),
+    _c("statistic", "float", "", "H (Kruskal-Wallis), U (Mann-Whitney, of the first condition), or "
+       "chi-square."),
+    _c("df", "float", "", "Degrees of freedom (Kruskal-Wallis, chi-square)."),
+    _c("p_value", "float", "", "Two-sided p-value, uncorrected."),
+    _c("p_holm", "float", "", "Holm-adjusted p-value over the pairwise tests of the same measure."),
+    _c("n_units", "integer", "", "Participants (or answers, for chi-square) in the test."),
+    _c("unit", "string", "", "participant or answer."),
+    _c("note", "string", "", "Why a test could not be computed, or conditions left out."),
+]
+
+DICTIONARY_COLUMNS = [
+    _c("file", "string", "", "The exported file the column is in."),
+    _c("column", "string", "", "Column name (the file's header)."),
+    _c("type", "string", "", "string, integer, float, 0/1 or datetime; empty cell = no value."),
+    _c("unit", "string", "", "Unit or scale."),
+    _c("description", "string", "", "What the column holds."),
+]
+
+
+def _questionnaire_columns(study: StudyContext) -> list[Column]:
+    return [_c(f"q_{q.key}", "string", "free text", f"Answer to the end questionnaire: {q.question}")
+            for q in study.definition.questionnaire]
+
+
+def data_dictionary(tables: Iterable[Table]) -> Table:
+    """``data-dictionary.csv``: a row for every column of every table, and of itself."""
+    rows = [[t.name, c.name, c.type, c.unit, c.description] for t in tables for c in t.columns]
+    rows += [["data-dictionary.csv", c.name, c.type, c.unit, c.description] for c in DICTIONARY_COLUMNS]
+    return Table("data-dictionary.csv", DICTIONARY_COLUMNS, rows)
+
+
+# ---------------------------------------------------------------------------------- reading
+
+def derived_status(status: str, last_seen_at: datetime, now: datetime, active_minutes: float) -> str:
+    """Stored status, or ``abandoned`` for one started / in progress and inactive too long."""
+    if status in (ParticipantStatus.STARTED, ParticipantStatus.IN_PROGRESS) and \
+            last_seen_at < now - timedelta(minutes=active_minutes):
+        return ABANDONED
+    return status
+
+
+def _ms_between(a: datetime | None, b: datetime | None) -> float | None:
+    return None if a is None or b is None else (b - a).total_seconds() * 1000
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return math.fsum(values) / len(values) if values else None
+
+
+def answer_rows(session: Session, study: StudyContext) -> list[Any]:
+    return session.execute(
+        select(Answer, Trial, Stimulus.stimulus_key, Stimulus.seed, Stimulus.n_agents,
+               Participant.public_id, Condition.algorithm, Condition.position, Participant.id)
+        .join(Trial, Answer.trial_id == Trial.id)
+        .join(Stimulus, Trial.stimulus_id == Stimulus.id)
+        .join(Participant, Answer.participant_id == Participant.id)
+        .join(Condition, Stimulus.condition_id == Condition.id)
+        .where(Participant.study_id == study.id)
+        .order_by(Condition.position, Participant.id, Trial.position)).all()
+
+
+def collect(session: Session, study: StudyContext, secret: str, now: datetime) -> StudyExport:
+    """Everything of one study, read in one transaction."""
+    demos = study.definition.demos
+    pid_of: dict[str, str] = {}
+
+    def pid(public_id: str) -> str:
+        if public_id not in pid_of:
+            pid_of[public_id] = pseudonym(secret, public_id)
+        return pid_of[public_id]
+
+    trials = Table("trials.csv", list(TRIAL_COLUMNS))
+    per_person: dict[int, list[Answer]] = defaultdict(list)
+    for answer, trial, key, seed, n_agents, public_id, algorithm, _, person in answer_rows(session, study):
+        per_person[person].append(answer)
+        number = trial.position + 1 if trial.is_demo else trial.position - demos + 1
+        trials.rows.append([
+            pid(public_id), algorithm, key, seed, n_agents, trial.position + 1, number,
+            "demo" if answer.is_demo else "scored", answer.leader_label, answer.choice_label,
+            answer.correct, answer.confidence, answer.score, trial.issued_at, trial.stopped_at,
+            answer.received_at, trial.issue_count, _ms_between(trial.issued_at, trial.stopped_at),
+            answer.server_elapsed_ms, answer.reported_video_time, answer.reported_time_left,
+            answer.time_left_used, answer.clamped, answer.too_fast, answer.space_to_click_ms,
+            answer.client_loaded_ms, answer.client_play_ms, answer.client_space_ms,
+            answer.client_click_ms, answer.client_submit_ms, answer.replays])
+
+    questions = _questionnaire_columns(study)
+    participants = Table("participants.csv", PARTICIPANT_COLUMNS + questions)
+    algorithms = dict(study.conditions)
+    active = study.definition.assignment.active_minutes
+    people = session.scalars(select(Participant).where(Participant.study_id == study.id)
+                             .order_by(Participant.id)).all()
+    status_of: dict[int, str] = {}
+    for p in people:
+        answers = per_person.get(p.id, [])
+        scored = [a for a in answers if not a.is_demo]
+        total = sum(a.score for a in scored)
+        status_of[p.id] = derived_status(p.status, p.last_seen_at, now, active)
+        q = p.questionnaire or {}
+        participants.rows.append([
+            pid(p.public_id), algorithms.get(p.condition_id), status_of[p.id], p.status, p.platform,
+            p.mode, p.created_at, p.consented_at, p.consent_version, p.assigned_at,
+            p.comprehension_attempts, p.comprehension_passed_at, p.trials_finished_at, p.completed_at,
+            p.withdrawn_at, p.last_seen_at,
+            (p.completed_at - p.created_at).total_seconds() if p.completed_at else None,
+            len(answers), len(answers) - len(scored), len(scored), sum(a.correct for a in scored),
+            sum(a.correct for a in scored) / len(scored) if scored else None, total,
+            total / len(scored) if scored else None, _mean([a.confidence for a in scored]),
+            sum(a.too_fast for a in answers),
+            *[q.get(c.name[2:]) for c in questions]])
+
+    by_condition: dict[str, list[Participant]] = defaultdict(list)
+    for p in people:
+        if p.condition_id in algorithms:
+            by_condition[algorithms[p.condition_id]].append(p)
+    summaries = []
+    for sample in SAMPLES:
+        for _, algorithm in study.conditions:
+            members = [p for p in by_condition[algorithm]
+                       if sample == "all" or p.status == ParticipantStatus.COMPLETED]
+            summaries.append(_summarise(sample, algorithm, members, per_person))
+    summary = Table("summary.csv", list(SUMMARY_COLUMNS), [_summary_row(s) for s in summaries])
+    tests, results = _tests(study, by_condition, per_person)
+    return StudyExport(study=study, created_at=now, trials=trials, participants=participants,
+                       summary=summary, tests=tests, summaries=summaries, test_results=results)
+
+
+def _summarise(sample: str, algorithm: str, members: list[Participant],
+               per_person: dict[int, list[Answer]]) -> ConditionSummary:
+    scored_by = {p.id: [a for a in per_person.get(p.id, []) if not a.is_demo] for p in members}
+    with_answers = [p for p in members if scored_by[p.id]]
+    answers = [a for p in with_answers for a in scored_by[p.id]]
+    correct = sum(a.correct for a in answers)
+    return ConditionSummary(
+        sample=sample, condition=algorithm, participants=len(with_answers),
+        completed=sum(p.status == ParticipantStatus.COMPLETED for p in with_answers),
+        answers=len(answers), correct=correct, accuracy=wilson(correct, len(answers)),
+        score=t_interval([float(a.score) for a in answers]),
+        confidence=t_interval([float(a.confidence) for a in answers]),
+        total_score=t_interval([float(sum(a.score for a in scored_by[p.id])) for p in with_answers]))
+
+
+def _summary_row(s: ConditionSummary) -> list[Any]:
+    return [s.sample, s.condition, s.participants, s.completed, s.answers, s.correct,
+            s.accuracy.value, s.accuracy.low, s.accuracy.high,
+            s.score.value, s.score.sd, s.score.low, s.score.high,
+            s.confidence.value, s.confidence.sd, s.confidence.low, s.confidence.high,
+            s.total_score.value, s.total_score.low, s.total_score.high]
+
+
+def _tests(study: StudyContext, by_condition: dict[str, list[Participant]],
+           per_person: dict[int, list[Answer]]) -> tuple[Table, dict[str, list[TestResult]]]:
+    table = Table("condition-tests.csv", list(TEST_COLUMNS))
+    values: dict[str, dict[str, list[float]]] = {m: {} for m, _ in MEASURES}
+    pooled: dict[str, tuple[int, int]] = {}
+    for _, algorithm in study.conditions:
+        done = [p for p in by_condition[algorithm] if p.status == ParticipantStatus.COMPLETED]
+        scored = [[a for a in per_person.get(p.id, []) if not a.is_demo] for p in done]
+        scored = [s for s in scored if s]
+        values["accuracy"][algorithm] = [sum(a.correct for a in s) / len(s) for s in scored]
+        values["mean_score"][algorithm] = [sum(a.score for a in s) / len(s) for s in scored]
+        values["mean_confidence"][algorithm] = [sum(a.confidence for a in s) / len(s) for s in scored]
+        k = sum(a.correct for s in scored for a in s)
+        pooled[algorithm] = (k, sum(len(s) for s in scored) - k)
+    results: dict[str, list[TestResult]] = {}
+    for measure, _ in MEASURES:
+        results[measure] = compare_conditions(values[measure])
+    results["correct"] = [chi_square(pooled)]
+    for measure, found in results.items():
+        for r in found:
+            table.rows.append(["completed", measure, r.test, r.comparison, r.statistic, r.df,
+                               r.p_value, r.p_holm, r.n_units,
+                               "answer" if r.test == "chi-square" else "participant", r.note])
+    return table, results
+
+
+# ---------------------------------------------------------------------------------- writing
+
+def write_export(export: StudyExport, out_dir: str | Path, *, extra: Sequence[Table] = (),
+                 plots: bool = True) -> list[Path]:
+    """Write every table, the data dictionary and the figure into ``out_dir``; returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tables = export.tables() + list(extra)
+    written = []
+    for table in [*tables, data_dictionary(tables)]:
+        path = out / table.name
+        path.write_text(table_csv(table), encoding="utf-8")
+        written.append(path)
+    if plots:
+        from app.export_plots import human_study_png
+
+        path = out / "human-study.png"
+        path.write_bytes(human_study_png(export))
+        written.append(path)
+    return written
