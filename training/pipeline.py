@@ -45,10 +45,10 @@ class Budget:
     """Episodes per adversary gradient step."""
     zheng_generations: int
     """GA generations of the Zheng baseline."""
-    zheng_episodes: int = 128
-    """Episodes per genome and generation in the GA."""
     eval_episodes: int
     """Test episodes for the task metrics (goal at top)."""
+    zheng_episodes: int = 128
+    """Episodes per genome and generation in the GA."""
 
 
 BUDGETS = {
