@@ -30,7 +30,7 @@ from sim.episodes import Episodes
 from training.adversaries import Adversary, RandomGuess, build_adversary, save_adversary
 from training.adversary_data import AdversaryData, as_tensors, split_indices
 
-__all__ = ["TrainConfig", "TrainResult", "TableConfig", "train_adversary", "evaluate_adversary", "adversary_loss", "write_table",
+__all__ = ["TrainConfig", "TrainResult", "TableConfig", "train_adversary", "evaluate_adversary", "adversary_loss", "write_table", "shuffle_slots",
            "run_training"]
 
 
@@ -60,6 +60,9 @@ class TrainConfig:
     """Gradient-norm clip (LSTMs on raw positions can spike early on)."""
     mirror: bool = False
     """Augment: flip x of a random half of every batch (the task is symmetric about x = 0)."""
+    permute_slots: bool = False
+    """Augment: shuffle the agent slots of every episode (labels follow); slot order carries no
+    information, so this only helps the fixed-slot models (LSTM, CNN); Scalable-LSTM is equivariant."""
 
 
 @dataclass
@@ -74,6 +77,14 @@ def adversary_loss(logits: torch.Tensor, leader: torch.Tensor) -> torch.Tensor:
     """Mean cross-entropy over every predicted step; logits ``(B, T', n)``, leader ``(B,)`` slots."""
     b, t, n = logits.shape
     return nn.functional.cross_entropy(logits.reshape(b * t, n), leader.repeat_interleave(t))
+
+
+def shuffle_slots(positions: torch.Tensor, leader: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each episode's agents in a fresh random slot order, and the leader's new slot."""
+    b, _, n, _ = positions.shape
+    perm = torch.argsort(torch.rand(b, n, generator=gen), dim=1)  # new slot j shows old slot perm[:, j]
+    shuffled = torch.gather(positions, 2, perm[:, None, :, None].expand_as(positions))
+    return shuffled, torch.argmax((perm == leader[:, None]).long(), dim=1)
 
 
 def _fill_kwargs(cfg: TrainConfig, positions: torch.Tensor) -> dict[str, Any]:
@@ -172,7 +183,10 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
                 flip = torch.rand(len(mb), generator=gen) < 0.5
                 x = x.clone()
                 x[flip, ..., 0] *= -1.0
-            loss = adversary_loss(model(x), tr_y[mb])
+            y = tr_y[mb]
+            if cfg.permute_slots:
+                x, y = shuffle_slots(x, y, gen)
+            loss = adversary_loss(model(x), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)

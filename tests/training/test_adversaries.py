@@ -112,6 +112,17 @@ def test_loss_counts_every_step():
     assert right < 1e-3 and wrong > 9.0
 
 
+def test_slot_shuffle_moves_the_label_with_the_leader():
+    from training.adversary_train import shuffle_slots
+
+    x = positions(8, 5, 6)
+    leader = torch.arange(8) % 6
+    shuffled, new_leader = shuffle_slots(x, leader, torch.Generator().manual_seed(0))
+    idx = torch.arange(8)
+    assert torch.equal(shuffled[idx, :, new_leader], x[idx, :, leader])
+    assert not torch.equal(shuffled, x)
+
+
 def test_split_is_disjoint_and_seeded():
     tr, va = split_indices(100, 0.2, seed=3)
     assert len(va) == 20 and len(tr) == 80
