@@ -1,14 +1,15 @@
-"""The site's log file: DATA_DIR/logs/site.log (errors with their tracebacks, which participants
-never see, and start-up lines)."""
+"""Process set-up of a serving process: the log file DATA_DIR/logs/site.log (errors with their
+tracebacks, which participants never see, and start-up lines) and the garbage collector."""
 
 from __future__ import annotations
 
+import gc
 import logging
 from pathlib import Path
 
 from app.settings import Settings
 
-__all__ = ["setup_logging"]
+__all__ = ["freeze_startup_objects", "setup_logging"]
 
 LOGGERS = ("leaderid", "uvicorn.error")
 
@@ -26,3 +27,15 @@ def setup_logging(settings: Settings) -> Path:
             handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
             logger.addHandler(handler)
     return path
+
+
+def freeze_startup_objects() -> None:
+    """Keep the collector off the objects every server has from start-up (frameworks, models).
+
+    Measured under load: full collections walked about 290k objects and paused the whole server
+    for 130-670 ms every 10-15 s, which queued every request in flight. Frozen objects are never
+    walked again, so a full collection only looks at what requests left behind.
+    """
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(2_000, 10, 10)

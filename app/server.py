@@ -91,7 +91,7 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
     the app from the environment's settings (meant for PostgreSQL; SQLite serialises writers)."""
     import uvicorn
 
-    from app.logs import setup_logging
+    from app.logs import freeze_startup_objects, setup_logging
     from app.web.main import create_app
 
     if workers < 1:
@@ -118,6 +118,7 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
         print(f"\n{researcher(base)}", file=out)
     print("\nPress Ctrl+C to stop.\n", file=out, flush=True)
     if workers == 1:
+        freeze_startup_objects()
         uvicorn.run(app, host=host, port=port, log_level="warning", proxy_headers=True,
                     timeout_keep_alive=KEEP_ALIVE_S)
         return 0

@@ -39,11 +39,11 @@ def study_counts(session: Session, study: StudyContext, now: datetime) -> StudyC
     since = now - timedelta(minutes=study.definition.assignment.active_minutes)
     by_id = {cid: ConditionCounts(algorithm) for cid, algorithm in study.conditions}
     counts = StudyCounts(study=study, conditions=list(by_id.values()))
+    active = Participant.last_seen_at >= since  # one expression, one bind (PostgreSQL's GROUP BY)
     rows = session.execute(
-        select(Participant.condition_id, Participant.status, Participant.last_seen_at >= since,
-               func.count())
+        select(Participant.condition_id, Participant.status, active, func.count())
         .where(Participant.study_id == study.id)
-        .group_by(Participant.condition_id, Participant.status, Participant.last_seen_at >= since))
+        .group_by(Participant.condition_id, Participant.status, active))
     for condition_id, status, active, n in rows:
         target = by_id.get(condition_id)
         if target is None:

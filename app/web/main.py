@@ -60,7 +60,8 @@ class SecurityHeaders:
 
 def create_app(settings: Settings | None = None, db: Database | None = None) -> FastAPI:
     settings = settings or get_settings()
-    if db is None:  # a process of its own (uvicorn --factory / --workers): log to the data folder
+    own_process = db is None  # uvicorn --factory / --workers: a serving process of its own
+    if own_process:
         from app.logs import setup_logging
 
         setup_logging(settings)
@@ -78,4 +79,8 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.state.researcher_help = lambda base: researcher.help_text(app.state.site, base)
     app.mount("/static", StaticFiles(directory=str(require_dir(STATIC_DIR, "static"))), name="static")
     app.add_middleware(SecurityHeaders)
+    if own_process:
+        from app.logs import freeze_startup_objects
+
+        freeze_startup_objects()
     return app
