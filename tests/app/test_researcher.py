@@ -30,15 +30,15 @@ def test_researcher_page_needs_sign_in(sqlite_env: Env) -> None:
     assert client.get("/researcher", follow_redirects=False).status_code == 303
 
 
-def test_researcher_page_counts(sqlite_env: Env) -> None:
-    done = Person(sqlite_env.client.app)
+def test_researcher_page_counts(env: Env) -> None:
+    done = Person(env.client.app)
     done.begin()
     done.play_all()
     done.questionnaire()
-    busy = Person(sqlite_env.client.app)
+    busy = Person(env.client.app)
     busy.begin()
-    Person(sqlite_env.client.app).start_direct()  # entered, not consented
-    client = TestClient(sqlite_env.client.app)
+    Person(env.client.app).start_direct()  # entered, not consented
+    client = TestClient(env.client.app)
     response = sign_in(client, "test-researcher-token")
     assert response.status_code == 303
     assert "httponly" in response.headers["set-cookie"].lower()
