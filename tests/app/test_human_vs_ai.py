@@ -145,3 +145,18 @@ def true_set_manifest(env: Env) -> Path:
 
     with env.db.read() as session:
         return Path(session.scalar(select(Study.manifest_path)))
+
+
+@pytest.mark.slow
+def test_a_built_set_rerolls_exactly(tmp_path: Path, sqlite_url: str) -> None:
+    """With the real stimulus builder, every stimulus re-rolls into its manifest entry."""
+    from training.stimuli import build_stimulus_set
+
+    root = tmp_path / "built"
+    build_stimulus_set(root, ["scripted_pd", "zheng"], demos=1, trials=2, size=64, seconds=2.0,
+                       fps=10, workers=1, progress=False)
+    with roomy(tmp_path, sqlite_url, root, conditions='["scripted_pd", "zheng"]') as env:
+        play_two(env)
+        with env.db.read() as session:
+            rows = human_vs_ai_table(session, env.study, "k").dicts()
+    assert len(rows) == 6 and {r["condition"] for r in rows} == {"scripted_pd", "zheng"}
