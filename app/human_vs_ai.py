@@ -18,6 +18,7 @@ import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -94,11 +95,19 @@ def _manifest_entries(path: str | None) -> dict[str, dict[str, Any]] | None:
     return {str(s.get("id")): s for s in raw.get("stimuli", [])}
 
 
+@lru_cache(maxsize=4096)
+def _rolled(algorithm: str, n_agents: int, seed: int) -> tuple[Any, np.ndarray]:
+    """The re-rolled episode and the model's probabilities, kept for the process (the monitor's
+    downloads do not roll the same stimuli out again)."""
+    from app.artifacts import reroll_episode, scalable_lstm_probabilities
+
+    episode = reroll_episode(algorithm, n_agents, seed)
+    return episode, scalable_lstm_probabilities(episode.positions)
+
+
 def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
                     manifest_path: str | None = None, progress: bool = False) -> dict[str, AIPrediction]:
     """Re-roll, check and predict every stimulus; ``ValueError`` lists the ones that do not match."""
-    from app.artifacts import reroll_episode, scalable_lstm_probabilities
-
     stimuli = list(stimuli)
     manifest = _manifest_entries(manifest_path)
     found: dict[str, AIPrediction] = {}
@@ -114,7 +123,7 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
         if s.seed is None:
             problems.append(f"{where}: the manifest has no seed, it cannot be rolled out again")
             continue
-        episode = reroll_episode(algorithm, int(s.n_agents), int(s.seed))
+        episode, probs = _rolled(algorithm, int(s.n_agents), int(s.seed))
         entry = (manifest or {}).get(s.stimulus_key)
         if manifest is not None and entry is None:
             problems.append(f"{where}: not in the manifest {manifest_path}")
@@ -133,8 +142,7 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
         if wrong:
             problems.append(f"{where}: {'; '.join(wrong)}")
             continue
-        found[s.stimulus_key] = AIPrediction(s.stimulus_key, episode.labels, episode.leader_label,
-                                             scalable_lstm_probabilities(episode.positions))
+        found[s.stimulus_key] = AIPrediction(s.stimulus_key, episode.labels, episode.leader_label, probs)
     if problems:
         shown = "\n  ".join(problems[:10])
         more = f"\n  ... and {len(problems) - 10} more" if len(problems) > 10 else ""
