@@ -322,9 +322,17 @@ def _mean(values: Sequence[float]) -> float | None:
 
 
 def answer_rows(session: Session, study: StudyContext) -> list[Any]:
+    """Every stored answer of the study as a plain row (no ORM objects: a full study reads in a
+    fraction of the time): the ``answers`` columns by name, plus ``trial_position``,
+    ``trial_issued_at``, ``trial_stopped_at``, ``trial_issue_count``, ``stimulus_id``,
+    ``stimulus_key``, ``stimulus_seed``, ``n_agents``, ``public_id`` and ``algorithm``; in
+    condition, participant and trial order."""
     return session.execute(
-        select(Answer, Trial, Stimulus.stimulus_key, Stimulus.seed, Stimulus.n_agents,
-               Participant.public_id, Condition.algorithm, Condition.position, Participant.id)
+        select(*Answer.__table__.columns, Trial.position.label("trial_position"),
+               Trial.issued_at.label("trial_issued_at"), Trial.stopped_at.label("trial_stopped_at"),
+               Trial.issue_count.label("trial_issue_count"), Trial.stimulus_id.label("stimulus_id"),
+               Stimulus.stimulus_key, Stimulus.seed.label("stimulus_seed"), Stimulus.n_agents,
+               Participant.public_id, Condition.algorithm)
         .join(Trial, Answer.trial_id == Trial.id)
         .join(Stimulus, Trial.stimulus_id == Stimulus.id)
         .join(Participant, Answer.participant_id == Participant.id)
@@ -344,19 +352,19 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         return pid_of[public_id]
 
     trials = Table("trials.csv", list(TRIAL_COLUMNS))
-    per_person: dict[int, list[Answer]] = defaultdict(list)
-    for answer, trial, key, seed, n_agents, public_id, algorithm, _, person in answer_rows(session, study):
-        per_person[person].append(answer)
-        number = trial.position + 1 if trial.is_demo else trial.position - demos + 1
+    per_person: dict[int, list[Any]] = defaultdict(list)  # answer rows by participant pk
+    for a in answer_rows(session, study):
+        per_person[a.participant_id].append(a)
+        position = a.trial_position
+        number = position + 1 if a.is_demo else position - demos + 1
         trials.rows.append([
-            pid(public_id), algorithm, key, seed, n_agents, trial.position + 1, number,
-            "demo" if answer.is_demo else "scored", answer.leader_label, answer.choice_label,
-            answer.correct, answer.confidence, answer.score, trial.issued_at, trial.stopped_at,
-            answer.received_at, trial.issue_count, _ms_between(trial.issued_at, trial.stopped_at),
-            answer.server_elapsed_ms, answer.reported_video_time, answer.reported_time_left,
-            answer.time_left_used, answer.clamped, answer.too_fast, answer.space_to_click_ms,
-            answer.client_loaded_ms, answer.client_play_ms, answer.client_space_ms,
-            answer.client_click_ms, answer.client_submit_ms, answer.replays])
+            pid(a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed, a.n_agents, position + 1,
+            number, "demo" if a.is_demo else "scored", a.leader_label, a.choice_label, a.correct,
+            a.confidence, a.score, a.trial_issued_at, a.trial_stopped_at, a.received_at,
+            a.trial_issue_count, _ms_between(a.trial_issued_at, a.trial_stopped_at),
+            a.server_elapsed_ms, a.reported_video_time, a.reported_time_left, a.time_left_used,
+            a.clamped, a.too_fast, a.space_to_click_ms, a.client_loaded_ms, a.client_play_ms,
+            a.client_space_ms, a.client_click_ms, a.client_submit_ms, a.replays])
 
     questions = _questionnaire_columns(study)
     participants = Table("participants.csv", PARTICIPANT_COLUMNS + questions)
@@ -400,7 +408,7 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
 
 
 def _summarise(sample: str, algorithm: str, members: list[Participant],
-               per_person: dict[int, list[Answer]]) -> ConditionSummary:
+               per_person: dict[int, list[Any]]) -> ConditionSummary:
     scored_by = {p.id: [a for a in per_person.get(p.id, []) if not a.is_demo] for p in members}
     with_answers = [p for p in members if scored_by[p.id]]
     answers = [a for p in with_answers for a in scored_by[p.id]]
@@ -423,7 +431,7 @@ def _summary_row(s: ConditionSummary) -> list[Any]:
 
 
 def _tests(study: StudyContext, by_condition: dict[str, list[Participant]],
-           per_person: dict[int, list[Answer]]) -> tuple[Table, dict[str, list[TestResult]]]:
+           per_person: dict[int, list[Any]]) -> tuple[Table, dict[str, list[TestResult]]]:
     table = Table("condition-tests.csv", list(TEST_COLUMNS))
     values: dict[str, dict[str, list[float]]] = {m: {} for m, _ in MEASURES}
     pooled: dict[str, tuple[int, int]] = {}

@@ -157,25 +157,25 @@ def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
                       progress: bool = False) -> Table:
     """``human-vs-ai.csv``: every stored answer beside the Scalable-LSTM's guesses."""
     rows = answer_rows(session, study)
-    ids = sorted({trial.stimulus_id for _, trial, *_ in rows})
+    ids = sorted({a.stimulus_id for a in rows})
     stimuli = session.scalars(select(Stimulus).where(Stimulus.id.in_(ids))).all() if ids else []
     manifest_path = session.scalar(select(Study.manifest_path).where(Study.id == study.id))
     predictions = predict_stimuli(stimuli, dict(study.conditions), manifest_path, progress)
     seconds = study.seconds
     table = Table("human-vs-ai.csv", list(COLUMNS))
-    for answer, trial, key, seed, _, public_id, algorithm, _, _ in rows:
-        ai = predictions[key]
-        watched = min(max(seconds - answer.time_left_used, 0.0), seconds)
+    for a in rows:
+        ai = predictions[a.stimulus_key]
+        watched = min(max(seconds - a.time_left_used, 0.0), seconds)
         frame = min(ai.steps, math.floor(watched / seconds * ai.steps + 1e-9))
         stop_choice, stop_conf, stop_p = ai.at(frame)
         full_choice, full_conf, full_p = ai.at(ai.steps)
         table.rows.append([
-            pseudonym(secret, public_id), algorithm, key, seed, trial.position + 1,
-            "demo" if answer.is_demo else "scored", answer.leader_label, answer.choice_label,
-            answer.correct, answer.confidence, answer.score, watched, frame + 1,
-            stop_choice, stop_choice == answer.leader_label, stop_conf, stop_p,
-            full_choice, full_choice == answer.leader_label, full_conf, full_p,
-            answer.choice_label == stop_choice])
+            pseudonym(secret, a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed,
+            a.trial_position + 1, "demo" if a.is_demo else "scored", a.leader_label,
+            a.choice_label, a.correct, a.confidence, a.score, watched, frame + 1,
+            stop_choice, stop_choice == a.leader_label, stop_conf, stop_p,
+            full_choice, full_choice == a.leader_label, full_conf, full_p,
+            a.choice_label == stop_choice])
     return table
 
 
