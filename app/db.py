@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 __all__ = ["Database"]
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+PG_TIMEOUTS = {"connect_timeout": 5, "tcp_user_timeout": 10_000}
 
 
 def _sqlite_engine(url: str) -> Engine:
@@ -60,8 +61,11 @@ class Database:
             self.engine = _sqlite_engine(url)
             write_bind = self.engine.execution_options(sqlite_begin="IMMEDIATE")
         else:
+            # A database behind a dead network must not hold a request for psycopg's default
+            # 130 s: give up connecting after 5 s, and on unacknowledged data after 10 s (503).
+            timeouts = {k: v for k, v in PG_TIMEOUTS.items() if k not in make_url(url).query}
             self.engine = create_engine(url, pool_size=pool_size, max_overflow=max_overflow,
-                                        pool_pre_ping=True, pool_timeout=10)
+                                        pool_pre_ping=True, pool_timeout=10, connect_args=timeouts)
             write_bind = self.engine
         self._write_sessions = sessionmaker(bind=write_bind, expire_on_commit=False)
         self._read_sessions = sessionmaker(bind=self.engine, expire_on_commit=False)
