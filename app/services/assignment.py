@@ -12,7 +12,7 @@ import random
 import secrets
 from datetime import datetime, timedelta
 
-from sqlalchemy import and_, func, or_, select
+from sqlalchemy import and_, func, insert, or_, select
 from sqlalchemy.orm import Session
 
 from app.models import Participant, ParticipantStatus, Stimulus, Study, Trial
@@ -85,12 +85,15 @@ def assign_condition(session: Session, study: StudyContext, participant: Partici
 
 
 def _plan_trials(session: Session, participant: Participant, condition_id: int) -> None:
-    stimuli = session.scalars(select(Stimulus).where(Stimulus.condition_id == condition_id)
+    stimuli = session.execute(select(Stimulus.id, Stimulus.role)
+                              .where(Stimulus.condition_id == condition_id)
                               .order_by(Stimulus.role, Stimulus.index)).all()
-    demos = [s for s in stimuli if s.role == "demo"]
-    scored = [s for s in stimuli if s.role == "trial"]
+    demos = [sid for sid, role in stimuli if role == "demo"]
+    scored = [sid for sid, role in stimuli if role == "trial"]
     # Demos keep their order (the same practice for everyone); scored videos are shuffled per person.
     random.Random(secrets.randbits(64)).shuffle(scored)
-    for position, stimulus in enumerate(demos + scored):
-        session.add(Trial(token=new_token(), participant_id=participant.id, stimulus_id=stimulus.id,
-                          position=position, is_demo=stimulus.role == "demo"))
+    # One multi-row INSERT: a few dozen ORM objects per arrival were the slowest part of a burst.
+    session.execute(insert(Trial), [
+        {"token": new_token(), "participant_id": participant.id, "stimulus_id": sid,
+         "position": position, "is_demo": position < len(demos), "issue_count": 0}
+        for position, sid in enumerate(demos + scored)])
