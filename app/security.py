@@ -23,6 +23,7 @@ __all__ = [
     "new_session_token",
     "new_token",
     "pseudonym",
+    "same",
     "verify_csrf_for_session",
     "verify_csrf_for_start",
     "verify_media_signature",
@@ -50,6 +51,11 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
+def same(expected: str, given: str) -> bool:
+    """Constant-time comparison that also takes text a client made up (any characters)."""
+    return hmac.compare_digest(expected.encode(), given.encode("utf-8", "surrogatepass"))
+
+
 def _mac(secret: str, message: str) -> str:
     return hmac.new(secret.encode(), message.encode(), hashlib.sha256).hexdigest()
 
@@ -59,7 +65,7 @@ def csrf_for_session(secret: str, session_token: str) -> str:
 
 
 def verify_csrf_for_session(secret: str, session_token: str, given: str | None) -> bool:
-    return bool(given) and hmac.compare_digest(csrf_for_session(secret, session_token), given or "")
+    return bool(given) and same(csrf_for_session(secret, session_token), given or "")
 
 
 def csrf_for_start(secret: str, slug: str, now: float | None = None) -> str:
@@ -71,12 +77,12 @@ def verify_csrf_for_start(secret: str, slug: str, given: str | None, now: float 
     if not given or "." not in given:
         return False
     stamp, mac = given.split(".", 1)
-    if not stamp.isdigit():
+    if not (stamp.isascii() and stamp.isdigit()):
         return False
     age = (now if now is not None else time.time()) - int(stamp)
     if not 0 <= age <= START_TOKEN_MAX_AGE_S:
         return False
-    return hmac.compare_digest(_mac(secret, f"start:{slug}:{stamp}"), mac)
+    return same(_mac(secret, f"start:{slug}:{stamp}"), mac)
 
 
 def media_expiry(now: float | None = None) -> int:
@@ -92,12 +98,12 @@ def media_signature(secret: str, slug: str, name: str, expiry: int, session_toke
 def verify_media_signature(secret: str, slug: str, name: str, expiry: str | None,
                            signature: str | None, session_token: str | None,
                            now: float | None = None) -> bool:
-    if not (expiry and signature and session_token and expiry.isdigit()):
+    if not (expiry and signature and session_token and expiry.isascii() and expiry.isdigit()):
         return False
     if int(expiry) < (now if now is not None else time.time()):
         return False
     expected = media_signature(secret, slug, name, int(expiry), session_token)
-    return hmac.compare_digest(expected, signature)
+    return same(expected, signature)
 
 
 def pseudonym(secret: str, value: str) -> str:

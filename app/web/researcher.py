@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 from starlette.responses import Response
 
 from app.models import Study
-from app.security import csrf_for_start, verify_csrf_for_start
+from app.security import csrf_for_start, same, verify_csrf_for_start
 from app.services.errors import Forbidden, Msg
 from app.services.monitor import study_counts
 from app.web.site import Site, get_site
@@ -37,9 +37,9 @@ def _signature(site: Site, stamp: str) -> str:
 def signed_in(site: Site, request: Request) -> bool:
     value = request.cookies.get(COOKIE, "")
     stamp, _, mac = value.partition(".")
-    if not stamp.isdigit() or not 0 <= time.time() - int(stamp) <= MAX_AGE_S:
+    if not (stamp.isascii() and stamp.isdigit()) or not 0 <= time.time() - int(stamp) <= MAX_AGE_S:
         return False
-    return hmac.compare_digest(_signature(site, stamp), mac)
+    return same(_signature(site, stamp), mac)
 
 
 def help_text(site: Site, base: str) -> str:
