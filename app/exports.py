@@ -182,7 +182,8 @@ TRIAL_COLUMNS = [
     _c("answered_at", *TIME, "Server time the answer was received and stored."),
     _c("issue_count", "integer", "", "How many times the video was issued (more than 1 after reloads; "
        "the clock keeps the first issue)."),
-    _c("server_stop_ms", "float", "ms", "Server clock: issued_at to stopped_at."),
+    _c("server_stop_ms", "float", "ms", "Server clock: issued_at to stopped_at (what the score's "
+       "check of the browser's time used)."),
     _c("server_answer_ms", "float", "ms", "Server clock: issued_at to answered_at."),
     _c("video_time_at_stop_s", "float", "s", "Browser: the video's currentTime at the space press."),
     _c("time_left_at_stop_s", "float", "s", "Browser: video time left at the space press (video "
@@ -313,10 +314,6 @@ def derived_status(status: str, last_seen_at: datetime, now: datetime, active_mi
     return status
 
 
-def _ms_between(a: datetime | None, b: datetime | None) -> float | None:
-    return None if a is None or b is None else (b - a).total_seconds() * 1000
-
-
 def _mean(values: Sequence[float]) -> float | None:
     return math.fsum(values) / len(values) if values else None
 
@@ -361,7 +358,7 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
             pid(a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed, a.n_agents, position + 1,
             number, "demo" if a.is_demo else "scored", a.leader_label, a.choice_label, a.correct,
             a.confidence, a.score, a.trial_issued_at, a.trial_stopped_at, a.received_at,
-            a.trial_issue_count, _ms_between(a.trial_issued_at, a.trial_stopped_at),
+            a.trial_issue_count, a.server_stop_elapsed_ms,
             a.server_elapsed_ms, a.reported_video_time, a.reported_time_left, a.time_left_used,
             a.clamped, a.too_fast, a.space_to_click_ms, a.client_loaded_ms, a.client_play_ms,
             a.client_space_ms, a.client_click_ms, a.client_submit_ms, a.replays])

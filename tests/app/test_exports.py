@@ -68,6 +68,8 @@ def test_export_matches_database(roomy_env: Env, tmp_path: Path) -> None:
     assert math.isclose(sum(float(r["space_to_click_ms"]) for r in trials),
                         sum(a.space_to_click_ms for a, _ in rows))
     assert sorted(float(r["time_left_scored_s"]) for r in trials) == sorted(a.time_left_used for a, _ in rows)
+    assert sorted(float(r["server_stop_ms"]) for r in trials) == sorted(a.server_stop_elapsed_ms for a, _ in rows)
+    assert sorted(float(r["server_answer_ms"]) for r in trials) == sorted(a.server_elapsed_ms for a, _ in rows)
     assert {r["phase"] for r in trials} == {"demo", "scored"}
     assert sum(r["phase"] == "demo" for r in trials) == sum(a.is_demo for a, _ in rows)
     by_pid = {pseudonym(secret, public): a for a, public in rows}
