@@ -35,7 +35,7 @@ def _bars(ax, names: Sequence[str], estimates: Sequence[Estimate], scale: float,
     ax.bar(xs, heights, width=width, color=colours if label is None else COLOURS[colour_offset],
            yerr=[lows, highs], capsize=4, ecolor="#333", label=label)
     for x, e, h, up in zip(xs, estimates, heights, highs, strict=True):
-        ax.text(x, h + up + ylim * 0.02, "no data" if e.value is None else f"n={e.n} answers",
+        ax.text(x, min(h + up, ylim) + ylim * 0.02, "no data" if e.value is None else f"n={e.n} answers",
                 ha="center", va="bottom", fontsize=8, color="#555")
     ax.set_xticks(range(len(names)), names, rotation=20, ha="right")
     ax.set_title(title)
