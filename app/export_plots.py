@@ -23,7 +23,7 @@ COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#d
 
 def _bars(ax, names: Sequence[str], estimates: Sequence[Estimate], scale: float, title: str,
           ylabel: str, ylim: float, colour_offset: int = 0, width: float = 0.7,
-          offset: float = 0.0, label: str | None = None) -> None:  # noqa: ANN001
+          offset: float = 0.0, label: str | None = None, annotate: bool = True) -> None:  # noqa: ANN001
     xs = [i + offset for i in range(len(names))]
     heights, lows, highs = [], [], []
     for e in estimates:
@@ -35,6 +35,8 @@ def _bars(ax, names: Sequence[str], estimates: Sequence[Estimate], scale: float,
     ax.bar(xs, heights, width=width, color=colours if label is None else COLOURS[colour_offset],
            yerr=[lows, highs], capsize=4, ecolor="#333", label=label)
     for x, e, h, up in zip(xs, estimates, heights, highs, strict=True):
+        if not annotate:
+            continue
         ax.text(x, min(h + up, ylim) + ylim * 0.02, "no data" if e.value is None else f"n={e.n} answers",
                 ha="center", va="bottom", fontsize=8, color="#555")
     ax.set_xticks(range(len(names)), names, rotation=20, ha="right")
@@ -95,6 +97,8 @@ def bar_panel_png(title: str, names: Sequence[str], series: dict[str, Sequence[E
     width = 0.8 / k
     for i, (label, estimates) in enumerate(series.items()):
         _bars(ax, names, estimates, scale, title, ylabel, ylim, colour_offset=i, width=width,
-              offset=(i - (k - 1) / 2) * width, label=label)
-    ax.legend(loc="upper right", fontsize=8)
+              offset=(i - (k - 1) / 2) * width, label=label, annotate=False)
+    first = next(iter(series.values()), [])
+    ax.set_xticks(range(len(names)), [f"{n}\n(n={e.n})" for n, e in zip(names, first, strict=True)])
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     return _png(fig)

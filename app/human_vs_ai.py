@@ -194,6 +194,6 @@ def human_vs_ai_png(table: Table, conditions: Iterable[str]) -> bytes:
         return out
 
     return bar_panel_png(
-        "Leader identification: people vs the Scalable-LSTM (all scored answers, 95% Wilson)",
+        "Who finds the leader: people vs the Scalable-LSTM\n(all scored answers, 95% Wilson intervals)",
         names, {"people": acc("human_correct"), "AI at the participant's stop": acc("ai_correct_at_stop"),
-                "AI, whole video": acc("ai_correct_full")}, "correct (%)", 100.0, 100.0)
+                "AI, whole video": acc("ai_correct_full")}, "correct answers (%)", 100.0, 100.0)
