@@ -13,6 +13,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     DateTime,
     Float,
@@ -131,7 +132,7 @@ class Stimulus(Base):
     leader_label: Mapped[int] = mapped_column(Integer)
     labels: Mapped[list[Any]] = mapped_column(JSON)
     n_agents: Mapped[int] = mapped_column(Integer)
-    seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    seed: Mapped[int | None] = mapped_column(BigInteger, nullable=True)  # episode seeds are uint32
     success: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
     question_token: Mapped[str] = mapped_column(String(64))
     review_token: Mapped[str] = mapped_column(String(64))

@@ -17,6 +17,7 @@ from app.services.studies import sync_study
 from app.settings import Settings
 from app.stimulus_set import StimulusSet, load_stimulus_set
 from app.study_def import StudyDefinition, load_study_definition
+from app.study_seeds import study_seed
 
 __all__ = ["links", "prepare", "serve"]
 
@@ -48,9 +49,15 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
                              f"and this installation cannot build it ({exc})") from exc
         print(f"Building the videos of study {definition.name!r} ({', '.join(algorithms)}) in "
               f"{root}; this happens once.", flush=True)
+        seed = definition.seed
+        if seed is None:
+            seed = study_seed(settings.data_dir, definition.name)
+        else:
+            print(f"Warning: study {definition.name!r} gives seed = {seed}; anyone who can read "
+                  f"the study file can recompute its leaders. Remove it for a secret seed.")
         build_stimulus_set(
             root, algorithms, demos=definition.demos, trials=definition.trials,
-            n_agents=definition.n_agents, seed=definition.seed, size=definition.video.size,
+            n_agents=definition.n_agents, seed=seed, size=definition.video.size,
             seconds=definition.video.seconds, fps=definition.video.fps,
             formats=tuple(definition.video.formats), progress=progress)
     return load_stimulus_set(root)

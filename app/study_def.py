@@ -120,7 +120,7 @@ class StudyDefinition(_Strict):
     demos: int = Field(3, ge=0, le=20)
     trials: int = Field(50, ge=1, le=500)
     n_agents: int = Field(6, ge=2, le=20)
-    seed: int = 0
+    seed: int | None = Field(None, ge=0)  # None: a secret random seed (app.study_seeds)
     stimuli: Path | None = None
     video: VideoSpec = VideoSpec()
     score: ScoreRule = ScoreRule()
