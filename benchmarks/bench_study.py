@@ -331,7 +331,7 @@ def run_backend(backend: str, args: argparse.Namespace) -> dict:
     span = (stats.last_answer or 0) - (stats.first_answer or 0)
     expected = args.participants * (args.demos + args.trials)
     return {
-        "backend": backend, "workers": workers, "think_s": args.think,
+        "backend": backend, "workers": workers, "think_s": args.think, "nice": args.nice,
         "participants": args.participants, "completed": completed,
         "expected_answers": expected, "acknowledged": len(stats.acknowledged), "stored": stored,
         "stored_distinct_trials": distinct, "answer_requests": len(stats.answer_ms),
@@ -386,11 +386,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="seconds over which the participants arrive")
     parser.add_argument("--workers", type=int, default=1,
                         help="server processes for PostgreSQL (SQLite always runs one)")
+    parser.add_argument("--nice", type=int, default=0,
+                        help="niceness of the benchmark and its server (negative needs root): on a "
+                             "shared machine it keeps other jobs' CPU bursts out of the figures")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="also write the results to this file")
     parser.add_argument("--plot", type=Path, help="PNG of answer latency (one file per database: "
                         "NAME_sqlite.png, NAME_postgres.png)")
     args = parser.parse_args(argv)
+    if args.nice:
+        os.nice(args.nice)  # the server, started below, inherits it
     backends = ["sqlite", "postgres"] if args.backend == "both" else [args.backend]
     results = []
     for backend in backends:
@@ -410,7 +415,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{result['completed']}/{result['participants']}  requests/s "
               f"{result['requests_per_s']}  wall {result['wall_s']} s  server CPU "
               f"{result['server_cpu_ms_per_request']} ms/request (client {result['client_cpu_s']} s, "
-              f"server {result['server_cpu_s']} s, load avg {result['load_average']})  "
+              f"server {result['server_cpu_s']} s, load avg {result['load_average']}, nice "
+              f"{args.nice})  "
               f"{'OK' if ok else 'PROBLEM'}", flush=True)
         if result["error_examples"]:
             print("  errors, first few:", *result["error_examples"], sep="\n    ")
