@@ -21,7 +21,9 @@ from app.study_seeds import study_seed
 
 __all__ = ["links", "prepare", "serve"]
 
-EXCLUDED_CONDITIONS = ("random",)
+# "auto" conditions: the algorithms of the authors' human study, those bundled right now, in the
+# paper's order. (random is no condition; cotrained, the follow-up's stage 4, can be listed by name.)
+AUTO_CONDITIONS = ("scripted_pd", "zheng", "naive", "ours")
 # A participant's browser is idle for several seconds between requests (watching, choosing); with
 # uvicorn's 5-s default the server would close connections just as the next request goes out.
 KEEP_ALIVE_S = 75
@@ -30,9 +32,11 @@ KEEP_ALIVE_S = 75
 def default_algorithms() -> list[str]:
     from training.controllers import available_controllers
 
-    names = [n for n in available_controllers() if n not in EXCLUDED_CONDITIONS]
+    available = set(available_controllers())
+    names = [n for n in AUTO_CONDITIONS if n in available]
     if not names:
-        raise ValueError("no bundled controller is available to build the study's videos")
+        raise ValueError(f"none of the study's controllers ({', '.join(AUTO_CONDITIONS)}) is "
+                         f"available to build the videos; available: {', '.join(sorted(available))}")
     return names
 
 

@@ -1,7 +1,8 @@
 """A study's definition, read from a TOML (or YAML) file and checked with pydantic.
 
-A definition names the study (its URL slug), its conditions (the algorithms, or ``"auto"``: every
-bundled controller available when the stimulus set is built, except ``random``), the numbers of demo
+A definition names the study (its URL slug), its conditions (the algorithms, or ``"auto"``: those of
+the authors' human study -- scripted_pd, zheng, naive, ours -- that are bundled when the stimulus set
+is built), the numbers of demo
 and scored trials, the video, the score rule, the confidence slider, the consent text and version,
 the comprehension check, the end questionnaire and the completion code rule. See
 ``app/studies/default.toml`` for a commented example.

@@ -37,7 +37,7 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
     import training.controllers
 
     monkeypatch.setattr(training.controllers, "available_controllers",
-                        lambda: ["random", "scripted_pd", "ours"])
+                        lambda: ["random", "scripted_pd", "ours", "cotrained"])
     study_file = write_study_file(tmp_path / "s.toml", tmp_path, conditions='"auto"')
     text = study_file.read_text().replace(f'stimuli = "{tmp_path}"\n', "")
     study_file.write_text(text + '\n[video]\nseconds = 2.0\nfps = 10\nsize = 64\n')
@@ -47,7 +47,7 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
     assert len(calls) == 1
     out_dir, algorithms, kw = calls[0]
     assert out_dir == settings.stimuli_dir() / "test-study"
-    assert algorithms == ["scripted_pd", "ours"]  # random is never a condition
+    assert algorithms == ["scripted_pd", "ours"]  # the authors' algorithms that are there
     assert (kw["demos"], kw["trials"], kw["n_agents"], kw["seconds"], kw["fps"], kw["size"]) == (
         1, 2, 6, 2.0, 10, 64)
     with db.read() as s:
