@@ -115,7 +115,7 @@ def test_participant_in_a_real_browser(live, page) -> None:  # noqa: ANN001
     page.click("#check-submit")
 
     page.wait_for_selector("#task")
-    assert "Practice 1 of 1" in page.locator("#trial-label").inner_text()
+    page.wait_for_selector("#trial-label:has-text('Practice 1 of 1')")  # set after the page fetches its trial
     feedback = [_play_and_answer(page, "space", 1, 10)]
     page.click("#next")
     page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 1 of 2')")
