@@ -54,6 +54,11 @@ class Settings(BaseSettings):
         default_factory=lambda: ["www.mturk.com", "workersandbox.mturk.com"])
     public_url: str | None = None
     db_pool_size: int = 20
+    # Bodies larger than this get 413; new sessions per address and window (0: no limit); see
+    # app/web/limits.py.
+    max_body_bytes: int = 256 * 1024
+    entry_rate_limit: int = 30
+    entry_rate_window_s: float = 3600.0
     db_max_overflow: int = 20
 
     @field_validator("database_url")

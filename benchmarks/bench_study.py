@@ -201,7 +201,8 @@ class Participant:
 def start_server(folder: Path, study: Path, database_url: str | None, port: int,
                  workers: int = 1) -> subprocess.Popen:
     env = {**os.environ, "LEADERID_DATA_DIR": str(folder / "data"), "LEADERID_ENV": "development",
-           "LEADERID_SECRET_KEY": "bench", "LEADERID_RESEARCHER_TOKEN": "bench"}
+           "LEADERID_SECRET_KEY": "bench", "LEADERID_RESEARCHER_TOKEN": "bench",
+           "LEADERID_ENTRY_RATE_LIMIT": "0"}  # every simulated participant comes from 127.0.0.1
     env.pop("DATABASE_URL", None)
     if database_url:
         env["DATABASE_URL"] = database_url

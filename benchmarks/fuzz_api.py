@@ -315,6 +315,9 @@ def fuzz_fresh_site(folder: Path, cases: int, seed: int = 0) -> FuzzReport:
     url = f"sqlite:///{folder / 'db.sqlite3'}"
     upgrade(url)
     env = build_roomy_env(folder, url, stimuli, per_condition=100_000)
+    from app.web.limits import RateLimiter
+
+    env.client.app.state.site.entry_limiter = RateLimiter(0, 1)  # its participants share one address
     try:
         with env.client:
             return fuzz_app(env.client.app, env.definition.name,

@@ -17,6 +17,7 @@ from app.db import Database
 from app.paths import STATIC_DIR, require_dir
 from app.settings import Settings, get_settings
 from app.web import api, errors, media, pages, research, researcher
+from app.web.limits import BodySizeLimit
 from app.web.site import Site
 
 __all__ = ["create_app"]
@@ -78,6 +79,7 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.include_router(research.router)  # study monitor and exports (sign-in required)
     app.state.researcher_help = lambda base: researcher.help_text(app.state.site, base)
     app.mount("/static", StaticFiles(directory=str(require_dir(STATIC_DIR, "static"))), name="static")
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(SecurityHeaders)
     if own_process:
         from app.logs import freeze_startup_objects

@@ -6,6 +6,7 @@ participant is at, so reloads and returns resume where they left off.
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from fastapi import APIRouter, Depends, Request
@@ -26,10 +27,12 @@ from app.services.entry import parse_entry
 from app.services.errors import Forbidden, Invalid, Msg, StudyFull
 from app.services.participants import Stage
 from app.services.studies import StudyContext
+from app.web.limits import TooManyEntries, address_key
 from app.web.site import COOKIE_NAME, Site, get_site
 from app.web.urls import api_url, media_url, stage_url, study_url
 
 router = APIRouter()
+log = logging.getLogger("leaderid.web")
 
 
 def _redirect(url: str) -> RedirectResponse:
@@ -84,6 +87,16 @@ def _check_csrf(site: Site, request: Request, form: dict[str, str]) -> str:
     return token
 
 
+def _limit_new_session(site: Site, request: Request) -> None:
+    key = address_key(request.client.host if request.client else None)
+    if not site.entry_limiter.allow(key):
+        minutes = max(1, round(site.entry_limiter.retry_after(key) / 60))
+        log.warning("refused a new session from %s: over %d per %.0f s", key,
+                    site.entry_limiter.limit, site.entry_limiter.window_s)
+        raise TooManyEntries(f"Too many new sessions were started from your network address; "
+                             f"please open the study link again in about {minutes} minutes.")
+
+
 @router.get("/study/{slug}", name="entry")
 async def entry(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
     settings = site.settings
@@ -93,7 +106,10 @@ async def entry(slug: str, request: Request, site: Site = Depends(get_site)) -> 
 
     def run(session: Session) -> tuple[StudyContext, P.Entry, str | None]:
         study = site.study(session, slug)
-        outcome = P.enter(session, study, params, cookie, site.now())
+        now = site.now()
+        outcome = P.enter(session, study, params, cookie, now)
+        if outcome.participant is not None and outcome.participant.created_at == now:
+            _limit_new_session(site, request)  # a newcomer: undone (rolled back) if over the limit
         current = P.stage(session, study, outcome.participant) if outcome.participant else None
         return study, outcome, current
 
@@ -129,6 +145,7 @@ async def start(slug: str, request: Request, site: Site = Depends(get_site)) -> 
         study = site.study(session, slug)
         if P.find_participant(session, study, cookie) is not None:
             return None  # pressed Start twice: keep the session already made
+        _limit_new_session(site, request)
         _, token = P.start_direct(session, study, site.now())
         return token
 

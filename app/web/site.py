@@ -23,6 +23,7 @@ from app.paths import STATIC_DIR, TEMPLATES_DIR
 from app.services.errors import Msg, NotFound
 from app.services.studies import StudyContext, StudyRegistry
 from app.settings import Settings
+from app.web.limits import RateLimiter
 
 __all__ = ["COOKIE_NAME", "Site", "get_site"]
 
@@ -48,6 +49,7 @@ class Site:
     registry: StudyRegistry
     templates: Jinja2Templates
     secret: str
+    entry_limiter: RateLimiter
     # SQLite has one writer at a time: writers queue here, in arrival order, before taking a
     # thread (a thread lock wakes waiters in no particular order, which starved some for seconds).
     # (One gate per event loop: a TestClient runs each client on a loop of its own.)
@@ -58,7 +60,8 @@ class Site:
         templates = Jinja2Templates(directory=str(TEMPLATES_DIR))
         templates.env.globals["static_version"] = _static_version()
         return Site(settings=settings, db=db, registry=StudyRegistry(), templates=templates,
-                    secret=settings.secret())
+                    secret=settings.secret(),
+                    entry_limiter=RateLimiter(settings.entry_rate_limit, settings.entry_rate_window_s))
 
     @staticmethod
     def now() -> datetime:
@@ -104,8 +107,12 @@ class Site:
         # Over HTTPS the cookie must also work inside MTurk's cross-site iframe (SameSite=None,
         # partitioned); every state-changing request carries a CSRF token, so that is safe.
         response.set_cookie(COOKIE_NAME, token, max_age=COOKIE_MAX_AGE_S, path=f"/study/{slug}",
-                            httponly=True, secure=secure, samesite="none" if secure else "lax",
-                            partitioned=secure)
+                            httponly=True, secure=secure, samesite="none" if secure else "lax")
+        if secure:
+            # Starlette's partitioned=True raises before Python 3.14; add the attribute ourselves.
+            name, value = response.raw_headers[-1]
+            if name == b"set-cookie" and value.startswith(COOKIE_NAME.encode() + b"="):
+                response.raw_headers[-1] = (name, value + b"; Partitioned")
 
     def render(self, request: Request, name: str, context: dict[str, Any],
                status_code: int = 200) -> Response:

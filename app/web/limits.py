@@ -1,0 +1,151 @@
+"""Limits that keep a bot (or a mistake) from hurting a running study.
+
+- ``BodySizeLimit``: an ASGI middleware that answers 413 to a request whose body is larger than
+  ``LEADERID_MAX_BODY_BYTES`` (256 KiB by default; the largest real request, a questionnaire, is a
+  few KiB), whether it announces its length or streams it, before the app reads any of it.
+- ``RateLimiter``: new participant sessions per network address (``LEADERID_ENTRY_RATE_LIMIT`` per
+  ``LEADERID_ENTRY_RATE_WINDOW_S``, 30 per hour by default; 0 turns it off), so one machine cannot
+  fill a study's conditions with made-up worker ids. Returning participants are never limited.
+  IPv6 addresses count per /64 (what one host usually gets). The counts live in the process: with
+  ``--workers N`` each worker keeps its own. Behind a reverse proxy the proxy must pass the client's
+  address (``X-Forwarded-For``; uvicorn trusts it from 127.0.0.1, see ``FORWARDED_ALLOW_IPS``),
+  or every participant would share the proxy's.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import threading
+import time
+from collections import OrderedDict, deque
+
+from starlette.requests import Request
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.services.errors import ServiceError
+
+__all__ = ["BodySizeLimit", "RateLimiter", "TooLarge", "TooManyEntries", "address_key"]
+
+
+class TooLarge(ServiceError):
+    status_code = 413
+
+
+class TooManyEntries(ServiceError):
+    status_code = 429
+
+
+def address_key(host: str | None) -> str:
+    """The bucket of a client address: IPv4 as is, IPv6 by its /64 network."""
+    if not host:
+        return "unknown"
+    try:
+        address = ipaddress.ip_address(host)
+    except ValueError:
+        return host
+    if isinstance(address, ipaddress.IPv6Address):
+        if address.ipv4_mapped is not None:
+            return str(address.ipv4_mapped)
+        return str(ipaddress.IPv6Network(f"{address}/64", strict=False))
+    return str(address)
+
+
+class RateLimiter:
+    """At most ``limit`` events per ``window_s`` seconds per key (a sliding window)."""
+
+    def __init__(self, limit: int, window_s: float, max_keys: int = 100_000) -> None:
+        self.limit = limit
+        self.window_s = window_s
+        self.max_keys = max_keys
+        self._events: OrderedDict[str, deque[float]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    @property
+    def enabled(self) -> bool:
+        return self.limit > 0
+
+    def _recent(self, key: str, now: float) -> deque[float]:
+        events = self._events.setdefault(key, deque())
+        self._events.move_to_end(key)
+        while events and events[0] <= now - self.window_s:
+            events.popleft()
+        return events
+
+    def allow(self, key: str, now: float | None = None) -> bool:
+        """Count one event for ``key`` if it is within the limit; False (nothing counted) if not."""
+        if not self.enabled:
+            return True
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            events = self._recent(key, now)
+            if len(events) >= self.limit:
+                return False
+            events.append(now)
+            while len(self._events) > self.max_keys:
+                self._events.popitem(last=False)
+            return True
+
+    def retry_after(self, key: str, now: float | None = None) -> int:
+        """Seconds until ``key`` may have one more event."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            events = self._recent(key, now)
+            if len(events) < self.limit or not events:
+                return 0
+            return max(1, int(events[0] + self.window_s - now + 0.999))
+
+
+class BodySizeLimit:
+    """413 for a request body over ``max_bytes`` (announced or streamed)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def _refuse(self, scope: Scope, receive: Receive, send: Send, size: str) -> None:
+        from app.web.errors import respond
+
+        request = Request(scope, receive)
+        message = (f"The request is too large ({size}); this site accepts at most "
+                   f"{self.max_bytes} bytes.")
+        await respond(request, 413, message, "Too large")(scope, receive, send)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or self.max_bytes <= 0:
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope.get("headers") or [])
+        length = headers.get(b"content-length")
+        if length is not None:
+            if not length.isdigit() or int(length) > self.max_bytes:
+                await self._refuse(scope, receive, send, f"{length.decode('latin-1')[:20]} bytes")
+                return
+            await self.app(scope, receive, send)
+            return
+        if b"transfer-encoding" not in headers:
+            await self.app(scope, receive, send)
+            return
+        # A streamed body: read it (up to the limit) before the app sees any of it.
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":
+                break
+            size += len(message.get("body", b""))
+            if size > self.max_bytes:
+                await self._refuse(scope, receive, send, f"more than {self.max_bytes} bytes")
+                return
+            chunks.append(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+        replayed = False
+
+        async def replay() -> Message:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
