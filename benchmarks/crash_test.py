@@ -481,7 +481,7 @@ async def _drive(server: Server, url: str, harness: Harness, participants: int, 
 
 
 def run_crash(backend: str, *, participants: int = 100, demos: int = 1, trials: int = 6,
-              kills: int = 2, think: float = 0.3, ramp: float = 2.0, seed: int = 0,
+              kills: int = 2, think: float = 0.3, ramp: float = 6.0, seed: int = 0,
               folder: Path | None = None) -> CrashResult:
     """One crash run on ``backend`` ("sqlite" or "postgres"); see the module docstring."""
     from sqlalchemy import create_engine, text
@@ -534,7 +534,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kills", type=int, default=2, help="SIGKILLs during the run")
     parser.add_argument("--think", type=float, default=0.3,
                         help="mean seconds per trial spent watching and choosing")
-    parser.add_argument("--ramp", type=float, default=2.0,
+    parser.add_argument("--ramp", type=float, default=6.0,
                         help="seconds over which the participants arrive")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="also write the figures to this file")

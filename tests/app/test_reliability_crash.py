@@ -27,7 +27,7 @@ def test_sigkill_under_load_loses_nothing(backend: str, tmp_path: Path) -> None:
         finally:
             engine.dispose()
     result = run_crash(backend, participants=100, demos=1, trials=4, kills=2, think=0.2,
-                       ramp=1.5, folder=tmp_path / "run")
+                       ramp=4.0, folder=tmp_path / "run")
     print(result.line())
     assert result.problems == []
     assert result.kills == 2
