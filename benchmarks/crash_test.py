@@ -8,8 +8,8 @@ page). Each participant behaves like ``static/task.js``: a request that fails (c
 or reset, 5xx) is retried with backoff, an answer always with the same idempotency key, and after
 an outage the participant goes on from what the server says (``/next``, ``/api/trial``).
 
-While they run, the server is killed with SIGKILL ``--kills`` times (when 1/(k+1), 2/(k+1), … of
-the expected answers are acknowledged) and restarted. Checked, and printed as figures:
+While they run, the server is killed with SIGKILL ``--kills`` times (when 0.5/k, 1.5/k, … of the
+expected answers are acknowledged, at a moment answers are on the wire) and restarted. Checked, and printed as figures:
 
 - right after each kill, with the server dead: every answer acknowledged (2xx) before the kill is
   in the database;
@@ -451,7 +451,7 @@ async def _drive(server: Server, url: str, harness: Harness, participants: int, 
 
     async def killer() -> None:
         for k in range(1, kills + 1):
-            target = result.expected_answers * k / (kills + 1)
+            target = result.expected_answers * (k - 0.5) / kills  # 1 kill: at half; 2: 1/4, 3/4
             while result.acknowledged < target:
                 if all(t.done() for t in people):
                     harness.problem(f"the participants finished before kill {k}")
