@@ -25,12 +25,10 @@ import random
 import re
 import secrets
 import signal
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -41,7 +39,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.app.fakeset import write_fake_stimulus_set  # noqa: E402
+from tests.app.fakeset import free_port, write_study_file  # noqa: E402
 
 PG_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
@@ -62,43 +60,8 @@ class Stats:
     last_answer: float | None = None
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def write_study(folder: Path, demos: int, trials: int, participants: int) -> Path:
-    stimuli = folder / "stimuli"
-    write_fake_stimulus_set(stimuli, ("scripted_pd", "naive"), demos=demos, trials=trials,
-                            seconds=2.0, share_media=True)
-    path = folder / "bench.toml"
-    path.write_text(textwrap.dedent(f"""
-        name = "{SLUG}"
-        title = "Benchmark study"
-        conditions = ["scripted_pd", "naive"]
-        demos = {demos}
-        trials = {trials}
-        stimuli = "{stimuli}"
-
-        [assignment]
-        participants_per_condition = {participants}
-
-        [consent]
-        version = "1"
-        text = "Benchmark consent."
-
-        [[comprehension]]
-        key = "stop"
-        question = "How do you stop the video?"
-        options = ["Space", "Wait"]
-        answer = 0
-
-        [[questionnaire]]
-        key = "differences"
-        question = "What differences did you observe between the leader and the others?"
-        """))
-    return path
+    return write_study_file(folder, SLUG, "Benchmark study", demos, trials, participants)
 
 
 class Participant:

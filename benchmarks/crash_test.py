@@ -36,11 +36,9 @@ import re
 import secrets
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 import uuid
 from collections import Counter
@@ -53,7 +51,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tests.app.fakeset import write_fake_stimulus_set  # noqa: E402
+from tests.app.fakeset import free_port, write_study_file  # noqa: E402
 
 __all__ = ["CrashResult", "run_crash"]
 
@@ -283,43 +281,8 @@ class SimParticipant:
             self.h.problem(f"participant {self.number}: did not reach the end")
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def write_study(folder: Path, demos: int, trials: int, participants: int) -> Path:
-    stimuli = folder / "stimuli"
-    write_fake_stimulus_set(stimuli, ("scripted_pd", "naive"), demos=demos, trials=trials,
-                            seconds=2.0, share_media=True)
-    path = folder / "crash.toml"
-    path.write_text(textwrap.dedent(f"""
-        name = "{SLUG}"
-        title = "Crash test study"
-        conditions = ["scripted_pd", "naive"]
-        demos = {demos}
-        trials = {trials}
-        stimuli = "{stimuli}"
-
-        [assignment]
-        participants_per_condition = {participants}
-
-        [consent]
-        version = "1"
-        text = "Crash test consent."
-
-        [[comprehension]]
-        key = "stop"
-        question = "How do you stop the video?"
-        options = ["Space", "Wait"]
-        answer = 0
-
-        [[questionnaire]]
-        key = "differences"
-        question = "What differences did you observe between the leader and the others?"
-        """))
-    return path
+    return write_study_file(folder, SLUG, "Crash test study", demos, trials, participants)
 
 
 class Server:
