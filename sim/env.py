@@ -19,6 +19,7 @@ from sim.scenario import (
     progress_reward,
     sample_goals,
     sample_starts,
+    team_success,
 )
 
 __all__ = ["LeaderFollowerEnv", "StepResult"]
@@ -33,7 +34,7 @@ class StepResult:
     done: torch.Tensor
     """(B,) True once the fixed episode length is reached (a time limit, not a terminal state)."""
     success: torch.Tensor
-    """(B,) every agent within the success threshold after the step."""
+    """(B,) the success test after the step (``sim.scenario.team_success``)."""
 
 
 class LeaderFollowerEnv:
@@ -111,7 +112,8 @@ class LeaderFollowerEnv:
         actions = self._check_actions(actions)
         self.pos, self.vel = step(self.pos, self.vel, actions, self.config.physics)
         dist = goal_distance(self.pos, self.goal)
-        reward, success = progress_reward(self.dist, dist, self.config, first_step=self.t == 0)
+        reward, _ = progress_reward(self.dist, dist, self.config, first_step=self.t == 0)
+        success = team_success(self.pos, self.goal, self.config)
         self.dist = dist
         self.t += 1
         done = torch.full((self.batch_size,), self.t >= self.config.steps, device=self.device)

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.scenario import LeaderFollowerConfig, team_success
+
 __all__ = ["Episodes", "EpisodeFormatError", "SCHEMA_VERSION", "save_episodes", "load_episodes"]
 
 SCHEMA_VERSION = 1
@@ -71,12 +73,22 @@ class Episodes:
     def success_threshold(self) -> float:
         return float(json.loads(self.config_json).get("success_threshold", 0.12))
 
+    def scenario(self):
+        """The scenario these episodes were recorded under (defaults for a file without one)."""
+        if self.config_json in ("", "{}"):
+            return LeaderFollowerConfig(n_agents=self.n_agents)
+        return LeaderFollowerConfig.from_json(self.config_json)
+
     def final_distance(self) -> np.ndarray:
         """(E, n) distance of each agent to the goal at the last step."""
         return np.linalg.norm(self.positions[:, -1] - self.goal[:, None, :], axis=-1)
 
     def success(self) -> np.ndarray:
-        """(E,) team success: every agent within the threshold at the last step."""
+        """(E,) the success test at the last step (``sim.scenario.team_success``)."""
+        return team_success(self.positions[:, -1].astype(np.float64), self.goal.astype(np.float64), self.scenario())
+
+    def strict_success(self) -> np.ndarray:
+        """(E,) every agent within the reference's 0.12 bonus radius at the last step."""
         return (self.final_distance() < self.success_threshold).all(axis=-1)
 
     def leader_label(self) -> np.ndarray:

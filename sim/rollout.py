@@ -15,7 +15,7 @@ import torch
 from sim.env import LeaderFollowerEnv
 from sim.episodes import Episodes
 from sim.physics import N_ACTIONS
-from sim.scenario import LeaderFollowerConfig
+from sim.scenario import LeaderFollowerConfig, team_success
 
 __all__ = ["Controller", "RandomController", "rollout", "episode_metrics"]
 
@@ -72,27 +72,36 @@ def rollout(controller: Controller, config: LeaderFollowerConfig, n_episodes: in
 def episode_metrics(ep: Episodes) -> dict[str, float | None]:
     """The task metrics of a set of episodes, computed from positions and goals alone.
 
-    success_rate: every agent within the threshold at the last step. mean_return: per-agent return
-    (progress reward plus success bonus, as in training). mean_steps_to_goal: the first step at which
-    the whole team is within the threshold, over the episodes that get there (None if none do).
-    task_reward: the primary task reward of the paper, per-agent progress reward summed over the
-    episode (without the bonus). agent_success_rate / leader_success_rate: share of agents / of
-    leaders within the threshold at the last step (looser views of the same outcome).
+    success_rate: the success test at the last step (team centroid within 0.15 of the goal and every
+    agent within 0.25·√(n/6); ``sim.scenario.team_success``). strict_success_rate: every agent within
+    the reference's 0.12 bonus radius at the last step. leader_at_goal_rate: share of episodes whose
+    leader ends within 0.25·√(n/6). agent_at_goal_rate: share of agents that do.
+    mean_final_distance: agent–goal distance at the last step, over agents and episodes.
+    task_reward: the paper's primary task reward, per-agent progress reward summed over the episode
+    (without the bonus). mean_return: the same plus the +50 bonus steps, as in training.
+    mean_steps_to_goal: the first step at which the success test holds, over the episodes that get
+    there (None if none do).
     """
-    cfg = LeaderFollowerConfig.from_json(ep.config_json) if ep.config_json != "{}" else LeaderFollowerConfig(n_agents=ep.n_agents)
-    dist = np.linalg.norm(ep.positions - ep.goal[:, None, None, :], axis=-1)  # (E, T+1, n)
-    team_in = (dist < cfg.success_threshold).all(axis=-1)[:, 1:]  # (E, T) after each step
+    cfg = ep.scenario()
+    pos = ep.positions.astype(np.float64)
+    goal = ep.goal.astype(np.float64)
+    dist = np.linalg.norm(pos - goal[:, None, None, :], axis=-1)  # (E, T+1, n)
+    strict_in = (dist < cfg.success_threshold).all(axis=-1)[:, 1:]  # (E, T) after each step
+    success_in = team_success(pos[:, 1:], goal[:, None, :], cfg)  # (E, T)
     # The reference gives 0 progress on the first step, so progress sums to d_1 - d_T.
     progress = cfg.reward_scale * (dist[:, 1] - dist[:, -1])  # (E, n)
-    bonus = cfg.success_bonus * team_in.sum(axis=1, keepdims=True)
-    reached = team_in.any(axis=1)
-    first = np.argmax(team_in, axis=1) + 1
+    bonus = cfg.success_bonus * strict_in.sum(axis=1, keepdims=True)
+    reached = success_in.any(axis=1)
+    first = np.argmax(success_in, axis=1) + 1
+    final = dist[:, -1]  # (E, n)
     return {
-        "success_rate": float(team_in[:, -1].mean()),
+        "success_rate": float(success_in[:, -1].mean()),
+        "strict_success_rate": float(strict_in[:, -1].mean()),
+        "leader_at_goal_rate": float((final[np.arange(ep.n_episodes), ep.leader] < cfg.agent_radius_n).mean()),
+        "agent_at_goal_rate": float((final < cfg.agent_radius_n).mean()),
+        "mean_final_distance": float(final.mean()),
+        "task_reward": float(progress.mean()),
         "mean_return": float((progress + bonus).mean()),
         "mean_steps_to_goal": float(first[reached].mean()) if reached.any() else None,
-        "task_reward": float(progress.mean()),
-        "agent_success_rate": float((dist[:, -1] < cfg.success_threshold).mean()),
-        "leader_success_rate": float((dist[np.arange(ep.n_episodes), -1, ep.leader] < cfg.success_threshold).mean()),
         "episodes": int(ep.n_episodes),
     }

@@ -14,7 +14,7 @@ import torch
 from sim.physics import PhysicsParams
 
 __all__ = ["LeaderFollowerConfig", "sample_starts", "sample_goals", "observe", "progress_reward",
-           "display_permutation", "OBS_DIM"]
+           "display_permutation", "team_success", "OBS_DIM"]
 
 OBS_DIM = 6  # own velocity (2), own position (2), goal - own position (2; zeros for followers)
 
@@ -35,6 +35,12 @@ class LeaderFollowerConfig:
     top_goal_share: float = 0.0
     """Share of training episodes whose goal is drawn as for goal_at_top (a mixed training set)."""
     success_threshold: float = 0.12
+    """The reference's bonus radius: +success_bonus on each step with every agent within it. As a test
+    ("strict success") it is nearly out of reach: six discs of radius 0.05 barely fit inside it."""
+    centroid_radius: float = 0.15
+    """Success test: the team's centroid within this of the goal at the last step ..."""
+    agent_radius: float = 0.25
+    """... and every agent within agent_radius·√(n/6) of it (0.25 at n = 6, 0.354 at n = 12)."""
     reward_scale: float = 100.0
     success_bonus: float = 50.0
     physics: PhysicsParams = field(default_factory=PhysicsParams)
@@ -46,6 +52,11 @@ class LeaderFollowerConfig:
             raise ValueError(f"top_goal_share must be in [0, 1], got {self.top_goal_share!r}")
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps!r}")
+
+    @property
+    def agent_radius_n(self) -> float:
+        """The per-agent radius of the success test at this team size (grows with √n: the team's area)."""
+        return self.agent_radius * (self.n_agents / 6) ** 0.5
 
     def replace(self, **changes) -> LeaderFollowerConfig:
         data = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -105,17 +116,27 @@ def goal_distance(pos: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     return (pos - goal.unsqueeze(-2)).norm(dim=-1)
 
 
+def team_success(pos, goal, cfg: LeaderFollowerConfig):
+    """The success test on final positions ``(..., n, 2)`` and goals ``(..., 2)`` (torch or numpy):
+    centroid within ``centroid_radius`` and every agent within ``agent_radius_n`` of the goal."""
+    centroid_off = pos.mean(-2) - goal
+    agent_off = pos - goal[..., None, :]
+    centroid_ok = (centroid_off ** 2).sum(-1) ** 0.5 < cfg.centroid_radius
+    agents_ok = ((agent_off ** 2).sum(-1) ** 0.5 < cfg.agent_radius_n).all(-1)
+    return centroid_ok & agents_ok
+
+
 def progress_reward(prev_dist: torch.Tensor, dist: torch.Tensor, cfg: LeaderFollowerConfig,
                     first_step: bool) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-agent reward ``(B, n)`` and team success ``(B,)`` after a step.
+    """Per-agent reward ``(B, n)`` and strict success ``(B,)`` after a step (the reference's reward).
 
     Progress is reward_scale × (previous − current distance), 0 on the first step as in the
     reference; every agent gets success_bonus on each step at which all agents are within the
-    threshold.
+    bonus radius ``success_threshold``.
     """
-    success = (dist < cfg.success_threshold).all(dim=-1)
+    strict = (dist < cfg.success_threshold).all(dim=-1)
     progress = torch.zeros_like(dist) if first_step else cfg.reward_scale * (prev_dist - dist)
-    return progress + cfg.success_bonus * success.unsqueeze(-1).to(dist.dtype), success
+    return progress + cfg.success_bonus * strict.unsqueeze(-1).to(dist.dtype), strict
 
 
 def display_permutation(batch: int, n: int, gen: torch.Generator) -> torch.Tensor:

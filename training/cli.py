@@ -82,10 +82,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     else:
         steps = "n/a" if m["mean_steps_to_goal"] is None else f"{m['mean_steps_to_goal']:.1f}"
         print(f"controller {args.controller}, n={args.n_agents}, {m['episodes']} episodes, seed {args.seed}")
-        print(f"  team success rate   {m['success_rate']:.3f}")
-        print(f"  mean return         {m['mean_return']:.2f}  (per agent, progress + success bonus)")
-        print(f"  mean steps to goal  {steps}")
+        print(f"  success rate        {m['success_rate']:.3f}  (centroid within 0.15 and every agent within 0.25·√(n/6) at the end)")
+        print(f"  strict success      {m['strict_success_rate']:.3f}  (every agent within 0.12: the reference's bonus radius)")
+        print(f"  leader at the goal  {m['leader_at_goal_rate']:.3f}")
+        print(f"  agents at the goal  {m['agent_at_goal_rate']:.3f}")
+        print(f"  final distance      {m['mean_final_distance']:.3f}  (mean over agents)")
         print(f"  task reward         {m['task_reward']:.2f}  (per agent, progress only)")
-        print(f"  agents at the goal  {m['agent_success_rate']:.3f}  (share of agents within the threshold at the end)")
-        print(f"  leader at the goal  {m['leader_success_rate']:.3f}")
+        print(f"  mean return         {m['mean_return']:.2f}  (per agent, progress + bonus)")
+        print(f"  mean steps to goal  {steps}")
     return 0

@@ -41,8 +41,15 @@ def _bundled_zheng() -> Controller:
     return load_genome_controller(BUNDLED_DIR / "zheng.json")
 
 
+def _oracle() -> Controller:
+    from training.oracle import load_oracle
+
+    return load_oracle()
+
+
 register_controller("random", RandomController)
 register_controller("scripted_pd", _scripted_pd)
+register_controller("oracle", _oracle)
 for _name in ("naive", "ours", "cotrained"):
     register_controller(_name, _bundled_checkpoint(_name))
 register_controller("zheng", _bundled_zheng)

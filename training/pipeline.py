@@ -2,14 +2,16 @@
 
     RUN/naive/        stage 1: PPO on the task reward (Naive MARL)
     RUN/adversary/    stage 2: Scalable-LSTM trained on Naive MARL episodes (frozen afterwards)
-    RUN/table/        Table I: every adversary on Naive MARL and Scripted PD, team-size and temporal figures
     RUN/ours/         stage 3: PPO on task reward + λ_μ·μ_t from the frozen adversary
     RUN/cotrained/    stage 4: the same while the adversary keeps learning (co-training)
     RUN/zheng/        the Zheng et al. GA baseline, co-optimised against its CNN
-    RUN/evaluation/   task metrics and the adversaries' accuracy on every method, three ways
+    RUN/table/        Table I: every adversary on Naive MARL and Scripted PD, team-size and temporal figures
+    RUN/evaluation/   task metrics and the adversaries' accuracy on every method and the oracle, on both
+                      goal sets (the paper's region and the goal at the top)
 
-A stage that finished wrote ``RUN/<stage>/stage.json``; running the command again skips it, so an
-interrupted pipeline picks up at the stage it was in.
+Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A stage that
+finished wrote ``RUN/<stage>/stage.json`` (with the command, commit and package versions that made
+it); running the command again skips it, so an interrupted pipeline picks up at the stage it was in.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import torch
 __all__ = ["Budget", "BUDGETS", "run_pipeline", "METHODS"]
 
 METHODS = ("scripted_pd", "zheng", "naive", "ours", "cotrained")
+REFERENCE = "oracle"
+"""Evaluated beside the methods: every agent told the goal (``training.oracle``), the physical reference."""
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,7 @@ class Budget:
     zheng_generations: int
     """GA generations of the Zheng baseline."""
     eval_episodes: int
-    """Test episodes for the task metrics (goal at top)."""
+    """Test episodes per goal set for the task metrics, the frozen adversary and the fresh adversary's test."""
     zheng_episodes: int = 128
     """Episodes per genome and generation in the GA."""
 
@@ -54,9 +58,9 @@ class Budget:
 BUDGETS = {
     "smoke": Budget(frames=15_000, n_envs=100, adversary_train=80, adversary_test=30, adversary_epochs=3,
                     adversary_batch=20, zheng_generations=1, zheng_episodes=8, eval_episodes=50),
-    "default": Budget(frames=2_000_000, n_envs=400, adversary_train=1000, adversary_test=100, adversary_epochs=60,
+    "default": Budget(frames=2_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=60,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000),
-    "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=100, adversary_epochs=200,
+    "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
 
@@ -67,21 +71,19 @@ def _done(stage_dir: Path) -> dict[str, Any] | None:
 
 
 def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
+    from training.provenance import provenance
+
+    info = {**info, "provenance": provenance()}
     stage_dir.mkdir(parents=True, exist_ok=True)
     (stage_dir / "stage.json").write_text(json.dumps(info, indent=2, default=float))
     return info
 
 
-# Stages 3 and 4 see the study's goals (at the top) in half of their training episodes: trained on
-# the paper's region alone, Ours hid the leader there (frozen adversary 0.27) but not with the goal
-# at the top (0.86), which is what people watch.
-HIDING_TOP_GOAL_SHARE = 0.5
-
-
-def _ppo_config(budget: Budget, seed: int, threads: int, top_goal_share: float = 0.0):
+def _ppo_config(budget: Budget, seed: int, threads: int):
     from training.ppo import PPOConfig
 
-    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads, top_goal_share=top_goal_share)
+    # top_goal_share, fp32 and every other setting: PPOConfig's defaults, the same for every method.
+    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads)
 
 
 def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
@@ -99,12 +101,17 @@ def _adv_config(budget: Budget, seed: int):
 
 
 def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
-    from training.adversary_data import make_datasets
+    from training.adversary_data import TEST_SEED_OFFSET, make_datasets, rollout_episodes
     from training.adversary_train import train_adversary
+    from training.goals import TRAIN_TOP_GOAL_SHARE
 
-    data = make_datasets(str(run / "naive" / "checkpoint.pt"), train=budget.adversary_train, test=budget.adversary_test,
-                         seed=seed + 100, out_dir=run / "adversary" / "data")
-    res = train_adversary(data.train, _adv_config(budget, seed), run_dir=run / "adversary", test=data.test)
+    naive = str(run / "naive" / "checkpoint.pt")
+    data = make_datasets(naive, train=budget.adversary_train, test=budget.adversary_test, seed=seed + 100,
+                         top_goal_share=TRAIN_TOP_GOAL_SHARE, out_dir=run / "adversary" / "data")
+    tests = {gs: rollout_episodes(naive, budget.adversary_test, seed=seed + 100 + TEST_SEED_OFFSET + 1, goal_at_top=top)
+             for gs, top in (("region", False), ("top", True))}
+    res = train_adversary(data.train, _adv_config(budget, seed), run_dir=run / "adversary", test=data.test,
+                          extra_tests=tests)
     return {"checkpoint": "adversary/checkpoint.pt", "metrics": {k: v for k, v in res.metrics.items()
                                                                  if k != "test_accuracy_per_step"}}
 
@@ -126,7 +133,7 @@ def stage_ours(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, 
     from training.ppo_cli import run_ppo_stage
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
-    _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads, HIDING_TOP_GOAL_SHARE), str(run / "ours"), budget.eval_episodes,
+    _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
                                extra_reward=IdentityHidingReward(adversary, lam=1.0))
     return {"checkpoint": "ours/checkpoint.pt", "metrics": metrics}
 
@@ -138,7 +145,7 @@ def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int) -> dict[
 
     adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
     cotrainer = AdversaryCoTrainer(adversary, seed=seed)
-    _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads, HIDING_TOP_GOAL_SHARE), str(run / "cotrained"), budget.eval_episodes,
+    _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads), str(run / "cotrained"), budget.eval_episodes,
                                extra_reward=IdentityHidingReward(adversary, lam=1.0), on_update=cotrainer)
     save_adversary(run / "cotrained" / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
     (run / "cotrained" / "adversary_history.json").write_text(json.dumps(cotrainer.history))
@@ -156,50 +163,60 @@ def stage_zheng(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 def method_controller(run: Path, method: str):
     from training.controllers import load_controller
 
-    if method == "scripted_pd":
-        return load_controller("scripted_pd")
+    if method in ("scripted_pd", REFERENCE):
+        return load_controller(method)
     if method == "zheng":
         return load_controller(str(run / "zheng" / "genome.json"))
     return load_controller(str(run / method / "checkpoint.pt"))
 
 
 def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, ...]) -> dict[str, Any]:
-    """Task metrics and leader-identification accuracy for every method, three ways, all on goal-at-top
-    episodes (the ones people watch)."""
-    from sim.rollout import episode_metrics
+    """Task metrics and leader-identification accuracy for every method and the oracle, on both goal
+    sets (the same test episodes' seeds for every method), and zero-shot n = 12."""
+    from training.goals import EVAL_GOAL_SETS
+
+    frozen = _load_frozen(run)
+    out: dict[str, Any] = {}
+    for method in (*methods, REFERENCE):
+        ctrl = method_controller(run, method)
+        out[method] = {gs: _evaluate_goal_set(ctrl, frozen, budget, seed, top, fresh=method != REFERENCE)
+                       for gs, top in EVAL_GOAL_SETS.items()}
+    return out
+
+
+def _load_frozen(run: Path):
     from training.adversaries import load_adversary
+
+    return load_adversary(run / "adversary" / "checkpoint.pt")
+
+
+def _evaluate_goal_set(ctrl, frozen, budget: Budget, seed: int, goal_at_top: bool, fresh: bool) -> dict[str, Any]:
+    from sim.rollout import episode_metrics
     from training.adversary_data import as_tensors, make_datasets, rollout_episodes
     from training.adversary_train import evaluate_adversary, train_adversary
     from training.observers import observer_accuracies
 
-    frozen = load_adversary(run / "adversary" / "checkpoint.pt")
-    out: dict[str, Any] = {}
-    for method in methods:
-        ctrl = method_controller(run, method)
-        test = rollout_episodes(ctrl, budget.eval_episodes, goal_at_top=True, seed=seed + 7000)
-        task = episode_metrics(test)
-        pos, leader = as_tensors(test)
-        logits = frozen(pos)
-        caught = (logits.argmax(-1)[:, 1:] == leader[:, None]).float()  # (E, T) after each step
-        row: dict[str, Any] = {
-            "task": task,
-            # Normalised to 0–1 (see report): share of the start distance covered; share of steps hidden.
-            "task_reward_normalized": float(_progress_share(test).mean()),
-            "identity_hiding_reward": float(-caught.sum(1).mean()),
-            "identity_hiding_normalized": float(1.0 - caught.mean()),
-            "frozen_adversary_accuracy": evaluate_adversary(frozen, test)["accuracy"],
-            "observers": observer_accuracies(test.positions, test.leader),
-        }
-        # (b) a fresh Scalable-LSTM trained on this method's own episodes.
-        data = make_datasets(ctrl, train=budget.adversary_train, test=budget.adversary_test, seed=seed + 9000,
-                             goal_at_top=True)
-        fresh = train_adversary(data.train, _adv_config(budget, seed), test=data.test, progress=True)
-        row["fresh_adversary_accuracy"] = fresh.metrics["test_accuracy"]
-        if method in ("naive", "ours", "cotrained"):
-            big = rollout_episodes(ctrl, budget.eval_episodes, n_agents=12, goal_at_top=True, seed=seed + 7100)
-            row["zero_shot_n12"] = {**episode_metrics(big), "frozen_adversary_accuracy": evaluate_adversary(frozen, big)["accuracy"]}
-        out[method] = row
-    return out
+    offset = 1 if goal_at_top else 0  # a different test set per goal set, the same for every method
+    test = rollout_episodes(ctrl, budget.eval_episodes, goal_at_top=goal_at_top, seed=seed + 7000 + offset)
+    pos, leader = as_tensors(test)
+    caught = (frozen(pos).argmax(-1)[:, 1:] == leader[:, None]).float()  # (E, T) after each step
+    row: dict[str, Any] = {
+        "task": episode_metrics(test),
+        # Normalised to 0–1 (see report): share of the start distance covered; share of steps hidden.
+        "task_reward_normalized": float(_progress_share(test).mean()),
+        "identity_hiding_reward": float(-caught.sum(1).mean()),
+        "identity_hiding_normalized": float(1.0 - caught.mean()),
+        "frozen_adversary_accuracy": evaluate_adversary(frozen, test)["accuracy"],
+        "observers": observer_accuracies(test.positions, test.leader),
+    }
+    if fresh:  # a fresh Scalable-LSTM trained on this method's own episodes, tested on the test set above
+        data = make_datasets(ctrl, train=budget.adversary_train, test=1, seed=seed + 9000 + offset, goal_at_top=goal_at_top)
+        res = train_adversary(data.train, _adv_config(budget, seed), test=test, progress=True)
+        row["fresh_adversary_accuracy"] = res.metrics["test_accuracy"]
+        row["fresh_adversary_test_episodes"] = res.metrics["test_episodes"]
+    big = rollout_episodes(ctrl, budget.eval_episodes, n_agents=12, goal_at_top=goal_at_top, seed=seed + 7100 + offset)
+    row["zero_shot_n12"] = {**episode_metrics(big), "frozen_adversary_accuracy": evaluate_adversary(frozen, big)["accuracy"]}
+    return row
 
 
 def _progress_share(ep) -> np.ndarray:
@@ -207,10 +224,15 @@ def _progress_share(ep) -> np.ndarray:
     return np.clip((d[:, 0] - d[:, -1]) / np.maximum(d[:, 0], 1e-9), 0.0, 1.0).mean(axis=1)
 
 
+STAGES = ("naive", "adversary", "ours", "cotrained", "zheng", "table", "evaluation")
+
+
 def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, threads: int = 0,
-                 skip_zheng: bool = False) -> Path:
+                 skip_zheng: bool = False, stop_after: str | None = None) -> Path:
     if budget_name not in BUDGETS:
         raise ValueError(f"unknown budget {budget_name!r}; choose one of {', '.join(BUDGETS)}")
+    if stop_after is not None and stop_after not in STAGES:
+        raise ValueError(f"unknown stage {stop_after!r} for --stop-after; choose one of {', '.join(STAGES)}")
     budget = BUDGETS[budget_name]
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
@@ -228,12 +250,12 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     stages = [
         ("naive", lambda: stage_naive(run, budget, seed, threads)),
         ("adversary", lambda: stage_adversary(run, budget, seed)),
-        ("table", lambda: stage_table(run, budget, seed)),
         ("ours", lambda: stage_ours(run, budget, seed, threads)),
         ("cotrained", lambda: stage_cotrained(run, budget, seed, threads)),
     ]
     if not skip_zheng:
         stages.append(("zheng", lambda: stage_zheng(run, budget, seed)))
+    stages.append(("table", lambda: stage_table(run, budget, seed)))
     stages.append(("evaluation", lambda: stage_evaluation(run, budget, seed, methods)))
     for i, (name, fn) in enumerate(stages, 1):
         stage_dir = run / name
@@ -245,4 +267,7 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
         info = fn()
         _finish(stage_dir, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
         print(f"[{i}/{len(stages)}] {name}: done in {time.perf_counter() - t0:.0f} s", flush=True)
+        if name == stop_after:
+            print(f"stopped after {name} (--stop-after); run the command again without it to go on", flush=True)
+            break
     return run

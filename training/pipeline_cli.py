@@ -13,6 +13,9 @@ def register(train_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="run folder (default runs/goal__all__{seed}__{budget})")
     p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
     p.add_argument("--skip-zheng", action="store_true", help="leave out the Zheng et al. GA baseline")
+    p.add_argument("--stop-after", default=None, metavar="STAGE",
+                   help="stop once this stage is done (naive, adversary, ours, cotrained, zheng, table, evaluation); "
+                        "the same command without it resumes")
     p.set_defaults(func=_train_all)
 
 
@@ -27,7 +30,8 @@ def _train_all(args: argparse.Namespace) -> int:
     from training.pipeline import run_pipeline
 
     out = args.out or f"runs/goal__all__{args.seed}__{args.budget}"
-    run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng)
+    run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng,
+                       stop_after=args.stop_after)
     print(f"pipeline done: {run}\nnext: leaderid report {run}")
     return 0
 

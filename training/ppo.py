@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from sim.env import LeaderFollowerEnv
 from sim.physics import N_ACTIONS
 from sim.scenario import LeaderFollowerConfig
+from training.goals import TRAIN_TOP_GOAL_SHARE
 from training.policy import TeamPolicy
 
 __all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "PPOResult"]
@@ -33,8 +34,9 @@ class PPOConfig:
     """Parallel environments; each runs one whole episode per update."""
     n_agents: int = 6
     """Team size during training (leader included)."""
-    top_goal_share: float = 0.0
-    """Share of training episodes with the goal at the top (the study's goals); 0 = the paper's region."""
+    top_goal_share: float = TRAIN_TOP_GOAL_SHARE
+    """Share of training episodes with the goal at the top (the study's goals); the rest are drawn from
+    the paper's region. The default is every method's training distribution (``training.goals``)."""
     seed: int = 0
     """Seed of torch, the environments and the sampling."""
     lr: float = 1e-3
@@ -63,8 +65,8 @@ class PPOConfig:
     """Multiply rewards by this before GAE (values stay O(1)); does not change the optimal policy."""
     threads: int = 0
     """torch threads (0: leave torch's default)."""
-    bf16: bool | None = None
-    """Run the network under bfloat16 autocast (None: where the CPU has native bf16, e.g. AMX/AVX512-BF16)."""
+    bf16: bool = False
+    """Run the network under bfloat16 autocast (opt-in: results then depend on the CPU's bf16 units)."""
     log_every: int = 1
     """Log scalars every this many updates."""
 
@@ -177,7 +179,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     """Train a team policy; ``extra_reward`` adds per-step team rewards computed from each rollout."""
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    bf16 = cpu_has_fast_bf16() if cfg.bf16 is None else cfg.bf16
+    bf16 = bool(cfg.bf16)
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share), cfg.n_envs)
@@ -268,12 +270,9 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     return PPOResult(policy, history, total, frames / max(t_rollout, 1e-9), frames / max(t_update, 1e-9))
 
 
-def config_dict(cfg: PPOConfig) -> dict:
-    return asdict(cfg)
-
-
 def save_policy(path: Path, policy: TeamPolicy, cfg: PPOConfig, algo: str, metrics: dict) -> Path:
     from training.checkpoint import save_checkpoint
+    from training.provenance import provenance
 
     return save_checkpoint(path, kind="policy", config={"algo": algo, "policy": policy.config(), "ppo": asdict(cfg)},
-                           state_dict=policy.state_dict(), metrics=metrics)
+                           state_dict=policy.state_dict(), metrics=metrics, extra={"provenance": provenance()})

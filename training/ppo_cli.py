@@ -33,23 +33,23 @@ def add_ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", default=None, help="start from the weights of this policy checkpoint (fine-tuning)")
     p.add_argument("--lr", type=float, default=PPOConfig().lr, help="Adam learning rate")
     p.add_argument("--ent-coef", type=float, default=PPOConfig().ent_coef, help="entropy bonus weight")
-    p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
-                   help="bfloat16 autocast for the network (default: on where the CPU has native bf16)")
-    p.add_argument("--top-goal-share", type=float, default=0.0,
-                   help="share of training episodes with the goal at the top, as in the study (default 0: the paper's region)")
+    p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=False,
+                   help="bfloat16 autocast for the network (default off: fp32 results do not depend on the CPU)")
+    p.add_argument("--top-goal-share", type=float, default=PPOConfig().top_goal_share,
+                   help="share of training episodes with the goal at the top, the rest in the paper's region "
+                        f"(default {PPOConfig().top_goal_share}: every method's training distribution, training/goals.py)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
-    p.add_argument("--eval-episodes", type=int, default=1000, help="test episodes at the end (n = 6 and 12, goal at top)")
+    p.add_argument("--eval-episodes", type=int, default=1000,
+                   help="test episodes at the end (n = 6 and 12, both goal sets)")
 
 
 def evaluate_policy(controller, episodes: int, seed: int = 0) -> dict:
-    """Greedy team metrics at n = 6 and zero-shot n = 12, goal at top."""
+    """Task metrics at n = 6 and zero-shot n = 12 on both goal sets: keys ``n6_region``, ``n6_top``, ..."""
     from sim.rollout import episode_metrics, rollout
-    from sim.scenario import LeaderFollowerConfig
+    from training.goals import EVAL_GOAL_SETS, eval_scenario
 
-    out = {}
-    for n in (6, 12):
-        out[f"n{n}"] = episode_metrics(rollout(controller, LeaderFollowerConfig(n_agents=n, goal_at_top=True), episodes, seed))
-    return out
+    return {f"n{n}_{gs}": episode_metrics(rollout(controller, eval_scenario(n, gs), episodes, seed))
+            for n in (6, 12) for gs in EVAL_GOAL_SETS}
 
 
 def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
@@ -125,7 +125,7 @@ def _train_naive(args: argparse.Namespace) -> int:
     print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s "
           f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
     for key, e in m["eval"].items():
-        print(f"  {key}: team success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+        print(f"  {key}: success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
     return 0
 
 
@@ -145,5 +145,5 @@ def _train_identity(args: argparse.Namespace) -> int:
     print(f"run folder: {run_dir}")
     print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s")
     for key, e in m["eval"].items():
-        print(f"  {key}: team success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+        print(f"  {key}: success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
     return 0

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
-import sys
 
 from training.zheng_ga import GAConfig
 
@@ -26,7 +23,10 @@ def register(train_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--task-poor", type=float, default=_D.task_poor,
                    help=f"the task objective above which only the task counts (default {_D.task_poor})")
     p.add_argument("--initial", default=None, help="genome JSON to seed the first population with (e.g. training/bundled/zheng.json)")
-    p.add_argument("--training-goals", action="store_true", help="train on the training goal region instead of goals at the top")
+    p.add_argument("--top-goal-share", type=float, default=_D.top_goal_share,
+                   help=f"share of episodes with the goal at the top, the rest in the paper's region (default "
+                        f"{_D.top_goal_share}: every method's training distribution, training/goals.py)")
+    p.add_argument("--training-goals", action="store_true", help="the paper's region only (same as --top-goal-share 0)")
     p.add_argument("--eval-episodes", type=int, default=_D.eval_episodes, help=f"test episodes of the best genome (default {_D.eval_episodes})")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice; 1 when sharing the CPU)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -45,15 +45,16 @@ def _train_zheng(args: argparse.Namespace) -> int:
         initial = genes_to_dict(load_genome_controller(Path(args.initial)).genes[0])
     cfg = GAConfig(generations=args.generations, seed=args.seed, population=args.population, episodes=args.episodes,
                    crossover=args.crossover, mutation=args.mutation, beta=args.beta, task_poor=args.task_poor,
-                   goal_at_top=not args.training_goals, eval_episodes=args.eval_episodes, threads=args.threads,
+                   top_goal_share=0.0 if args.training_goals else args.top_goal_share, eval_episodes=args.eval_episodes, threads=args.threads,
                    initial=initial)
     cfg.validate()
     run_dir = make_run_dir("leader_follower", "zheng", args.seed, args.out)
-    command = "leaderid " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    result = train_zheng(cfg, run_dir, progress=not args.no_progress, command=command)
+    result = train_zheng(cfg, run_dir, progress=not args.no_progress)
     m = result.metrics
     print(f"wrote {run_dir}/genome.json (use it as --controller {run_dir}/genome.json) and {run_dir}/cnn.pt")
-    print(f"  team success {m['success_rate']:.3f} on {m['eval_episodes']} test episodes "
-          f"(n={m['n_agents']}, goal at top: {m['goal_at_top']}); co-trained CNN accuracy {m.get('cnn_accuracy', float('nan')):.3f}")
-    print("  " + json.dumps({k: m[k] for k in ('mean_worst_distance', 'train_seconds') if k in m}))
+    for goal_set in ("region", "top"):
+        r = m[goal_set]
+        print(f"  {goal_set}: success {r['success_rate']:.3f} on {m['eval_episodes']} test episodes (n={m['n_agents']}); "
+              f"co-trained CNN accuracy {r.get('cnn_accuracy', float('nan')):.3f}")
+    print(f"  trained in {m.get('train_seconds', float('nan'))} s")
     return 0

@@ -38,7 +38,8 @@ import torch
 from torch import nn
 
 from sim.env import LeaderFollowerEnv
-from sim.scenario import LeaderFollowerConfig
+from sim.scenario import LeaderFollowerConfig, team_success
+from training.goals import EVAL_GOAL_SETS, TRAIN_TOP_GOAL_SHARE, eval_scenario
 from training.zheng import (
     ARRIVAL_GAIN,
     DEADBAND,
@@ -92,8 +93,9 @@ class GAConfig:
     """The task is poor while the task objective is above this (0.55: e.g. success 0.05 with the worst agent
     0.1 from the goal on average, or success 0.1 at 0.2)."""
     n_agents: int = 6
-    goal_at_top: bool = True
-    """Goals as in the test sets for people (y = 0.9), where the bundled genome is measured."""
+    top_goal_share: float = TRAIN_TOP_GOAL_SHARE
+    """Share of episodes with the goal at the top; the rest in the paper's region. The default is every
+    method's training distribution (``training.goals``)."""
     seed: int = 0
     search_bounds: list[list[float]] = field(default_factory=lambda: [list(b) for b in DEFAULT_SEARCH_BOUNDS])
     """Per gene [low, high] the GA samples from and clips to; inside the facts' bounds."""
@@ -239,7 +241,7 @@ def rollout_population(genes: torch.Tensor, episodes: int, config: LeaderFollowe
         obs = env.step(controller.act(obs)).obs
         frames.append(env.pos)
     dist = (env.pos - env.goal.unsqueeze(1)).norm(dim=-1)  # (P·B, n)
-    success = (dist < config.success_threshold).all(dim=-1)
+    success = team_success(env.pos, env.goal, config)
     return PopulationRollout(
         positions=to_display(torch.stack(frames), env.display_order).float(),
         leader=leader_slots(env.display_order),
@@ -311,7 +313,7 @@ class GAResult:
 
 
 def _scenario(cfg: GAConfig) -> LeaderFollowerConfig:
-    return LeaderFollowerConfig(n_agents=cfg.n_agents, goal_at_top=cfg.goal_at_top)
+    return LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share)
 
 
 def score_population(pop: torch.Tensor, cfg: GAConfig, observer: Observer, episodes: int, seed: int
@@ -371,20 +373,20 @@ def evaluate_genome(genome: torch.Tensor, cfg: GAConfig, observer: Observer | No
     """Task metrics of one genome on fresh test seeds and, given one, the observer's accuracy and CE."""
     from sim.rollout import episode_metrics, rollout
 
-    scenario = _scenario(cfg)
-    controller = ZhengFlocking(genome, physics=scenario.physics, position_gain=cfg.position_gain,
+    controller = ZhengFlocking(genome, physics=_scenario(cfg).physics, position_gain=cfg.position_gain,
                                arrival_gain=cfg.arrival_gain, deadband=cfg.deadband)
-    ep = rollout(controller, scenario, cfg.eval_episodes, seed=cfg.seed + 5_000_000)
-    m = episode_metrics(ep)
     out: dict[str, Any] = {"eval_episodes": cfg.eval_episodes, "eval_seed": cfg.seed + 5_000_000,
-                           "goal_at_top": cfg.goal_at_top, "n_agents": cfg.n_agents,
-                           "success_rate": m["success_rate"], "task_reward": m["task_reward"],
-                           "mean_worst_distance": float(ep.final_distance().max(axis=1).mean())}
-    if observer is not None and hasattr(observer, "accuracy"):
-        pos = torch.as_tensor(np.ascontiguousarray(ep.positions), dtype=torch.float32)
-        leader = torch.as_tensor(ep.leader, dtype=torch.long)
-        out["cnn_accuracy"] = observer.accuracy(pos, leader)
-        out["cnn_cross_entropy"] = float(observer.cross_entropy(pos, leader).mean())
+                           "top_goal_share": cfg.top_goal_share, "n_agents": cfg.n_agents}
+    for goal_set in EVAL_GOAL_SETS:
+        ep = rollout(controller, eval_scenario(cfg.n_agents, goal_set), cfg.eval_episodes, seed=cfg.seed + 5_000_000)
+        m = episode_metrics(ep)
+        out[goal_set] = {"success_rate": m["success_rate"], "task_reward": m["task_reward"],
+                         "mean_worst_distance": float(ep.final_distance().max(axis=1).mean())}
+        if observer is not None and hasattr(observer, "accuracy"):
+            pos = torch.as_tensor(np.ascontiguousarray(ep.positions), dtype=torch.float32)
+            leader = torch.as_tensor(ep.leader, dtype=torch.long)
+            out[goal_set]["cnn_accuracy"] = observer.accuracy(pos, leader)
+            out[goal_set]["cnn_cross_entropy"] = float(observer.cross_entropy(pos, leader).mean())
     return out
 
 
@@ -446,9 +448,10 @@ def make_observer(cfg: GAConfig) -> CNNObserver:
     return CNNObserver(model, lr=cfg.cnn_lr, steps=cfg.cnn_steps, batch=cfg.cnn_batch, seed=cfg.seed)
 
 
-def train_zheng(cfg: GAConfig, run_dir: Path, *, progress: bool = True, command: str | None = None) -> GAResult:
+def train_zheng(cfg: GAConfig, run_dir: Path, *, progress: bool = True) -> GAResult:
     """The whole stage into ``run_dir``: config.json, fitness.csv/png, genome.json, cnn.pt, train.log."""
     from training.adversaries import save_adversary
+    from training.provenance import provenance
     from training.runs import run_logger, write_config
 
     cfg.validate()
@@ -466,7 +469,7 @@ def train_zheng(cfg: GAConfig, run_dir: Path, *, progress: bool = True, command:
                    train_config={"lr": cfg.cnn_lr, "steps_per_generation": cfg.cnn_steps, "batch": cfg.cnn_batch,
                                  "generations": cfg.generations})
     save_genome(run_dir / "genome.json", result.best_genome, position_gain=cfg.position_gain,
-                arrival_gain=cfg.arrival_gain, deadband=cfg.deadband, metrics=result.metrics, ga=asdict(cfg), command=command)
+                arrival_gain=cfg.arrival_gain, deadband=cfg.deadband, metrics=result.metrics, ga=asdict(cfg), provenance=provenance())
     log.info("zheng GA done: %s", json.dumps(result.metrics))
     return result
 

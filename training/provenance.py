@@ -1,0 +1,45 @@
+"""What made an artifact: the command, the commit, the package versions. Written by code into every
+checkpoint, genome, stage marker and bundled metrics file, never by hand."""
+
+from __future__ import annotations
+
+import platform
+import shlex
+import subprocess
+import sys
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+__all__ = ["provenance", "git_commit"]
+
+_ROOT = Path(__file__).resolve().parent.parent
+_PACKAGES = ("leaderid", "torch", "numpy", "scipy")
+
+
+def git_commit() -> str:
+    """The checkout's commit, with ``+dirty`` when tracked files differ from it ("unknown" outside git)."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=_ROOT, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=_ROOT,
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+def _version(name: str) -> str:
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "not installed"
+
+
+def provenance(command: list[str] | None = None) -> dict[str, Any]:
+    """``command`` defaults to this process's command line, as ``leaderid ...`` when run through it."""
+    argv = list(sys.argv if command is None else command)
+    if argv and Path(argv[0]).name in ("leaderid", "__main__.py"):
+        argv[0] = "leaderid"
+    return {"command": shlex.join(argv), "commit": git_commit(), "python": platform.python_version(),
+            "packages": {p: _version(p) for p in _PACKAGES}, "machine": platform.machine()}
