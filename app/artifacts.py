@@ -30,8 +30,9 @@ class RolledEpisode:
     algorithm: str
     seed: int
     positions: np.ndarray   # (T+1, n, 2) float32
-    labels: tuple[int, ...]  # the number drawn on each display slot
+    labels: tuple[int, ...]  # the rollout's numbering of the display slots (1..n in slot order)
     leader_label: int
+    leader_slot: int         # the display slot of the leader (the stimulus numbers it by its labels)
     goal: tuple[float, float]
     success: bool
 
@@ -74,7 +75,7 @@ def reroll_episode(algorithm: str, n_agents: int, seed: int) -> RolledEpisode:
     return RolledEpisode(
         algorithm=algorithm, seed=int(seed), positions=episode.positions[0].copy(),
         labels=tuple(int(v) for v in episode.labels[0]),
-        leader_label=int(episode.leader_label()[0]),
+        leader_label=int(episode.leader_label()[0]), leader_slot=int(episode.leader[0]),
         goal=(float(episode.goal[0, 0]), float(episode.goal[0, 1])),
         success=bool(episode.success()[0]))
 

@@ -14,7 +14,7 @@ def _serve(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     return serve(settings, args.host, args.port, [Path(p) for p in args.study] or None,
-                 workers=args.workers)
+                 workers=args.workers, allow_dev=args.dev)
 
 
 def _migrate(args: argparse.Namespace) -> int:
@@ -32,7 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "serve", help="run the study site (migrates, builds the default study's videos if missing)",
         description="Migrate the database, build missing stimulus sets, start the study site and "
                     "print its links. Settings: LEADERID_DATA_DIR (default ./data), DATABASE_URL "
-                    "(PostgreSQL; default SQLite in the data folder), LEADERID_ENV.")
+                    "(PostgreSQL; default SQLite in the data folder), LEADERID_ENV (development | "
+                    "production; a study runs in production).")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     serve.add_argument("--study", action="append", default=[], metavar="FILE",
@@ -40,6 +41,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             "study or LEADERID_STUDY_FILES")
     serve.add_argument("--workers", type=int, default=1,
                        help="server processes (default 1; more only with PostgreSQL)")
+    serve.add_argument("--dev", action="store_true",
+                       help="allow development mode (LEADERID_ENV unset) on a --host that other "
+                            "machines reach; refused without it (a study runs in production mode, "
+                            "see the README's Deployment section)")
     serve.set_defaults(func=_serve)
     migrate = subparsers.add_parser("migrate", help="bring the study database to the latest schema")
     migrate.add_argument("--revision", default="head", help="target revision (default head)")

@@ -53,11 +53,18 @@ __all__ = [
     "derived_status",
     "neutralise",
     "answer_rows",
+    "binomial_tail",
+    "is_blind",
     "table_csv",
     "write_export",
 ]
 
 ABANDONED = "abandoned"
+# Before this much video (by the server's clock or the browser's) nothing has moved that could
+# show the leader: answers given so early are guesses for an honest viewer.
+BLIND_SECONDS = 0.3
+# A participant whose blind answers are right this improbably often is flagged.
+FLAG_P_VALUE = 0.001
 SAMPLES = ("completed", "all")
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
 MEASURES = (("accuracy", "accuracy (share of scored answers correct)"),
@@ -231,6 +238,20 @@ PARTICIPANT_COLUMNS = [
     _c("mean_score", "float", "points", "total_score / scored_answers."),
     _c("mean_confidence", "float", "slider 0-100", "Mean confidence over scored answers."),
     _c("too_fast_answers", "integer", "answers", "Answers flagged too_fast (demo + scored)."),
+    _c("blind_answers", "integer", "answers", "Scored answers given before the video could show "
+       "any motion: the space press (or, without one, the answer) reached the server less than "
+       "0.3 s after the video was issued, or the browser reported stopping it before 0.3 s of video. "
+       "An honest viewer can only guess these (chance: 1 / n_agents)."),
+    _c("blind_correct", "integer", "answers", "Of the blind_answers, how many were correct."),
+    _c("blind_p_value", "float", "probability 0-1", "Probability of at least blind_correct right "
+       "among blind_answers by guessing (binomial, chance 1 / n_agents); empty without blind "
+       "answers."),
+    _c("flagged", "0/1", "", "1 if the answers show a pattern no honest viewer produces (see "
+       "flag_reason); check such a participant before using or paying for the data."),
+    _c("flag_reason", "string", "", "Why the participant is flagged: 'correct_before_video' = "
+       "blind_p_value below 0.001 (right more often than guessing allows before the video showed "
+       "anything: the answers came from elsewhere, e.g. another participant's list). Empty if not "
+       "flagged."),
 ]
 
 
@@ -314,6 +335,22 @@ def derived_status(status: str, last_seen_at: datetime, now: datetime, active_mi
     return status
 
 
+def is_blind(answer: Any) -> bool:
+    """Whether an answer row came before its video could show any motion (see ``blind_answers``)."""
+    if answer.reported_video_time is not None and answer.reported_video_time < BLIND_SECONDS:
+        return True
+    elapsed = (answer.server_stop_elapsed_ms if answer.server_stop_elapsed_ms is not None
+               else answer.server_elapsed_ms)
+    return elapsed is not None and elapsed < BLIND_SECONDS * 1000.0
+
+
+def binomial_tail(k: int, n: int, p: float) -> float:
+    """P(X >= k) for X ~ Binomial(n, p)."""
+    if k <= 0:
+        return 1.0
+    return min(1.0, math.fsum(math.comb(n, i) * p ** i * (1.0 - p) ** (n - i) for i in range(k, n + 1)))
+
+
 def _mean(values: Sequence[float]) -> float | None:
     return math.fsum(values) / len(values) if values else None
 
@@ -374,6 +411,11 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         answers = per_person.get(p.id, [])
         scored = [a for a in answers if not a.is_demo]
         total = sum(a.score for a in scored)
+        blind = [a for a in scored if is_blind(a)]
+        blind_correct = sum(a.correct for a in blind)
+        chance = 1.0 / scored[0].n_agents if scored else 0.0
+        blind_p = binomial_tail(blind_correct, len(blind), chance) if blind else None
+        reasons = ["correct_before_video"] if blind_p is not None and blind_p < FLAG_P_VALUE else []
         status_of[p.id] = derived_status(p.status, p.last_seen_at, now, active)
         q = p.questionnaire or {}
         participants.rows.append([
@@ -385,8 +427,8 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
             len(answers), len(answers) - len(scored), len(scored), sum(a.correct for a in scored),
             sum(a.correct for a in scored) / len(scored) if scored else None, total,
             total / len(scored) if scored else None, _mean([a.confidence for a in scored]),
-            sum(a.too_fast for a in answers),
-            *[q.get(c.name[2:]) for c in questions]])
+            sum(a.too_fast for a in answers), len(blind), blind_correct, blind_p, bool(reasons),
+            ";".join(reasons), *[q.get(c.name[2:]) for c in questions]])
 
     by_condition: dict[str, list[Participant]] = defaultdict(list)
     for p in people:

@@ -2,9 +2,10 @@
 
 Every stimulus's episode is rolled out again from its manifest entry (controller = the condition,
 ``goal_at_top``, the entry's seed and team size; ``app.artifacts.reroll_episode``). Before anything
-is exported the re-rolled episode must match what the participants saw: the same leader label (as
-stored for scoring and as in the manifest), the same display numbers and, where the manifest has
-them, the same goal and success. A mismatch (a controller retrained since the videos were built, a
+is exported the re-rolled episode must match what the participants saw: the stimulus's own display
+numbers (``labels``, slot by slot; the stimulus builder draws them per stimulus) put on the re-rolled
+leader's slot give the leader label stored for scoring and in the manifest, and, where the manifest
+has them, the goal and success are the same. A mismatch (a controller retrained since the videos were built, a
 different seed) is refused with the list of stimuli concerned, since the AI would be judging other
 motion than the people did.
 
@@ -128,10 +129,16 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
         if manifest is not None and entry is None:
             problems.append(f"{where}: not in the manifest {manifest_path}")
             continue
-        expected = {"leader label (stored)": (s.leader_label, episode.leader_label),
-                    "display numbers": (tuple(s.labels), episode.labels)}
+        labels = tuple(int(v) for v in s.labels)
+        if sorted(labels) != sorted(episode.labels):
+            problems.append(f"{where}: display numbers {list(labels)} are not a numbering of the "
+                            f"re-rolled episode's {len(episode.labels)} agents")
+            continue
+        leader = labels[episode.leader_slot]
+        expected = {"leader label (stored)": (s.leader_label, leader)}
         if entry is not None:
-            expected["leader label (manifest)"] = (int(entry["leader_label"]), episode.leader_label)
+            expected["leader label (manifest)"] = (int(entry["leader_label"]), leader)
+            expected["display numbers (manifest)"] = (tuple(entry.get("labels", ())), labels)
             if entry.get("success") is not None:
                 expected["team success"] = (bool(entry["success"]), episode.success)
         wrong = [f"{what} {want} vs re-rolled {got}" for what, (want, got) in expected.items()
@@ -142,7 +149,7 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
         if wrong:
             problems.append(f"{where}: {'; '.join(wrong)}")
             continue
-        found[s.stimulus_key] = AIPrediction(s.stimulus_key, episode.labels, episode.leader_label, probs)
+        found[s.stimulus_key] = AIPrediction(s.stimulus_key, labels, leader, probs)
     if problems:
         shown = "\n  ".join(problems[:10])
         more = f"\n  ... and {len(problems) - 10} more" if len(problems) > 10 else ""

@@ -34,6 +34,7 @@ __all__ = [
     "Condition",
     "Participant",
     "ParticipantStatus",
+    "ResearcherSession",
     "Stimulus",
     "Study",
     "Trial",
@@ -256,3 +257,17 @@ class Answer(Base):
     replays: Mapped[int] = mapped_column(Integer, default=0)
 
     trial: Mapped[Trial] = relationship(back_populates="answer")
+
+
+class ResearcherSession(Base):
+    """A signed-in researcher browser. The cookie holds a random token; the row keeps its SHA-256,
+    the fingerprint of the researcher token it was signed in with (a changed token invalidates every
+    session made with the old one) and when it expires. Signing out deletes the row."""
+
+    __tablename__ = "researcher_sessions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    token_fingerprint: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow, server_default=func.now())
+    expires_at: Mapped[datetime] = mapped_column(index=True)

@@ -3,7 +3,8 @@
 Per condition: participants by status, the balance the assignment sees (completed + recently active,
 against the target per condition), the live accuracy / mean score / mean confidence with their 95 %
 intervals (every stored scored answer, the ``all`` sample of ``summary.csv``) and the same for the
-completed participants; and a participant list with progress and last activity. Because every
+completed participants; and a participant list with progress, last activity and any flag of
+``participants.csv`` (answers no honest viewer gives). Because every
 figure is read off ``app.exports.collect``, the page and the downloaded files cannot disagree.
 """
 
@@ -50,6 +51,7 @@ class ParticipantLine:
     score: int
     created_at: datetime
     last_seen_at: datetime
+    flag: str = ""           # participants.csv flag_reason ("" when not flagged)
 
 
 @dataclass
@@ -92,7 +94,8 @@ def study_monitor(session: Session, study: StudyContext, secret: str, now: datet
         for cid, algorithm in study.conditions]
     total = study.total_trials
     lines = [ParticipantLine(r["participant_id"], r["condition"], r["status"], r["platform"],
-                             r["answers"], total, r["total_score"], r["created_at"], r["last_seen_at"])
+                             r["answers"], total, r["total_score"], r["created_at"], r["last_seen_at"],
+                             r["flag_reason"] or "")
              for r in rows]
     lines.sort(key=lambda line: line.last_seen_at, reverse=True)
     return StudyMonitor(study=study, now=now, export=export,

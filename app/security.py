@@ -17,13 +17,16 @@ __all__ = [
     "csrf_for_session",
     "csrf_for_start",
     "hash_token",
+    "media_alias",
     "media_expiry",
+    "media_file_token",
     "media_signature",
     "new_public_id",
     "new_session_token",
     "new_token",
     "pseudonym",
     "same",
+    "token_fingerprint",
     "verify_csrf_for_session",
     "verify_csrf_for_start",
     "verify_media_signature",
@@ -90,6 +93,26 @@ def media_expiry(now: float | None = None) -> int:
     return (current // MEDIA_BUCKET_S + 2) * MEDIA_BUCKET_S
 
 
+def _alias_pad(secret: str, slug: str, nonce: str) -> int:
+    return int(_mac(secret, f"media-alias-pad:{slug}:{nonce}")[:16], 16)
+
+
+def media_alias(secret: str, slug: str, trial_token: str, kind: str, file_token: str) -> str:
+    """The name one participant's browser knows a stimulus file by: 32 hex digits, a nonce from
+    that participant's trial (random per participant) and the file's 16-hex token masked with a
+    pad keyed by the site's secret and the nonce. Two participants never see the same name for one
+    file, and a name says nothing about the file without the secret; the server unmasks it
+    (``media_file_token``) without a database lookup."""
+    nonce = _mac(secret, f"media-alias-nonce:{slug}:{trial_token}:{kind}")[:16]
+    return nonce + format(int(file_token, 16) ^ _alias_pad(secret, slug, nonce), "016x")
+
+
+def media_file_token(secret: str, slug: str, alias: str) -> str:
+    """The file token behind a ``media_alias`` (32 lower-case hex digits)."""
+    nonce, masked = alias[:16], alias[16:]
+    return format(int(masked, 16) ^ _alias_pad(secret, slug, nonce), "016x")
+
+
 def media_signature(secret: str, slug: str, name: str, expiry: int, session_token: str) -> str:
     """Binds a media file to one participant session: only that browser's cookie matches it."""
     return _mac(secret, f"media:{slug}:{name}:{expiry}:{hash_token(session_token)}")[:32]
@@ -104,6 +127,11 @@ def verify_media_signature(secret: str, slug: str, name: str, expiry: str | None
         return False
     expected = media_signature(secret, slug, name, int(expiry), session_token)
     return same(expected, signature)
+
+
+def token_fingerprint(secret: str, researcher_token: str) -> str:
+    """What a researcher sign-in remembers of the token it was made with (not the token itself)."""
+    return _mac(secret, "researcher-token:" + researcher_token)
 
 
 def pseudonym(secret: str, value: str) -> str:

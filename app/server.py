@@ -4,6 +4,7 @@ in the database, print the links, run uvicorn."""
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import secrets
@@ -19,7 +20,7 @@ from app.stimulus_set import StimulusSet, load_stimulus_set
 from app.study_def import StudyDefinition, load_study_definition
 from app.study_seeds import study_seed
 
-__all__ = ["links", "prepare", "serve"]
+__all__ = ["check_exposure", "is_loopback", "links", "prepare", "serve"]
 
 # "auto" conditions: the algorithms of the authors' human study, those bundled right now, in the
 # paper's order. (random is no condition; cotrained, the follow-up's stage 4, can be listed by name.)
@@ -60,7 +61,7 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
             print(f"Warning: study {definition.name!r} gives seed = {seed}; anyone who can read "
                   f"the study file can recompute its leaders. Remove it for a secret seed.")
         build_stimulus_set(
-            root, algorithms, demos=definition.demos, trials=definition.trials,
+            root, algorithms, demos=definition.demos, trials=definition.pool_size,
             n_agents=definition.n_agents, seed=seed, size=definition.video.size,
             seconds=definition.video.seconds, fps=definition.video.fps,
             formats=tuple(definition.video.formats), progress=progress)
@@ -96,10 +97,47 @@ def links(base: str, definition: StudyDefinition) -> dict[str, str]:
             "mturk_preview": f"{study}?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=TESTHIT"}
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is reachable only from this machine (``localhost``, 127.0.0.0/8, ::1)."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: whatever it resolves to, it was given to be reached
+
+
+DEV_EXPOSED = """
+!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!
+!! WARNING: the study site is in DEVELOPMENT mode and listens on {host}, which other
+!! machines can reach. Development mode serves the API schema (/openapi.json), uses the
+!! generated secret key and researcher token from {data}, and accepts completion forms
+!! for local test pages. Do not recruit participants with it: set LEADERID_ENV=production
+!! with your own LEADERID_SECRET_KEY and LEADERID_RESEARCHER_TOKEN (README, "Deployment").
+!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!
+"""
+
+
+def check_exposure(settings: Settings, host: str, allow_dev: bool) -> str | None:
+    """Refuse development mode on an address other machines reach, unless ``--dev`` says it is
+    meant; then return the warning to print (None when there is nothing to warn about)."""
+    if not settings.is_development or is_loopback(host):
+        return None
+    if not allow_dev:
+        raise ValueError(
+            f"refusing to serve development mode on {host}, where other machines can reach it "
+            f"(development serves /openapi.json and uses generated secrets). For a study, run "
+            f"production: LEADERID_ENV=production with LEADERID_SECRET_KEY and "
+            f"LEADERID_RESEARCHER_TOKEN set (README, \"Deployment\"). To try the development "
+            f"site from another machine anyway, add --dev.")
+    return DEV_EXPOSED.format(host=host, data=settings.data_dir.resolve())
+
+
 def serve(settings: Settings, host: str, port: int, study_files: list[Path] | None = None,
-          workers: int = 1) -> int:
+          workers: int = 1, allow_dev: bool = False) -> int:
     """Serve until Ctrl+C. With ``workers`` > 1 uvicorn runs that many processes, each building
-    the app from the environment's settings (meant for PostgreSQL; SQLite serialises writers)."""
+    the app from the environment's settings (meant for PostgreSQL; SQLite serialises writers).
+    Development mode on a non-loopback ``host`` is refused unless ``allow_dev`` (``--dev``)."""
     import uvicorn
 
     from app.logs import freeze_startup_objects, setup_logging
@@ -107,6 +145,7 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
 
     if workers < 1:
         raise ValueError(f"--workers must be at least 1 (got {workers})")
+    warning = check_exposure(settings, host, allow_dev)
     log_path = setup_logging(settings)
     db, definitions = prepare(settings, study_files)
     logging.getLogger("leaderid.server").info(
@@ -127,6 +166,11 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
     researcher = getattr(app.state, "researcher_help", None)
     if researcher:
         print(f"\n{researcher(base)}", file=out)
+    if warning:
+        logging.getLogger("leaderid.server").warning(
+            "development mode on %s, reachable from other machines (--dev)", host)
+        out.flush()
+        print(warning, file=sys.stderr, flush=True)
     print("\nPress Ctrl+C to stop.\n", file=out, flush=True)
     if workers == 1:
         freeze_startup_objects()

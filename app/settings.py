@@ -4,7 +4,7 @@
 generated development secrets. ``DATABASE_URL`` (or ``LEADERID_DATABASE_URL``) switches to
 PostgreSQL: ``postgresql://…`` is rewritten to the psycopg 3 driver (``postgresql+psycopg://…``).
 Outside development (``LEADERID_ENV=production``) the secret key and the researcher token must be
-given explicitly; the generated development ones are refused.
+given explicitly (at least 32 characters each); the generated development ones are refused.
 """
 
 from __future__ import annotations
@@ -23,6 +23,9 @@ __all__ = ["Settings", "get_settings", "normalise_database_url"]
 
 DEV_SECRET_FILE = "secret_key"
 DEV_TOKEN_FILE = "researcher_token"
+# Outside development the secret key and the researcher token must be at least this long.
+MIN_SECRET_LENGTH = 32
+NEW_SECRET_HINT = "python -c 'import secrets; print(secrets.token_urlsafe(32))'"
 
 
 def normalise_database_url(url: str) -> str:
@@ -60,6 +63,9 @@ class Settings(BaseSettings):
     entry_rate_limit: int = 30
     entry_rate_window_s: float = 3600.0
     db_max_overflow: int = 20
+    # Wrong researcher tokens per address and window before sign-in is refused to it (0: no limit).
+    sign_in_limit: int = Field(default=10, ge=0)
+    sign_in_window_s: float = Field(default=900.0, gt=0)
     # Transactions one server process runs at once on PostgreSQL (0: no limit). The work of a
     # request is mostly Python under one GIL, so more at once only interleaves them: each takes
     # longer and none finishes sooner. Requests beyond this wait in arrival order.
@@ -92,23 +98,35 @@ class Settings(BaseSettings):
         path.chmod(0o600)
         return value
 
+    def _given(self, value: SecretStr | None, name: str) -> str | None:
+        if value is None or not value.get_secret_value():
+            return None
+        given = value.get_secret_value()
+        if not self.is_development and len(given) < MIN_SECRET_LENGTH:
+            raise ValueError(f"{name} is {len(given)} characters long; outside development it must "
+                             f"be at least {MIN_SECRET_LENGTH} (e.g. {name}=$({NEW_SECRET_HINT}))")
+        return given
+
     def secret(self) -> str:
         """The key for CSRF tokens and pseudonymous ids; generated (and kept) in development."""
-        if self.secret_key is not None and self.secret_key.get_secret_value():
-            return self.secret_key.get_secret_value()
+        given = self._given(self.secret_key, "LEADERID_SECRET_KEY")
+        if given is not None:
+            return given
         if not self.is_development:
             raise ValueError(
                 "LEADERID_SECRET_KEY is not set; outside development a secret key must be given "
-                "(e.g. LEADERID_SECRET_KEY=$(python -c 'import secrets; print(secrets.token_urlsafe(32))'))")
+                f"(e.g. LEADERID_SECRET_KEY=$({NEW_SECRET_HINT}))")
         return self._dev_secret(DEV_SECRET_FILE)
 
     def researcher_secret(self) -> str:
         """The researcher sign-in token; generated (and kept) in development."""
-        if self.researcher_token is not None and self.researcher_token.get_secret_value():
-            return self.researcher_token.get_secret_value()
+        given = self._given(self.researcher_token, "LEADERID_RESEARCHER_TOKEN")
+        if given is not None:
+            return given
         if not self.is_development:
             raise ValueError("LEADERID_RESEARCHER_TOKEN is not set; outside development a researcher "
-                             "sign-in token must be given")
+                             f"sign-in token of at least {MIN_SECRET_LENGTH} characters must be "
+                             f"given (e.g. LEADERID_RESEARCHER_TOKEN=$({NEW_SECRET_HINT}))")
         return self._dev_secret(DEV_TOKEN_FILE)
 
 

@@ -120,6 +120,11 @@ class StudyDefinition(_Strict):
     conditions: Literal["auto"] | tuple[str, ...] = "auto"
     demos: int = Field(3, ge=0, le=20)
     trials: int = Field(50, ge=1, le=500)
+    # Scored videos per condition to draw each participant's ``trials`` from (None: exactly
+    # ``trials``, the same videos for everyone in a condition, in a shuffled order). A larger pool
+    # means two participants share only part of their videos, so a list of answers passed on is
+    # of little use; the stimulus set must hold ``pool`` trial videos per condition.
+    pool: int | None = Field(None, ge=1, le=5000)
     n_agents: int = Field(6, ge=2, le=20)
     seed: int | None = Field(None, ge=0)  # None: a secret random seed (app.study_seeds)
     stimuli: Path | None = None
@@ -141,6 +146,18 @@ class StudyDefinition(_Strict):
             if len(set(value)) != len(value):
                 raise ValueError("conditions: an algorithm is listed twice")
         return value
+
+    @model_validator(mode="after")
+    def _pool_holds_the_trials(self) -> StudyDefinition:
+        if self.pool is not None and self.pool < self.trials:
+            raise ValueError(f"pool = {self.pool} is smaller than trials = {self.trials}: the pool "
+                             f"is what each participant's {self.trials} scored videos are drawn from")
+        return self
+
+    @property
+    def pool_size(self) -> int:
+        """Scored videos per condition in the study (``pool``, or ``trials`` without one)."""
+        return self.pool if self.pool is not None else self.trials
 
     def stimuli_dir(self, default_root: Path) -> Path:
         """Folder of the stimulus set: ``stimuli`` if given, else ``default_root/<name>``."""

@@ -14,9 +14,13 @@ Seeds, ids and secrecy. Everything random follows from ``seed`` through numpy Se
 keyed by the stimulus's place (algorithm, role, index):
 
 - episode seeds depend on (seed, role, index) only, so demo i / trial i of every algorithm start
-  from the same positions, goal and display numbers (a paired design); the manifest records each
-  episode's seed, and ``leaderid episodes --controller A --episodes 1 --goal-at-top --seed S``
-  reproduces it exactly;
+  from the same positions and goal (a paired design); the manifest records each episode's seed,
+  and ``leaderid episodes --controller A --episodes 1 --goal-at-top --seed S`` reproduces its
+  motion exactly;
+- the display numbers are drawn per (seed, algorithm, role, index): each stimulus numbers its
+  agents with its own permutation of 1..n (the manifest's ``labels``, slot by slot), so the same
+  trial of two conditions has unrelated leader numbers and its posters differ, and an answer list
+  from one condition says nothing about another;
 - stimulus ids depend on (seed, algorithm, role, index); file tokens on those plus the render
   settings and a digest of the episode, so changing the size, the length or a controller gives new
   files instead of reusing stale ones;
@@ -50,7 +54,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["MANIFEST_FORMAT", "SCHEMA_VERSION", "MANIFEST_NAME", "MEDIA_DIR", "ROLES", "ManifestError",
-           "build_stimulus_set", "load_manifest", "media_dir"]
+           "build_stimulus_set", "display_labels", "load_manifest", "media_dir"]
 
 MANIFEST_FORMAT = "leaderid-stimuli"
 SCHEMA_VERSION = 1
@@ -60,7 +64,7 @@ ROLES = ("demo", "trial")
 _VIDEO_FORMATS = ("webm", "mp4")
 
 # Domain tags keep the different streams drawn from one seed apart.
-_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER = 1, 2, 3, 4, 5
+_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER, _LABELS = 1, 2, 3, 4, 5, 6
 _HEX16 = re.compile(r"^[0-9a-f]{16}$")
 
 
@@ -89,6 +93,13 @@ def _token(seed: int, *key: int) -> str:
 def _episode_seed(seed: int, role: str, index: int) -> int:
     ss = np.random.SeedSequence(entropy=seed, spawn_key=(_EPISODE, ROLES.index(role), index))
     return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def display_labels(seed: int, algorithm: str, role: str, index: int, n_agents: int) -> np.ndarray:
+    """The numbers drawn on the display slots of one stimulus: a permutation of 1..n of its own."""
+    rng = np.random.default_rng(np.random.SeedSequence(
+        entropy=seed, spawn_key=(_LABELS, _key(algorithm), ROLES.index(role), index)))
+    return (rng.permutation(n_agents) + 1).astype(np.int64)
 
 
 def _digest(ep) -> int:
@@ -136,6 +147,7 @@ def _run_task(task: _Task) -> dict[str, Any]:
         _CONTROLLERS[task.algorithm] = load_controller(task.algorithm)
     cfg = LeaderFollowerConfig(n_agents=task.n_agents, goal_at_top=True)
     ep = rollout(_CONTROLLERS[task.algorithm], cfg, 1, task.episode_seed)
+    ep.labels = display_labels(task.seed, task.algorithm, task.role, task.index, task.n_agents)[None]
     spec = VideoSpec(task.size, task.fps, task.seconds)
     place = (_key(task.algorithm), ROLES.index(task.role), task.index, task.size, task.fps,
              int(round(task.seconds * 1000)), RENDER_VERSION, task.n_agents, _digest(ep))

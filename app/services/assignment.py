@@ -8,7 +8,6 @@ database's write lock), so two participants arriving at once cannot both take th
 
 from __future__ import annotations
 
-import random
 import secrets
 from datetime import datetime, timedelta
 
@@ -80,18 +79,20 @@ def assign_condition(session: Session, study: StudyContext, participant: Partici
     chosen = min(open_ids, key=lambda cid: (fill[cid], ever.get(cid, 0), order[cid]))
     participant.condition_id = chosen
     participant.assigned_at = now
-    _plan_trials(session, participant, chosen)
+    _plan_trials(session, study, participant, chosen)
     return chosen
 
 
-def _plan_trials(session: Session, participant: Participant, condition_id: int) -> None:
+def _plan_trials(session: Session, study: StudyContext, participant: Participant,
+                 condition_id: int) -> None:
     stimuli = session.execute(select(Stimulus.id, Stimulus.role)
                               .where(Stimulus.condition_id == condition_id)
                               .order_by(Stimulus.role, Stimulus.index)).all()
     demos = [sid for sid, role in stimuli if role == "demo"]
-    scored = [sid for sid, role in stimuli if role == "trial"]
-    # Demos keep their order (the same practice for everyone); scored videos are shuffled per person.
-    random.Random(secrets.randbits(64)).shuffle(scored)
+    pool = [sid for sid, role in stimuli if role == "trial"]
+    # Demos keep their order (the same practice for everyone); the scored videos are drawn from the
+    # condition's pool (all of it without ``pool =``) and shuffled, per person.
+    scored = secrets.SystemRandom().sample(pool, min(study.definition.trials, len(pool)))
     # One multi-row INSERT: a few dozen ORM objects per arrival were the slowest part of a burst.
     session.execute(insert(Trial), [
         {"token": new_token(), "participant_id": participant.id, "stimulus_id": sid,

@@ -10,11 +10,10 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
-from urllib.parse import urlsplit
 
 from app.services.errors import Invalid
 
-__all__ = ["EntryParams", "PREVIEW_ASSIGNMENT", "parse_entry"]
+__all__ = ["EntryParams", "PREVIEW_ASSIGNMENT", "parse_entry", "submit_hosts"]
 
 PREVIEW_ASSIGNMENT = "ASSIGNMENT_ID_NOT_AVAILABLE"
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,128}$")
@@ -52,19 +51,37 @@ def _id(query: Mapping[str, str], key: str, what: str, required: bool) -> str | 
     return value
 
 
+# turkSubmitTo as MTurk sends it: a scheme, a host name and nothing else (a trailing slash at most).
+# Anything more (userinfo, a backslash, a path, a query, spaces or control characters) is refused
+# before any URL parser sees it: parsers disagree about such strings (``https://evil\\@www.mturk.com``
+# is www.mturk.com to Python and evil to a browser).
+SUBMIT_URL = re.compile(r"^(https?)://([A-Za-z0-9.-]{1,253})(?::([0-9]{1,5}))?/?$")
+# Development also accepts a completion form posted to this machine (a local test page).
+DEV_SUBMIT_HOSTS = ("localhost", "127.0.0.1")
+
+
+def submit_hosts(allowed_hosts: list[str], development: bool) -> list[str]:
+    """The hosts a completion form may be posted to (also the CSP's ``form-action``)."""
+    hosts = [h.lower() for h in allowed_hosts]
+    return hosts + [h for h in DEV_SUBMIT_HOSTS if h not in hosts] if development else hosts
+
+
 def _submit_url(value: str | None, allowed_hosts: list[str], development: bool) -> tuple[str, str]:
     if not value:
         raise Invalid("The study link is missing turkSubmitTo; open the HIT again from MTurk.")
-    parts = urlsplit(value)
-    if parts.scheme not in ("https", "http") or not parts.hostname or parts.query or parts.fragment:
+    found = SUBMIT_URL.match(value)
+    if found is None:
         raise Invalid("The study link has an invalid turkSubmitTo; it must be the MTurk address "
-                      "(e.g. https://www.mturk.com).")
-    host = parts.hostname.lower()
-    if not development and (parts.scheme != "https" or host not in allowed_hosts):
-        raise Invalid(f"The study link's turkSubmitTo host {host!r} is not an MTurk host "
-                      f"({', '.join(allowed_hosts)}).")
+                      "alone (e.g. https://www.mturk.com).")
+    scheme, host, port = found.group(1), found.group(2).lower(), found.group(3)
+    hosts = submit_hosts(allowed_hosts, development)
+    local = development and host in DEV_SUBMIT_HOSTS
+    if host not in hosts or (not local and (scheme != "https" or port is not None)):
+        raise Invalid(f"The study link's turkSubmitTo ({scheme}://{host}"
+                      f"{':' + port if port else ''}) is not an MTurk address; accepted: "
+                      f"{', '.join('https://' + h for h in allowed_hosts)}.")
     mode = "sandbox" if "sandbox" in host else "live"
-    return f"{parts.scheme}://{parts.netloc}{parts.path.rstrip('/')}", mode
+    return f"{scheme}://{host}{':' + port if port else ''}", mode
 
 
 def parse_entry(query: Mapping[str, str], *, allowed_turk_hosts: list[str],

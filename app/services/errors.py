@@ -32,8 +32,19 @@ class Msg:
     KEY_REUSED = "This idempotency_key was already used for another trial; send a new key per answer."
     NOT_IN_TASK = "The trials are not open at this step of the study; reload the page to continue."
     WITHDRAWN = "You have withdrawn from this study; your answers were deleted."
+    CROSS_SITE = ("This request came from another web site, so it was refused. Open the study (or "
+                  "the researcher page) from its own link and try again.")
     BAD_CSRF = "The form or request has expired or did not come from this site; reload the page and try again."
     REPEAT_WORKER = "Our records show you have already taken part in this study, so you cannot take part again."
+    OTHER_ATTEMPT_MTURK = (
+        "This worker id already has a session of this study under another assignment, so this one "
+        "cannot open it. Continue in the browser where you started (or from the link of that "
+        "assignment); if you returned that HIT and accepted it again, open the study in the "
+        "browser where you started it.")
+    OTHER_ATTEMPT_PROLIFIC = (
+        "This Prolific id already has a session of this study from another Prolific session, so "
+        "this link cannot open it. Continue in the browser where you started, or open the study "
+        "from the link of that Prolific session.")
     TRIALS_LEFT = "Please finish all the videos first."
     MEDIA_NOT_FOUND = "No such video or picture."
     MEDIA_FORBIDDEN = ("This video or picture is shown only in the session it was issued to (a "

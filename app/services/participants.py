@@ -14,7 +14,7 @@ from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from app.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
-from app.security import hash_token, new_public_id, new_session_token
+from app.security import hash_token, new_public_id, new_session_token, same
 from app.services.assignment import assign_condition, has_room
 from app.services.entry import EntryParams
 from app.services.errors import Conflict, Forbidden, Gone, Invalid, Msg, StudyFull, Unauthenticated
@@ -30,6 +30,7 @@ __all__ = [
     "enter",
     "give_consent",
     "progress",
+    "proves_identity",
     "stage",
     "start_direct",
     "submit_questionnaire",
@@ -55,7 +56,9 @@ class Stage:
 class Entry:
     """What the entry link leads to. ``session_token`` is set when the browser needs a new cookie."""
 
-    kind: str  # "preview" | "participant" | "refused" | "full" | "closed" | "start"
+    # "preview" | "participant" | "refused" (took part before) | "other_attempt" (a known worker
+    # with another assignment / session id and no session cookie) | "full" | "closed" | "start"
+    kind: str
     participant: Participant | None = None
     session_token: str | None = None
 
@@ -111,16 +114,33 @@ def _new_participant(session: Session, study: StudyContext, params: EntryParams,
 
 def _refresh_identity(identity: WorkerIdentity, params: EntryParams) -> None:
     # A worker who returned a HIT and accepted it again comes back with a new assignment; the
-    # completion form must go with the new one.
+    # completion form must go with the new one. Only done for the browser that holds the session.
     for field in ("assignment_id", "hit_id", "turk_submit_to", "prolific_study_id", "prolific_session_id"):
         value = getattr(params, field)
         if value is not None:
             setattr(identity, field, value)
 
 
+def proves_identity(identity: WorkerIdentity, params: EntryParams) -> bool:
+    """Whether an entry link without the session cookie may resume ``identity``'s session.
+
+    Worker ids are not secret (a requester, another study, a forum post may show them); what only
+    the participant holds is the platform's id of this very attempt: the MTurk ``assignmentId``
+    (random, one per accepted assignment) or the Prolific ``SESSION_ID``. It must be the one stored.
+    """
+    stored = identity.assignment_id if params.platform == "mturk" else identity.prolific_session_id
+    given = params.assignment_id if params.platform == "mturk" else params.prolific_session_id
+    return bool(stored) and bool(given) and same(stored, given or "")
+
+
 def enter(session: Session, study: StudyContext, params: EntryParams, cookie_token: str | None,
           now: datetime) -> Entry:
-    """Resolve an entry link into a participant (new or resumed), or a page that stores nothing."""
+    """Resolve an entry link into a participant (new or resumed), or a page that stores nothing.
+
+    A known worker resumes with the session cookie, or without it (another browser, a new tab
+    after the frame refused the cookie) only with the same assignment (MTurk) or session (Prolific)
+    id as stored; any other entry for that worker is refused and changes nothing.
+    """
     if params.preview:
         return Entry("preview")
     current = find_participant(session, study, cookie_token)
@@ -130,14 +150,18 @@ def enter(session: Session, study: StudyContext, params: EntryParams, cookie_tok
             WorkerIdentity.worker_id == params.worker_id))
         if identity is not None:
             participant = identity.participant
+            holder = current is participant
             if participant.status in (ParticipantStatus.COMPLETED, ParticipantStatus.WITHDRAWN):
-                if participant.status == ParticipantStatus.COMPLETED and current is participant:
+                if participant.status == ParticipantStatus.COMPLETED and holder:
                     return Entry("participant", participant)  # reopening the end page
                 return Entry("refused", participant)
-            _refresh_identity(identity, params)
-            participant.last_seen_at = now
-            if current is participant:
+            if holder:
+                _refresh_identity(identity, params)
+                participant.last_seen_at = now
                 return Entry("participant", participant)
+            if not proves_identity(identity, params):
+                return Entry("other_attempt", participant)
+            participant.last_seen_at = now
             token = new_session_token()
             participant.session_token_hash = hash_token(token)
             return Entry("participant", participant, token)

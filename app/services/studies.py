@@ -73,12 +73,14 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[s
     for algorithm in conditions:
         demos = stimuli.of(algorithm, "demo")
         trials = stimuli.of(algorithm, "trial")
-        if len(demos) < definition.demos or len(trials) < definition.trials:
+        pool = definition.pool_size
+        if len(demos) < definition.demos or len(trials) < pool:
+            needs = f"{pool} (pool)" if definition.pool is not None else str(pool)
             raise ValueError(
                 f"study {definition.name!r}: {algorithm} has {len(demos)} demo and {len(trials)} "
                 f"trial videos in {stimuli.root}, the study needs {definition.demos} and "
-                f"{definition.trials}; rebuild the set or lower demos/trials")
-        chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:definition.trials]]
+                f"{needs}; rebuild the set or lower demos/trials/pool")
+        chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:pool]]
     return {"conditions": list(conditions), "stimuli": chosen}
 
 

@@ -32,10 +32,10 @@ def _session_token(request: Request, site: Site, csrf: str | None, check_csrf: b
     return token
 
 
-def _videos(site: Site, study: StudyContext, token: str, formats: list[str],
-            session_token: str) -> VideoUrls:
-    return VideoUrls(**{fmt: media_url(study.slug, token, fmt, site.secret, session_token)
-                        for fmt in formats})
+def _videos(site: Site, study: StudyContext, trial_token: str, kind: str, file_token: str,
+            formats: list[str], session_token: str) -> VideoUrls:
+    return VideoUrls(**{fmt: media_url(study.slug, trial_token, kind, file_token, fmt, site.secret,
+                                       session_token) for fmt in formats})
 
 
 def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token: str) -> TrialOut:
@@ -44,8 +44,10 @@ def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token
         token=view.trial.token, position=view.trial.position, is_demo=view.trial.is_demo,
         number=view.number, of=view.of, n_agents=stimulus.n_agents,
         labels=sorted(stimulus.labels),
-        video=_videos(site, study, stimulus.question_token, stimulus.formats, session_token),
-        poster=media_url(study.slug, stimulus.poster_token, "png", site.secret, session_token),
+        video=_videos(site, study, view.trial.token, "question", stimulus.question_token,
+                      stimulus.formats, session_token),
+        poster=media_url(study.slug, view.trial.token, "poster", stimulus.poster_token, "png",
+                         site.secret, session_token),
         seconds=study.seconds,
         stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time)
 
@@ -119,6 +121,7 @@ async def answer(slug: str, body: AnswerIn, request: Request, trial_token: str =
             choice=stored.choice_label, leader=stored.leader_label, correct=stored.correct,
             score=stored.score, confidence=stored.confidence, total_score=result.progress.score,
             answered=result.progress.answered, total=result.progress.total,
-            review=_videos(site, study, result.stimulus.review_token, result.stimulus.formats, token),
+            review=_videos(site, study, trial_token, "review", result.stimulus.review_token,
+                           result.stimulus.formats, token),
             next_stage=result.next_stage, next_url=stage_url(slug, result.next_stage))
     return await site.write(run)

@@ -10,7 +10,15 @@
   ``--workers N`` each worker keeps its own. Behind a reverse proxy the proxy must pass the client's
   address (``X-Forwarded-For``; uvicorn trusts it from 127.0.0.1, see ``FORWARDED_ALLOW_IPS``),
   or every participant would share the proxy's.
+- ``SameOriginWrites``: an ASGI middleware that refuses (403) every state-changing request
+  (POST, PUT, PATCH, DELETE) a browser says came from another site: ``Sec-Fetch-Site`` is
+  ``cross-site`` or ``same-site``, or ``Origin`` names another origin (or ``null``). Inside MTurk's
+  frame the study's own forms and scripts post to their own origin, so they pass; a page elsewhere
+  that posts to the study (over plain HTTP the session cookie stays behind, and ``/start`` would
+  otherwise hand the browser a fresh session in place of the participant's) is refused. Requests
+  without either header (scripts, old browsers) are left to the CSRF tokens.
 """
+
 
 from __future__ import annotations
 
@@ -18,13 +26,15 @@ import ipaddress
 import threading
 import time
 from collections import OrderedDict, deque
+from urllib.parse import urlsplit
 
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.services.errors import ServiceError
 
-__all__ = ["BodySizeLimit", "RateLimiter", "TooLarge", "TooManyEntries", "address_key"]
+__all__ = ["BodySizeLimit", "RateLimiter", "SameOriginWrites", "TooLarge", "TooManyEntries",
+           "address_key", "same_origin"]
 
 
 class TooLarge(ServiceError):
@@ -149,3 +159,75 @@ class BodySizeLimit:
             return await receive()
 
         await self.app(scope, replay, send)
+
+
+WRITE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+DEFAULT_PORTS = {"http": "80", "https": "443"}
+
+
+def _netloc(scheme: str, netloc: str) -> str:
+    """``host:port`` in lower case, with the scheme's default port left out."""
+    netloc = netloc.lower()
+    default = DEFAULT_PORTS.get(scheme)
+    if default and netloc.endswith(":" + default):
+        netloc = netloc[: -len(default) - 1]
+    return netloc
+
+
+def same_origin(origin: str, host_header: str | None, scheme: str, public_url: str | None) -> bool:
+    """Whether an ``Origin`` header names this site (the Host the request was sent to, or the
+    configured public URL)."""
+    try:
+        parts = urlsplit(origin)
+    except ValueError:
+        return False
+    if parts.scheme not in DEFAULT_PORTS or not parts.netloc or parts.path or parts.query:
+        return False
+    mine = _netloc(parts.scheme, parts.netloc)
+    ours = set()
+    if host_header:
+        ours.add(_netloc(parts.scheme, host_header))
+        ours.add(_netloc(scheme, host_header))
+    if public_url:
+        public = urlsplit(public_url)
+        ours.add(_netloc(public.scheme, public.netloc))
+    return mine in ours
+
+
+class SameOriginWrites:
+    """403 for a state-changing request that a browser marks as sent from another site."""
+
+    def __init__(self, app: ASGIApp, public_url: str | None = None) -> None:
+        self.app = app
+        self.public_url = public_url
+
+    def _cross_site(self, scope: Scope) -> str | None:
+        headers = {}
+        for key, value in scope.get("headers") or []:
+            headers.setdefault(key, value.decode("latin-1"))
+        fetch_site = headers.get(b"sec-fetch-site")
+        if fetch_site is not None and fetch_site.lower() in ("cross-site", "same-site"):
+            return f"Sec-Fetch-Site: {fetch_site}"
+        origin = headers.get(b"origin")
+        if origin is not None and not same_origin(origin, headers.get(b"host"),
+                                                  scope.get("scheme", "http"), self.public_url):
+            return f"Origin: {origin[:100]}"
+        return None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("method") not in WRITE_METHODS:
+            await self.app(scope, receive, send)
+            return
+        reason = self._cross_site(scope)
+        if reason is None:
+            await self.app(scope, receive, send)
+            return
+        import logging
+
+        from app.services.errors import Msg
+        from app.web.errors import respond
+
+        logging.getLogger("leaderid.web").warning("refused a cross-site %s %s (%s)",
+                                                  scope.get("method"), scope.get("path"), reason)
+        request = Request(scope, receive)
+        await respond(request, 403, Msg.CROSS_SITE, "Refused")(scope, receive, send)

@@ -15,24 +15,37 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.db import Database
 from app.paths import STATIC_DIR, require_dir
+from app.services.entry import DEV_SUBMIT_HOSTS, submit_hosts
 from app.settings import Settings, get_settings
 from app.web import api, errors, media, pages, research, researcher
-from app.web.limits import BodySizeLimit
+from app.web.limits import BodySizeLimit, SameOriginWrites
 from app.web.site import Site
 
-__all__ = ["create_app"]
+__all__ = ["content_security_policy", "create_app"]
 
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
        "media-src 'self'; connect-src 'self'; object-src 'none'; base-uri 'none'; "
        "frame-ancestors 'self' https://*.mturk.com")
 
 
+def content_security_policy(settings: Settings) -> str:
+    """The CSP of every response: forms may go to this site and to the MTurk hosts the completion
+    form may be posted to (``form-action``), nowhere else."""
+    targets = []
+    for host in submit_hosts(settings.turk_submit_hosts, settings.is_development):
+        targets.append(f"https://{host}")
+        if host in DEV_SUBMIT_HOSTS:
+            targets += [f"https://{host}:*", f"http://{host}", f"http://{host}:*"]
+    return f"{CSP}; form-action 'self' {' '.join(targets)}"
+
+
 class SecurityHeaders:
     """Headers for every response; dynamic responses are never cached by the browser or a proxy.
     ``Server-Timing`` says how long the server took (load tests separate it from client delays)."""
 
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, csp: str = CSP) -> None:
         self.app = app
+        self.csp = csp.encode()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -49,7 +62,7 @@ class SecurityHeaders:
                 names = {k.lower() for k, _ in headers}
                 extra = [(b"x-content-type-options", b"nosniff"),
                          (b"referrer-policy", b"same-origin"),
-                         (b"content-security-policy", CSP.encode())]
+                         (b"content-security-policy", self.csp)]
                 if b"cache-control" not in names:
                     extra.append((b"cache-control", b"no-store"))
                 headers += [(k, v) for k, v in extra if k not in names]
@@ -80,7 +93,8 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.state.researcher_help = lambda base: researcher.help_text(app.state.site, base)
     app.mount("/static", StaticFiles(directory=str(require_dir(STATIC_DIR, "static"))), name="static")
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(SecurityHeaders)
+    app.add_middleware(SameOriginWrites, public_url=settings.public_url)
+    app.add_middleware(SecurityHeaders, csp=content_security_policy(settings))
     if own_process:
         from app.logs import freeze_startup_objects
 

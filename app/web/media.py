@@ -1,9 +1,12 @@
 """Stimulus files, served with HTTP range requests (browsers seek in videos) and private, immutable
 cache headers (a file's token never changes its content).
 
-Every media URL is signed for one participant session (``app.web.urls.media_url``): the signature
-covers the file name, an expiry and the hash of the participant's session cookie, so a URL works
-only in the browser it was issued to. The server issues a question video's and poster's URL with the
+A participant's browser never sees a stimulus file's own name: each file is known to each
+participant by an alias of their own (``app.security.media_alias``, derived from their trial's
+random token), so names cannot be compared between participants to pass answers on. Every media URL
+is signed for one participant session (``app.web.urls.media_url``): the signature covers the alias,
+an expiry and the hash of the participant's session cookie, so a URL works only in the browser it
+was issued to. The server issues a question video's and poster's URL with the
 participant's own trial, and a review video's URL only in the response that stored the answer, so
 the review is served only to the participant who answered that trial. Checking the signature needs
 no database, which keeps video seeking cheap.
@@ -17,14 +20,14 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 
-from app.security import verify_media_signature
+from app.security import media_file_token, verify_media_signature
 from app.services.errors import Forbidden, Msg, NotFound, Unauthenticated
 from app.services.studies import StudyContext
 from app.web.site import COOKIE_NAME, Site, get_site
 
 router = APIRouter()
 
-FILE_NAME = re.compile(r"^([0-9a-f]{16})\.(webm|mp4|png)$")
+FILE_NAME = re.compile(r"^([0-9a-f]{32})\.(webm|mp4|png)$")
 MEDIA_TYPES = {"webm": "video/webm", "mp4": "video/mp4", "png": "image/png"}
 CACHE = "private, max-age=21600, immutable"
 
@@ -50,8 +53,9 @@ async def media(slug: str, name: str, request: Request, e: str | None = None, s:
     if not verify_media_signature(site.secret, slug, name, e, s, session_token):
         raise Forbidden(Msg.MEDIA_FORBIDDEN)
     study = await _study(site, slug)
-    path = study.media_dir / name
+    alias, ext = FILE_NAME.match(name).groups()
+    path = study.media_dir / f"{media_file_token(site.secret, slug, alias)}.{ext}"
     if not path.is_file():
         raise NotFound(Msg.MEDIA_NOT_FOUND)
-    return FileResponse(path, media_type=MEDIA_TYPES[name.rsplit(".", 1)[1]],
+    return FileResponse(path, media_type=MEDIA_TYPES[ext],
                         headers={"Cache-Control": CACHE})

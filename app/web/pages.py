@@ -147,6 +147,13 @@ async def entry(slug: str, request: Request, site: Site = Depends(get_site)) -> 
     if outcome.kind == "refused":
         return site.render(request, "message.html", {**context, "heading": "Thank you",
                            "message": Msg.REPEAT_WORKER, "platform": params.platform}, 403)
+    if outcome.kind == "other_attempt":
+        log.warning("refused to resume a known %s worker with another %s and no session cookie",
+                    params.platform, "assignment" if params.platform == "mturk" else "session id")
+        message = (Msg.OTHER_ATTEMPT_MTURK if params.platform == "mturk"
+                   else Msg.OTHER_ATTEMPT_PROLIFIC)
+        return site.render(request, "message.html", {**context, "heading": "Session already open",
+                           "message": message, "platform": None}, 409)
     if outcome.kind in ("full", "closed"):
         message = Msg.STUDY_FULL if outcome.kind == "full" else Msg.STUDY_CLOSED
         return site.render(request, "message.html", {**context, "heading": "Study not open",
@@ -229,10 +236,11 @@ async def consent_submit(slug: str, request: Request, site: Site = Depends(get_s
 
 def _instructions_extra(site: Site, token: str | None):  # noqa: ANN202
     def extra(session: Session, study: StudyContext, participant: Participant) -> dict:
-        poster = session.scalar(
-            select(Stimulus.poster_token).join(Trial, Trial.stimulus_id == Stimulus.id)
-            .where(Trial.participant_id == participant.id).order_by(Trial.position).limit(1))
-        url = media_url(study.slug, poster, "png", site.secret, token) if poster and token else None
+        first = session.execute(
+            select(Trial.token, Stimulus.poster_token).join(Stimulus, Trial.stimulus_id == Stimulus.id)
+            .where(Trial.participant_id == participant.id).order_by(Trial.position).limit(1)).first()
+        url = (media_url(study.slug, first.token, "poster", first.poster_token, "png", site.secret,
+                         token) if first and token else None)
         return {"poster_url": url, "attempts": participant.comprehension_attempts}
     return extra
 

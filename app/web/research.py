@@ -33,7 +33,7 @@ PROLIFIC_PARAMS = "PROLIFIC_PID={{%PROLIFIC_PID%}}&STUDY_ID={{%STUDY_ID%}}&SESSI
 
 
 async def require_researcher(request: Request, site: Site = Depends(get_site)) -> None:
-    if not signed_in(site, request):
+    if not await signed_in(site, request):
         raise Unauthenticated(NEED_SIGN_IN)
 
 

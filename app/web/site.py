@@ -50,6 +50,7 @@ class Site:
     templates: Jinja2Templates
     secret: str
     entry_limiter: RateLimiter
+    sign_in_limiter: RateLimiter
     # SQLite has one writer at a time: writers queue here, in arrival order, before taking a
     # thread (a thread lock wakes waiters in no particular order, which starved some for seconds).
     # On PostgreSQL every transaction queues at a gate of ``settings.db_concurrency`` places.
@@ -65,7 +66,8 @@ class Site:
         settings.researcher_secret()  # outside development: refuse to start without the token
         return Site(settings=settings, db=db, registry=StudyRegistry(), templates=templates,
                     secret=secret,
-                    entry_limiter=RateLimiter(settings.entry_rate_limit, settings.entry_rate_window_s))
+                    entry_limiter=RateLimiter(settings.entry_rate_limit, settings.entry_rate_window_s),
+                    sign_in_limiter=RateLimiter(settings.sign_in_limit, settings.sign_in_window_s))
 
     @staticmethod
     def now() -> datetime:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from app.security import media_expiry, media_signature
+from app.security import media_alias, media_expiry, media_signature
 from app.services.participants import Stage
 
 STAGE_PAGES = {
@@ -23,9 +23,12 @@ def stage_url(slug: str, stage: str) -> str:
     return study_url(slug, STAGE_PAGES[stage])
 
 
-def media_url(slug: str, token: str, ext: str, secret: str, session_token: str) -> str:
-    """A stimulus file's URL, signed for one participant session (see app.web.media)."""
-    name = f"{token}.{ext}"
+def media_url(slug: str, trial_token: str, kind: str, file_token: str, ext: str, secret: str,
+              session_token: str) -> str:
+    """A stimulus file's URL for one participant: named by that participant's own alias of the
+    file (``kind`` is question, review or poster of the trial ``trial_token``) and signed for their
+    session (see app.web.media)."""
+    name = f"{media_alias(secret, slug, trial_token, kind, file_token)}.{ext}"
     expiry = media_expiry()
     signature = media_signature(secret, slug, name, expiry, session_token)
     return f"/study/{slug}/media/{name}?e={expiry}&s={signature}"

@@ -13,6 +13,16 @@ CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 START = re.compile(r'name="start_token" value="([^"]+)"')
 
 
+def media_file(url: str, secret: str = "test-secret-key", slug: str = "test-study") -> str:
+    """The stimulus file (``<16-hex token>.<ext>``) behind a participant's media URL: what the
+    server maps the participant's own alias to."""
+    from app.security import media_file_token
+
+    name = url.split("?", 1)[0].rsplit("/", 1)[1]
+    alias, ext = name.split(".")
+    return f"{media_file_token(secret, slug, alias)}.{ext}"
+
+
 class Person:
     def __init__(self, app: Any, slug: str = "test-study") -> None:
         self.client = TestClient(app, raise_server_exceptions=False)

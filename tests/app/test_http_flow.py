@@ -8,7 +8,7 @@ from sqlalchemy import func, select
 
 from app.models import Answer, Participant, ParticipantStatus, Stimulus, Trial, WorkerIdentity
 from tests.app.conftest import Env
-from tests.app.flow import Person
+from tests.app.flow import Person, media_file
 
 
 def location_path(response) -> str:  # noqa: ANN001
@@ -182,7 +182,9 @@ def test_trial_api_never_carries_the_leader_before_the_answer(env: Env) -> None:
     assert "leader" not in stop.text
     answered = person.answer(trial["token"], 1).json()
     assert answered["leader"] == stimulus.leader_label
-    assert stimulus.review_token in answered["review"]["webm"]
+    # The review URL names the participant's own alias of the review file, which the server maps.
+    assert stimulus.review_token not in answered["review"]["webm"]
+    assert media_file(answered["review"]["webm"]) == f"{stimulus.review_token}.webm"
 
 
 def test_browser_that_refuses_the_cookie_is_told_and_can_reopen_in_a_new_tab(env: Env) -> None:

@@ -192,7 +192,7 @@ def test_new_sessions_are_rate_limited_per_address(sqlite_env: Env) -> None:
     site.entry_limiter = RateLimiter(3, 3600)
     workers = [f"WRATE{i}" for i in range(3)]
     for worker in workers:
-        assert Person(app).enter_mturk(worker=worker).status_code == 303
+        assert Person(app).enter_mturk(worker=worker, assignment="A" + worker).status_code == 303
     flood = Person(app).enter_mturk(worker="WRATE-BOT")
     assert flood.status_code == 429
     assert "Too many new sessions" in flood.text and "minutes" in flood.text
@@ -200,8 +200,8 @@ def test_new_sessions_are_rate_limited_per_address(sqlite_env: Env) -> None:
     direct = Person(app)
     assert direct.start_direct().status_code == 429
     assert _counts(env)[0] == 3  # the refused ones stored nothing
-    # A returning worker (another browser, no cookie) is not a new session.
-    assert Person(app).enter_mturk(worker=workers[0]).status_code == 303
+    # A returning worker (another browser, no cookie, the same assignment) is not a new session.
+    assert Person(app).enter_mturk(worker=workers[0], assignment="A" + workers[0]).status_code == 303
     # Another address has its own allowance.
     other = Person(app)
     other.client = TestClient(app, raise_server_exceptions=False, client=("203.0.113.7", 4000))
