@@ -24,6 +24,7 @@ from app.stimulus_set import load_stimulus_set
 from app.study_def import StudyDefinition, load_study_definition
 from app.web.main import create_app
 from tests.app.fakeset import write_fake_stimulus_set
+from tests.app.needs import missing
 
 PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 
@@ -90,7 +91,7 @@ def pg_url() -> Iterator[str]:
             conn.execute(text(f'CREATE DATABASE "{name}"'))
     except Exception as exc:  # noqa: BLE001
         admin.dispose()
-        pytest.skip(f"PostgreSQL at 127.0.0.1:5432 is not usable: {exc}")
+        missing(f"PostgreSQL at 127.0.0.1:5432 is not usable: {exc}")
     url = f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
     try:
         upgrade(url)

@@ -17,6 +17,7 @@ from sqlalchemy import select
 
 from app.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
 from tests.app.conftest import Env, build_env
+from tests.app.needs import missing
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -51,8 +52,12 @@ def live(tmp_path: Path, sqlite_url: str, fake_set: Path) -> Iterator[tuple[Env,
 
 def _playwright():  # noqa: ANN202
     if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
-        pytest.skip("Chromium is not installed (apt-get install -y chromium)")
-    return pytest.importorskip("playwright.sync_api")
+        missing("Chromium is not installed (apt-get install -y chromium)")
+    try:
+        import playwright.sync_api
+    except ImportError as exc:
+        missing(f"Playwright for Python is not installed ({exc}; pip install -e '.[test]')")
+    return playwright.sync_api
 
 
 def _launch(pw, *extra_args: str):  # noqa: ANN001, ANN202

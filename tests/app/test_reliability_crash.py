@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.crash_test import run_crash
+from tests.app.needs import missing
 
 
 @pytest.mark.slow
@@ -23,7 +24,7 @@ def test_sigkill_under_load_loses_nothing(backend: str, tmp_path: Path) -> None:
             with engine.connect() as conn:
                 conn.execute(text("SELECT 1"))
         except Exception as exc:  # noqa: BLE001
-            pytest.skip(f"PostgreSQL at 127.0.0.1:5432 is not usable: {exc}")
+            missing(f"PostgreSQL at 127.0.0.1:5432 is not usable: {exc}")
         finally:
             engine.dispose()
     result = run_crash(backend, participants=100, demos=1, trials=4, kills=2, think=0.2,

@@ -15,7 +15,13 @@ from sim.render import probe_metadata
 from sim.rollout import rollout
 from sim.scenario import LeaderFollowerConfig
 from training.controllers import available_controllers, load_controller
-from training.stimuli import ManifestError, build_stimulus_set, load_manifest, media_dir
+from training.stimuli import (
+    ManifestError,
+    build_stimulus_set,
+    display_labels,
+    load_manifest,
+    media_dir,
+)
 
 ALGORITHMS = ["scripted_pd", "random"]
 SMALL = {"demos": 1, "trials": 2, "n_agents": 4, "seed": 7, "size": 64, "seconds": 1.0, "fps": 10,
@@ -49,7 +55,7 @@ def test_manifest_has_the_documented_shape(built):
     for s in m["stimuli"]:
         assert set(s) >= {"id", "algorithm", "role", "index", "leader_label", "labels", "n_agents", "seed", "goal",
                           "success", "files"}
-        assert s["labels"] == [1, 2, 3, 4] and s["leader_label"] in s["labels"]
+        assert sorted(s["labels"]) == [1, 2, 3, 4] and s["leader_label"] in s["labels"]
         assert s["goal"][1] == pytest.approx(0.9)  # test goals at the top
     assert load_manifest(built.parent) == m  # the folder works as well as the file
 
@@ -67,14 +73,44 @@ def test_manifest_entries_are_the_episodes_they_claim(built, one_thread):
     cfg = LeaderFollowerConfig(n_agents=4, goal_at_top=True)
     for s in m["stimuli"]:
         ep = rollout(load_controller(s["algorithm"]), cfg, 1, s["seed"])
-        assert s["leader_label"] == int(ep.leader_label()[0])
+        # The stimulus numbers the rolled-out slots with its own labels; the leader's slot is the
+        # episode's.
+        assert s["leader_label"] == s["labels"][int(ep.leader[0])]
         assert s["goal"] == pytest.approx(ep.goal[0].tolist(), abs=1e-6)
         assert s["success"] == bool(ep.success()[0])
     by_place = {(s["role"], s["index"]): [] for s in m["stimuli"]}
     for s in m["stimuli"]:
-        by_place[(s["role"], s["index"])].append((s["seed"], s["leader_label"], tuple(s["goal"])))
+        by_place[(s["role"], s["index"])].append((s["seed"], tuple(s["goal"])))
     for same in by_place.values():  # paired design: every algorithm gets the same test episodes
         assert len(set(same)) == 1
+
+
+def test_display_numbers_are_drawn_per_condition(built, tmp_path):
+    """Issue 19, finding 3: the same trial number had the same leader label in every condition and
+    byte-identical posters, so one condition's answer list worked in another."""
+    m = load_manifest(built)
+    places = {}
+    for s in m["stimuli"]:
+        places.setdefault((s["role"], s["index"]), {})[s["algorithm"]] = s
+    assert len(places) == 3 and all(len(v) == 2 for v in places.values())
+    labels = [tuple(v[a]["labels"] for a in ALGORITHMS) for v in places.values()]
+    assert all(a != b for a, b in labels)  # each stimulus has its own numbering
+    leaders = [tuple(v[a]["leader_label"] for a in ALGORITHMS) for v in places.values()]
+    assert any(a != b for a, b in leaders)  # so an answer list does not carry over
+    # Posters: at 64 px the discs are too small to carry numbers; at 160 px they do, and the same
+    # episode's poster differs between conditions (the numbers do, the positions are paired).
+    numbered = load_manifest(build(tmp_path / "numbered", size=160))
+    posters = {}
+    for s in numbered["stimuli"]:
+        posters.setdefault((s["role"], s["index"]), []).append(
+            (media_dir(tmp_path / "numbered") / s["files"]["poster"]).read_bytes())
+    assert all(len(set(both)) == 2 for both in posters.values())
+    # The numbering is a function of (seed, algorithm, role, index) alone, as documented.
+    for s in m["stimuli"]:
+        drawn = display_labels(7, s["algorithm"], s["role"], s["index"], 4).tolist()
+        assert s["labels"] == drawn
+    other_seed = [display_labels(8, a, "trial", i, 4).tolist() for a in ALGORITHMS for i in range(2)]
+    assert other_seed != [display_labels(7, a, "trial", i, 4).tolist() for a in ALGORITHMS for i in range(2)]
 
 
 def test_names_ids_and_metadata_never_name_the_algorithm_or_leader(built):
