@@ -66,7 +66,7 @@ class LeaderFollowerEnv:
         cfg, b = self.config, self.batch_size
         pos = sample_starts(cfg, b, generator, self.dtype)
         goal = sample_goals(cfg, b, generator, self.dtype)
-        self.display_order = display_permutation(b, cfg.n_agents, generator).to(self.device)
+        self.display_order = display_permutation(b, cfg.n_agents, generator, cfg.display_layout).to(self.device)
         self.pos = pos.to(self.device)
         self.goal = goal.to(self.device)
         self.vel = torch.zeros_like(self.pos)

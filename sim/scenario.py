@@ -17,6 +17,7 @@ __all__ = ["LeaderFollowerConfig", "sample_starts", "sample_goals", "observe", "
            "display_permutation", "team_success", "OBS_DIM"]
 
 OBS_DIM = 6  # own velocity (2), own position (2), goal - own position (2; zeros for followers)
+DISPLAY_LAYOUTS = ("shuffle", "swap")
 
 
 @dataclass(frozen=True)
@@ -43,9 +44,15 @@ class LeaderFollowerConfig:
     """... and every agent within agent_radius·√(n/6) of it (0.25 at n = 6, 0.354 at n = 12)."""
     reward_scale: float = 100.0
     success_bonus: float = 50.0
+    display_layout: str = "shuffle"
+    """How agents are laid out for an observer: ``shuffle`` (a random permutation of every agent) or
+    ``swap`` (the authors' data: internal order with the leader swapped into a random slot, the
+    followers otherwise in order)."""
     physics: PhysicsParams = field(default_factory=PhysicsParams)
 
     def __post_init__(self) -> None:
+        if self.display_layout not in DISPLAY_LAYOUTS:
+            raise ValueError(f"display_layout must be one of {', '.join(DISPLAY_LAYOUTS)}, got {self.display_layout!r}")
         if not isinstance(self.n_agents, int) or self.n_agents < 2:
             raise ValueError(f"n_agents must be an integer >= 2 (one leader and at least one follower), got {self.n_agents!r}")
         if not 0.0 <= self.top_goal_share <= 1.0:
@@ -139,6 +146,16 @@ def progress_reward(prev_dist: torch.Tensor, dist: torch.Tensor, cfg: LeaderFoll
     return progress + cfg.success_bonus * strict.unsqueeze(-1).to(dist.dtype), strict
 
 
-def display_permutation(batch: int, n: int, gen: torch.Generator) -> torch.Tensor:
-    """Random display order ``(batch, n)``: slot j shows internal agent ``perm[:, j]``."""
+def display_permutation(batch: int, n: int, gen: torch.Generator, layout: str = "shuffle") -> torch.Tensor:
+    """Random display order ``(batch, n)``: slot j shows internal agent ``perm[:, j]``.
+
+    ``shuffle``: a uniform random permutation. ``swap``: the identity with the leader (internal 0)
+    exchanged with a uniform random slot, as in the authors' adversary data."""
+    if layout == "swap":
+        slot = torch.randint(0, n, (batch,), generator=gen)
+        perm = torch.arange(n).expand(batch, n).clone()
+        rows = torch.arange(batch)
+        perm[rows, 0] = slot
+        perm[rows, slot] = 0
+        return perm
     return torch.argsort(torch.rand((batch, n), generator=gen), dim=-1)

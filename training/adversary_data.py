@@ -44,15 +44,18 @@ def _controller(controller: str | Controller) -> Controller:
 
 
 def rollout_episodes(controller: str | Controller, n_episodes: int, *, n_agents: int = 6, seed: int = 0,
-                     goal_at_top: bool = False, top_goal_share: float = 0.0, chunk: int = 2000) -> Episodes:
+                     goal_at_top: bool = False, top_goal_share: float = 0.0, layout: str = "shuffle",
+                     chunk: int = 2000) -> Episodes:
     """``n_episodes`` of a controller (name, checkpoint path or object), rolled out in batches of ``chunk``.
 
     Goals: the paper's region, with ``top_goal_share`` of them at the top (the training distribution
-    is ``training.goals.TRAIN_TOP_GOAL_SHARE``), or all at the top with ``goal_at_top``."""
+    is ``training.goals.TRAIN_TOP_GOAL_SHARE``), or all at the top with ``goal_at_top``. ``layout``:
+    see ``LeaderFollowerConfig.display_layout``."""
     if n_episodes < 1:
         raise ValueError(f"need at least one episode, got {n_episodes}")
     ctrl = _controller(controller)
-    cfg = LeaderFollowerConfig(n_agents=n_agents, goal_at_top=goal_at_top, top_goal_share=top_goal_share)
+    cfg = LeaderFollowerConfig(n_agents=n_agents, goal_at_top=goal_at_top, top_goal_share=top_goal_share,
+                               display_layout=layout)
     if n_episodes <= chunk:
         return rollout(ctrl, cfg, n_episodes, seed)
     parts = [rollout(ctrl, cfg, min(chunk, n_episodes - start), seed + start) for start in range(0, n_episodes, chunk)]
@@ -67,11 +70,11 @@ def concat_episodes(parts: list[Episodes]) -> Episodes:
 
 
 def make_datasets(controller: str | Controller, *, train: int = 1000, test: int = 100, n_agents: int = 6,
-                  seed: int = 0, goal_at_top: bool = False, top_goal_share: float = 0.0,
+                  seed: int = 0, goal_at_top: bool = False, top_goal_share: float = 0.0, layout: str = "shuffle",
                   out_dir: str | Path | None = None) -> AdversaryData:
     """Train and test episodes of one controller; written to ``out_dir`` when given."""
     ctrl = _controller(controller)
-    goals = {"goal_at_top": goal_at_top, "top_goal_share": top_goal_share}
+    goals = {"goal_at_top": goal_at_top, "top_goal_share": top_goal_share, "layout": layout}
     data = AdversaryData(
         rollout_episodes(ctrl, train, n_agents=n_agents, seed=seed, **goals),
         rollout_episodes(ctrl, test, n_agents=n_agents, seed=seed + TEST_SEED_OFFSET, **goals),

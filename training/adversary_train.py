@@ -230,6 +230,9 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
     model.eval()
     metrics: dict[str, Any] = {
         "model": cfg.model, "params": model.num_params(), "epochs_run": len(history), "best_epoch": best["epoch"],
+        # Capacity check: a model that cannot fit its own training split is short of capacity or
+        # optimisation, not of data.
+        "train_accuracy": evaluate_adversary(model, (tr_x, tr_y))["accuracy"],
         "val_loss": best["val_loss"], "val_accuracy": best.get("val_accuracy"), "train_seconds": round(time.perf_counter() - t0, 1),
         "train_episodes": len(train_idx), "val_episodes": len(val_idx), "controller": train.controller,
         "n_agents": train.n_agents, "data_seed": train.seed,
@@ -293,20 +296,42 @@ CONTROLLER_NAMES = {"naive": "Naive MARL", "scripted_pd": "Scripted PD", "random
                     "zheng": "Zheng et al.", "ours": "Ours", "cotrained": "Co-trained"}
 
 
+TABLE_SETTINGS = ("paper", "improved")
+"""``paper``: the authors' settings (1000 episodes, 200 epochs, batch 20, lr 5e-3 × 0.99 per epoch, the
+leader swapped into a random slot with the followers in order, no early stopping: the best validation
+epoch is kept). ``improved``: this project's (4000 episodes, batch 50, early stopping with patience 20,
+every slot shuffled, x-mirroring, and slot shuffling for the fixed-slot models)."""
+
+
 @dataclass
 class TableConfig:
     """Settings of ``leaderid adversary table``."""
 
     controllers: tuple[str, ...] = ("naive", "scripted_pd")
     """Teams the adversaries are trained and tested on (the first one also gets the temporal figure)."""
-    train_episodes: int = 1000
-    test_episodes: int = 100
+    settings: tuple[str, ...] = TABLE_SETTINGS
+    """Training settings, each a column block of the table (see ``TABLE_SETTINGS``)."""
+    test_episodes: int = 500
+    """Held-out episodes per goal set (the paper's region; the goal at the top)."""
     n_agents: int = 6
     seed: int = 0
     epochs: int = 200
-    batch_size: int = 20
-    patience: int = 20
+    """At most this many epochs in every setting."""
     team_sizes: tuple[int, ...] = (3, 4, 5, 6, 7, 8, 9, 10)
+    scale: float = 1.0
+    """Multiplies every training-set size (tests and smoke runs use a small value)."""
+
+
+def setting_config(setting: str, model: str, cfg: TableConfig) -> tuple[TrainConfig, int, str]:
+    """(training settings, training episodes, display layout) of one table setting."""
+    if setting == "paper":
+        return (TrainConfig(model=model, epochs=cfg.epochs, batch_size=20, lr=5e-3, lr_decay=0.99, patience=cfg.epochs,
+                            seed=cfg.seed), max(10, int(1000 * cfg.scale)), "swap")
+    if setting == "improved":
+        return (TrainConfig(model=model, epochs=cfg.epochs, batch_size=50, lr=5e-3, lr_decay=0.99, patience=20,
+                            seed=cfg.seed, mirror=True, permute_slots=model in ("lstm", "cnn")),
+                max(10, int(4000 * cfg.scale)), "shuffle")
+    raise ValueError(f"unknown table setting {setting!r}; choose from {', '.join(TABLE_SETTINGS)}")
 
 
 def _mark(flag: bool) -> str:
@@ -314,9 +339,14 @@ def _mark(flag: bool) -> str:
 
 
 def write_table(out_dir: str | Path, cfg: TableConfig, progress: bool = True) -> dict[str, Any]:
-    """Train and evaluate every adversary on every controller; write Table I, figures, CSVs."""
+    """Train and evaluate every adversary in every setting on every controller; write Table I, figures, CSVs.
+
+    Training data come from the training goal distribution (``training.goals``); the test sets are
+    the paper's region and the goal at the top, the same episodes for every model and setting.
+    """
     from training.adversaries import RandomGuess as _Random
-    from training.adversary_data import TEST_SEED_OFFSET, make_datasets, rollout_episodes
+    from training.adversary_data import TEST_SEED_OFFSET, rollout_episodes
+    from training.goals import TRAIN_TOP_GOAL_SHARE
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -325,55 +355,49 @@ def write_table(out_dir: str | Path, cfg: TableConfig, progress: bool = True) ->
     temporal: dict[str, dict[str, Any]] = {}
     example = None
     for c_i, controller in enumerate(cfg.controllers):
-        data = make_datasets(controller, train=cfg.train_episodes, test=cfg.test_episodes, n_agents=cfg.n_agents,
-                             seed=cfg.seed)
-        top = rollout_episodes(controller, cfg.test_episodes, n_agents=cfg.n_agents, goal_at_top=True,
-                               seed=cfg.seed + TEST_SEED_OFFSET + 1)
-        models: dict[str, Adversary] = {}
-        for name in TABLE_MODELS:
-            info: dict[str, Any] = {}
-            if name == "random":
-                model: Adversary = _Random(seed=cfg.seed)
-            else:
-                tcfg = TrainConfig(model=name, epochs=cfg.epochs, batch_size=cfg.batch_size, patience=cfg.patience, seed=cfg.seed)
-                res = run_training(data, tcfg, out / "runs" / f"{controller}__{name}", progress=progress)
-                model, info = res.model, res.metrics
-            models[name] = model
-            ev, ev_top = evaluate_adversary(model, data.test), evaluate_adversary(model, top)
-            if c_i == 0:
-                temporal[name] = ev
-            rows.append({"controller": controller, "model": name, "architecture": DISPLAY_NAMES[name],
-                         "accuracy": round(ev["accuracy"], 4), "accuracy_goal_at_top": round(ev_top["accuracy"], 4),
-                         "params": model.num_params(), "temporal": model.temporal, "team_size": model.any_team_size,
-                         "paper_accuracy": PAPER_TABLE[name][0], "paper_params": PAPER_TABLE[name][1],
-                         "test_episodes": ev["episodes"], "epochs_run": info.get("epochs_run", 0),
-                         "train_seconds": info.get("train_seconds", 0.0)})
-        sl = models["scalable_lstm"]
-        scalable = {"scalable_lstm": sl}
-        bundled = _bundled_for(controller)
-        if bundled is not None:
-            ev, ev_top = evaluate_adversary(bundled, data.test), evaluate_adversary(bundled, top)
-            m = bundled.metrics
-            episodes = m.get("train_episodes", 0) + m.get("val_episodes", 0)
-            rows.append({"controller": controller, "model": "scalable_lstm_bundled",
-                         "architecture": f"Scalable-LSTM, bundled ({episodes} training episodes)",
-                         "accuracy": round(ev["accuracy"], 4), "accuracy_goal_at_top": round(ev_top["accuracy"], 4),
-                         "params": bundled.num_params(), "temporal": True, "team_size": True,
-                         "paper_accuracy": PAPER_TABLE["scalable_lstm"][0], "paper_params": PAPER_TABLE["scalable_lstm"][1],
-                         "test_episodes": ev["episodes"], "epochs_run": m.get("epochs_run", 0),
-                         "train_seconds": m.get("train_seconds", 0.0)})
-            scalable["scalable_lstm_bundled"] = bundled
-        for n in cfg.team_sizes:
-            ep = rollout_episodes(controller, cfg.test_episodes, n_agents=n, seed=cfg.seed + TEST_SEED_OFFSET)
-            ep_top = rollout_episodes(controller, cfg.test_episodes, n_agents=n, seed=cfg.seed + TEST_SEED_OFFSET + 1,
-                                      goal_at_top=True)
-            for name, model in scalable.items():
-                team_rows.append({"controller": controller, "model": name, "n_agents": n,
-                                  "accuracy": round(evaluate_adversary(model, ep)["accuracy"], 4),
-                                  "accuracy_goal_at_top": round(evaluate_adversary(model, ep_top)["accuracy"], 4),
-                                  "chance": round(1 / n, 4), "episodes": ep.n_episodes})
-        if c_i == 0:
-            example = (data.test, sl)
+        tests = {gs: rollout_episodes(controller, cfg.test_episodes, n_agents=cfg.n_agents, goal_at_top=top,
+                                      seed=cfg.seed + TEST_SEED_OFFSET + int(top))
+                 for gs, top in (("region", False), ("top", True))}
+        for setting in cfg.settings:
+            data_cache: dict[tuple[int, str], Any] = {}
+            for name in TABLE_MODELS:
+                info: dict[str, Any] = {}
+                if name == "random":
+                    if setting != cfg.settings[0]:
+                        continue
+                    model: Adversary = _Random(seed=cfg.seed)
+                else:
+                    tcfg, n_train, layout = setting_config(setting, name, cfg)
+                    key = (n_train, layout)
+                    if key not in data_cache:
+                        data_cache[key] = rollout_episodes(controller, n_train, n_agents=cfg.n_agents, seed=cfg.seed,
+                                                           top_goal_share=TRAIN_TOP_GOAL_SHARE, layout=layout)
+                    data = AdversaryData(data_cache[key], tests["region"])
+                    res = run_training(data, tcfg, out / "runs" / f"{_slug(controller)}__{setting}__{name}", progress=progress)
+                    model, info = res.model, res.metrics
+                ev, ev_top = evaluate_adversary(model, tests["region"]), evaluate_adversary(model, tests["top"])
+                if c_i == 0 and setting == cfg.settings[-1]:
+                    temporal[name] = ev
+                rows.append({"controller": controller, "setting": "—" if name == "random" else setting, "model": name,
+                             "architecture": DISPLAY_NAMES[name],
+                             "accuracy": round(ev["accuracy"], 4), "accuracy_goal_at_top": round(ev_top["accuracy"], 4),
+                             "train_accuracy": round(info["train_accuracy"], 4) if info else None,
+                             "params": model.num_params(), "temporal": model.temporal, "team_size": model.any_team_size,
+                             "paper_accuracy": PAPER_TABLE[name][0], "paper_params": PAPER_TABLE[name][1],
+                             "train_episodes": info.get("train_episodes", 0) + info.get("val_episodes", 0),
+                             "test_episodes": ev["episodes"], "epochs_run": info.get("epochs_run", 0),
+                             "best_epoch": info.get("best_epoch"), "train_seconds": info.get("train_seconds", 0.0)})
+                if name == "scalable_lstm":
+                    for n in cfg.team_sizes:
+                        sized = {gs: rollout_episodes(controller, cfg.test_episodes, n_agents=n, goal_at_top=top,
+                                                      seed=cfg.seed + TEST_SEED_OFFSET + int(top))
+                                 for gs, top in (("region", False), ("top", True))}
+                        team_rows.append({"controller": controller, "model": f"scalable_lstm_{setting}", "n_agents": n,
+                                          "accuracy": round(evaluate_adversary(model, sized["region"])["accuracy"], 4),
+                                          "accuracy_goal_at_top": round(evaluate_adversary(model, sized["top"])["accuracy"], 4),
+                                          "chance": round(1 / n, 4), "episodes": cfg.test_episodes})
+                    if c_i == 0 and setting == cfg.settings[-1]:
+                        example = (tests["region"], model)
     _write_csv(out / "table.csv", rows)
     _write_csv(out / "team_size.csv", team_rows)
     _write_temporal_csv(out / "temporal.csv", temporal)
@@ -382,19 +406,18 @@ def write_table(out_dir: str | Path, cfg: TableConfig, progress: bool = True) ->
     ep_index = plot_example_episode(example[1], example[0], out / "example_episode.png")
     md = table_markdown(rows, team_rows, cfg)
     (out / "table.md").write_text(md)
-    summary = {"config": asdict(cfg), "rows": rows, "team_size": team_rows, "example_episode": ep_index}
+    from training.provenance import provenance
+
+    summary = {"config": asdict(cfg), "rows": rows, "team_size": team_rows, "example_episode": ep_index,
+               "provenance": provenance()}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 
-def _bundled_for(controller: str) -> Adversary | None:
-    """The bundled Scalable-LSTM when it was trained on this controller's episodes."""
-    from training.adversaries import BUNDLED_ADVERSARY, load_adversary
-
-    if not BUNDLED_ADVERSARY.is_file():
-        return None
-    model = load_adversary("scalable_lstm")
-    return model if model.metrics.get("controller") == controller else None
+def _slug(controller: str) -> str:
+    """A folder-safe name for a controller given by name or path."""
+    p = Path(controller)
+    return p.parent.name if p.suffix in (".pt", ".json") else controller
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -423,26 +446,31 @@ def _write_temporal_csv(path: Path, temporal: dict[str, dict[str, Any]]) -> None
 
 def table_markdown(rows: list[dict[str, Any]], team_rows: list[dict[str, Any]], cfg: TableConfig) -> str:
     lines = ["# Table I: adversary architectures", "",
-             f"Final-step accuracy on {cfg.test_episodes} held-out episodes (n = {cfg.n_agents}, training goal region; "
-             f"a second set with the goal at the top), each adversary trained on {cfg.train_episodes} episodes of the same "
-             f"team (seed {cfg.seed}). Paper values for Naive MARL in the last two columns.", ""]
+             f"Final-step accuracy on {cfg.test_episodes} held-out episodes per goal set (n = {cfg.n_agents}; the paper's "
+             "region, and the goal at the top), each adversary trained on episodes of the same team from the training "
+             f"goal distribution (seed {cfg.seed}) in each setting: `paper` = the authors' settings, `improved` = this "
+             "project's (`training/adversary_train.py`, `TABLE_SETTINGS`). *Train* is the accuracy on the model's own "
+             "training split (a capacity check). Paper values for Naive MARL in the last two columns.", ""]
     for controller in cfg.controllers:
-        lines += [f"## {CONTROLLER_NAMES.get(controller, controller)}", "",
-                  "| Architecture | Accuracy | Accuracy (goal at top) | No. of params | Temporal | No. of agents | Paper accuracy | Paper params |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [f"## {CONTROLLER_NAMES.get(controller, _slug(controller))}", "",
+                  "| Architecture | Setting | Accuracy (region) | Accuracy (goal at top) | Train | Epochs (best) | No. of params "
+                  "| Temporal | No. of agents | Paper accuracy | Paper params |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in rows if r["controller"] == controller):
-            lines.append(f"| {r['architecture']} | {r['accuracy']:.2f} | {r['accuracy_goal_at_top']:.2f} | {r['params']:,} | "
-                         f"{_mark(r['temporal'])} | {_mark(r['team_size'])} | {r['paper_accuracy']:.2f} | {r['paper_params']:,} |")
+            train = "—" if r["train_accuracy"] is None else f"{r['train_accuracy']:.2f}"
+            epochs = "—" if not r["epochs_run"] else f"{r['epochs_run']} ({r['best_epoch']})"
+            lines.append(f"| {r['architecture']} | {r['setting']} | {r['accuracy']:.3f} | {r['accuracy_goal_at_top']:.3f} | "
+                         f"{train} | {epochs} | {r['params']:,} | {_mark(r['temporal'])} | {_mark(r['team_size'])} | "
+                         f"{r['paper_accuracy']:.2f} | {r['paper_params']:,} |")
         lines += ["", f"Scalable-LSTM trained on n = {cfg.n_agents}, tested without fine-tuning "
-                  "(accuracy with training-region goals / with the goal at the top):", ""]
+                  "(accuracy in the paper's region / with the goal at the top):", ""]
         for model in dict.fromkeys(t["model"] for t in team_rows if t["controller"] == controller):
             sizes = [t for t in team_rows if t["controller"] == controller and t["model"] == model]
-            label = "bundled checkpoint" if model.endswith("bundled") else f"trained on {cfg.train_episodes} episodes here"
-            lines.append(f"- {label}: " + ", ".join(
+            lines.append(f"- {model.removeprefix('scalable_lstm_')} setting: " + ", ".join(
                 f"n={t['n_agents']}: {t['accuracy']:.2f} / {t['accuracy_goal_at_top']:.2f}" for t in sizes))
         lines.append("")
-    lines += ["Figures: `team_size.png`, `temporal.png`, `example_episode.png`; numbers in `table.csv`, "
-              "`team_size.csv`, `temporal.csv`.", ""]
+    lines += ["Figures: `team_size.png`, `temporal.png`, `example_episode.png`, a learning curve per model in "
+              "`runs/*/learning_curve.png`; numbers in `table.csv`, `team_size.csv`, `temporal.csv`.", ""]
     return "\n".join(lines)
 
 
@@ -461,9 +489,9 @@ def plot_team_size(team_rows: list[dict[str, Any]], path: Path, trained_n: int =
     keys = dict.fromkeys((r["controller"], r["model"]) for r in team_rows)
     for i, (controller, model) in enumerate(keys):
         rs = [r for r in team_rows if (r["controller"], r["model"]) == (controller, model)]
-        label = CONTROLLER_NAMES.get(controller, controller) + (" (bundled)" if model.endswith("bundled") else "")
+        label = f"{CONTROLLER_NAMES.get(controller, _slug(controller))} ({model.removeprefix('scalable_lstm_')})"
         ns = [r["n_agents"] for r in rs]
-        ax.plot(ns, [r["accuracy"] for r in rs], "o-", color=f"C{i}", label=f"{label}, training goals")
+        ax.plot(ns, [r["accuracy"] for r in rs], "o-", color=f"C{i}", label=f"{label}, paper's region")
         ax.plot(ns, [r["accuracy_goal_at_top"] for r in rs], "s--", color=f"C{i}", ms=4, label=f"{label}, goal at top")
     ns = sorted({r["n_agents"] for r in team_rows})
     ax.plot(ns, [1 / n for n in ns], ":", color="grey", label="chance (1/n)")

@@ -54,10 +54,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     tb = adv_sub.add_parser("table", help="train all adversaries on Naive MARL and Scripted PD: Table I + figures")
     tb.add_argument("--out", default="runs/adversary_table", help="output folder (default runs/adversary_table)")
     tb.add_argument("--controllers", default="naive,scripted_pd", help="comma-separated teams (default naive,scripted_pd)")
-    tb.add_argument("--episodes", type=int, default=1000, help="training episodes per team (default 1000)")
-    tb.add_argument("--test-episodes", type=int, default=100, help="held-out episodes per test set (default 100)")
+    tb.add_argument("--settings", default="paper,improved",
+                    help="training settings, comma-separated (default paper,improved: the authors' 1000 episodes, "
+                         "200 epochs, batch 20, and this project's 4000 episodes, batch 50, early stopping)")
+    tb.add_argument("--scale", type=float, default=1.0, help="multiply every setting's training-set size (default 1)")
+    tb.add_argument("--test-episodes", type=int, default=500, help="held-out episodes per goal set (default 500)")
     tb.add_argument("--epochs", type=int, default=200, help="at most this many epochs per model (default 200)")
-    tb.add_argument("--batch-size", type=int, default=20, help="episodes per step (default 20)")
     tb.add_argument("--seed", type=int, default=0, help="seed of data and training (default 0)")
     tb.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     tb.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -176,8 +178,16 @@ def _table(args: argparse.Namespace) -> int:
     missing = [c for c in controllers if c not in available_controllers() and not c.endswith((".pt", ".json"))]
     if missing:
         raise ValueError(f"controllers not available: {', '.join(missing)}; available: {', '.join(available_controllers())}")
-    cfg = TableConfig(controllers=controllers, train_episodes=args.episodes, test_episodes=args.test_episodes,
-                      seed=args.seed, epochs=args.epochs, batch_size=args.batch_size)
+    from training.adversary_train import TABLE_SETTINGS
+
+    settings = tuple(x.strip() for x in args.settings.split(",") if x.strip())
+    unknown = [x for x in settings if x not in TABLE_SETTINGS]
+    if unknown or not settings:
+        raise ValueError(f"unknown --settings {', '.join(unknown) or '(none)'}; choose from {', '.join(TABLE_SETTINGS)}")
+    if args.scale <= 0:
+        raise ValueError(f"--scale must be positive, got {args.scale}")
+    cfg = TableConfig(controllers=controllers, settings=settings, test_episodes=args.test_episodes,
+                      seed=args.seed, epochs=args.epochs, scale=args.scale)
     write_table(args.out, cfg, progress=not args.no_progress)
     print((Path(args.out) / "table.md").read_text())
     print(f"wrote Table I, team_size.png, temporal.png, example_episode.png and CSVs to {args.out}")

@@ -53,11 +53,16 @@ class Budget:
     """Test episodes per goal set for the task metrics, the frozen adversary and the fresh adversary's test."""
     zheng_episodes: int = 128
     """Episodes per genome and generation in the GA."""
+    table_epochs: int = 200
+    """Table I: at most this many epochs per adversary (200 in the paper's setting)."""
+    table_scale: float = 1.0
+    """Table I: multiplies its training-set sizes (1000 in the paper's setting, 4000 in the improved one)."""
 
 
 BUDGETS = {
     "smoke": Budget(frames=15_000, n_envs=100, adversary_train=80, adversary_test=30, adversary_epochs=3,
-                    adversary_batch=20, zheng_generations=1, zheng_episodes=8, eval_episodes=50),
+                    adversary_batch=20, zheng_generations=1, zheng_episodes=8, eval_episodes=50,
+                    table_epochs=3, table_scale=0.08),
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=60,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
@@ -117,12 +122,12 @@ def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 
 
 def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
-    """Table I and the team-size / temporal figures, on this run's Naive MARL and on Scripted PD."""
+    """Table I (paper and improved settings) and the team-size / temporal figures, on this run's Naive
+    MARL and on Scripted PD."""
     from training.adversary_train import TableConfig, write_table
 
-    cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"), "scripted_pd"), train_episodes=budget.adversary_train,
-                      test_episodes=budget.adversary_test, seed=seed, epochs=budget.adversary_epochs,
-                      batch_size=budget.adversary_batch, patience=max(3, budget.adversary_epochs // 5))
+    cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"), "scripted_pd"), test_episodes=budget.adversary_test,
+                      seed=seed, epochs=budget.table_epochs, scale=budget.table_scale)
     summary = write_table(run / "table", cfg)
     return {"table": "table/table.md", "rows": summary["rows"]}
 

@@ -118,3 +118,47 @@ def test_metrics_of_a_perfect_team():
     m = episode_metrics(ep)
     assert m["success_rate"] == 1.0 and m["mean_steps_to_goal"] == 1.0
     assert m["mean_return"] == pytest.approx(50 * cfg.steps)
+
+
+def test_success_test_centroid_and_per_agent_radius_that_grows_with_n():
+    from sim.scenario import team_success
+
+    goal = torch.tensor([[0.0, 0.0]])
+    six = LeaderFollowerConfig(n_agents=6)
+    twelve = LeaderFollowerConfig(n_agents=12)
+    assert six.agent_radius_n == pytest.approx(0.25) and twelve.agent_radius_n == pytest.approx(0.25 * 2 ** 0.5)
+    ring = lambda n, r: torch.stack([r * torch.cos(torch.arange(n) * 6.2832 / n), r * torch.sin(torch.arange(n) * 6.2832 / n)], -1)[None]  # noqa: E731
+    assert bool(team_success(ring(6, 0.24), goal, six)[0])          # centroid on the goal, agents inside 0.25
+    assert not bool(team_success(ring(6, 0.26), goal, six)[0])      # one radius too far
+    assert bool(team_success(ring(12, 0.34), goal, twelve)[0])      # 0.34 < 0.354 at n = 12
+    assert not bool(team_success(ring(12, 0.34), goal, six.replace(n_agents=12, agent_radius=0.2))[0])
+    lopsided = torch.tensor([[[0.2, 0.0]] * 5 + [[0.2, 0.1]]])     # every agent within 0.25, centroid 0.2 away
+    assert not bool(team_success(lopsided, goal, six)[0])
+    # numpy gives the same answer as torch
+    assert bool(team_success(ring(6, 0.24).numpy(), goal.numpy(), six)[0])
+
+
+def test_metrics_report_success_beside_the_strict_test():
+    cfg = LeaderFollowerConfig(n_agents=6)
+    ep = rollout(RandomController(), cfg, 2, seed=0)
+    offsets = np.array([[0.2, 0.0], [-0.2, 0.0], [0.0, 0.2], [0.0, -0.2], [0.1, 0.1], [-0.1, -0.1]], np.float32)
+    ep.positions[:, -1] = ep.goal[:, None, :] + offsets                   # inside 0.25, outside 0.12
+    m = episode_metrics(ep)
+    assert m["success_rate"] == 1.0 and m["strict_success_rate"] == 0.0
+    assert m["leader_at_goal_rate"] == 1.0
+    assert m["mean_final_distance"] == pytest.approx(np.linalg.norm(offsets, axis=1).mean(), rel=1e-5)
+    assert bool(ep.success().all()) and not bool(ep.strict_success().any())
+
+
+def test_swap_layout_keeps_the_followers_in_order():
+    from sim.scenario import display_permutation
+
+    perm = display_permutation(500, 6, torch.Generator().manual_seed(0), "swap")
+    leader_slot = torch.argmin(perm, dim=1)
+    for row, slot in zip(perm, leader_slot, strict=True):
+        expected = torch.arange(6)
+        expected[0], expected[slot] = slot, 0
+        assert torch.equal(row, expected)
+    assert set(leader_slot.tolist()) == set(range(6))  # every slot is used
+    with pytest.raises(ValueError, match="display_layout"):
+        LeaderFollowerConfig(display_layout="sorted")

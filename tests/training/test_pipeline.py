@@ -18,17 +18,46 @@ def _zheng_available() -> bool:
 
 @pytest.mark.slow
 def test_smoke_pipeline_and_report(tmp_path):
+    from sim.rollout import episode_metrics, rollout
+    from training.checkpoint import load_checkpoint
+    from training.controllers import load_controller
+    from training.goals import EVAL_GOAL_SETS, TRAIN_TOP_GOAL_SHARE, eval_scenario
+    from training.pipeline import BUDGETS, REFERENCE
+
     skip_zheng = not _zheng_available()
     run = run_pipeline(tmp_path / "run", "smoke", seed=0, threads=1, skip_zheng=skip_zheng)
     for stage in ("naive", "adversary", "table", "ours", "cotrained", "evaluation"):
-        assert (run / stage / "stage.json").is_file(), stage
+        marker = json.loads((run / stage / "stage.json").read_text())
+        assert marker["provenance"]["command"] and marker["provenance"]["commit"], stage
     evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
     expected = [m for m in METHODS if not (skip_zheng and m == "zheng")]
-    assert sorted(evaluation) == sorted(expected)
-    for row in evaluation.values():
-        assert 0.0 <= row["frozen_adversary_accuracy"] <= 1.0
-        assert 0.0 <= row["fresh_adversary_accuracy"] <= 1.0
-        assert set(row["observers"]) >= {"furthest_ahead", "moves_first"}
+    assert sorted(evaluation) == sorted([*expected, REFERENCE])
+    budget = BUDGETS["smoke"]
+    for method, by_goal_set in evaluation.items():
+        assert set(by_goal_set) == set(EVAL_GOAL_SETS), method
+        for row in by_goal_set.values():
+            assert row["task"]["episodes"] == budget.eval_episodes
+            assert set(row["observers"]) >= {"furthest_ahead", "moves_first"}
+            assert row["zero_shot_n12"]["episodes"] == budget.eval_episodes
+            if method != REFERENCE:
+                assert row["fresh_adversary_test_episodes"] == budget.eval_episodes
+    # Every method is measured on the same test episodes: Scripted PD's row is what a plain rollout
+    # of those seeds gives, on each goal set.
+    for gs, top in EVAL_GOAL_SETS.items():
+        ep = rollout(load_controller("scripted_pd"), eval_scenario(6, gs), budget.eval_episodes, 0 + 7000 + int(top))
+        assert evaluation["scripted_pd"][gs]["task"] == episode_metrics(ep)
+        # The physical reference reaches the goal; a broken success test or goal set would not.
+        assert evaluation[REFERENCE][gs]["task"]["success_rate"] >= 0.9
+    # One training distribution, written into every learned run's config.
+    for stage in ("naive", "ours", "cotrained"):
+        cfg = load_checkpoint(run / stage / "checkpoint.pt")["config"]["ppo"]
+        assert cfg["top_goal_share"] == TRAIN_TOP_GOAL_SHARE and cfg["bf16"] is False, stage
+    if not skip_zheng:
+        genome = json.loads((run / "zheng" / "genome.json").read_text())
+        assert genome["ga"]["top_goal_share"] == TRAIN_TOP_GOAL_SHARE
+    from sim.episodes import load_episodes
+
+    assert load_episodes(run / "adversary" / "data" / "train.npz").scenario().top_goal_share == TRAIN_TOP_GOAL_SHARE
     # Resuming a finished pipeline skips every stage and changes nothing.
     before = (run / "ours" / "checkpoint.pt").read_bytes()
     run_pipeline(run, "smoke", seed=0, threads=1, skip_zheng=skip_zheng)
@@ -38,6 +67,13 @@ def test_smoke_pipeline_and_report(tmp_path):
         assert NAMES[m] in report
     assert (run / "report" / "rewards.png").is_file()
     assert "Table I" in report and (run / "report" / "team_size.png").is_file()
+
+
+def test_stop_after_stops_and_resumes(tmp_path):
+    run = run_pipeline(tmp_path / "run", "smoke", seed=0, threads=1, skip_zheng=True, stop_after="naive")
+    assert (run / "naive" / "stage.json").is_file() and not (run / "adversary").exists()
+    with pytest.raises(ValueError, match="unknown stage"):
+        run_pipeline(tmp_path / "run", "smoke", seed=0, stop_after="nope")
 
 
 def test_resume_refuses_another_budget(tmp_path):

@@ -28,11 +28,34 @@ def _obs(n, seed=0, b=4):
 
 def test_paper_size_and_param_count_independent_of_n():
     policy = TeamPolicy()
-    assert 90_000 < policy.num_params() < 96_000
+    assert policy.num_params() == 93_004  # the paper's network, counted layer by layer
     for n in (2, 3, 6, 12):
         logits, values = policy(_obs(n))
         assert logits.shape == (4, n, 5) and values.shape == (4, n)
         assert torch.isfinite(logits).all()
+
+
+def test_followers_do_not_attend_to_the_leader_or_themselves():
+    """The leader's column (and each agent's own) is masked out of the attention: changing the
+    leader's value vector changes no follower's message, and a follower's own value is not read."""
+    torch.manual_seed(0)
+    policy = TeamPolicy()
+    obs = _obs(6)
+    captured = {}
+    policy.o.register_forward_hook(lambda mod, inp, out: captured.__setitem__("msg_in", inp[0].detach().clone()))
+    policy(obs)
+    base = captured["msg_in"]
+    hook = policy.v.register_forward_hook(lambda mod, inp, out: out + torch.eye(6)[0].view(1, 6, 1) * 100.0)
+    policy(obs)
+    hook.remove()
+    assert torch.allclose(captured["msg_in"], base)  # 100 added to the leader's value: nobody reads it
+    own = torch.zeros(1, 6, 1)
+    own[0, 3] = 100.0
+    hook = policy.v.register_forward_hook(lambda mod, inp, out: out + own)
+    policy(obs)
+    hook.remove()
+    changed = (captured["msg_in"] - base).abs().amax(dim=-1)[0]  # (n,) per receiving agent, batch 0
+    assert changed[3] == 0 and changed[1] > 0  # agent 3 ignores its own value, follower 1 reads it
 
 
 def test_followers_ignore_the_goal():

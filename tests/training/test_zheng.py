@@ -232,7 +232,8 @@ def test_run_ga_with_a_stand_in_observer():
     result = run_ga(cfg, obs, progress=False)
     assert len(result.history) == 2 and obs.updated == 2 * 4 * 3  # task_poor = 1: every genome is good
     check_genes(result.best_genome)
-    assert 0.0 <= result.metrics["success_rate"] <= 1.0
+    for goal_set in ("region", "top"):
+        assert 0.0 <= result.metrics[goal_set]["success_rate"] <= 1.0
 
 
 def test_train_zheng_writes_a_usable_run_folder(tmp_path):
@@ -242,12 +243,13 @@ def test_train_zheng_writes_a_usable_run_folder(tmp_path):
     cfg = GAConfig(generations=2, population=4, episodes=4, final_episodes=4, eval_episodes=8, cnn_steps=1,
                    initial=genes_to_dict(MID))
     run = tmp_path / "run"
-    train_zheng(cfg, run, progress=False, command="leaderid train zheng --generations 2")
+    train_zheng(cfg, run, progress=False)
     for name in ("genome.json", "cnn.pt", "fitness.csv", "fitness.png", "config.json", "train.log"):
         assert (run / name).is_file(), name
     genome = json.loads((run / "genome.json").read_text())
-    assert genome["command"] == "leaderid train zheng --generations 2"
-    assert set(genome["metrics"]) >= {"success_rate", "cnn_accuracy"}
+    assert genome["provenance"]["command"] and genome["provenance"]["packages"]["torch"]
+    assert set(genome["metrics"]["top"]) >= {"success_rate", "cnn_accuracy"}
+    assert genome["ga"]["top_goal_share"] == 0.5
     assert len((run / "fitness.csv").read_text().splitlines()) == 3
     ctrl = load_controller(str(run / "genome.json"))
     assert ctrl.act(random_states(batch=2)).shape == (2, 6)
@@ -261,5 +263,6 @@ def test_cli_train_zheng(tmp_path, capsys):
     rc = main(["train", "zheng", "--generations", "1", "--population", "2", "--episodes", "2", "--eval-episodes", "4",
                "--out", str(out), "--no-progress"])
     assert rc == 0 and (out / "genome.json").is_file()
-    assert "team success" in capsys.readouterr().out
+    out_text = capsys.readouterr().out
+    assert "region: success" in out_text and "top: success" in out_text
     assert main(["train", "zheng", "--population", "1", "--out", str(tmp_path / "bad")]) == 2
