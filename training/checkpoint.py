@@ -31,11 +31,14 @@ def package_version() -> str:
 
 def save_checkpoint(path: str | Path, *, kind: str, config: dict[str, Any], state_dict: dict[str, Any],
                     metrics: dict[str, Any] | None = None, extra: dict[str, Any] | None = None) -> Path:
+    from training.provenance import provenance
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    extra = {"provenance": provenance(), **(extra or {})}
     payload = {"format": "leaderid-checkpoint", "kind": kind, "config": config,
                "state_dict": {k: v.detach().cpu() if torch.is_tensor(v) else v for k, v in state_dict.items()},
-               "metrics": metrics or {}, "version": package_version(), **(extra or {})}
+               "metrics": metrics or {}, "version": package_version(), **extra}
     buf = io.BytesIO()
     torch.save(payload, buf)
     tmp = path.with_name(path.name + ".tmp")

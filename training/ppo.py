@@ -272,7 +272,6 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
 
 def save_policy(path: Path, policy: TeamPolicy, cfg: PPOConfig, algo: str, metrics: dict) -> Path:
     from training.checkpoint import save_checkpoint
-    from training.provenance import provenance
 
     return save_checkpoint(path, kind="policy", config={"algo": algo, "policy": policy.config(), "ppo": asdict(cfg)},
-                           state_dict=policy.state_dict(), metrics=metrics, extra={"provenance": provenance()})
+                           state_dict=policy.state_dict(), metrics=metrics)
