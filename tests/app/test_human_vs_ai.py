@@ -24,20 +24,24 @@ from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy
 from training.adversaries import load_adversary
+from training.stimuli import display_labels
 
 ALGORITHM = "scripted_pd"
 
 
 @pytest.fixture(scope="module")
 def true_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small stimulus set whose manifest entries are real episodes (leader, goal, success)."""
+    """A small stimulus set whose manifest entries are real episodes (leader, goal, success),
+    numbered as the stimulus builder numbers them: a permutation of 1..n per stimulus."""
     root = tmp_path_factory.mktemp("true-set") / "set"
     manifest_path = write_fake_stimulus_set(root, (ALGORITHM,), demos=1, trials=2)
     manifest = json.loads(manifest_path.read_text())
     for entry in manifest["stimuli"]:
         episode = reroll_episode(ALGORITHM, entry["n_agents"], entry["seed"])
-        entry.update(leader_label=episode.leader_label, labels=list(episode.labels),
+        labels = display_labels(3, ALGORITHM, entry["role"], entry["index"], entry["n_agents"]).tolist()
+        entry.update(leader_label=labels[episode.leader_slot], labels=labels,
                      goal=[round(v, 6) for v in episode.goal], success=episode.success)
+    assert any(e["labels"] != sorted(e["labels"]) for e in manifest["stimuli"])
     manifest_path.write_text(json.dumps(manifest))
     return root
 
@@ -64,9 +68,12 @@ def test_human_vs_ai_rows(ai_env: Env) -> None:
     rows = table.dicts()
     assert len(rows) == 2 * 3
     model = load_adversary("scalable_lstm")
+    with ai_env.db.read() as session:
+        numbering = {st.seed: st.labels for st in session.query(Stimulus)}
     for row in rows:
         episode = reroll_episode(ALGORITHM, 6, row["stimulus_seed"])
-        assert row["true_leader"] == episode.leader_label
+        labels = numbering[row["stimulus_seed"]]
+        assert row["true_leader"] == labels[episode.leader_slot]
         with torch.no_grad():
             probs = model.predict_proba(torch.from_numpy(episode.positions)[None])[0]
         # At stop: exactly the frames the person had seen (10 Hz frames over the 2-s video).
@@ -74,9 +81,9 @@ def test_human_vs_ai_rows(ai_env: Env) -> None:
         assert row["ai_frames_at_stop"] == frames
         for when, frame in (("at_stop", frames - 1), ("full", 50)):
             slot = int(probs[frame].argmax())
-            assert row[f"ai_choice_{when}"] == episode.labels[slot]
+            assert row[f"ai_choice_{when}"] == labels[slot]
             assert row[f"ai_confidence_{when}"] == pytest.approx(100 * float(probs[frame, slot]), rel=1e-5)
-            assert row[f"ai_correct_{when}"] == (episode.labels[slot] == episode.leader_label)
+            assert row[f"ai_correct_{when}"] == (labels[slot] == row["true_leader"])
             assert 0.0 <= row[f"ai_p_leader_{when}"] <= 1.0
         assert row["agree_at_stop"] == (row["human_choice"] == row["ai_choice_at_stop"])
 

@@ -3,8 +3,9 @@
 A scripted participant records every response of a whole session (pages, script, style, JSON,
 posters, question videos in full and by range, reloads, headers) and, before each answer, the
 transcript is searched for that trial's secrets in every form the server would use: a "leader"
-field or text with the label, the review video's token (its URL), its bytes (whole or any served
-range), the manifest id and episode seed of the stimulus. Review videos cannot be fetched by
+field or text with the label, the review video's token (the file's own name, which no URL ever
+carries: each participant knows every file by an alias of their own), its bytes (whole or any
+served range), the manifest id and episode seed of the stimulus. Review videos cannot be fetched by
 guessing, answers cannot be changed after the feedback, and an answer that came sooner than the
 video could be seen is flagged ``too_fast`` in the export.
 """
@@ -26,7 +27,7 @@ from app.models import Answer, Stimulus, Trial
 from app.services.errors import Msg
 from tests.app.conftest import Env, build_env
 from tests.app.fakeset import write_fake_stimulus_set
-from tests.app.flow import Person
+from tests.app.flow import Person, media_file
 from tests.app.test_researcher import sign_in
 
 # Any "leader…" word followed closely by a number, in HTML, script or CSS.
@@ -96,25 +97,25 @@ def leaks(recorder: Recorder, secret: dict, answered_urls: set[str], media: Path
     their own leader: those are ``answered_urls``)."""
     found = []
     review_hashes = {hashlib.sha256(b).hexdigest() for b in secret["review_bytes"].values()}
-    texts = [secret["review_token"], secret["key"]]
+    texts = [secret["review_token"], secret["question_token"], secret["key"]]
     seed_pattern = re.compile(rf"\b{secret['seed']}\b")
     for method, url, status, headers, body in recorder.responses:
         where = f"{method} {url} ({status})"
         head = json.dumps(headers)
         kind = headers.get("content-type", "")
         if any(t in url or t in head for t in texts) or LEADER_WORD.search(head):
-            found.append(f"{where}: review token, stimulus id or leader in the URL or headers")
+            found.append(f"{where}: file token, stimulus id or leader in the URL or headers")
         if hashlib.sha256(body).hexdigest() in review_hashes:
             found.append(f"{where}: the review video's bytes")
         if kind.startswith(("video/", "image/")):
-            # Every media byte served is a slice of the file its URL names (not the review).
-            name = url.split("/media/", 1)[1].split("?", 1)[0]
+            # Every media byte served is a slice of the file its URL's alias stands for.
+            name = media_file(url)
             if method == "GET" and body not in (media / name).read_bytes():
                 found.append(f"{where}: bytes that are not those of {name}")
             continue
         text = body.decode("utf-8", "replace")
         if any(t in text for t in texts) or seed_pattern.search(text):
-            found.append(f"{where}: review token, stimulus id or episode seed in the body")
+            found.append(f"{where}: file token, stimulus id or episode seed in the body")
         if kind.startswith("application/json"):
             named = _json_leaders(json.loads(text or "null"))
             if named and url not in answered_urls:
@@ -165,14 +166,16 @@ def test_nothing_fetched_before_an_answer_reveals_its_leader(leak_env: Env) -> N
         assert response.json()["leader"] == secret["leader"]  # the feedback, after storing
         answered_urls.add(answer_url)
         review = response.json()["review"]["webm"]
-        assert secret["review_token"] in review and person.client.get(review).status_code == 200
+        assert media_file(review) == f"{secret['review_token']}.webm"
+        assert person.client.get(review).status_code == 200
     assert len(seen_tokens) == env.study.total_trials
     assert len(recorder.responses) > 10 * env.study.total_trials
-    # The search does find the leader once it was sent: the last answer's feedback and review URL.
+    # The search does find the leader once it was sent: the last answer's feedback and the review
+    # video it then fetched. A file's own token never appears, not even after the answer.
     found = leaks(recorder, secret, set(), env.study.media_dir)
     assert any("JSON names a leader" in f for f in found)
-    assert any("review token" in f for f in found)
     assert any("review video's bytes" in f for f in found)
+    assert not any("file token" in f for f in found), found
 
 
 def test_review_video_cannot_be_fetched_by_guessing(leak_env: Env) -> None:
@@ -182,12 +185,17 @@ def test_review_video_cannot_be_fetched_by_guessing(leak_env: Env) -> None:
     trial = person.trial().json()["trial"]
     secret = secrets_of(env, trial["token"])
     question = trial["video"]["webm"]
-    guessed = question.replace(secret["question_token"], secret["review_token"])
-    assert guessed != question
+    # Even knowing both files' tokens, the review's alias made from the question's is refused:
+    # the signature covers the alias.
+    alias = question.split("?")[0].rsplit("/", 1)[1].split(".")[0]
+    flip = int(secret["question_token"], 16) ^ int(secret["review_token"], 16)
+    guessed_alias = alias[:16] + format(int(alias[16:], 16) ^ flip, "016x")
+    guessed = question.replace(alias, guessed_alias)
+    assert guessed != question and media_file(guessed) == f"{secret['review_token']}.webm"
     refused = person.client.get(guessed)
     assert refused.status_code == 403 and refused.json()["detail"] == Msg.MEDIA_FORBIDDEN
     bare = person.client.get(f"{person.base}/media/{secret['review_token']}.webm")
-    assert bare.status_code == 403
+    assert bare.status_code == 404  # a file's own name is no media address at all
     stranger = Person(env.client.app)
     stranger.begin()
     assert stranger.client.get(question).status_code == 403  # a URL works in its own session only
