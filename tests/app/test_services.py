@@ -275,10 +275,17 @@ def test_repeat_worker_is_refused_and_unfinished_one_resumes(setup) -> None:  # 
         entry = P.enter(s, study, params, None, utcnow())
         assert entry.kind == "participant" and entry.session_token
         pid = entry.participant.id
-    with db.write() as s:  # another browser, same worker, new assignment: resumes, new cookie
-        again = P.enter(s, study, EntryParams(**{**params.__dict__, "assignment_id": "A2"}), None, utcnow())
+    with db.write() as s:  # another browser, same worker, same assignment: resumes, new cookie
+        again = P.enter(s, study, params, None, utcnow())
         assert again.kind == "participant" and again.participant.id == pid and again.session_token
-        assert again.participant.identity.assignment_id == "A2"
+        token = again.session_token
+    with db.write() as s:  # another browser with a new assignment (issue 19): refused, untouched
+        other = P.enter(s, study, EntryParams(**{**params.__dict__, "assignment_id": "A2"}), None, utcnow())
+        assert other.kind == "other_attempt" and other.session_token is None
+    with db.write() as s:  # the browser that holds the session moves it to a new assignment
+        moved = P.enter(s, study, EntryParams(**{**params.__dict__, "assignment_id": "A2"}), token, utcnow())
+        assert moved.kind == "participant" and moved.session_token is None
+        assert moved.participant.identity.assignment_id == "A2"
     with db.write() as s:
         s.get(Participant, pid).status = ParticipantStatus.COMPLETED
     with db.write() as s:
