@@ -25,6 +25,11 @@ def register_report(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="report folder (default RUN_DIR/report)")
     p.set_defaults(func=_report)
 
+    b = sub.add_parser("bundle", help="make training/bundled/ (artifacts, report, metrics.json, README tables) "
+                                      "from one finished `train all` folder")
+    b.add_argument("run_dir", metavar="RUN_DIR")
+    b.set_defaults(func=_bundle)
+
 
 def _train_all(args: argparse.Namespace) -> int:
     from training.pipeline import run_pipeline
@@ -41,4 +46,13 @@ def _report(args: argparse.Namespace) -> int:
 
     path = write_report([*args.run_dirs], args.out)
     print(f"wrote {path}")
+    return 0
+
+
+def _bundle(args: argparse.Namespace) -> int:
+    from training.bundle import BUNDLED, bundle_run
+
+    bundle_run(args.run_dir)
+    print(f"bundled {args.run_dir} into {BUNDLED}: controllers, scalable_lstm.pt, zheng.json, figures/, metrics.json; "
+          "README tables rendered")
     return 0

@@ -1,36 +1,53 @@
 """``leaderid report RUN_DIR [RUN_DIR ...]``: the paper's comparison as markdown with PNG figures.
 
-Each RUN_DIR is one ``leaderid train all`` folder (one training seed). Figures over several folders
-show the mean and a 95 % t-interval across seeds.
+Each RUN_DIR is one ``leaderid train all`` folder (one training seed). Every table shows both goal
+sets (the paper's region and the goal at the top) and the oracle as the physical reference row;
+with several folders, cells are the mean ± a 95 % t-interval across seeds.
 
 Normalisation (the paper plots both rewards "normalized between 0 and 1" without saying how):
 task reward → the share of its start distance to the goal each agent covered, averaged over
 agents and episodes (1 = every agent on the goal); identity-hiding reward → the share of steps at
 which the frozen adversary did *not* name the true leader (1 = never caught).
+
+The README tables are rendered here too (``readme_blocks``), from the committed
+``training/bundled/metrics.json``, so that no number in prose is typed by hand.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["write_report"]
+__all__ = ["NAMES", "write_report", "load_run", "readme_blocks", "ci95"]
 
-NAMES = {"scripted_pd": "Scripted PD", "zheng": "Zheng et al.", "naive": "Naive MARL", "ours": "Ours",
-         "cotrained": "Co-trained"}
+NAMES = {"oracle": "Oracle (all agents told the goal)", "scripted_pd": "Scripted PD", "zheng": "Zheng et al.",
+         "naive": "Naive MARL", "ours": "Ours", "cotrained": "Co-trained"}
+GOAL_SETS = {"region": "paper's region", "top": "goal at top"}
+ARCH_NAMES = {"random": "Random guess", "lstm": "LSTM", "cnn": "Zheng et al. (CNN)", "scalable_lstm": "Scalable-LSTM"}
 
 
-def _load_eval(run: Path) -> dict[str, Any]:
+def load_run(run: Path) -> dict[str, Any]:
+    """A finished pipeline folder as one dict: budget, seed, evaluation, Table I rows, stage seconds."""
     marker = run / "evaluation" / "stage.json"
     if not marker.is_file():
         raise ValueError(f"{run} has no finished evaluation stage; run `leaderid train all --out {run}` to finish it")
-    return json.loads(marker.read_text())["result"]
+    pipeline = json.loads((run / "pipeline.json").read_text())
+    stages = {}
+    for stage_json in sorted(run.glob("*/stage.json")):
+        info = json.loads(stage_json.read_text())
+        stages[info["stage"]] = {"seconds": info["seconds"], "provenance": info.get("provenance")}
+    table = run / "table" / "summary.json"
+    return {"budget_name": pipeline["budget_name"], "budget": pipeline["budget"], "seed": pipeline["seed"],
+            "evaluation": json.loads(marker.read_text())["result"], "stages": stages,
+            "table": json.loads(table.read_text())["rows"] if table.is_file() else []}
 
 
-def _ci95(values: list[float]) -> tuple[float, float]:
+def ci95(values: list[float]) -> tuple[float, float]:
+    """Mean and half-width of a 95 % t-interval (0 for one value)."""
     arr = np.asarray(values, dtype=float)
     if len(arr) < 2:
         return float(arr.mean()), 0.0
@@ -38,6 +55,107 @@ def _ci95(values: list[float]) -> tuple[float, float]:
 
     return float(arr.mean()), float(t.ppf(0.975, len(arr) - 1) * arr.std(ddof=1) / np.sqrt(len(arr)))
 
+
+def _cell(values: list[float], digits: int = 3) -> str:
+    values = [v for v in values if v is not None]
+    if not values:
+        return "—"
+    mean, half = ci95(values)
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if len(values) > 1 else "")
+
+
+def _methods(evals: list[dict]) -> list[str]:
+    return [m for m in NAMES if any(m in e for e in evals)]
+
+
+def _get(evals: list[dict], method: str, gs: str, *path: str) -> list[float]:
+    out = []
+    for e in evals:
+        node: Any = e.get(method, {}).get(gs)
+        for key in path:
+            node = None if node is None else node.get(key)
+        if node is not None:
+            out.append(node)
+    return out
+
+
+def best_rule(row: dict[str, Any]) -> tuple[str, float]:
+    """The hand-made observer that finds this team's leader most often (name, accuracy)."""
+    name = max(row["observers"], key=row["observers"].get)
+    return name, row["observers"][name]
+
+
+# ------------------------------------------------------------------------------------------ tables
+
+def comparison_table(evals: list[dict]) -> list[str]:
+    """The headline table: success and hiding, both goal sets, one row per method and the oracle."""
+    lines = ["| method | goal set | success | strict success | leader at goal | task reward | success n = 12 (zero-shot) "
+             "| frozen adversary | fresh adversary | best hand-made rule |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for m in _methods(evals):
+        for gs, gs_name in GOAL_SETS.items():
+            rules = [best_rule(e[m][gs]) for e in evals if m in e]
+            rule = _cell([acc for _, acc in rules]) + (f" ({rules[0][0]})" if rules else "")
+            lines.append("| " + " | ".join([
+                NAMES[m], gs_name, _cell(_get(evals, m, gs, "task", "success_rate")),
+                _cell(_get(evals, m, gs, "task", "strict_success_rate")),
+                _cell(_get(evals, m, gs, "task", "leader_at_goal_rate")),
+                _cell(_get(evals, m, gs, "task", "task_reward"), 1),
+                _cell(_get(evals, m, gs, "zero_shot_n12", "success_rate")),
+                _cell(_get(evals, m, gs, "frozen_adversary_accuracy")),
+                _cell(_get(evals, m, gs, "fresh_adversary_accuracy")), rule]) + " |")
+    return lines
+
+
+def table_one(rows: list[dict[str, Any]], controller_prefix: str | None = None) -> list[str]:
+    """Table I for the first team in the rows (Naive MARL): each architecture in each setting."""
+    if not rows:
+        return ["(no Table I in this run)"]
+    first = rows[0]["controller"] if controller_prefix is None else controller_prefix
+    own = [r for r in rows if r["controller"] == first]
+    lines = ["| architecture | setting | accuracy (region) | accuracy (goal at top) | train accuracy | epochs (best) "
+             "| params | paper accuracy | within 0.05 of the paper |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in own:
+        train = "—" if r["train_accuracy"] is None else f"{r['train_accuracy']:.3f}"
+        epochs = "—" if not r["epochs_run"] else f"{r['epochs_run']} ({r['best_epoch']})"
+        close = "yes" if abs(r["accuracy"] - r["paper_accuracy"]) <= 0.05 else "no"
+        lines.append(f"| {r['architecture']} | {r['setting']} | {r['accuracy']:.3f} | {r['accuracy_goal_at_top']:.3f} | "
+                     f"{train} | {epochs} | {r['params']:,} | {r['paper_accuracy']:.2f} | {close} |")
+    return lines
+
+
+def timings(runs: list[dict]) -> list[str]:
+    stages = list(dict.fromkeys(s for r in runs for s in r["stages"]))
+    lines = ["| stage | " + " | ".join(f"seed {r['seed']}" for r in runs) + " |", "|---" * (1 + len(runs)) + "|"]
+    for s in stages:
+        lines.append(f"| {s} | " + " | ".join(f"{r['stages'].get(s, {}).get('seconds', float('nan')):,.0f} s" for r in runs) + " |")
+    lines.append("| **total** | " + " | ".join(f"{sum(v['seconds'] for v in r['stages'].values()) / 60:.1f} min"
+                                             for r in runs) + " |")
+    return lines
+
+
+def findings(evals: list[dict]) -> list[str]:
+    """Plain statements computed from the numbers, favourable or not."""
+    methods = _methods(evals)
+    out = []
+
+    def mean(m: str, gs: str, *path: str) -> float:
+        return float(np.mean(_get(evals, m, gs, *path)))
+
+    for gs, gs_name in GOAL_SETS.items():
+        if "ours" in methods and "naive" in methods:
+            out.append(f"- {gs_name}: the frozen adversary finds the leader of Naive MARL "
+                       f"{mean('naive', gs, 'frozen_adversary_accuracy'):.3f} of the time and of Ours "
+                       f"{mean('ours', gs, 'frozen_adversary_accuracy'):.3f}; a fresh Scalable-LSTM trained on each "
+                       f"team's own episodes finds them {mean('naive', gs, 'fresh_adversary_accuracy'):.3f} and "
+                       f"{mean('ours', gs, 'fresh_adversary_accuracy'):.3f}.")
+        if "oracle" in methods:
+            learned = [m for m in ("naive", "ours", "cotrained") if m in methods]
+            gaps = ", ".join(f"{NAMES[m]} {mean(m, gs, 'task', 'success_rate'):.3f}" for m in learned)
+            out.append(f"- {gs_name}: success of the oracle {mean('oracle', gs, 'task', 'success_rate'):.3f}; {gaps}.")
+    return out
+
+
+# ----------------------------------------------------------------------------------------- figures
 
 def _plt():
     import matplotlib
@@ -48,34 +166,27 @@ def _plt():
     return plt
 
 
-def _bar_figure(evals: list[dict], methods: list[str], path: Path) -> dict[str, dict[str, tuple[float, float]]]:
+def _bar_figure(evals: list[dict], gs: str, path: Path) -> None:
     plt = _plt()
-    stats: dict[str, dict[str, tuple[float, float]]] = {}
+    methods = [m for m in _methods(evals) if m != "oracle"]
     fig, ax = plt.subplots(figsize=(8, 3.8))
-    width = 0.38
-    x = np.arange(len(methods))
+    width, x = 0.38, np.arange(len(methods))
     for k, (key, label) in enumerate((("task_reward_normalized", "task reward"),
                                        ("identity_hiding_normalized", "identity-hiding reward"))):
-        means, errs = [], []
-        for m in methods:
-            mean, half = _ci95([e[m][key] for e in evals if m in e])
-            stats.setdefault(m, {})[key] = (mean, half)
-            means.append(mean)
-            errs.append(half)
-        ax.bar(x + (k - 0.5) * width, means, width, yerr=errs, capsize=3, label=label)
-    ax.set_xticks(x, [NAMES.get(m, m) for m in methods])
+        stats = [ci95(_get(evals, m, gs, key)) for m in methods]
+        ax.bar(x + (k - 0.5) * width, [s[0] for s in stats], width, yerr=[s[1] for s in stats], capsize=3, label=label)
+    ax.set_xticks(x, [NAMES[m] for m in methods])
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("normalised (0–1)")
     ax.legend(loc="lower right")
-    ax.set_title(f"Task and identity-hiding reward, mean and 95% interval over {len(evals)} seed(s)")
+    ax.set_title(f"Task and identity-hiding reward ({GOAL_SETS[gs]}), {len(evals)} seed(s)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-    return stats
 
 
-def _snapshots(run: Path, out: Path, budget_seed: int) -> list[str]:
-    """Zheng et al. and Ours for the same goal; Ours for three goals."""
+def _snapshots(run: Path, out: Path, seed: int) -> list[str]:
+    """Zheng et al. and Ours for the same goal; Ours for three goals (goal at top)."""
     from sim.render import snapshot_strip
     from training.adversary_data import rollout_episodes
     from training.pipeline import method_controller
@@ -84,113 +195,80 @@ def _snapshots(run: Path, out: Path, budget_seed: int) -> list[str]:
     for method in ("zheng", "ours"):
         try:
             ctrl = method_controller(run, method)
-        except ValueError:
+        except (ValueError, FileNotFoundError):
             continue
-        ep = rollout_episodes(ctrl, 3, goal_at_top=True, seed=budget_seed + 4242)
-        name = f"snapshots_{method}_goal0.png"
-        snapshot_strip(ep, 0, out / name)
-        written.append(name)
-        if method == "ours":
-            for i in (1, 2):
-                name = f"snapshots_ours_goal{i}.png"
-                snapshot_strip(ep, i, out / name)
-                written.append(name)
+        ep = rollout_episodes(ctrl, 3, goal_at_top=True, seed=seed + 4242)
+        for i in ((0,) if method == "zheng" else (0, 1, 2)):
+            name = f"snapshots_{method}_goal{i}.png"
+            snapshot_strip(ep, i, out / name)
+            written.append(name)
     return written
 
 
-def _fmt(x: float | None, digits: int = 3) -> str:
-    return "n/a" if x is None else f"{x:.{digits}f}"
-
+# ------------------------------------------------------------------------------------------ report
 
 def write_report(run_dirs: list[str | Path], out: str | Path | None = None) -> Path:
-    runs = [Path(r) for r in run_dirs]
-    evals = [_load_eval(r) for r in runs]
-    out_dir = Path(out) if out is not None else runs[0] / "report"
+    paths = [Path(r) for r in run_dirs]
+    runs = [load_run(p) for p in paths]
+    evals = [r["evaluation"] for r in runs]
+    out_dir = Path(out) if out is not None else paths[0] / "report"
     out_dir.mkdir(parents=True, exist_ok=True)
-    methods = [m for m in NAMES if any(m in e for e in evals)]
-    lines = [f"# leaderid report: {', '.join(str(r) for r in runs)}", ""]
-    pipeline = json.loads((runs[0] / "pipeline.json").read_text())
-    lines += [f"Budget `{pipeline['budget_name']}`; seeds {[json.loads((r / 'pipeline.json').read_text())['seed'] for r in runs]}.", ""]
+    seeds = [r["seed"] for r in runs]
+    budget = runs[0]["budget"]
+    lines = ["# leaderid report", "",
+             f"Written by `leaderid report {' '.join(str(p) for p in paths)}`; budget `{runs[0]['budget_name']}`, "
+             f"seeds {seeds}; {budget['eval_episodes']} test episodes per goal set and method (the same seeds for every "
+             f"method), n = 6 unless stated. Every learned or tuned method trained on one goal distribution "
+             f"(`training/goals.py`).", "",
+             "Success: at the last step the team's centroid is within 0.15 of the goal and every agent within "
+             "0.25·√(n/6). Strict success: every agent within 0.12 (the reference's bonus radius). Frozen adversary: "
+             "the stage-2 Scalable-LSTM trained on Naive MARL; fresh adversary: a Scalable-LSTM trained from scratch "
+             f"on {budget['adversary_train']} of the method's own episodes; best hand-made rule: the most accurate of "
+             "the rules in `training/observers.py`. Chance is 1/6 ≈ 0.167.", "",
+             "## Comparison", "", *comparison_table(evals), "", "### What the numbers say", "", *findings(evals), ""]
+    for gs in GOAL_SETS:
+        _bar_figure(evals, gs, out_dir / f"rewards_{gs}.png")
+        lines += [f"![rewards, {GOAL_SETS[gs]}](rewards_{gs}.png)", ""]
 
-    table = runs[0] / "table" / "table.md"
-    lines += ["## Table I: leader identification (stage 2)", ""]
-    if table.is_file():
-        import shutil
+    lines += ["## Table I: leader identification (stage 2), Naive MARL", "", *table_one(runs[0]["table"]), ""]
+    table_dir = paths[0] / "table"
+    if (table_dir / "table.md").is_file():
+        lines += ["Every team and the zero-shot team sizes: `table.md` beside this report.", ""]
+        shutil.copy(table_dir / "table.md", out_dir / "table.md")
+        for name in ("team_size.png", "temporal.png", "example_episode.png", "table.csv", "team_size.csv", "temporal.csv"):
+            if (table_dir / name).is_file():
+                shutil.copy(table_dir / name, out_dir / name)
+                if name.endswith(".png"):
+                    lines += [f"![{name}]({name})", ""]
 
-        lines += [table.read_text(), ""]
-        for png in ("team_size.png", "temporal.png", "example_episode.png"):
-            if (runs[0] / "table" / png).is_file():
-                shutil.copy(runs[0] / "table" / png, out_dir / png)
-                lines += [f"![{png}]({png})", ""]
-    else:
-        adv = json.loads((runs[0] / "adversary" / "stage.json").read_text())["result"]["metrics"]
-        lines += [f"Only the stage-2 Scalable-LSTM was trained in this run: test accuracy "
-                  f"{_fmt(adv.get('test_accuracy'))} on {adv.get('test_episodes')} held-out Naive MARL episodes, "
-                  f"{adv.get('params')} parameters. `leaderid adversary table` writes the full Table I.", ""]
-
-    stats = _bar_figure(evals, methods, out_dir / "rewards.png")
-    lines += ["## Task and identity-hiding reward (normalised)", "",
-              "Task reward: share of the start distance to the goal covered; identity-hiding reward: share of steps at "
-              "which the frozen adversary did not name the leader (both 0–1, see `training/report.py`). "
-              "Mean ± 95% t-interval over seeds (± 0 with one seed).", "",
-              "| method | task reward | identity-hiding reward | team success (n=6, goal at top) |", "|---|---|---|---|"]
-    for m in methods:
-        tr, ih = stats[m]["task_reward_normalized"], stats[m]["identity_hiding_normalized"]
-        succ = _ci95([e[m]["task"]["success_rate"] for e in evals if m in e])
-        lines.append(f"| {NAMES[m]} | {tr[0]:.3f} ± {tr[1]:.3f} | {ih[0]:.3f} ± {ih[1]:.3f} | {succ[0]:.3f} ± {succ[1]:.3f} |")
-    lines += ["", "![rewards](rewards.png)", ""]
-
-    lines += ["## Trajectory snapshots", ""]
-    for name in _snapshots(runs[0], out_dir, pipeline["seed"]):
+    lines += ["## Trajectory snapshots (goal at top)", ""]
+    for name in _snapshots(paths[0], out_dir, seeds[0]):
         lines += [f"![{name}]({name})", ""]
-
-    lines += ["## Zero-shot n = 12 (trained on n = 6)", "", f"Mean over {len(evals)} seed(s).", "",
-              "| method | team success | task reward | frozen adversary accuracy |", "|---|---|---|---|"]
-    for m in methods:
-        z = [e[m]["zero_shot_n12"] for e in evals if m in e and "zero_shot_n12" in e[m]]
-        if z:
-            lines.append(f"| {NAMES[m]} | {np.mean([r['success_rate'] for r in z]):.3f} | "
-                         f"{np.mean([r['task_reward'] for r in z]):.1f} | {np.mean([r['frozen_adversary_accuracy'] for r in z]):.3f} |")
-    lines += ["", "## Beyond the paper: does the leader stay hidden from an observer that adapts?", "",
-              "(a) the frozen stage-2 Scalable-LSTM; (b) a fresh Scalable-LSTM trained on this method's own episodes and "
-              "tested on held-out ones; (c) hand-made rules (`training/observers.py`). Chance is 1/6 ≈ 0.167. "
-              f"(a) and (b): mean ± 95% t-interval over {len(evals)} seed(s), each seed's value in brackets; "
-              "(c): mean.", ""]
-    observer_names = sorted({k for e in evals for m in e for k in e[m]["observers"]})
-    lines += ["| method | (a) frozen | (b) fresh | " + " | ".join(f"(c) {o}" for o in observer_names) + " |",
-              "|---" * (3 + len(observer_names)) + "|"]
-    for m in methods:
-        rows = [e[m] for e in evals if m in e]
-        cells = [_with_seeds([r[key] for r in rows]) for key in ("frozen_adversary_accuracy", "fresh_adversary_accuracy")]
-        cells += [f"{np.mean([r['observers'][o] for r in rows]):.3f}" for o in observer_names]
-        lines.append(f"| {NAMES[m]} | " + " | ".join(cells) + " |")
-    lines.append("")
-    lines += _findings(evals, methods)
+    lines += ["## Hand-made rules", "", "| method | goal set | " + " | ".join(_rule_names(evals)) + " |",
+              "|---" * (2 + len(_rule_names(evals))) + "|"]
+    for m in _methods(evals):
+        for gs, gs_name in GOAL_SETS.items():
+            lines.append(f"| {NAMES[m]} | {gs_name} | " + " | ".join(
+                _cell(_get(evals, m, gs, "observers", o)) for o in _rule_names(evals)) + " |")
+    lines += ["", "## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path
 
 
-def _with_seeds(values: list[float]) -> str:
-    mean, half = _ci95(values)
-    text = f"{mean:.3f} ± {half:.3f}"
-    return text + (" (" + ", ".join(f"{v:.2f}" for v in values) + ")" if len(values) > 1 else "")
+def _rule_names(evals: list[dict]) -> list[str]:
+    return sorted({o for e in evals for m in e for gs in e[m] for o in e[m][gs]["observers"]})
 
 
-def _findings(evals: list[dict], methods: list[str]) -> list[str]:
-    """Plain statements computed from the numbers, favourable or not."""
-    def mean(m: str, key: str) -> float:
-        return float(np.mean([e[m][key] for e in evals if m in e]))
+# ------------------------------------------------------------------------------------ README blocks
 
-    out = ["### What the numbers say", ""]
-    if "ours" in methods and "naive" in methods:
-        out.append(f"- Frozen adversary: {mean('naive', 'frozen_adversary_accuracy'):.3f} on Naive MARL vs "
-                   f"{mean('ours', 'frozen_adversary_accuracy'):.3f} on Ours.")
-        out.append(f"- A fresh adversary trained on Ours reaches {mean('ours', 'fresh_adversary_accuracy'):.3f} "
-                   f"(on Naive MARL {mean('naive', 'fresh_adversary_accuracy'):.3f}).")
-    if "ours" in methods and "cotrained" in methods:
-        o, c = mean("ours", "fresh_adversary_accuracy"), mean("cotrained", "fresh_adversary_accuracy")
-        verdict = "beats" if c < o else "does not beat"
-        out.append(f"- Against a fresh adversary, Co-trained ({c:.3f}) {verdict} Ours ({o:.3f}).")
-    out.append("")
-    return out
+def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
+    """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.bundle``)."""
+    run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
+           "seed": metrics["seed"]}
+    return {
+        "comparison": "\n".join(comparison_table([run["evaluation"]])),
+        "findings": "\n".join(findings([run["evaluation"]])),
+        "table1": "\n".join(table_one(run["table"])),
+        "timings": "\n".join(timings([run])),
+    }

@@ -1,0 +1,86 @@
+"""``leaderid bundle RUN_DIR``: a finished ``leaderid train all`` folder becomes ``training/bundled/``.
+
+Copies every controller, the stage-2 Scalable-LSTM and the Zheng genome, writes the report and Table I
+beside them, writes ``metrics.json`` (the evaluation, Table I rows, stage times and each stage's
+provenance, plus the provenance of this command) and renders the generated blocks of README.md and
+``training/bundled/README.md`` from that file. Nothing here is edited by hand; run the chain again to
+change it.
+
+A generated block in a README looks like::
+
+    <!-- generated: comparison (leaderid bundle; do not edit) -->
+    ...
+    <!-- end generated: comparison -->
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+from typing import Any
+
+__all__ = ["bundle_run", "render_readme", "README_FILES", "BLOCK"]
+
+ROOT = Path(__file__).resolve().parent.parent
+BUNDLED = Path(__file__).resolve().parent / "bundled"
+README_FILES = (ROOT / "README.md", BUNDLED / "README.md")
+BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) \(leaderid bundle; do not edit\) -->\n)(?P<body>.*?)"
+                   r"(\n<!-- end generated: (?P=name) -->)", re.S)
+ARTIFACTS = {"naive.pt": "naive/checkpoint.pt", "ours.pt": "ours/checkpoint.pt", "cotrained.pt": "cotrained/checkpoint.pt",
+             "scalable_lstm.pt": "adversary/checkpoint.pt", "zheng.json": "zheng/genome.json"}
+
+
+def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> dict[str, Any]:
+    from training.provenance import provenance
+    from training.report import load_run, write_report
+
+    run = Path(run)
+    dest = Path(dest)
+    info = load_run(run)
+    missing = [src for src in ARTIFACTS.values() if not (run / src).is_file()]
+    if missing:
+        raise ValueError(f"{run} is not a finished `leaderid train all` folder: missing {', '.join(missing)}")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name, src in ARTIFACTS.items():
+        shutil.copy(run / src, dest / name)
+    figures = dest / "figures"
+    if figures.is_dir():
+        shutil.rmtree(figures)
+    report_dir = figures / "report"
+    write_report([run], report_dir)
+    for stage in ("naive", "ours", "cotrained"):
+        curve = run / stage / "learning_curve.png"
+        if curve.is_file():
+            shutil.copy(curve, figures / f"{stage}_learning_curve.png")
+    if (run / "zheng" / "fitness.png").is_file():
+        shutil.copy(run / "zheng" / "fitness.png", figures / "zheng_fitness.png")
+    metrics = {"made_by": provenance(), "run": str(run), **info}
+    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    for readme in readmes:
+        if readme.is_file():
+            readme.write_text(render_readme(readme.read_text(), metrics))
+    return metrics
+
+
+def render_readme(text: str, metrics: dict[str, Any]) -> str:
+    """``text`` with every generated block replaced by the one rendered from ``metrics``."""
+    from training.report import readme_blocks
+
+    blocks = readme_blocks(metrics)
+
+    def sub(match: re.Match) -> str:
+        name = match.group("name")
+        if name not in blocks:
+            raise ValueError(f"README block {name!r} is not one leaderid renders ({', '.join(blocks)})")
+        return match.group(1) + blocks[name] + match.group(4)
+
+    return BLOCK.sub(sub, text)
+
+
+def bundled_metrics(dest: Path = BUNDLED) -> dict[str, Any]:
+    path = dest / "metrics.json"
+    if not path.is_file():
+        raise ValueError(f"{path} is missing; make it with `leaderid bundle RUN_DIR`")
+    return json.loads(path.read_text())
