@@ -21,7 +21,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bundle_run", "render_readme", "README_FILES", "BLOCK"]
+__all__ = ["bundle_run", "render_readme", "bundled_metrics", "sha256", "README_FILES", "BLOCK", "ARTIFACTS"]
 
 ROOT = Path(__file__).resolve().parent.parent
 BUNDLED = Path(__file__).resolve().parent / "bundled"
@@ -56,7 +56,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
             shutil.copy(curve, figures / f"{stage}_learning_curve.png")
     if (run / "zheng" / "fitness.png").is_file():
         shutil.copy(run / "zheng" / "fitness.png", figures / "zheng_fitness.png")
-    metrics = {"made_by": provenance(), "run": str(run), **info}
+    metrics = {"made_by": provenance(), "run": str(run), **info,
+               "artifacts": {name: sha256(dest / name) for name in ARTIFACTS}}
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     for readme in readmes:
         if readme.is_file():
@@ -77,6 +78,12 @@ def render_readme(text: str, metrics: dict[str, Any]) -> str:
         return match.group(1) + blocks[name] + match.group(4)
 
     return BLOCK.sub(sub, text)
+
+
+def sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def bundled_metrics(dest: Path = BUNDLED) -> dict[str, Any]:

@@ -36,10 +36,13 @@ def load_run(run: Path) -> dict[str, Any]:
     if not marker.is_file():
         raise ValueError(f"{run} has no finished evaluation stage; run `leaderid train all --out {run}` to finish it")
     pipeline = json.loads((run / "pipeline.json").read_text())
+    from training.pipeline import STAGES
+
     stages = {}
-    for stage_json in sorted(run.glob("*/stage.json")):
-        info = json.loads(stage_json.read_text())
-        stages[info["stage"]] = {"seconds": info["seconds"], "provenance": info.get("provenance")}
+    for name in STAGES:
+        if (run / name / "stage.json").is_file():
+            info = json.loads((run / name / "stage.json").read_text())
+            stages[name] = {"seconds": info["seconds"], "provenance": info.get("provenance")}
     table = run / "table" / "summary.json"
     return {"budget_name": pipeline["budget_name"], "budget": pipeline["budget"], "seed": pipeline["seed"],
             "evaluation": json.loads(marker.read_text())["result"], "stages": stages,
@@ -266,7 +269,20 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
     """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.bundle``)."""
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
            "seed": metrics["seed"]}
+    stage_of = {"naive.pt": "naive", "ours.pt": "ours", "cotrained.pt": "cotrained", "scalable_lstm.pt": "adversary",
+                "zheng.json": "zheng"}
+    artifacts = ["| file | stage | seconds | commit | sha256 |", "|---|---|---|---|---|"]
+    for name, digest in metrics.get("artifacts", {}).items():
+        stage = metrics["stages"].get(stage_of.get(name, ""), {})
+        commit = (stage.get("provenance") or {}).get("commit", "unknown")
+        artifacts.append(f"| `{name}` | {stage_of.get(name, '—')} | {stage.get('seconds', float('nan')):,.0f} | "
+                         f"`{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}` | `{digest[:12]}` |")
+    made = metrics.get("made_by", {})
     return {
+        "artifacts": "\n".join(artifacts) + f"\n\nBundled by `{made.get('command', '?')}` at commit "
+                                           f"`{made.get('commit', '?')[:12]}` from `leaderid train all` in `{metrics.get('run', '?')}` "
+                                           f"(budget `{metrics.get('budget_name', '?')}`, seed {metrics.get('seed', '?')}); "
+                                           f"torch {made.get('packages', {}).get('torch', '?')}.",
         "comparison": "\n".join(comparison_table([run["evaluation"]])),
         "findings": "\n".join(findings([run["evaluation"]])),
         "table1": "\n".join(table_one(run["table"])),

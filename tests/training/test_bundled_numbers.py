@@ -1,0 +1,38 @@
+"""Every number in the READMEs' generated tables is what ``leaderid bundle`` renders from the
+committed ``training/bundled/metrics.json``, and the bundled files are the ones it recorded."""
+
+import pytest
+
+from training.bundle import ARTIFACTS, BLOCK, BUNDLED, README_FILES, bundled_metrics, render_readme, sha256
+
+
+def test_readme_tables_equal_the_committed_metrics():
+    metrics = bundled_metrics()
+    seen = set()
+    for readme in README_FILES:
+        text = readme.read_text()
+        blocks = {m.group("name") for m in BLOCK.finditer(text)}
+        assert blocks, f"{readme} has no generated block"
+        seen |= blocks
+        assert render_readme(text, metrics) == text, f"{readme}: a generated table differs from metrics.json; " \
+                                                     "run `leaderid bundle RUN_DIR` instead of editing it"
+    assert {"comparison", "table1", "timings"} <= seen
+
+
+def test_bundled_artifacts_are_the_ones_recorded():
+    metrics = bundled_metrics()
+    for name in ARTIFACTS:
+        assert sha256(BUNDLED / name) == metrics["artifacts"][name], name
+    assert metrics["made_by"]["command"].startswith("leaderid bundle")
+    for stage in ("naive", "adversary", "ours", "cotrained", "zheng", "table", "evaluation"):
+        assert metrics["stages"][stage]["provenance"]["command"].startswith("leaderid train all"), stage
+
+
+def test_render_replaces_only_generated_blocks():
+    metrics = bundled_metrics()
+    text = ("intro 0.123\n<!-- generated: timings (leaderid bundle; do not edit) -->\nstale 9.99\n"
+            "<!-- end generated: timings -->\noutro")
+    out = render_readme(text, metrics)
+    assert out.startswith("intro 0.123\n") and out.endswith("\noutro") and "stale 9.99" not in out
+    with pytest.raises(ValueError, match="not one leaderid renders"):
+        render_readme(text.replace("timings", "nonsense"), metrics)
