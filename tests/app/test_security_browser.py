@@ -109,11 +109,12 @@ def test_another_sites_post_to_start_leaves_the_participant_where_they_were(live
             cookie_before = [c["value"] for c in context.cookies() if c["name"] == "leaderid_session"]
             # Over plain HTTP the cookie is SameSite=Lax, so the cross-site POST goes without it.
             page.goto("http://evil.example/", wait_until="commit")
-            page.wait_for_url(re.compile(r".*/study/test-study/start$"))
+            page.wait_for_url(re.compile(re.escape(base) + r"/study/test-study/.*"))
             page.wait_for_selector("main h1")
-            assert "came from another web site" in page.locator("main").inner_text()
             cookie_after = [c["value"] for c in context.cookies() if c["name"] == "leaderid_session"]
-            assert cookie_after == cookie_before and len(cookie_after) == 1
+            assert cookie_after == cookie_before and len(cookie_after) == 1  # not replaced
+            assert page.url.endswith("/start")
+            assert "came from another web site" in page.locator("main").inner_text()
             # Back to the study: still at the instructions, not sent back to consent.
             page.goto(f"{base}/study/test-study/next")
             page.wait_for_selector("#check")
