@@ -15,6 +15,7 @@ COMMAND_MODULES = (
     "sim.cli",
     "training.cli",
     "training.cli_adversary",
+    "training.observe",
     "training.cli_render",
     "app.commands",
     "app.commands_research",

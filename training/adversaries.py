@@ -23,6 +23,12 @@ Models (the paper's Table I; counts are ``num_params()``, all equal to the paper
   pool must keep the 6×2 size (a 2×2 pool would give 48 features and 35,558 parameters); the
   3×3 / stride 1 pool is our choice among size-keeping pools. Fixed n and length; final step only.
 - ``RandomGuess``: no parameters; a uniformly random guess at every step.
+- ``SetObserver(hidden=96, heads=4)``: not in the paper; a stronger observer for the fresh-observer
+  test. At each frame every agent is described relative to the team (offset from the centroid,
+  velocity, velocity relative to the centroid's, displacement since the start, the centroid's
+  displacement); a GRU shared by all agents runs over each agent's own sequence (causal), one layer
+  of multi-head attention across the agents of a frame compares each agent with the others, and an
+  MLP gives one logit per agent. Permutation-equivariant, any n, any length; about 10⁵ parameters.
 
 ``load_adversary("scalable_lstm")`` loads the bundled Scalable-LSTM (trained on Naive MARL);
 ``load_adversary(path)`` any adversary checkpoint written by ``save_adversary``.
@@ -36,7 +42,7 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["Adversary", "ScalableLSTM", "LSTMAdversary", "ZhengCNN", "RandomGuess", "MODELS",
+__all__ = ["Adversary", "ScalableLSTM", "LSTMAdversary", "ZhengCNN", "RandomGuess", "SetObserver", "MODELS",
            "build_adversary", "load_adversary", "save_adversary", "BUNDLED_ADVERSARY",
            "available_adversaries"]
 
@@ -223,11 +229,65 @@ class RandomGuess(Adversary):
         return torch.full(positions.shape[:3], 1.0 / n, dtype=positions.dtype, device=positions.device)
 
 
-MODELS: dict[str, type[Adversary]] = {cls.name: cls for cls in (ScalableLSTM, LSTMAdversary, ZhengCNN, RandomGuess)}
+# --- a stronger observer than the paper's ------------------------------------------------------------
+
+N_FEATURES = 12
+DT = 0.1
+
+
+def team_features(positions: torch.Tensor) -> torch.Tensor:
+    """``(B, T, n, 2)`` positions → ``(B, T, n, 12)`` team-relative features (no absolute slot info)."""
+    vel = torch.zeros_like(positions)
+    vel[:, 1:] = (positions[:, 1:] - positions[:, :-1]) / DT
+    centroid = positions.mean(dim=2, keepdim=True)
+    c_vel = vel.mean(dim=2, keepdim=True)
+    rel = positions - centroid
+    since_start = positions - positions[:, :1]
+    c_since = (centroid - centroid[:, :1]).expand_as(positions)
+    speed = vel.norm(dim=-1, keepdim=True)
+    rel_dist = rel.norm(dim=-1, keepdim=True)
+    return torch.cat([rel * 4.0, vel, vel - c_vel, since_start, c_since, speed, rel_dist * 4.0], dim=-1)
+
+
+class SetObserver(Adversary):
+    """Per-agent GRU over team-relative features, attention across agents, one logit per agent."""
+
+    name = "set_observer"
+    temporal = True
+    any_team_size = True
+
+    def __init__(self, hidden: int = 96, heads: int = 4) -> None:
+        super().__init__()
+        if hidden < 1 or heads < 1 or hidden % heads:
+            raise ValueError(f"hidden must be a positive multiple of heads, got hidden={hidden}, heads={heads}")
+        self.hidden, self.heads = hidden, heads
+        self.inp = nn.Linear(N_FEATURES, hidden)
+        self.gru = nn.GRU(hidden, hidden)
+        self.attn = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.norm = nn.LayerNorm(hidden)
+        self.out = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def config(self) -> dict[str, Any]:
+        return {"hidden": self.hidden, "heads": self.heads}
+
+    def forward(self, positions: torch.Tensor) -> torch.Tensor:
+        self.check_input(positions)
+        b, t, n, _ = positions.shape
+        x = torch.relu(self.inp(team_features(positions)))  # (B, T, n, H)
+        seq = x.permute(1, 0, 2, 3).reshape(t, b * n, self.hidden)  # every agent one sequence
+        h, _ = self.gru(seq)
+        h = h.view(t, b, n, self.hidden).permute(1, 0, 2, 3).reshape(b * t, n, self.hidden)
+        ctx, _ = self.attn(h, h, h, need_weights=False)  # agents of the same frame see each other
+        z = torch.cat([h, self.norm(ctx)], dim=-1)
+        return self.out(z).view(b, t, n)
+
+
+MODELS: dict[str, type[Adversary]] = {cls.name: cls for cls in (ScalableLSTM, LSTMAdversary, ZhengCNN, RandomGuess,
+                                                                 SetObserver)}
 
 
 def build_adversary(name: str, **kwargs: Any) -> Adversary:
-    """A fresh (untrained) adversary by name: scalable_lstm, lstm, cnn or random."""
+    """A fresh (untrained) adversary by name: scalable_lstm, lstm, cnn, set_observer or random."""
     if name not in MODELS:
         raise ValueError(f"unknown adversary model {name!r}; choose one of {', '.join(MODELS)}")
     try:
