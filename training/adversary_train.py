@@ -157,8 +157,8 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
     ``test`` gives ``test_accuracy`` in the metrics; every ``extra_tests[name]`` (another team size,
     goals at the top) gives ``test_accuracy_{name}``, where the model can take those episodes.
     """
-    if cfg.model not in ("scalable_lstm", "lstm", "cnn"):
-        raise ValueError(f"cannot train adversary {cfg.model!r}; choose scalable_lstm, lstm or cnn")
+    if cfg.model not in ("scalable_lstm", "lstm", "cnn", "set_observer"):
+        raise ValueError(f"cannot train adversary {cfg.model!r}; choose scalable_lstm, lstm, cnn or set_observer")
     if cfg.epochs < 1 or cfg.batch_size < 1:
         raise ValueError(f"epochs and batch size must be >= 1, got {cfg.epochs} and {cfg.batch_size}")
     if cfg.step_weights not in STEP_WEIGHTS:

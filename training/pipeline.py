@@ -40,7 +40,7 @@ class Budget:
     n_envs: int
     """Parallel environments in PPO."""
     adversary_train: int
-    """Episodes the stage-2 adversary (and each fresh adversary of check (b)) is trained on."""
+    """Episodes the stage-2 adversary is trained on."""
     adversary_test: int
     """Held-out episodes for every adversary accuracy."""
     adversary_epochs: int
@@ -57,14 +57,23 @@ class Budget:
     """Table I: at most this many epochs per adversary (200 in the paper's setting)."""
     table_scale: float = 1.0
     """Table I: multiplies its training-set sizes (1000 in the paper's setting, 4000 in the improved one)."""
+    adversary_mirror: bool = False
+    """Augment the adversaries' training by mirroring x (the task is symmetric about x = 0)."""
+    adversary_patience: int = 20
+    """Early stopping: epochs without a lower validation loss."""
+    fresh_train: int = 1000
+    """Episodes each fresh adversary of the evaluation (same recipe as stage 2) is trained on."""
 
 
 BUDGETS = {
     "smoke": Budget(frames=15_000, n_envs=100, adversary_train=80, adversary_test=30, adversary_epochs=3,
                     adversary_batch=20, zheng_generations=1, zheng_episodes=8, eval_episodes=50,
-                    table_epochs=3, table_scale=0.08),
-    "default": Budget(frames=2_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=60,
-                      adversary_batch=50, zheng_generations=300, eval_episodes=1000),
+                    table_epochs=3, table_scale=0.08, adversary_patience=3, fresh_train=80),
+    # Stage 2 as the bundled Scalable-LSTM always was (4000 mirrored episodes): trained on 1000 for 60
+    # epochs it found Naive MARL's leader 0.87 of the time with the goal at the top, too weak a
+    # frozen adversary for the hiding comparison.
+    "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
+                      adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
@@ -102,7 +111,7 @@ def _adv_config(budget: Budget, seed: int):
     from training.adversary_train import TrainConfig
 
     return TrainConfig(model="scalable_lstm", epochs=budget.adversary_epochs, batch_size=budget.adversary_batch,
-                       patience=max(3, budget.adversary_epochs // 5), seed=seed)
+                       patience=budget.adversary_patience, mirror=budget.adversary_mirror, seed=seed)
 
 
 def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
@@ -215,7 +224,7 @@ def _evaluate_goal_set(ctrl, frozen, budget: Budget, seed: int, goal_at_top: boo
         "observers": observer_accuracies(test.positions, test.leader),
     }
     if fresh:  # a fresh Scalable-LSTM trained on this method's own episodes, tested on the test set above
-        data = make_datasets(ctrl, train=budget.adversary_train, test=1, seed=seed + 9000 + offset, goal_at_top=goal_at_top)
+        data = make_datasets(ctrl, train=budget.fresh_train, test=1, seed=seed + 9000 + offset, goal_at_top=goal_at_top)
         res = train_adversary(data.train, _adv_config(budget, seed), test=test, progress=True)
         row["fresh_adversary_accuracy"] = res.metrics["test_accuracy"]
         row["fresh_adversary_test_episodes"] = res.metrics["test_episodes"]

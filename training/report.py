@@ -226,7 +226,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None) -> P
              "Success: at the last step the team's centroid is within 0.15 of the goal and every agent within "
              "0.25·√(n/6). Strict success: every agent within 0.12 (the reference's bonus radius). Frozen adversary: "
              "the stage-2 Scalable-LSTM trained on Naive MARL; fresh adversary: a Scalable-LSTM trained from scratch "
-             f"on {budget['adversary_train']} of the method's own episodes; best hand-made rule: the most accurate of "
+             f"on {budget.get('fresh_train', budget['adversary_train'])} of the method's own episodes; best hand-made rule: the most accurate of "
              "the rules in `training/observers.py`. Chance is 1/6 ≈ 0.167.", "",
              "## Comparison", "", *comparison_table(evals), "", "### What the numbers say", "", *findings(evals), ""]
     for gs in GOAL_SETS:
