@@ -131,13 +131,14 @@ def test_every_state_changing_request_needs_its_csrf_token(sqlite_env: Env) -> N
         for path in posts:
             url = fill(path, slug)
             client = researcher if path.startswith("/researcher") else person.client
-            # A cross-site form: the browser sends the cookie, but the page's token is unknown.
+            # A forged form with the cookie but not the page's token. (No Origin header: a
+            # browser that names another site is refused before the token is even read, see
+            # test_security_attacks.py; this is what a client sending no Origin meets.)
             for fields in ({}, {"csrf_token": "forged", "start_token": "1.forged",
                                 "form_token": "1.forged", "decision": "agree",
                                 "consent_version": "v1", "q_stop": "0", "a_differences": "x",
                                 "token": "test-researcher-token"}):
-                response = client.post(url, data=fields, follow_redirects=False,
-                                       headers={"Origin": "https://evil.example"})
+                response = client.post(url, data=fields, follow_redirects=False)
                 assert response.status_code in (403, 422), (path, fields, response.status_code)
                 if response.status_code == 422:  # the JSON API: a form is not even its body
                     body = ({"video_time": 0.5} if path.endswith("/stop") else
