@@ -18,6 +18,7 @@ __all__ = [
     "csrf_for_start",
     "hash_token",
     "media_alias",
+    "media_etag",
     "media_expiry",
     "media_file_token",
     "media_signature",
@@ -111,6 +112,12 @@ def media_file_token(secret: str, slug: str, alias: str) -> str:
     """The file token behind a ``media_alias`` (32 lower-case hex digits)."""
     nonce, masked = alias[:16], alias[16:]
     return format(int(masked, 16) ^ _alias_pad(secret, slug, nonce), "016x")
+
+
+def media_etag(secret: str, slug: str, alias_name: str, mtime_ns: int, size: int) -> str:
+    """The ETag of a media file as one participant gets it: it changes with the file, and differs
+    between participants (it covers their alias of it)."""
+    return _mac(secret, f"media-etag:{slug}:{alias_name}:{mtime_ns}:{size}")[:32]
 
 
 def media_signature(secret: str, slug: str, name: str, expiry: int, session_token: str) -> str:

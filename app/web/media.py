@@ -20,7 +20,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 
-from app.security import media_file_token, verify_media_signature
+from app.security import media_etag, media_file_token, verify_media_signature
 from app.services.errors import Forbidden, Msg, NotFound, Unauthenticated
 from app.services.studies import StudyContext
 from app.web.site import COOKIE_NAME, Site, get_site
@@ -57,5 +57,9 @@ async def media(slug: str, name: str, request: Request, e: str | None = None, s:
     path = study.media_dir / f"{media_file_token(site.secret, slug, alias)}.{ext}"
     if not path.is_file():
         raise NotFound(Msg.MEDIA_NOT_FOUND)
-    return FileResponse(path, media_type=MEDIA_TYPES[ext],
-                        headers={"Cache-Control": CACHE})
+    stat = path.stat()
+    # The ETag is the participant's own too (Starlette's would be the same for everyone who gets
+    # that file, and so name it).
+    etag = media_etag(site.secret, slug, name, stat.st_mtime_ns, stat.st_size)
+    return FileResponse(path, media_type=MEDIA_TYPES[ext], stat_result=stat,
+                        headers={"Cache-Control": CACHE, "ETag": f'"{etag}"'})

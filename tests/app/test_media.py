@@ -121,6 +121,10 @@ def test_each_participant_knows_a_file_by_a_name_of_their_own(sqlite_env: Env) -
         for kind in urls_a:
             assert urls_a[kind].split("?")[0] != urls_b[kind].split("?")[0]  # ...by other names
             assert bodies_a[kind] == bodies_b[kind]
+            # Nor do the headers name it: each participant's ETag is their own.
+            etags = [person.client.head(u).headers["etag"] for person, u in
+                     ((first, urls_a[kind]), (third, urls_b[kind]))]
+            assert etags[0] != etags[1] and all(len(e) == 34 for e in etags)
             # And one participant's name of a file does not open it for the other.
             assert third.client.get(urls_a[kind]).status_code == 403
 
