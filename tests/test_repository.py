@@ -7,11 +7,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.app.needs import missing
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff is installed with the test extra")
 def test_ruff_clean():
+    if shutil.which("ruff") is None:
+        missing("ruff is not on PATH (it is installed with the test extra: pip install -e '.[test]')")
     result = subprocess.run(["ruff", "check", str(ROOT)], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
 

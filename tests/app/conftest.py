@@ -24,9 +24,9 @@ from app.stimulus_set import load_stimulus_set
 from app.study_def import StudyDefinition, load_study_definition
 from app.web.main import create_app
 from tests.app.fakeset import write_fake_stimulus_set
-from tests.app.needs import missing
+from tests.app.needs import PG_SERVER, missing, pg_admin_url, pg_database_url
 
-PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+PG_ADMIN_URL = pg_admin_url()
 
 
 @pytest.fixture(scope="session")
@@ -91,8 +91,8 @@ def pg_url() -> Iterator[str]:
             conn.execute(text(f'CREATE DATABASE "{name}"'))
     except Exception as exc:  # noqa: BLE001
         admin.dispose()
-        missing(f"PostgreSQL at 127.0.0.1:5432 is not usable: {exc}")
-    url = f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
+        missing(f"PostgreSQL at {PG_SERVER} is not usable: {exc}")
+    url = pg_database_url(name)
     try:
         upgrade(url)
         yield url

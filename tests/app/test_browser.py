@@ -4,8 +4,8 @@ completion code; then the database is checked."""
 
 from __future__ import annotations
 
+import os
 import re
-import shutil
 import socket
 import threading
 import time
@@ -17,9 +17,7 @@ from sqlalchemy import select
 
 from app.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
 from tests.app.conftest import Env, build_env
-from tests.app.needs import missing
-
-CHROMIUM = "/usr/bin/chromium"
+from tests.app.needs import CHROMIUM, missing
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -51,8 +49,9 @@ def live(tmp_path: Path, sqlite_url: str, fake_set: Path) -> Iterator[tuple[Env,
 
 
 def _playwright():  # noqa: ANN202
-    if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
-        missing("Chromium is not installed (apt-get install -y chromium)")
+    if not (Path(CHROMIUM).is_file() and os.access(CHROMIUM, os.X_OK)):
+        missing(f"Chromium is not installed at {CHROMIUM} (apt-get install -y chromium, or set "
+                f"LEADERID_CHROMIUM)")
     try:
         import playwright.sync_api
     except ImportError as exc:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.crash_test import run_crash
-from tests.app.needs import missing
+from tests.app.needs import PG_SERVER, missing, pg_admin_url
 
 
 @pytest.mark.slow
@@ -19,12 +19,12 @@ def test_sigkill_under_load_loses_nothing(backend: str, tmp_path: Path) -> None:
     if backend == "postgres":
         from sqlalchemy import create_engine, text
 
-        engine = create_engine("postgresql+psycopg://postgres@127.0.0.1:5432/test")
+        engine = create_engine(pg_admin_url())
         try:
             with engine.connect() as conn:
                 conn.execute(text("SELECT 1"))
         except Exception as exc:  # noqa: BLE001
-            missing(f"PostgreSQL at 127.0.0.1:5432 is not usable: {exc}")
+            missing(f"PostgreSQL at {PG_SERVER} is not usable: {exc}")
         finally:
             engine.dispose()
     result = run_crash(backend, participants=100, demos=1, trials=4, kills=2, think=0.2,
