@@ -46,53 +46,45 @@ class TestResult:
     p_holm: float | None = None
 
 
-def _z() -> float:
-    from scipy.stats import norm
-
-    return float(norm.ppf(0.5 + LEVEL / 2))
-
-
 def wilson(k: int, n: int) -> Estimate:
-    """Proportion ``k / n`` with its Wilson score interval."""
+    """Proportion ``k / n`` with its Wilson score interval (scipy's ``binomtest``)."""
     if n <= 0:
         return Estimate(None, None, None, 0)
     if not 0 <= k <= n:
         raise ValueError(f"wilson: need 0 <= k <= n, got k={k}, n={n}")
-    z = _z()
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    low = 0.0 if k == 0 else max(0.0, centre - half)
-    high = 1.0 if k == n else min(1.0, centre + half)
-    return Estimate(p, low, high, n)
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=LEVEL, method="wilson")
+    low = 0.0 if k == 0 else max(0.0, float(ci.low))
+    high = 1.0 if k == n else min(1.0, float(ci.high))
+    return Estimate(k / n, low, high, n)
 
 
 def t_interval(values: Sequence[float]) -> Estimate:
-    """Mean with its t interval; the bounds need at least two values."""
+    """Mean with its t interval (scipy's ``t.interval`` around the standard error); the bounds
+    need at least two values."""
     n = len(values)
     if n == 0:
         return Estimate(None, None, None, 0)
     mean = math.fsum(values) / n
     if n == 1:
         return Estimate(mean, None, None, 1)
-    from scipy.stats import t
+    from scipy import stats
 
-    sd = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1))
-    half = float(t.ppf(0.5 + LEVEL / 2, n - 1)) * sd / math.sqrt(n)
-    return Estimate(mean, mean - half, mean + half, n, sd)
+    sd = float(stats.tstd(values))
+    if sd == 0.0:
+        return Estimate(mean, mean, mean, n, 0.0)
+    low, high = stats.t.interval(LEVEL, n - 1, loc=mean, scale=sd / math.sqrt(n))
+    return Estimate(mean, float(low), float(high), n, sd)
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
-    """Holm–Bonferroni adjusted p-values, in the input order."""
-    m = len(p_values)
-    order = sorted(range(m), key=lambda i: p_values[i])
-    adjusted = [0.0] * m
-    running = 0.0
-    for rank, i in enumerate(order):
-        running = max(running, min(1.0, (m - rank) * p_values[i]))
-        adjusted[i] = running
-    return adjusted
+    """Holm–Bonferroni adjusted p-values, in the input order (statsmodels' ``multipletests``)."""
+    if len(p_values) == 0:
+        return []
+    from statsmodels.stats.multitest import multipletests
+
+    return [float(p) for p in multipletests(list(p_values), alpha=1 - LEVEL, method="holm")[1]]
 
 
 def compare_conditions(groups: dict[str, Sequence[float]]) -> list[TestResult]:

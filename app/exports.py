@@ -46,6 +46,8 @@ __all__ = [
     "ABANDONED",
     "Column",
     "ConditionSummary",
+    "MS_NOTE",
+    "S_NOTE",
     "StudyExport",
     "Table",
     "collect",
@@ -78,6 +80,8 @@ class Column:
     type: str
     unit: str
     description: str
+    # Decimal places a float is written with (0: a whole number); None: as it is (repr).
+    digits: int | None = None
 
 
 @dataclass
@@ -133,7 +137,7 @@ def neutralise(text: str) -> str:
     return "'" + text if text.startswith(FORMULA_STARTS) else text
 
 
-def _cell(value: Any) -> str:
+def _cell(value: Any, digits: int | None = None) -> str:
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -141,7 +145,13 @@ def _cell(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
+        if math.isnan(value):
+            return ""
+        if digits == 0:
+            return str(int(round(value)))
+        if digits is not None:
+            return f"{value:.{digits}f}"
+        return repr(value)
     if isinstance(value, datetime):
         return value.isoformat()
     return neutralise(str(value))
@@ -152,8 +162,9 @@ def table_csv(table: Table) -> str:
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(table.header)
+    digits = [c.digits for c in table.columns]
     for row in table.rows:
-        writer.writerow([_cell(v) for v in row])
+        writer.writerow([_cell(v, d) for v, d in zip(row, digits, strict=True)])
     return out.getvalue()
 
 
@@ -161,6 +172,20 @@ def table_csv(table: Table) -> str:
 
 def _c(name: str, type_: str, unit: str, description: str) -> Column:
     return Column(name, type_, unit, description)
+
+
+MS_NOTE = " Whole milliseconds (rounded to the nearest)."
+S_NOTE = " In seconds to the millisecond (3 decimals, rounded to the nearest)."
+
+
+def _ms(name: str, description: str) -> Column:
+    """A duration or clock reading in milliseconds, written as a whole number."""
+    return Column(name, "integer", "ms", description + MS_NOTE, digits=0)
+
+
+def _s(name: str, description: str) -> Column:
+    """A time in seconds, written to the millisecond."""
+    return Column(name, "float", "s", description + S_NOTE, digits=3)
 
 
 TIME = ("datetime", "ISO 8601, UTC")
@@ -189,24 +214,27 @@ TRIAL_COLUMNS = [
     _c("answered_at", *TIME, "Server time the answer was received and stored."),
     _c("issue_count", "integer", "", "How many times the video was issued (more than 1 after reloads; "
        "the clock keeps the first issue)."),
-    _c("server_stop_ms", "float", "ms", "Server clock: issued_at to stopped_at (what the score's "
-       "check of the browser's time used)."),
-    _c("server_answer_ms", "float", "ms", "Server clock: issued_at to answered_at."),
-    _c("video_time_at_stop_s", "float", "s", "Browser: the video's currentTime at the space press."),
-    _c("time_left_at_stop_s", "float", "s", "Browser: video time left at the space press (video "
-       "length minus video_time_at_stop_s)."),
-    _c("time_left_scored_s", "float", "s", "Time left the score was computed from (the browser's, "
-       "or the server's clock where the browser's ran ahead by more than the grace period)."),
+    _ms("server_stop_ms", "Server clock: issued_at to stopped_at (what the score's check of the "
+        "browser's time used)."),
+    _ms("server_answer_ms", "Server clock: issued_at to answered_at."),
+    _s("video_time_at_stop_s", "Browser: the video's currentTime at the space press."),
+    _s("time_left_at_stop_s", "Browser: video time left at the space press (video length minus "
+       "video_time_at_stop_s)."),
+    _s("time_left_scored_s", "Time left the score was computed from (the browser's, or the "
+       "server's clock where the browser's ran ahead by more than the grace period)."),
     _c("clamped", "0/1", "", "1 if the server's clock replaced the browser's time for the score."),
     _c("too_fast", "0/1", "", "1 if the answer came sooner than the video could have been seen."),
-    _c("space_to_click_ms", "float", "ms", "Browser: latency from the space press to the click on an "
-       "agent (performance.now())."),
-    _c("browser_loaded_ms", "float", "ms", "Browser performance.now() when the video was loaded."),
-    _c("browser_play_ms", "float", "ms", "Browser performance.now() when the video started playing."),
-    _c("browser_space_ms", "float", "ms", "Browser performance.now() at the space press."),
-    _c("browser_click_ms", "float", "ms", "Browser performance.now() at the click on an agent."),
-    _c("browser_submit_ms", "float", "ms", "Browser performance.now() at submission."),
+    _ms("space_to_click_ms", "Browser: latency from the space press to the click on an agent "
+        "(performance.now())."),
+    _ms("browser_loaded_ms", "Browser performance.now() when the video was loaded."),
+    _ms("browser_play_ms", "Browser performance.now() when the video started playing."),
+    _ms("browser_space_ms", "Browser performance.now() at the space press."),
+    _ms("browser_click_ms", "Browser performance.now() at the click on an agent."),
+    _ms("browser_submit_ms", "Browser performance.now() at submission."),
     _c("replays", "integer", "", "Times the participant replayed the question video."),
+    _c("confidence_moved", "0/1", "", "1 if the participant moved the confidence slider before "
+       "submitting, 0 if it was left where it started (the study's confidence.require_move = true "
+       "accepts only moved ones); empty for answers stored before this was recorded."),
 ]
 
 PARTICIPANT_COLUMNS = [
@@ -228,7 +256,7 @@ PARTICIPANT_COLUMNS = [
     _c("completed_at", *TIME, "Server time the questionnaire was submitted (study completed)."),
     _c("withdrawn_at", *TIME, "Server time of withdrawal (answers deleted)."),
     _c("last_seen_at", *TIME, "Server time of the last request (to about 15 s)."),
-    _c("duration_s", "float", "s", "created_at to completed_at."),
+    _s("duration_s", "created_at to completed_at."),
     _c("answers", "integer", "answers", "Stored answers (demo + scored)."),
     _c("demo_answers", "integer", "answers", "Stored demo answers."),
     _c("scored_answers", "integer", "answers", "Stored scored answers."),
@@ -307,7 +335,9 @@ TEST_COLUMNS = [
 DICTIONARY_COLUMNS = [
     _c("file", "string", "", "The exported file the column is in."),
     _c("column", "string", "", "Column name (the file's header)."),
-    _c("type", "string", "", "string, integer, float, 0/1 or datetime; empty cell = no value."),
+    _c("type", "string", "", "string, integer, float, 0/1 or datetime; empty cell = no value. "
+       "Times in milliseconds (unit ms) are whole numbers, rounded to the nearest; times in "
+       "seconds (unit s) have 3 decimals (the millisecond); other floats are written in full."),
     _c("unit", "string", "", "Unit or scale."),
     _c("description", "string", "", "What the column holds."),
 ]
@@ -345,10 +375,12 @@ def is_blind(answer: Any) -> bool:
 
 
 def binomial_tail(k: int, n: int, p: float) -> float:
-    """P(X >= k) for X ~ Binomial(n, p)."""
+    """P(X >= k) for X ~ Binomial(n, p) (scipy's survival function)."""
     if k <= 0:
         return 1.0
-    return min(1.0, math.fsum(math.comb(n, i) * p ** i * (1.0 - p) ** (n - i) for i in range(k, n + 1)))
+    from scipy.stats import binom
+
+    return min(1.0, float(binom.sf(k - 1, n, p)))
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -398,7 +430,8 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
             a.trial_issue_count, a.server_stop_elapsed_ms,
             a.server_elapsed_ms, a.reported_video_time, a.reported_time_left, a.time_left_used,
             a.clamped, a.too_fast, a.space_to_click_ms, a.client_loaded_ms, a.client_play_ms,
-            a.client_space_ms, a.client_click_ms, a.client_submit_ms, a.replays])
+            a.client_space_ms, a.client_click_ms, a.client_submit_ms, a.replays,
+            a.confidence_moved])
 
     questions = _questionnaire_columns(study)
     participants = Table("participants.csv", PARTICIPANT_COLUMNS + questions)

@@ -28,7 +28,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.export_stats import Estimate, wilson
-from app.exports import TRIAL_COLUMNS, Column, Table, answer_rows
+from app.exports import S_NOTE, TRIAL_COLUMNS, Column, Table, answer_rows
 from app.models import Stimulus, Study
 from app.security import pseudonym
 from app.services.studies import StudyContext
@@ -50,8 +50,8 @@ COLUMNS = [
     _c("human_correct", "0/1", "", "1 if the participant was right."),
     _c("human_confidence", "integer", "slider 0-100", "The participant's confidence."),
     _c("human_score", "integer", "points", "The participant's points."),
-    _c("watched_s", "float", "s", "Video time the participant had seen at the space press (video "
-       "length minus time_left_scored_s)."),
+    Column("watched_s", "float", "s", "Video time the participant had seen at the space press "
+           "(video length minus time_left_scored_s)." + S_NOTE, digits=3),
     _c("ai_frames_at_stop", "integer", "frames", "Simulation frames (10 Hz, of 51) the participant "
        "had seen at the space press; the AI guess at stop uses exactly these."),
     _c("ai_choice_at_stop", "integer", "agent number", "The bundled Scalable-LSTM's guess from the "

@@ -255,6 +255,8 @@ class Answer(Base):
     client_submit_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
     space_to_click_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
     replays: Mapped[int] = mapped_column(Integer, default=0)
+    # Whether the confidence slider was moved before submitting (None: the page did not say).
+    confidence_moved: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
 
     trial: Mapped[Trial] = relationship(back_populates="answer")
 

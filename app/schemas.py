@@ -32,6 +32,9 @@ class AnswerIn(_In):
     click_ms: float | None = _MS
     submit_ms: float | None = _MS
     replays: int = Field(0, ge=0, le=1000)
+    confidence_moved: bool | None = Field(
+        None, description="whether the participant moved the confidence slider before submitting "
+        "(null: not reported)")
 
 
 class VideoUrls(BaseModel):
@@ -50,14 +53,22 @@ class TrialOut(BaseModel):
     video: VideoUrls
     poster: str
     seconds: float
+    elapsed: float = Field(description="seconds of this trial's clock so far: since the video was "
+                           "first issued (0 the first time); a reloaded page counts down from it")
     stopped: bool
     stop_video_time: float | None
+    stop_points: int | None = Field(None, description="after a stop: the points a right answer "
+                                    "scores (the server's clock included)")
+    stop_clamped: bool = False
 
 
 class StopOut(BaseModel):
     token: str
     stopped: bool
     stop_video_time: float
+    points_if_right: int = Field(description="the points a right answer to this trial scores")
+    clamped: bool = Field(description="the server's clock, not the video's time, sets those points "
+                          "(the page was reloaded, or the video started late)")
 
 
 class StateOut(BaseModel):
@@ -79,6 +90,8 @@ class AnswerOut(BaseModel):
     leader: int
     correct: bool
     score: int
+    clamped: bool = Field(False, description="the points were counted by the server's clock from "
+                          "the video's first issue, not from the video's time")
     confidence: int
     total_score: int
     answered: int

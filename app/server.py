@@ -14,7 +14,7 @@ from urllib.parse import urlencode
 
 from app.db import Database
 from app.migrate import upgrade
-from app.services.studies import sync_study
+from app.services.studies import StudyContext, sync_study
 from app.settings import Settings
 from app.stimulus_set import StimulusSet, load_stimulus_set
 from app.study_def import StudyDefinition, load_study_definition
@@ -81,8 +81,24 @@ def prepare(settings: Settings, study_files: list[Path] | None = None,
     for definition in definitions:
         stimuli = ensure_stimuli(definition, settings, progress)
         with db.write() as session:
-            sync_study(session, definition, stimuli)
+            context = StudyContext.from_row(sync_study(session, definition, stimuli))
+        _prepare_illustration(settings, db, context)
     return db, definitions
+
+
+def _prepare_illustration(settings: Settings, db: Database, study: StudyContext) -> None:
+    """Make the instructions' picture now, so that the first participant does not wait for it."""
+    from app.illustration import illustration_file, illustration_source, make_illustration
+
+    with db.read() as session:
+        found = illustration_source(session, study)
+    if found is None:
+        return
+    try:
+        make_illustration(found[0], illustration_file(settings.data_dir, study.slug, found[1]))
+    except Exception as exc:  # noqa: BLE001 - the page falls back to trying again, then no picture
+        logging.getLogger("leaderid.server").warning(
+            "could not make the instructions picture of study %s: %s", study.slug, exc)
 
 
 def links(base: str, definition: StudyDefinition) -> dict[str, str]:

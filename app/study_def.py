@@ -65,6 +65,9 @@ class Confidence(_Strict):
     max: int = 100
     start: int = 50
     label: str = "How sure are you?"
+    # The authors' protocol takes the slider as it is (Submit works at the start value); with
+    # require_move the participant must move it first. Whether it was moved is stored either way.
+    require_move: bool = False
 
     @model_validator(mode="after")
     def _ordered(self) -> Confidence:

@@ -28,6 +28,17 @@
     var whole = rule.rounding === "floor" ? Math.floor(left + 1e-6) : Math.ceil(left - 1e-6);
     return Math.round(perSecond * Math.max(whole, 0));
   }
+  // The server scores from its own clock, which starts when a video is first issued and keeps
+  // running through a reload: the countdown never shows more than that clock allows (the same
+  // bound as app/services/scoring.py), and after a stop it shows the server's own figure.
+  function serverLeft(at) {
+    if (t.issued === undefined) { return config.seconds; }
+    return config.seconds + config.score.grace_seconds - (at - t.issued) / 1000;
+  }
+  function shownPoints(videoTime, at) {
+    return points(Math.min(config.seconds - videoTime, serverLeft(at)));
+  }
+  function setBadge(value) { $("countdown").textContent = value; }
   function setSaving(text) { $("saving").textContent = text || ""; show($("saving"), !!text); }
   function sleep(ms) { return new Promise(function (r) { setTimeout(r, ms); }); }
   function goTo(url) { window.location.assign(url); }
@@ -110,6 +121,12 @@
   var t = {};
   var state = "idle";  // idle | playing | stopped | ended | choosing | sent | feedback
   var choice = null, replays = 0, videoTime = null, answerKey = null, feedback = null, frame = 0;
+  var moved = false;  // the confidence slider was moved in this trial
+  function updateSubmit() {
+    var waiting = config.confidence.require_move && !moved;
+    $("submit").disabled = waiting || state !== "choosing";
+    show($("confidence-hint"), waiting);
+  }
 
   function setSources(urls, poster, onFail) {
     video.pause();
@@ -136,7 +153,7 @@
   }
   function tick() {
     if (state === "playing") {
-      $("countdown").textContent = points(config.seconds - video.currentTime);
+      setBadge(shownPoints(video.currentTime, now()));
       frame = requestAnimationFrame(tick);
     }
   }
@@ -170,6 +187,7 @@
     });
     state = "choosing";
     show($("confidence-box"), true);
+    updateSubmit();
   }
   function stop() {
     if (state !== "playing") { return; }
@@ -178,9 +196,16 @@
     t.space = now();
     videoTime = video.currentTime;
     state = "stopped";
-    $("countdown").textContent = points(config.seconds - videoTime);
+    setBadge(shownPoints(videoTime, t.space));
     $("stop").disabled = true;
-    enqueue(config.trials_url + "/" + trial.token + "/stop", {video_time: videoTime, client_ms: t.space});
+    var stopped = trial;
+    enqueue(config.trials_url + "/" + trial.token + "/stop", {video_time: videoTime, client_ms: t.space})
+      .then(function (result) {
+        // The server's figure for this stop replaces the page's estimate (until the feedback).
+        if (result.ok && trial === stopped && state !== "feedback" && state !== "sent") {
+          setBadge(result.data.points_if_right);
+        }
+      });
     showChoices();
   }
   function ended() {
@@ -188,7 +213,7 @@
       cancelAnimationFrame(frame);
       state = "ended";
       videoTime = null;
-      $("countdown").textContent = points(0);
+      setBadge(points(0));
       $("stop").disabled = true;
       show($("replay"), true);
       showChoices();
@@ -199,7 +224,8 @@
   function begin(tr, score) {
     trial = tr;
     t = {loaded: now()};
-    choice = null; replays = 0; videoTime = null; answerKey = null; feedback = null;
+    t.issued = t.loaded - (tr.elapsed || 0) * 1000;
+    choice = null; replays = 0; videoTime = null; answerKey = null; feedback = null; moved = false;
     $("trial-label").textContent = label(tr);
     $("total-score").textContent = score;
     [$("choose"), $("confidence-box"), $("feedback"), $("replay")].forEach(function (el) { show(el, false); });
@@ -210,7 +236,7 @@
     $("confidence-label").textContent = config.confidence.label;
     $("conf-min").textContent = config.confidence.min;
     $("conf-max").textContent = config.confidence.max;
-    $("submit").disabled = false;
+    $("submit").disabled = true;
     setSources(tr.video, tr.poster, questionFailed);
     if (tr.stopped) {
       // Reloaded after the space press: the score was fixed then; go straight to the choice.
@@ -220,13 +246,14 @@
         video.removeEventListener("loadedmetadata", once);
         video.currentTime = Math.min(videoTime, video.duration || videoTime);
       });
-      $("countdown").textContent = points(config.seconds - videoTime);
+      setBadge(tr.stop_points === null || tr.stop_points === undefined
+               ? shownPoints(videoTime, t.loaded) : tr.stop_points);
       $("stop").disabled = true;
       showChoices();
       return;
     }
     state = "idle";
-    $("countdown").textContent = points(config.seconds);
+    setBadge(points(Math.min(config.seconds, serverLeft(now()))));
     $("stop").disabled = true;
     var started = video.play();
     if (started && started.catch) {
@@ -246,6 +273,7 @@
 
   async function submit() {
     if (state !== "choosing" || choice === null) { return; }
+    if (config.confidence.require_move && !moved) { updateSubmit(); return; }
     state = "sent";
     $("submit").disabled = true;
     t.submit = now();
@@ -254,7 +282,7 @@
       idempotency_key: answerKey, choice: choice, confidence: parseInt($("confidence").value, 10),
       video_time: videoTime, loaded_ms: t.loaded, play_ms: t.play === undefined ? null : t.play,
       space_ms: t.space === undefined ? null : t.space, click_ms: t.click === undefined ? null : t.click,
-      submit_ms: t.submit, replays: replays
+      submit_ms: t.submit, replays: replays, confidence_moved: moved
     };
     setSaving("Saving…");
     var result = await enqueue(config.trials_url + "/" + trial.token + "/answer", body);
@@ -273,8 +301,16 @@
     show($("confidence-box"), false);
     show($("replay"), false);
     var right = data.correct ? "Right!" : "Wrong.";
+    var pts = data.is_demo ? "Practice: " + data.score + " points, not counted." : "Points: " + data.score + ".";
     $("feedback-text").textContent = "The leader was " + data.leader + ". You chose " + data.choice +
-      ". " + right + " " + (data.is_demo ? "Practice: no points counted." : "Points: " + data.score + ".");
+      ". " + right + " " + pts;
+    $("feedback-note").textContent = data.correct && data.clamped
+      ? "The points count from when this video was first shown, not from where the video was " +
+        "stopped (the page was reloaded, or the video was slow to start)."
+      : "";
+    show($("feedback-note"), !!(data.correct && data.clamped));
+    // The badge shows what this answer scored: 0 for a wrong one, whatever the stop showed.
+    setBadge(data.score);
     $("feedback").classList.toggle("correct", !!data.correct);
     $("feedback").classList.toggle("wrong", !data.correct);
     $("total-score").textContent = data.total_score;
@@ -315,7 +351,11 @@
     video.play();
     show($("review-replay"), false);
   });
-  $("confidence").addEventListener("input", function () { $("confidence-value").textContent = this.value; });
+  $("confidence").addEventListener("input", function () {
+    $("confidence-value").textContent = this.value;
+    moved = true;
+    updateSubmit();
+  });
   $("submit").addEventListener("click", submit);
   $("next").addEventListener("click", function () {
     if (state !== "feedback") { return; }

@@ -46,6 +46,8 @@ class Msg:
         "this link cannot open it. Continue in the browser where you started, or open the study "
         "from the link of that Prolific session.")
     TRIALS_LEFT = "Please finish all the videos first."
+    CONFIDENCE_NOT_MOVED = ("Please move the slider to say how sure you are before submitting "
+                            "(this study asks for it; confidence_moved must be true).")
     MEDIA_NOT_FOUND = "No such video or picture."
     MEDIA_FORBIDDEN = ("This video or picture is shown only in the session it was issued to (a "
                        "review video only after its trial is answered); reload the page.")

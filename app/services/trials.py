@@ -17,10 +17,11 @@ from app.models import Answer, Participant, Stimulus, Trial
 from app.schemas import AnswerIn
 from app.services.errors import Conflict, Invalid, Msg, NotFound
 from app.services.participants import Progress, Stage, progress, stage
-from app.services.scoring import score_answer
+from app.services.scoring import Scored, score_answer
 from app.services.studies import StudyContext
 
-__all__ = ["AnswerResult", "TrialView", "current_trial", "record_stop", "submit_answer"]
+__all__ = ["AnswerResult", "TrialView", "current_trial", "elapsed_seconds", "record_stop",
+           "stop_score", "submit_answer"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,25 @@ def current_trial(session: Session, study: StudyContext, participant: Participan
     return _view(study, trial)
 
 
+def elapsed_seconds(trial: Trial, now: datetime) -> float:
+    """Seconds of the trial's clock at ``now``: since its first issue (0 before it)."""
+    if trial.issued_at is None:
+        return 0.0
+    return max((now - trial.issued_at).total_seconds(), 0.0)
+
+
+def stop_score(study: StudyContext, trial: Trial) -> Scored | None:
+    """What a right answer to a stopped trial will score: the stop's video time, bounded by the
+    server's clock at the stop (None before a stop). The page shows it as soon as the stop is
+    stored, so the countdown a participant sees is the server's, reloads included."""
+    if trial.stopped_at is None or trial.issued_at is None:
+        return None
+    leader = trial.stimulus.leader_label
+    return score_answer(study.definition.score, study.seconds, choice=leader, leader=leader,
+                        reported_video_time=trial.stop_video_time, issued_at=trial.issued_at,
+                        stopped_at=trial.stopped_at, received_at=trial.stopped_at)
+
+
 def _owned_trial(session: Session, participant: Participant, token: str) -> Trial:
     trial = session.scalar(
         select(Trial).where(Trial.token == token, Trial.participant_id == participant.id)
@@ -105,6 +125,8 @@ def _validate(study: StudyContext, stimulus: Stimulus, body: AnswerIn) -> None:
     if not slider.min <= body.confidence <= slider.max:
         raise Invalid(f"confidence must be between {slider.min} and {slider.max} "
                       f"(got {body.confidence}).")
+    if slider.require_move and body.confidence_moved is not True:
+        raise Invalid(Msg.CONFIDENCE_NOT_MOVED)
     if body.video_time is not None and body.video_time > study.seconds + 0.5:
         raise Invalid(f"video_time {body.video_time} is past the end of the {study.seconds:g}-s video.")
 
@@ -152,7 +174,8 @@ def submit_answer(session: Session, study: StudyContext, participant: Participan
         reported_time_left=scored.reported_time_left, time_left_used=scored.time_left_used,
         clamped=scored.clamped, too_fast=scored.too_fast, client_loaded_ms=body.loaded_ms,
         client_play_ms=body.play_ms, client_space_ms=body.space_ms, client_click_ms=body.click_ms,
-        client_submit_ms=body.submit_ms, space_to_click_ms=space_to_click, replays=body.replays)
+        client_submit_ms=body.submit_ms, space_to_click_ms=space_to_click, replays=body.replays,
+        confidence_moved=body.confidence_moved)
     session.add(answer)
     session.flush()  # a concurrent duplicate fails here (unique trial_id) and is retried by the caller
     trial.answer = answer

@@ -40,6 +40,7 @@ def _videos(site: Site, study: StudyContext, trial_token: str, kind: str, file_t
 
 def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token: str) -> TrialOut:
     stimulus = view.stimulus
+    stopped = T.stop_score(study, view.trial)
     return TrialOut(
         token=view.trial.token, position=view.trial.position, is_demo=view.trial.is_demo,
         number=view.number, of=view.of, n_agents=stimulus.n_agents,
@@ -48,8 +49,10 @@ def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token
                       stimulus.formats, session_token),
         poster=media_url(study.slug, view.trial.token, "poster", stimulus.poster_token, "png",
                          site.secret, session_token),
-        seconds=study.seconds,
-        stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time)
+        seconds=study.seconds, elapsed=T.elapsed_seconds(view.trial, site.now()),
+        stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time,
+        stop_points=stopped.score if stopped else None,
+        stop_clamped=stopped.clamped if stopped else False)
 
 
 def _state(site: Site, session: Session, study: StudyContext, participant, view=None,  # noqa: ANN001
@@ -101,7 +104,9 @@ async def stop(slug: str, body: StopIn, request: Request, trial_token: str = TOK
         participant = P.authenticate(session, study, token, site.now())
         trial = T.record_stop(session, study, participant, trial_token, body.video_time,
                               body.client_ms, site.now())
-        return StopOut(token=trial.token, stopped=True, stop_video_time=trial.stop_video_time)
+        scored = T.stop_score(study, trial)
+        return StopOut(token=trial.token, stopped=True, stop_video_time=trial.stop_video_time,
+                       points_if_right=scored.score, clamped=scored.clamped)
     return await site.write(run)
 
 
@@ -119,7 +124,7 @@ async def answer(slug: str, body: AnswerIn, request: Request, trial_token: str =
         return AnswerOut(
             token=trial_token, replayed=result.replayed, is_demo=stored.is_demo,
             choice=stored.choice_label, leader=stored.leader_label, correct=stored.correct,
-            score=stored.score, confidence=stored.confidence, total_score=result.progress.score,
+            score=stored.score, clamped=stored.clamped, confidence=stored.confidence, total_score=result.progress.score,
             answered=result.progress.answered, total=result.progress.total,
             review=_videos(site, study, trial_token, "review", result.stimulus.review_token,
                            result.stimulus.formats, token),

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 
 from fastapi import FastAPI
+from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -91,7 +92,15 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.include_router(researcher.router)
     app.include_router(research.router)  # study monitor and exports (sign-in required)
     app.state.researcher_help = lambda base: researcher.help_text(app.state.site, base)
-    app.mount("/static", StaticFiles(directory=str(require_dir(STATIC_DIR, "static"))), name="static")
+    static = require_dir(STATIC_DIR, "static")
+    app.mount("/static", StaticFiles(directory=str(static)), name="static")
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    async def favicon() -> FileResponse:
+        # Pages name /static/favicon.svg; this answers browsers (and tabs) that ask here anyway.
+        return FileResponse(static / "favicon.svg", media_type="image/svg+xml",
+                            headers={"Cache-Control": "public, max-age=86400"})
+
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(SameOriginWrites, public_url=settings.public_url)
     app.add_middleware(SecurityHeaders, csp=content_security_policy(settings))

@@ -11,11 +11,13 @@ from typing import Any
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import RedirectResponse
+from fastapi.responses import FileResponse, RedirectResponse
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
+from app.illustration import illustration_file, illustration_source, make_illustration
 from app.models import Participant, Stimulus, Trial
 from app.security import (
     csrf_for_session,
@@ -25,7 +27,7 @@ from app.security import (
 )
 from app.services import participants as P
 from app.services.entry import MTURK_KEYS, PROLIFIC_KEYS, parse_entry
-from app.services.errors import Forbidden, Invalid, Msg, StudyFull
+from app.services.errors import Forbidden, Invalid, Msg, NotFound, StudyFull
 from app.services.participants import Stage
 from app.services.studies import StudyContext
 from app.web.limits import TooManyEntries, address_key
@@ -241,8 +243,32 @@ def _instructions_extra(site: Site, token: str | None):  # noqa: ANN202
             .where(Trial.participant_id == participant.id).order_by(Trial.position).limit(1)).first()
         url = (media_url(study.slug, first.token, "poster", first.poster_token, "png", site.secret,
                          token) if first and token else None)
+        if illustration_source(session, study) is not None:
+            url = study_url(study.slug, "illustration.png")
         return {"poster_url": url, "attempts": participant.comprehension_attempts}
     return extra
+
+
+@router.get("/study/{slug}/illustration.png", name="illustration")
+async def illustration(slug: str, site: Site = Depends(get_site)) -> Response:
+    """The instructions' picture: the frame of the study's first practice video (question version)
+    where the robots' numbers can be read (``app.illustration``)."""
+    def find(session: Session) -> Any:
+        return illustration_source(session, site.study(session, slug))
+
+    found = await site.read(find)
+    if found is None:
+        raise NotFound(Msg.MEDIA_NOT_FOUND)
+    video, token = found
+    try:
+        path = await run_in_threadpool(make_illustration, video,
+                                       illustration_file(site.settings.data_dir, slug, token))
+    except Exception:  # noqa: BLE001 - a picture that cannot be made is a missing picture
+        log.exception("could not make the instructions picture of study %s from %s", slug, video)
+        path = None
+    if path is None:
+        raise NotFound(Msg.MEDIA_NOT_FOUND)
+    return FileResponse(path, media_type="image/png", headers={"Cache-Control": "public, max-age=3600"})
 
 
 @router.get("/study/{slug}/instructions", name="instructions")

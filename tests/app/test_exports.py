@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
-import math
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -65,11 +65,15 @@ def test_export_matches_database(roomy_env: Env, tmp_path: Path) -> None:
     assert sum(int(r["correct"]) for r in trials) == sum(a.correct for a, _ in rows)
     assert sum(int(r["confidence"]) for r in trials) == sum(a.confidence for a, _ in rows)
     assert sum(int(r["replays"]) for r in trials) == sum(a.replays for a, _ in rows)
-    assert math.isclose(sum(float(r["space_to_click_ms"]) for r in trials),
-                        sum(a.space_to_click_ms for a, _ in rows))
-    assert sorted(float(r["time_left_scored_s"]) for r in trials) == sorted(a.time_left_used for a, _ in rows)
-    assert sorted(float(r["server_stop_ms"]) for r in trials) == sorted(a.server_stop_elapsed_ms for a, _ in rows)
-    assert sorted(float(r["server_answer_ms"]) for r in trials) == sorted(a.server_elapsed_ms for a, _ in rows)
+    # Times as written (issue 16): milliseconds whole, seconds to the millisecond.
+    assert sum(int(r["space_to_click_ms"]) for r in trials) == sum(round(a.space_to_click_ms)
+                                                                  for a, _ in rows)
+    assert sorted(float(r["time_left_scored_s"]) for r in trials) == sorted(
+        round(a.time_left_used, 3) for a, _ in rows)
+    assert sorted(int(r["server_stop_ms"]) for r in trials) == sorted(
+        round(a.server_stop_elapsed_ms) for a, _ in rows)
+    assert sorted(int(r["server_answer_ms"]) for r in trials) == sorted(
+        round(a.server_elapsed_ms) for a, _ in rows)
     assert {r["phase"] for r in trials} == {"demo", "scored"}
     assert sum(r["phase"] == "demo" for r in trials) == sum(a.is_demo for a, _ in rows)
     by_pid = {pseudonym(secret, public): a for a, public in rows}
@@ -170,3 +174,55 @@ def test_empty_study_exports_headers(sqlite_env: Env, tmp_path: Path) -> None:
         if path.suffix == ".csv":
             assert header(path)
     assert read_csv(tmp_path / "e" / "trials.csv") == []
+
+
+def test_time_columns_have_no_float_noise(roomy_env: Env, tmp_path: Path) -> None:
+    """Issue 16: every time in milliseconds is a whole number, every time in seconds has exactly
+    three decimals, and the data dictionary says so (the browser's performance.now() values
+    are fractional, so the raw floats would print as e.g. 2015.7859999999998)."""
+    simulate(roomy_env)
+    with roomy_env.db.write() as session:  # a browser reading with float noise
+        answer = session.scalars(select(Answer).order_by(Answer.id)).first()
+        answer.client_play_ms = 2015.7859999999998
+        answer.reported_video_time = 1.1 + 2.2  # 3.3000000000000003
+    out = tmp_path / "export"
+    export_to(roomy_env, out)
+    dictionary = read_csv(out / "data-dictionary.csv")
+    checked = 0
+    for path in out.glob("*.csv"):
+        if path.name == "data-dictionary.csv":
+            continue
+        units = {r["column"]: r for r in dictionary if r["file"] == path.name}
+        rows = read_csv(path)
+        for column, entry in units.items():
+            if entry["unit"] == "ms":
+                assert entry["type"] == "integer" and "Whole milliseconds" in entry["description"]
+                assert all(re.fullmatch(r"-?\d+", r[column]) or r[column] == "" for r in rows), column
+                checked += 1
+            elif entry["unit"] == "s":
+                assert "3 decimals" in entry["description"], column
+                assert all(re.fullmatch(r"-?\d+\.\d{3}", r[column]) or r[column] == ""
+                           for r in rows), (column, [r[column] for r in rows][:5])
+                checked += 1
+    assert checked >= 12
+    trials = read_csv(out / "trials.csv")
+    assert "2016" in {r["browser_play_ms"] for r in trials}
+    assert "3.300" in {r["video_time_at_stop_s"] for r in trials}
+    assert not any("99999" in r["browser_play_ms"] or "00000" in r["video_time_at_stop_s"]
+                   for r in trials)
+
+
+def test_statistics_match_the_libraries() -> None:
+    """The intervals and corrections are scipy's / statsmodels' own (issue 16, item 11)."""
+    from statsmodels.stats.multitest import multipletests
+    from statsmodels.stats.proportion import proportion_confint
+
+    for k, n in ((0, 5), (3, 7), (8, 10), (49, 50), (50, 50), (1, 1)):
+        e = wilson(k, n)
+        low, high = proportion_confint(k, n, alpha=0.05, method="wilson")
+        assert (e.low, e.high) == pytest.approx((low, high), abs=1e-12)
+    ps = [0.001, 0.2, 0.04, 0.03, 0.5]
+    assert holm(ps) == pytest.approx(list(multipletests(ps, method="holm")[1]))
+    assert holm([]) == []
+    same = t_interval([4.0, 4.0, 4.0])
+    assert (same.low, same.high, same.sd) == (4.0, 4.0, 0.0)

@@ -108,10 +108,12 @@ def leaks(recorder: Recorder, secret: dict, answered_urls: set[str], media: Path
         if hashlib.sha256(body).hexdigest() in review_hashes:
             found.append(f"{where}: the review video's bytes")
         if kind.startswith(("video/", "image/")):
-            # Every media byte served is a slice of the file its URL's alias stands for.
-            name = media_file(url)
-            if method == "GET" and body not in (media / name).read_bytes():
-                found.append(f"{where}: bytes that are not those of {name}")
+            # Every media byte served is a slice of the file its URL's alias stands for (the
+            # other pictures are the site's icon and the instructions' practice frame).
+            if "/media/" in url:
+                name = media_file(url)
+                if method == "GET" and body not in (media / name).read_bytes():
+                    found.append(f"{where}: bytes that are not those of {name}")
             continue
         text = body.decode("utf-8", "replace")
         if any(t in text for t in texts) or seed_pattern.search(text):
