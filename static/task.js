@@ -38,7 +38,12 @@
   function shownPoints(videoTime, at) {
     return points(Math.min(config.seconds - videoTime, serverLeft(at)));
   }
-  function setBadge(value) { $("countdown").textContent = value; }
+  // source: "page" (the page's own reckoning) or "server" (a figure the server sent); the tests
+  // read it to tell the two apart.
+  function setBadge(value, source) {
+    $("countdown").textContent = value;
+    $("countdown").dataset.source = source || "page";
+  }
   function setSaving(text) { $("saving").textContent = text || ""; show($("saving"), !!text); }
   function sleep(ms) { return new Promise(function (r) { setTimeout(r, ms); }); }
   function goTo(url) { window.location.assign(url); }
@@ -203,7 +208,7 @@
       .then(function (result) {
         // The server's figure for this stop replaces the page's estimate (until the feedback).
         if (result.ok && trial === stopped && state !== "feedback" && state !== "sent") {
-          setBadge(result.data.points_if_right);
+          setBadge(result.data.points_if_right, "server");
         }
       });
     showChoices();
@@ -246,8 +251,11 @@
         video.removeEventListener("loadedmetadata", once);
         video.currentTime = Math.min(videoTime, video.duration || videoTime);
       });
-      setBadge(tr.stop_points === null || tr.stop_points === undefined
-               ? shownPoints(videoTime, t.loaded) : tr.stop_points);
+      if (tr.stop_points === null || tr.stop_points === undefined) {
+        setBadge(shownPoints(videoTime, t.loaded));
+      } else {
+        setBadge(tr.stop_points, "server");
+      }
       $("stop").disabled = true;
       showChoices();
       return;
@@ -310,7 +318,7 @@
       : "";
     show($("feedback-note"), !!(data.correct && data.clamped));
     // The badge shows what this answer scored: 0 for a wrong one, whatever the stop showed.
-    setBadge(data.score);
+    setBadge(data.score, "server");
     $("feedback").classList.toggle("correct", !!data.correct);
     $("feedback").classList.toggle("wrong", !data.correct);
     $("total-score").textContent = data.total_score;
