@@ -1,42 +1,40 @@
-"""How reachable is "every agent within 0.12 of the goal at step 50"? An oracle check.
+"""What the physics allows in 50 steps: the oracle (every agent told the goal) on the gain grid.
 
-Every agent (followers too) is told the goal and driven to it by a PD law with the same
-discretisation as Scripted PD. No follower-side inference is needed, so this is an easy upper
-reference for a controller that heads straight for the goal; it prints team success (all agents),
-agent success (share of agents) and the median of the worst agent's final distance.
+Prints, for n = 6 and 12 and both goal sets, each grid point's success rate (the success test),
+strict success (every agent within 0.12, the reference's bonus radius) and the median worst final
+distance; the first row of each block is the gain pair the `oracle` controller uses.
 
-    python benchmarks/team_success_feasibility.py
+    python benchmarks/team_success_feasibility.py [--episodes 1000]
 """
 
 from __future__ import annotations
 
+import argparse
+import itertools
+
 import numpy as np
-import torch
 
-from sim import LeaderFollowerConfig, rollout
-from training.scripted_pd import discretize
-
-
-class GoalOracle:
-    name = "goal_oracle"
-
-    def __init__(self, kp: float, kd: float) -> None:
-        self.kp, self.kd = kp, kd
-
-    def act(self, obs: torch.Tensor, generator=None) -> torch.Tensor:
-        vel, pos = obs[..., 0:2], obs[..., 2:4]
-        goal = (obs[:, 0, 2:4] + obs[:, 0, 4:6]).unsqueeze(1)  # the leader's pos + (goal - pos)
-        return discretize(self.kp * (goal - pos) - self.kd * vel)
+from sim.rollout import episode_metrics, rollout
+from training.goals import EVAL_GOAL_SETS, eval_scenario
+from training.oracle import GAINS, GoalOracle, tune_oracle
 
 
 def main() -> None:
-    print("| n | kp | kd | team success | agent success | median worst final distance |")
-    print("|---|---|---|---|---|---|")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=1000)
+    args = parser.parse_args()
+    print("| n | goal set | kp | kd | success | strict success | median worst final distance |")
+    print("|---|---|---|---|---|---|---|")
     for n in (6, 12):
-        for kp, kd in ((1.0, 0.1), (1.0, 0.5), (2.0, 1.5)):
-            ep = rollout(GoalOracle(kp, kd), LeaderFollowerConfig(n_agents=n, goal_at_top=True), 1000, 0)
-            d = ep.final_distance()
-            print(f"| {n} | {kp} | {kd} | {ep.success().mean():.3f} | {(d < 0.12).mean():.3f} | {np.median(d.max(1)):.3f} |")
+        best = tune_oracle(n)[0]
+        for gs in EVAL_GOAL_SETS:
+            grid = sorted(itertools.product(GAINS["kp"], GAINS["kd"]), key=lambda g: g != (best["kp"], best["kd"]))
+            for kp, kd in grid:
+                ep = rollout(GoalOracle(kp, kd), eval_scenario(n, gs), args.episodes, 0)
+                m = episode_metrics(ep)
+                mark = " (oracle)" if (kp, kd) == (best["kp"], best["kd"]) else ""
+                print(f"| {n} | {gs} | {kp}{mark} | {kd} | {m['success_rate']:.3f} | {m['strict_success_rate']:.3f} | "
+                      f"{np.median(ep.final_distance().max(1)):.3f} |")
 
 
 if __name__ == "__main__":

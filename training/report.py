@@ -126,6 +126,47 @@ def table_one(rows: list[dict[str, Any]], controller_prefix: str | None = None) 
     return lines
 
 
+def table_one_findings(rows: list[dict[str, Any]]) -> list[str]:
+    """For each architecture in the paper's setting: how far from the paper, and what the capacity
+    check (accuracy on its own training split) says about why."""
+    if not rows:
+        return []
+    first = rows[0]["controller"]
+    out = []
+    for r in (r for r in rows if r["controller"] == first and r["setting"] == "paper"):
+        gap = r["accuracy"] - r["paper_accuracy"]
+        if abs(gap) <= 0.05:
+            out.append(f"- {r['architecture']}, paper's setting: {r['accuracy']:.3f}, within 0.05 of the paper's "
+                       f"{r['paper_accuracy']:.2f}.")
+            continue
+        improved = [x for x in rows if x["controller"] == first and x["model"] == r["model"] and x["setting"] == "improved"]
+        why = (f"it fits its own training split no better ({r['train_accuracy']:.3f}): short of capacity or optimisation, "
+               "not of data" if r["train_accuracy"] is not None and r["train_accuracy"] < r["paper_accuracy"] - 0.05
+               else f"it fits its training split ({r['train_accuracy']:.3f}) far better than the test set: it "
+                    "overfits 800 episodes")
+        more = f"; in the improved setting {improved[0]['accuracy']:.3f}" if improved else ""
+        out.append(f"- {r['architecture']}, paper's setting: {r['accuracy']:.3f} against the paper's "
+                   f"{r['paper_accuracy']:.2f} ({gap:+.3f}); {why}{more}. Learning curves: "
+                   f"`table_curves/*__paper__{r['model']}.png` beside the report.")
+    return out
+
+
+def success_by_goal_height(run: Path, methods: list[str], episodes: int, seed: int) -> list[str]:
+    """Success in the paper's region by goal height: where the learned teams fail."""
+    from sim.rollout import rollout
+    from training.goals import eval_scenario
+    from training.pipeline import method_controller
+
+    bins = ((0.0, 0.3), (0.3, 0.6), (0.6, 0.9))
+    lines = ["| method | " + " | ".join(f"goal y in [{lo}, {hi})" for lo, hi in bins) + " |", "|---" * 4 + "|"]
+    for m in methods:
+        ep = rollout(method_controller(run, m), eval_scenario(6, "region"), episodes, seed + 7000)
+        ok, y = ep.success(), ep.goal[:, 1]
+        lines.append(f"| {NAMES[m]} | " + " | ".join(f"{ok[(y >= lo) & (y < hi)].mean():.3f} ({((y >= lo) & (y < hi)).sum()})"
+                                                      for lo, hi in bins) + " |")
+    return lines
+
+
 def timings(runs: list[dict]) -> list[str]:
     stages = list(dict.fromkeys(s for r in runs for s in r["stages"]))
     lines = ["| stage | " + " | ".join(f"seed {r['seed']}" for r in runs) + " |", "|---" * (1 + len(runs)) + "|"]
@@ -233,11 +274,19 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None) -> P
         _bar_figure(evals, gs, out_dir / f"rewards_{gs}.png")
         lines += [f"![rewards, {GOAL_SETS[gs]}](rewards_{gs}.png)", ""]
 
-    lines += ["## Table I: leader identification (stage 2), Naive MARL", "", *table_one(runs[0]["table"]), ""]
+    lines += ["### Success in the paper's region by goal height", "",
+              "The same test episodes as the table above; in brackets the number of episodes in each band.", "",
+              *success_by_goal_height(paths[0], _methods(evals), budget["eval_episodes"], seeds[0]), ""]
+    lines += ["## Table I: leader identification (stage 2), Naive MARL", "", *table_one(runs[0]["table"]), "",
+              *table_one_findings(runs[0]["table"]), ""]
     table_dir = paths[0] / "table"
     if (table_dir / "table.md").is_file():
         lines += ["Every team and the zero-shot team sizes: `table.md` beside this report.", ""]
         shutil.copy(table_dir / "table.md", out_dir / "table.md")
+        curves = out_dir / "table_curves"
+        curves.mkdir(exist_ok=True)
+        for curve in sorted(table_dir.glob("runs/*/learning_curve.png")):
+            shutil.copy(curve, curves / f"{curve.parent.name}.png")
         for name in ("team_size.png", "temporal.png", "example_episode.png", "table.csv", "team_size.csv", "temporal.csv"):
             if (table_dir / name).is_file():
                 shutil.copy(table_dir / name, out_dir / name)
@@ -285,6 +334,6 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
                                            f"torch {made.get('packages', {}).get('torch', '?')}.",
         "comparison": "\n".join(comparison_table([run["evaluation"]])),
         "findings": "\n".join(findings([run["evaluation"]])),
-        "table1": "\n".join(table_one(run["table"])),
+        "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
         "timings": "\n".join(timings([run])),
     }
