@@ -24,7 +24,8 @@ def setup_logging(settings: Settings) -> Path:
         logger.setLevel(logging.INFO)
         if not any(getattr(h, "baseFilename", None) == str(path) for h in logger.handlers):
             handler = logging.FileHandler(path, encoding="utf-8")
-            handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+            handler.setFormatter(logging.Formatter(
+                "%(asctime)s %(levelname)s %(name)s [pid %(process)d]: %(message)s"))
             logger.addHandler(handler)
     return path
 

@@ -62,6 +62,11 @@ class Settings(BaseSettings):
     max_body_bytes: int = 256 * 1024
     entry_rate_limit: int = 30
     entry_rate_window_s: float = 3600.0
+    # Redis (redis://HOST:PORT/DB) for the per-address limits, so that every server process of
+    # ``--workers N`` counts against one limit; None: each process counts on its own. Keys start
+    # with ``redis_prefix`` (two sites on one Redis need two prefixes).
+    redis_url: str | None = None
+    redis_prefix: str = Field(default="leaderid", pattern=r"^[A-Za-z0-9_.:-]{1,64}$")
     db_max_overflow: int = 20
     # Wrong researcher tokens per address and window before sign-in is refused to it (0: no limit).
     sign_in_limit: int = Field(default=10, ge=0)

@@ -6,8 +6,10 @@
 - ``RateLimiter``: new participant sessions per network address (``LEADERID_ENTRY_RATE_LIMIT`` per
   ``LEADERID_ENTRY_RATE_WINDOW_S``, 30 per hour by default; 0 turns it off), so one machine cannot
   fill a study's conditions with made-up worker ids. Returning participants are never limited.
-  IPv6 addresses count per /64 (what one host usually gets). The counts live in the process: with
-  ``--workers N`` each worker keeps its own. Behind a reverse proxy the proxy must pass the client's
+  IPv6 addresses count per /64 (what one host usually gets). The counts live in the process, so
+  with ``--workers N`` each worker would keep its own and N times the limit would get through:
+  with ``LEADERID_REDIS_URL`` set, ``SharedRateLimiter`` keeps them in Redis instead (the ``limits``
+  library's moving window), one count for every worker. Behind a reverse proxy the proxy must pass the client's
   address (``X-Forwarded-For``; uvicorn trusts it from 127.0.0.1, see ``FORWARDED_ALLOW_IPS``),
   or every participant would share the proxy's.
 - ``SameOriginWrites``: an ASGI middleware that refuses (403) every state-changing request
@@ -33,8 +35,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.services.errors import ServiceError
 
-__all__ = ["BodySizeLimit", "RateLimiter", "SameOriginWrites", "TooLarge", "TooManyEntries",
-           "address_key", "same_origin"]
+__all__ = ["BodySizeLimit", "RateLimiter", "SameOriginWrites", "SharedRateLimiter", "TooLarge",
+           "TooManyEntries", "address_key", "make_limiter", "same_origin"]
 
 
 class TooLarge(ServiceError):
@@ -103,6 +105,94 @@ class RateLimiter:
             if len(events) < self.limit or not events:
                 return 0
             return max(1, int(events[0] + self.window_s - now + 0.999))
+
+
+class SharedRateLimiter:
+    """``RateLimiter``'s interface, with the counts in Redis (``limits``' moving window), so that
+    every server process of a site counts against one limit. ``name`` keeps two limits apart.
+
+    Should Redis stop answering while the site runs, the limit falls back to this process's own
+    counts (logged) rather than refusing participants or answering 500.
+    """
+
+    def __init__(self, url: str, name: str, limit: int, window_s: float, prefix: str = "leaderid",
+                 timeout_s: float = 0.5) -> None:
+        from limits import RateLimitItemPerSecond
+        from limits.storage import storage_from_string
+        from limits.strategies import MovingWindowRateLimiter
+
+        self.limit = limit
+        self.window_s = window_s
+        self.name = name
+        self.url = url
+        self._item = RateLimitItemPerSecond(max(limit, 1), max(1, round(window_s)))
+        self._storage = storage_from_string(url, key_prefix=prefix, wrap_exceptions=True,
+                                            socket_timeout=timeout_s,
+                                            socket_connect_timeout=timeout_s)
+        self._limiter = MovingWindowRateLimiter(self._storage)
+        self._fallback = RateLimiter(limit, window_s)
+        self._warned = False
+
+    @property
+    def enabled(self) -> bool:
+        return self.limit > 0
+
+    def check(self) -> bool:
+        """Whether Redis answers (``storage.check``)."""
+        try:
+            return bool(self._storage.check())
+        except Exception:  # noqa: BLE001 - unreachable, refused, wrong address: all "no"
+            return False
+
+    def _down(self, exc: Exception) -> None:
+        if not self._warned:
+            import logging
+
+            logging.getLogger("leaderid.web").error(
+                "Redis at %s did not answer (%s); the %s limit counts in this process only until "
+                "it does", self.url.split("@")[-1], exc, self.name)
+            self._warned = True
+
+    def allow(self, key: str, now: float | None = None) -> bool:
+        if not self.enabled:
+            return True
+        from limits.errors import StorageError
+
+        try:
+            allowed = self._limiter.hit(self._item, self.name, key)
+        except (StorageError, OSError) as exc:
+            self._down(exc)
+            return self._fallback.allow(key, now)
+        self._warned = False
+        return bool(allowed)
+
+    def retry_after(self, key: str, now: float | None = None) -> int:
+        if not self.enabled:
+            return 0
+        from limits.errors import StorageError
+
+        try:
+            stats = self._limiter.get_window_stats(self._item, self.name, key)
+        except (StorageError, OSError) as exc:
+            self._down(exc)
+            return self._fallback.retry_after(key, now)
+        if stats.remaining > 0:
+            return 0
+        return max(1, int(stats.reset_time - time.time() + 0.999))
+
+
+def make_limiter(redis_url: str | None, name: str, limit: int, window_s: float,
+                 prefix: str = "leaderid") -> RateLimiter | SharedRateLimiter:
+    """The limit in Redis when a Redis URL is set (checked now: a wrong one stops the start with
+    a message), else in this process."""
+    if not redis_url:
+        return RateLimiter(limit, window_s)
+    shared = SharedRateLimiter(redis_url, name, limit, window_s, prefix)
+    if limit > 0 and not shared.check():
+        raise ValueError(f"LEADERID_REDIS_URL is set, but Redis at {redis_url.split('@')[-1]} does "
+                         f"not answer; start Redis, or unset LEADERID_REDIS_URL to keep the "
+                         f"per-address limits in each server process")
+    return shared
 
 
 class BodySizeLimit:

@@ -23,7 +23,7 @@ from app.paths import STATIC_DIR, TEMPLATES_DIR
 from app.services.errors import Msg, NotFound
 from app.services.studies import StudyContext, StudyRegistry
 from app.settings import Settings
-from app.web.limits import RateLimiter
+from app.web.limits import RateLimiter, SharedRateLimiter, make_limiter
 
 __all__ = ["COOKIE_NAME", "Site", "get_site"]
 
@@ -49,8 +49,8 @@ class Site:
     registry: StudyRegistry
     templates: Jinja2Templates
     secret: str
-    entry_limiter: RateLimiter
-    sign_in_limiter: RateLimiter
+    entry_limiter: RateLimiter | SharedRateLimiter
+    sign_in_limiter: RateLimiter | SharedRateLimiter
     # SQLite has one writer at a time: writers queue here, in arrival order, before taking a
     # thread (a thread lock wakes waiters in no particular order, which starved some for seconds).
     # On PostgreSQL every transaction queues at a gate of ``settings.db_concurrency`` places.
@@ -66,8 +66,11 @@ class Site:
         settings.researcher_secret()  # outside development: refuse to start without the token
         return Site(settings=settings, db=db, registry=StudyRegistry(), templates=templates,
                     secret=secret,
-                    entry_limiter=RateLimiter(settings.entry_rate_limit, settings.entry_rate_window_s),
-                    sign_in_limiter=RateLimiter(settings.sign_in_limit, settings.sign_in_window_s))
+                    entry_limiter=make_limiter(settings.redis_url, "entry",
+                                               settings.entry_rate_limit,
+                                               settings.entry_rate_window_s, settings.redis_prefix),
+                    sign_in_limiter=make_limiter(settings.redis_url, "sign-in", settings.sign_in_limit,
+                                                 settings.sign_in_window_s, settings.redis_prefix))
 
     @staticmethod
     def now() -> datetime:

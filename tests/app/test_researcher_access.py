@@ -62,7 +62,7 @@ def test_every_route_is_participant_static_or_guarded(roomy_env: Env) -> None:
     table = routes(app)
     outside = [(p, m) for p, m in table if not (
         p.startswith(PARTICIPANT_PREFIX) or p.startswith("/researcher") or p == "/static"
-        or p == "/openapi.json")]
+        or p == "/openapi.json" or p == "/favicon.ico")]  # the icon is public, as /static is
     assert outside == [], "a route outside /study/{slug}, /researcher and /static: decide its access"
     guarded = [(p, m) for p, m in table if p.startswith("/researcher") and (p, m) not in PUBLIC_RESEARCHER]
     # The walk sees the monitor and the exports (and whatever is added later).
