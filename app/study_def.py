@@ -30,7 +30,9 @@ class VideoSpec(_Strict):
     seconds: float = Field(5.0, gt=0, le=60)
     fps: int = Field(30, ge=1, le=120)
     size: int = Field(480, ge=32, le=2048)
-    formats: tuple[Literal["webm", "mp4"], ...] = ("webm", "mp4")
+    # MP4/H.264 plays in every browser participants use; WebM/VP9 too only when a study asks for
+    # it (it doubles the videos to build before the first start).
+    formats: tuple[Literal["webm", "mp4"], ...] = Field(("mp4",), min_length=1)
 
 
 class ScoreRule(_Strict):

@@ -1,10 +1,13 @@
-"""Render benchmark: the default stimulus set, 4 algorithms × 53 episodes × 2 versions × 2 formats.
+"""Render benchmark: the default study's stimulus set, 4 algorithms × 53 episodes × 2 versions in
+the default study's formats (MP4 only: 424 videos + 212 posters; ``--formats webm,mp4`` adds VP9).
 
-``python benchmarks/bench_render.py [--workers 2] [--size 480] [--match-count] [--keep DIR] [--json]``
+``python benchmarks/bench_render.py [--workers 2] [--size 480] [--formats mp4] [--match-count]
+[--keep DIR] [--json]``
 
 Builds the set from scratch in a temporary folder (nothing resumed) and prints what was rendered,
 the total time, videos per second and CPU seconds (this process and its children: workers and
-ffmpeg). The goal is the whole default set (848 videos) in at most 2 minutes on a 2-core machine.
+ffmpeg). This is the work the first ``leaderid serve`` on a fresh clone does before it serves; the
+goal is that start within 90 s on a quiet 2-core machine, so the set in well under that.
 
 Algorithms whose bundled artifacts are not there yet are left out and the output says so: then
 the set rendered is smaller than the default one. ``--match-count`` renders the available
@@ -27,7 +30,7 @@ from pathlib import Path
 
 PAPER = ["scripted_pd", "zheng", "naive", "ours"]
 DEMOS, TRIALS = 3, 50
-GOAL_SECONDS = 120.0
+GOAL_SECONDS = 90.0  # the first `leaderid serve` (this build and the rest of the start)
 
 
 def cpu_seconds() -> float:
@@ -39,7 +42,14 @@ def cpu_seconds() -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
-    parser.add_argument("--size", type=int, default=480, help="video size (default 480)")
+    from app.paths import DEFAULT_STUDY_FILE
+    from app.study_def import load_study_definition
+
+    video = load_study_definition(DEFAULT_STUDY_FILE).video
+    parser.add_argument("--size", type=int, default=video.size,
+                        help=f"video size (default {video.size}, the default study's)")
+    parser.add_argument("--formats", default=",".join(video.formats),
+                        help=f"video formats (default {','.join(video.formats)}, the default study's)")
     parser.add_argument("--match-count", action="store_true",
                         help="if algorithms are missing, render the available ones with more trials so the video count matches the default set (a stand-in)")
     parser.add_argument("--keep", help="build here and keep the files (default: a temporary folder, removed)")
@@ -58,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     trials = TRIALS
     if missing and args.match_count:
         trials = math.ceil(len(PAPER) * (DEMOS + TRIALS) / len(available)) - DEMOS
-    default_videos = len(PAPER) * (DEMOS + TRIALS) * 2 * 2
+    formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
+    default_videos = len(PAPER) * (DEMOS + TRIALS) * 2 * len(formats)
 
     out = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_render_"))
     if args.keep and (out / "manifest.json").exists():
@@ -68,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     cpu0, t0 = cpu_seconds(), time.perf_counter()
     try:
         path = build_stimulus_set(out, available, demos=DEMOS, trials=trials, size=args.size, seed=12345,
+                                  seconds=video.seconds, fps=video.fps, formats=formats,
                                   workers=args.workers, progress=not args.json)
         wall = time.perf_counter() - t0
         cpu = cpu_seconds() - cpu0
@@ -82,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     episodes = len(manifest["stimuli"])
     videos = episodes * 2 * len(manifest["video"]["formats"])
     if full:
-        what = f"the default set: {len(PAPER)} algorithms × {DEMOS + TRIALS} episodes × 2 versions × 2 formats"
+        what = (f"the default set: {len(PAPER)} algorithms × {DEMOS + TRIALS} episodes × 2 versions × "
+                f"{len(formats)} format{'s' if len(formats) > 1 else ''} ({', '.join(formats)})")
     elif trials != TRIALS:
         what = (f"STAND-IN, not the default set: {', '.join(available)} only ({', '.join(missing)} not available yet), "
                 f"{DEMOS + trials} episodes each so that the video count matches the default set's {default_videos}")
@@ -91,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{DEMOS + TRIALS} episodes each; the default set is {default_videos} videos")
     result = {
         "rendered": what, "algorithms": available, "missing": missing, "episodes": episodes, "videos": videos,
-        "posters": episodes, "size": args.size, "workers": args.workers, "wall_s": round(wall, 2),
+        "posters": episodes, "size": args.size, "formats": list(formats), "workers": args.workers,
+        "wall_s": round(wall, 2),
         "videos_per_s": round(videos / wall, 2), "cpu_s": round(cpu, 1), "cpu_s_per_video": round(cpu / videos, 3),
         "mean_kB": {k: round(sum(v) / len(v) / 1000, 1) for k, v in sorted(sizes.items())},
         "cores": os.cpu_count(), "load_avg_before": [round(x, 2) for x in load_before],

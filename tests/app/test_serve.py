@@ -30,7 +30,8 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
     def build_stimulus_set(out_dir, algorithms, **kw):  # noqa: ANN001, ANN202
         calls.append((Path(out_dir), list(algorithms), kw))
         return write_fake_stimulus_set(Path(out_dir), tuple(algorithms), demos=kw["demos"],
-                                       trials=kw["trials"], seconds=kw["seconds"])
+                                       trials=kw["trials"], seconds=kw["seconds"],
+                                       formats=kw["formats"])
 
     monkeypatch.setitem(sys.modules, "training.stimuli",
                         types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
@@ -50,6 +51,7 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
     assert algorithms == ["scripted_pd", "ours"]  # the authors' algorithms that are there
     assert (kw["demos"], kw["trials"], kw["n_agents"], kw["seconds"], kw["fps"], kw["size"]) == (
         1, 2, 6, 2.0, 10, 64)
+    assert kw["formats"] == ("mp4",)  # WebM only when a study asks for it
     with db.read() as s:
         study = s.scalars(select(Study)).one()
         assert [c.algorithm for c in s.scalars(select(Condition).order_by(Condition.position))] == [
@@ -135,3 +137,31 @@ def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def test_formats_follow_the_study(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
+    """The default study builds MP4 only (the first start renders half the files); a study that
+    asks for WebM gets both, and participants are sent what was built."""
+    from app.paths import DEFAULT_STUDY_FILE
+    from app.study_def import load_study_definition
+
+    assert load_study_definition(DEFAULT_STUDY_FILE).video.formats == ("mp4",)
+    built = []
+
+    def build_stimulus_set(out_dir, algorithms, **kw):  # noqa: ANN001, ANN202
+        built.append(kw["formats"])
+        return write_fake_stimulus_set(Path(out_dir), tuple(algorithms), demos=kw["demos"],
+                                       trials=kw["trials"], seconds=kw["seconds"],
+                                       formats=kw["formats"])
+
+    monkeypatch.setitem(sys.modules, "training.stimuli",
+                        types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
+    study_file = write_study_file(tmp_path / "s.toml", tmp_path, conditions='["scripted_pd"]')
+    text = study_file.read_text().replace(f'stimuli = "{tmp_path}"\n', "")
+    study_file.write_text(text + '\n[video]\nseconds = 2.0\nformats = ["webm", "mp4"]\n')
+    settings = make_settings(tmp_path, f"sqlite:///{tmp_path / 'db.sqlite3'}", study_file)
+    db, _ = prepare(settings, progress=False)
+    with db.read() as s:
+        assert {tuple(st.formats) for st in s.scalars(select(Stimulus))} == {("webm", "mp4")}
+    db.dispose()
+    assert built == [("webm", "mp4")]

@@ -7,6 +7,8 @@
 - After a wrong answer the badge and the feedback both say 0.
 - No request of the session fails (the favicon included), the disabled Stop button is not a red
   block, and the confidence slider's "moved" flag is stored (required when the study says so).
+
+The videos are MP4 only, as the default study builds them.
 """
 
 from __future__ import annotations
@@ -32,8 +34,9 @@ STEP = 20
 @pytest.fixture(scope="module")
 def five_second_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("five") / "set"
+    # MP4 only, as the default study now builds: Chromium plays it (H.264) with no WebM beside it.
     write_fake_stimulus_set(root, ("scripted_pd",), demos=1, trials=2, seconds=SECONDS, fps=10,
-                            size=96)
+                            size=96, formats=("mp4",))
     return root
 
 
