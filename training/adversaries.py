@@ -263,12 +263,21 @@ class SetObserver(Adversary):
         self.hidden, self.heads = hidden, heads
         self.inp = nn.Linear(N_FEATURES, hidden)
         self.gru = nn.GRU(hidden, hidden)
-        self.attn = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.qkv = nn.Linear(hidden, 3 * hidden)
+        self.proj = nn.Linear(hidden, hidden)
         self.norm = nn.LayerNorm(hidden)
         self.out = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
     def config(self) -> dict[str, Any]:
         return {"hidden": self.hidden, "heads": self.heads}
+
+    def _attend(self, h: torch.Tensor) -> torch.Tensor:
+        """Multi-head scaled dot-product attention over the agents of each frame, ``(G, n, H)``."""
+        g, n, _ = h.shape
+        d = self.hidden // self.heads
+        q, k, v = self.qkv(h).view(g, n, 3, self.heads, d).unbind(dim=2)  # each (G, n, heads, d)
+        w = torch.softmax(torch.einsum("gihd,gjhd->ghij", q, k) / d ** 0.5, dim=-1)
+        return torch.einsum("ghij,gjhd->gihd", w, v).reshape(g, n, self.hidden)
 
     def forward(self, positions: torch.Tensor) -> torch.Tensor:
         self.check_input(positions)
@@ -277,7 +286,7 @@ class SetObserver(Adversary):
         seq = x.permute(1, 0, 2, 3).reshape(t, b * n, self.hidden)  # every agent one sequence
         h, _ = self.gru(seq)
         h = h.view(t, b, n, self.hidden).permute(1, 0, 2, 3).reshape(b * t, n, self.hidden)
-        ctx, _ = self.attn(h, h, h, need_weights=False)  # agents of the same frame see each other
+        ctx = self.proj(self._attend(h))  # agents of the same frame see each other
         z = torch.cat([h, self.norm(ctx)], dim=-1)
         return self.out(z).view(b, t, n)
 

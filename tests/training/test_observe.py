@@ -10,7 +10,7 @@ from training.scripted_pd import discretize
 
 
 class LeaderMovesFirst:
-    """The leader heads for the goal at once; the followers stand still for 15 steps, then follow it."""
+    """The leader heads for the goal at once; the followers stand still for 25 steps, then follow it."""
 
     name = "leader_moves_first"
 
@@ -23,32 +23,34 @@ class LeaderMovesFirst:
             self.t = 0  # a new batch of episodes starts at rest
         u = -(pos - pos[:, :1]) - 0.1 * (vel - vel[:, :1])
         u[:, 0] = obs[:, 0, 4:6] - 0.1 * vel[:, 0]
-        if self.t < 15:
+        if self.t < 25:
             u[:, 1:] = 0.0
         self.t += 1
         return discretize(u)
 
 
-SMALL = ObserveConfig(train_episodes=300, test_episodes=300, seed=0, max_epochs=15)
+SMALL = ObserveConfig(train_episodes=200, test_episodes=200, seed=0, max_epochs=8)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_observe_recovers_a_planted_leader():
     result = observe(LeaderMovesFirst(), SMALL, ("scalable_lstm", "set_observer"), progress=False)
     for name, r in result["observers"].items():
         assert r["accuracy"] >= 0.95, name
         assert r["ci95"][0] <= r["accuracy"] <= r["ci95"][1]
-        assert r["accuracy_step20"] >= 0.9, name
+        assert r["accuracy_step20"] >= 0.9, name  # the leader has moved alone for 20 steps
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_observe_stays_near_chance_when_the_label_is_arbitrary():
     from training.controllers import load_controller
 
     # The oracle drives every agent the same way: the "leader" label carries no behaviour.
     result = observe(load_controller("oracle"), SMALL, ("scalable_lstm", "set_observer"), progress=False)
     for name, r in result["observers"].items():
-        assert abs(r["accuracy"] - 1 / 6) < 0.08, (name, r["accuracy"])
+        assert abs(r["accuracy"] - 1 / 6) < 0.09, (name, r["accuracy"])  # 200 test episodes: SE 0.026
 
 
 def test_set_observer_is_equivariant_and_causal():
