@@ -23,7 +23,8 @@ from tests.app.test_researcher import sign_in
 # the test below until it is listed here, or it asks for the sign-in.
 PARTICIPANT_PREFIX = "/study/{slug}"
 PUBLIC = {("GET", "/researcher/sign-in"), ("POST", "/researcher/sign-in"),
-          ("GET", "/openapi.json"), ("HEAD", "/openapi.json")}
+          ("GET", "/openapi.json"), ("HEAD", "/openapi.json"),
+          ("GET", "/favicon.ico")}  # the site's icon, as public as /static
 PATH_VALUES = {"slug": None, "name": "trials.csv", "trial_token": "0" * 16}
 
 
