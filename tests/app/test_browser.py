@@ -120,7 +120,10 @@ def test_participant_in_a_real_browser(live, page) -> None:  # noqa: ANN001
     assert "Test consent <b>text</b>." in page.locator(".consent-text").inner_text()
     page.click("#agree")
     page.wait_for_selector("#check")
-    assert page.locator(".instructions img").evaluate("img => img.complete && img.naturalWidth > 0")
+    # The picture (a practice frame, made at the first request here; `leaderid serve` makes it
+    # before serving) loads.
+    page.wait_for_function("() => { const img = document.querySelector('.instructions img');"
+                           " return img.complete && img.naturalWidth > 0; }")
     page.check("input[name=q_stop][value='0']")
     page.click("#check-submit")
 
