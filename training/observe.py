@@ -95,12 +95,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--test-episodes", type=int, default=ObserveConfig.test_episodes)
     p.add_argument("--observer", default="all", choices=[*OBSERVERS, "all"])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-epochs", type=int, default=ObserveConfig.max_epochs,
+                   help=f"at most this many epochs per observer; early stopping usually ends sooner "
+                        f"(default {ObserveConfig.max_epochs})")
     p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_observe)
 
 
 def _observe(args: argparse.Namespace) -> int:
+    if args.max_epochs < 1:
+        raise ValueError(f"--max-epochs must be >= 1, got {args.max_epochs}")
     if args.train_episodes < 10 or args.test_episodes < 1:
         raise ValueError(f"need --train-episodes >= 10 and --test-episodes >= 1, got {args.train_episodes} and "
                          f"{args.test_episodes}")
@@ -109,7 +114,7 @@ def _observe(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     cfg = ObserveConfig(train_episodes=args.train_episodes, test_episodes=args.test_episodes, n_agents=args.n_agents,
-                        goal_at_top=args.goal_at_top, seed=args.seed)
+                        goal_at_top=args.goal_at_top, seed=args.seed, max_epochs=args.max_epochs)
     observers = OBSERVERS if args.observer == "all" else (args.observer,)
     result = observe(args.controller, cfg, observers, progress=not args.json)
     if args.json:

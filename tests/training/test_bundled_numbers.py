@@ -3,7 +3,15 @@ committed ``training/bundled/metrics.json``, and the bundled files are the ones 
 
 import pytest
 
-from training.bundle import ARTIFACTS, BLOCK, BUNDLED, README_FILES, bundled_metrics, render_readme, sha256
+from training.bundle import (
+    ARTIFACTS,
+    BLOCK,
+    BUNDLED,
+    README_FILES,
+    bundled_metrics,
+    render_readme,
+    sha256,
+)
 
 
 def test_readme_tables_equal_the_committed_metrics():

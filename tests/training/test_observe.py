@@ -29,6 +29,15 @@ class LeaderMovesFirst:
         return discretize(u)
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Small models on a shared 2-core machine: one torch thread avoids oversubscription."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 SMALL = ObserveConfig(train_episodes=200, test_episodes=200, seed=0, max_epochs=8)
 
 
@@ -78,7 +87,7 @@ def test_cli_observe_json(capsys):
     from app.cli import main
 
     rc = main(["observe", "--controller", "scripted_pd", "--train-episodes", "40", "--test-episodes", "20",
-               "--observer", "scalable_lstm", "--json"])
+               "--observer", "scalable_lstm", "--max-epochs", "3", "--json"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     r = out["observers"]["scalable_lstm"]
