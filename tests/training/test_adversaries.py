@@ -28,14 +28,6 @@ from training.adversary_train import (
 from training.checkpoint import CheckpointError, save_checkpoint
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def positions(b: int = 3, t: int = 51, n: int = 6, seed: int = 0) -> torch.Tensor:
     return torch.randn(b, t, n, 2, generator=torch.Generator().manual_seed(seed))
 

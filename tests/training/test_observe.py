@@ -29,15 +29,6 @@ class LeaderMovesFirst:
         return discretize(u)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on a shared 2-core machine: one torch thread avoids oversubscription."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 SMALL = ObserveConfig(train_episodes=200, test_episodes=200, seed=0, max_epochs=8)
 
 
