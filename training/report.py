@@ -140,11 +140,12 @@ def table_one_findings(rows: list[dict[str, Any]]) -> list[str]:
                        f"{r['paper_accuracy']:.2f}.")
             continue
         improved = [x for x in rows if x["controller"] == first and x["model"] == r["model"] and x["setting"] == "improved"]
-        why = (f"it fits its own training split no better ({r['train_accuracy']:.3f}): short of capacity or optimisation, "
-               "not of data" if r["train_accuracy"] is not None and r["train_accuracy"] < r["paper_accuracy"] - 0.05
-               else f"it fits its training split ({r['train_accuracy']:.3f}) far better than the test set: it "
-                    "overfits 800 episodes")
-        more = f"; in the improved setting {improved[0]['accuracy']:.3f}" if improved else ""
+        underfits = r["train_accuracy"] is not None and r["train_accuracy"] < r["paper_accuracy"] - 0.05
+        why = (f"it does not fit its own training split either ({r['train_accuracy']:.3f}): it underfits in this "
+               "setting rather than overfits" if underfits
+               else f"it fits its training split ({r['train_accuracy']:.3f}) better than the test set: it overfits")
+        more = (f"; in the improved setting (4× the episodes, mirroring, slot shuffling for fixed-slot models) "
+                f"{improved[0]['accuracy']:.3f}" if improved else "")
         out.append(f"- {r['architecture']}, paper's setting: {r['accuracy']:.3f} against the paper's "
                    f"{r['paper_accuracy']:.2f} ({gap:+.3f}); {why}{more}. Learning curves: "
                    f"`table_curves/*__paper__{r['model']}.png` beside the report.")
