@@ -25,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--size", type=int, default=480, help="video width and height in pixels (default 480)")
     build.add_argument("--seconds", type=float, default=5.0, help="video length (default 5)")
     build.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
-    build.add_argument("--formats", default="webm,mp4", help="video formats (default webm,mp4)")
+    build.add_argument("--formats", default="mp4",
+                       help="video formats (default mp4, which every current browser plays; webm,mp4 adds VP9)")
     build.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
     build.add_argument("--no-progress", action="store_true", help="no progress bar")
     build.set_defaults(func=_build)
