@@ -287,7 +287,7 @@ def test_cli_build_check_and_render(tmp_path, capsys):
             "--size", "64", "--seconds", "1", "--fps", "10", "--workers", "1", "--no-progress", "--out", str(out)]
     assert cli(args) == 0
     printed = capsys.readouterr().out
-    assert "seed 0 (the default)" in printed and "8 videos and 2 posters" in printed
+    assert "seed 0 (the default)" in printed and "4 videos and 2 posters" in printed  # MP4 only by default
     assert cli(["stimuli", "check", str(out)]) == 0
     assert "scripted_pd" in capsys.readouterr().out
     assert cli(args[:-2] + ["--algorithms", "ours,nope", "--out", str(tmp_path / "x")]) == 2
