@@ -65,7 +65,7 @@ def test_smoke_pipeline_and_report(tmp_path):
     report = write_report([run]).read_text()
     for m in expected:
         assert NAMES[m] in report
-    assert (run / "report" / "rewards.png").is_file()
+    assert (run / "report" / "rewards_region.png").is_file() and (run / "report" / "rewards_top.png").is_file()
     assert "Table I" in report and (run / "report" / "team_size.png").is_file()
 
 
