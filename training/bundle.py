@@ -36,6 +36,7 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     from training.provenance import provenance
     from training.report import load_run, write_report
 
+    made_by = provenance()  # before anything here is written, so that the commit is the one that ran
     run = Path(run)
     dest = Path(dest)
     info = load_run(run)
@@ -56,7 +57,7 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
             shutil.copy(curve, figures / f"{stage}_learning_curve.png")
     if (run / "zheng" / "fitness.png").is_file():
         shutil.copy(run / "zheng" / "fitness.png", figures / "zheng_fitness.png")
-    metrics = {"made_by": provenance(), "run": str(run), **info,
+    metrics = {"made_by": made_by, "run": str(run), **info,
                "artifacts": {name: sha256(dest / name) for name in ARTIFACTS}}
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     for readme in readmes:
