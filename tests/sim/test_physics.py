@@ -99,12 +99,21 @@ def test_coincident_pair_forces_are_finite_and_opposite():
     assert torch.allclose(f[0], -f[1])
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")
-def test_cuda_matches_cpu():
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_float32_on_every_device_matches_a_float64_reference(device):
+    """The step on each device present (CUDA where there is one: the project never needs it) agrees
+    with a float64 CPU reference over many steps, so no device or precision drifts apart."""
     gen = torch.Generator().manual_seed(0)
     pos = torch.rand(64, 6, 2, generator=gen) * 2 - 1
     vel = torch.zeros_like(pos)
-    acts = torch.randint(0, 5, (64, 6), generator=gen)
-    p_cpu, v_cpu = step(pos, vel, acts, P)
-    p_gpu, v_gpu = step(pos.cuda(), vel.cuda(), acts.cuda(), P)
-    assert torch.allclose(p_cpu, p_gpu.cpu(), atol=1e-5)
+    acts = torch.randint(0, 5, (20, 64, 6), generator=gen)
+    ref_p, ref_v = pos.double(), vel.double()
+    p, v = pos.to(device), vel.to(device)
+    for a in acts:
+        ref_p, ref_v = step(ref_p, ref_v, a, P)
+        p, v = step(p, v, a.to(device), P)
+    assert torch.allclose(p.cpu().double(), ref_p, atol=1e-4)
+    assert torch.allclose(v.cpu().double(), ref_v, atol=1e-3)
