@@ -16,6 +16,7 @@ COMMAND_MODULES = (
     "training.cli",
     "training.cli_adversary",
     "training.observe",
+    "training.sweep",
     "training.cli_render",
     "app.commands",
     "app.commands_research",

@@ -112,8 +112,8 @@ class LeaderFollowerEnv:
         actions = self._check_actions(actions)
         self.pos, self.vel = step(self.pos, self.vel, actions, self.config.physics)
         dist = goal_distance(self.pos, self.goal)
-        reward, _ = progress_reward(self.dist, dist, self.config, first_step=self.t == 0)
         success = team_success(self.pos, self.goal, self.config)
+        reward, _ = progress_reward(self.dist, dist, self.config, first_step=self.t == 0, team_ok=success)
         self.dist = dist
         self.t += 1
         done = torch.full((self.batch_size,), self.t >= self.config.steps, device=self.device)

@@ -78,7 +78,8 @@ def episode_metrics(ep: Episodes) -> dict[str, float | None]:
     leader ends within 0.25·√(n/6). agent_at_goal_rate: share of agents that do.
     mean_final_distance: agent–goal distance at the last step, over agents and episodes.
     task_reward: the paper's primary task reward, per-agent progress reward summed over the episode
-    (without the bonus). mean_return: the same plus the +50 bonus steps, as in training.
+    (without the bonus). mean_return: the same plus the +50 bonus steps (``cfg.bonus_test``), as in
+    training.
     mean_steps_to_goal: the first step at which the success test holds, over the episodes that get
     there (None if none do).
     """
@@ -90,7 +91,8 @@ def episode_metrics(ep: Episodes) -> dict[str, float | None]:
     success_in = team_success(pos[:, 1:], goal[:, None, :], cfg)  # (E, T)
     # The reference gives 0 progress on the first step, so progress sums to d_1 - d_T.
     progress = cfg.reward_scale * (dist[:, 1] - dist[:, -1])  # (E, n)
-    bonus = cfg.success_bonus * strict_in.sum(axis=1, keepdims=True)
+    fired = success_in if cfg.bonus_test == "team" else strict_in
+    bonus = cfg.success_bonus * fired.sum(axis=1, keepdims=True)
     reached = success_in.any(axis=1)
     first = np.argmax(success_in, axis=1) + 1
     final = dist[:, -1]  # (E, n)

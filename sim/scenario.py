@@ -18,6 +18,7 @@ __all__ = ["LeaderFollowerConfig", "sample_starts", "sample_goals", "observe", "
 
 OBS_DIM = 6  # own velocity (2), own position (2), goal - own position (2; zeros for followers)
 DISPLAY_LAYOUTS = ("shuffle", "swap")
+BONUS_TESTS = ("team", "strict")
 
 
 @dataclass(frozen=True)
@@ -36,14 +37,20 @@ class LeaderFollowerConfig:
     top_goal_share: float = 0.0
     """Share of training episodes whose goal is drawn as for goal_at_top (a mixed training set)."""
     success_threshold: float = 0.12
-    """The reference's bonus radius: +success_bonus on each step with every agent within it. As a test
-    ("strict success") it is nearly out of reach: six discs of radius 0.05 barely fit inside it."""
+    """The reference's bonus radius (every agent within it: "strict success"). As a test it is nearly
+    out of reach: six discs of radius 0.05 barely fit inside it."""
     centroid_radius: float = 0.15
     """Success test: the team's centroid within this of the goal at the last step ..."""
     agent_radius: float = 0.25
     """... and every agent within agent_radius·√(n/6) of it (0.25 at n = 6, 0.354 at n = 12)."""
     reward_scale: float = 100.0
     success_bonus: float = 50.0
+    bonus_test: str = "team"
+    """When every agent gets +success_bonus: on each step at which the team passes the success test
+    (``team``, this project's default), or at which every agent is within ``success_threshold``
+    (``strict``, the reference's). The strict test is so rarely met (even by the oracle, 0.36 at
+    n = 6) that the reference's bonus almost never fires and teaches nothing about ending together
+    at the goal; with ``team`` the bonus rewards exactly what the success test measures."""
     display_layout: str = "shuffle"
     """How agents are laid out for an observer: ``shuffle`` (a random permutation of every agent) or
     ``swap`` (the authors' data: internal order with the leader swapped into a random slot, the
@@ -53,6 +60,8 @@ class LeaderFollowerConfig:
     def __post_init__(self) -> None:
         if self.display_layout not in DISPLAY_LAYOUTS:
             raise ValueError(f"display_layout must be one of {', '.join(DISPLAY_LAYOUTS)}, got {self.display_layout!r}")
+        if self.bonus_test not in BONUS_TESTS:
+            raise ValueError(f"bonus_test must be one of {', '.join(BONUS_TESTS)}, got {self.bonus_test!r}")
         if not isinstance(self.n_agents, int) or self.n_agents < 2:
             raise ValueError(f"n_agents must be an integer >= 2 (one leader and at least one follower), got {self.n_agents!r}")
         if not 0.0 <= self.top_goal_share <= 1.0:
@@ -76,6 +85,7 @@ class LeaderFollowerConfig:
     @classmethod
     def from_json(cls, text: str) -> LeaderFollowerConfig:
         data = json.loads(text)
+        data.setdefault("bonus_test", "strict")  # written before the field existed: the reference's bonus
         data["physics"] = PhysicsParams(**data.get("physics", {}))
         for key in ("start_x", "start_y", "goal_x", "goal_y"):
             if key in data:
@@ -134,16 +144,17 @@ def team_success(pos, goal, cfg: LeaderFollowerConfig):
 
 
 def progress_reward(prev_dist: torch.Tensor, dist: torch.Tensor, cfg: LeaderFollowerConfig,
-                    first_step: bool) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-agent reward ``(B, n)`` and strict success ``(B,)`` after a step (the reference's reward).
+                    first_step: bool, team_ok: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-agent reward ``(B, n)`` after a step, and whether the bonus fired ``(B,)``.
 
     Progress is reward_scale × (previous − current distance), 0 on the first step as in the
-    reference; every agent gets success_bonus on each step at which all agents are within the
-    bonus radius ``success_threshold``.
+    reference; every agent gets success_bonus on each step at which the team passes the bonus test
+    (``cfg.bonus_test``): the success test ``team_ok`` (``team_success`` of the new positions), or
+    every agent within ``success_threshold`` (the reference's).
     """
-    strict = (dist < cfg.success_threshold).all(dim=-1)
+    fired = team_ok if cfg.bonus_test == "team" else (dist < cfg.success_threshold).all(dim=-1)
     progress = torch.zeros_like(dist) if first_step else cfg.reward_scale * (prev_dist - dist)
-    return progress + cfg.success_bonus * strict.unsqueeze(-1).to(dist.dtype), strict
+    return progress + cfg.success_bonus * fired.unsqueeze(-1).to(dist.dtype), fired
 
 
 def display_permutation(batch: int, n: int, gen: torch.Generator, layout: str = "shuffle") -> torch.Tensor:

@@ -29,10 +29,11 @@ README_FILES = (ROOT / "README.md", BUNDLED / "README.md")
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) \(leaderid bundle; do not edit\) -->\n)(?P<body>.*?)"
                    r"(\n<!-- end generated: (?P=name) -->)", re.S)
 ARTIFACTS = {"naive.pt": "naive/checkpoint.pt", "ours.pt": "ours/checkpoint.pt", "cotrained.pt": "cotrained/checkpoint.pt",
-             "scalable_lstm.pt": "adversary/checkpoint.pt", "zheng.json": "zheng/genome.json"}
+             "robust.pt": "robust/checkpoint.pt", "scalable_lstm.pt": "adversary/checkpoint.pt", "zheng.json": "zheng/genome.json"}
 
 
-def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> dict[str, Any]:
+def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES,
+               sweep: str | Path | None = None) -> dict[str, Any]:
     from training.provenance import provenance
     from training.report import load_run, write_report
 
@@ -50,8 +51,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     if figures.is_dir():
         shutil.rmtree(figures)
     report_dir = figures / "report"
-    write_report([run], report_dir)
-    for stage in ("naive", "ours", "cotrained"):
+    write_report([run], report_dir, sweep=sweep)
+    for stage in ("naive", "ours", "cotrained", "robust"):
         curve = run / stage / "learning_curve.png"
         if curve.is_file():
             shutil.copy(curve, figures / f"{stage}_learning_curve.png")
@@ -59,6 +60,11 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
         shutil.copy(run / "zheng" / "fitness.png", figures / "zheng_fitness.png")
     metrics = {"made_by": made_by, "run": str(run), **info,
                "artifacts": {name: sha256(dest / name) for name in ARTIFACTS}}
+    if sweep is not None:
+        from training.sweep import load_sweep, sweep_results
+
+        spec = load_sweep(Path(sweep) / "sweep.toml")
+        metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": sweep_results(sweep)}
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     for readme in readmes:
         if readme.is_file():

@@ -50,11 +50,12 @@ def _oracle() -> Controller:
 register_controller("random", RandomController)
 register_controller("scripted_pd", _scripted_pd)
 register_controller("oracle", _oracle)
-for _name in ("naive", "ours", "cotrained"):
+for _name in ("naive", "ours", "cotrained", "robust"):
     register_controller(_name, _bundled_checkpoint(_name))
 register_controller("zheng", _bundled_zheng)
 
-_BUNDLED_FILES = {"naive": "naive.pt", "ours": "ours.pt", "cotrained": "cotrained.pt", "zheng": "zheng.json"}
+_BUNDLED_FILES = {"naive": "naive.pt", "ours": "ours.pt", "cotrained": "cotrained.pt", "robust": "robust.pt",
+                  "zheng": "zheng.json"}
 
 
 def available_controllers() -> list[str]:

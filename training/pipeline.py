@@ -4,6 +4,8 @@
     RUN/adversary/    stage 2: Scalable-LSTM trained on Naive MARL episodes (frozen afterwards)
     RUN/ours/         stage 3: PPO on task reward + λ_μ·μ_t from the frozen adversary
     RUN/cotrained/    stage 4: the same while the adversary keeps learning (co-training)
+    RUN/robust/       robust hiding: PPO against a population of observers that keep learning
+                      (``training.robust``)
     RUN/zheng/        the Zheng et al. GA baseline, co-optimised against its CNN
     RUN/table/        Table I: every adversary on Naive MARL and Scripted PD, team-size and temporal figures
     RUN/evaluation/   task metrics and the adversaries' accuracy on every method and the oracle, on both
@@ -19,7 +21,7 @@ from __future__ import annotations
 import copy
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +30,7 @@ import torch
 
 __all__ = ["Budget", "BUDGETS", "run_pipeline", "METHODS"]
 
-METHODS = ("scripted_pd", "zheng", "naive", "ours", "cotrained")
+METHODS = ("scripted_pd", "zheng", "naive", "ours", "cotrained", "robust")
 REFERENCE = "oracle"
 """Evaluated beside the methods: every agent told the goal (``training.oracle``), the physical reference."""
 
@@ -50,7 +52,7 @@ class Budget:
     zheng_generations: int
     """GA generations of the Zheng baseline."""
     eval_episodes: int
-    """Test episodes per goal set for the task metrics, the frozen adversary and the fresh adversary's test."""
+    """Test episodes per goal set for the task metrics and the frozen adversary."""
     zheng_episodes: int = 128
     """Episodes per genome and generation in the GA."""
     table_epochs: int = 200
@@ -61,14 +63,21 @@ class Budget:
     """Augment the adversaries' training by mirroring x (the task is symmetric about x = 0)."""
     adversary_patience: int = 20
     """Early stopping: epochs without a lower validation loss."""
-    fresh_train: int = 1000
-    """Episodes each fresh adversary of the evaluation (same recipe as stage 2) is trained on."""
+    robust: dict = field(default_factory=dict)
+    """Settings of the robust stage (``training.robust.RobustConfig``) other than its defaults."""
+    observe_train: int = 1000
+    """The evaluation's fresh-observer test (``leaderid observe``, both observers): training episodes ..."""
+    observe_test: int = 500
+    """... and fresh test episodes."""
+    observe_epochs: int = 200
+    """... and at most this many epochs per observer (early stopping usually ends sooner)."""
 
 
 BUDGETS = {
     "smoke": Budget(frames=15_000, n_envs=100, adversary_train=80, adversary_test=30, adversary_epochs=3,
                     adversary_batch=20, zheng_generations=1, zheng_episodes=8, eval_episodes=50,
-                    table_epochs=3, table_scale=0.08, adversary_patience=3, fresh_train=80),
+                    table_epochs=3, table_scale=0.08, adversary_patience=3,
+                    observe_train=80, observe_test=30, observe_epochs=3, robust={"warmup_steps": 2, "reset_every": 1}),
     # Stage 2 as the bundled Scalable-LSTM always was (4000 mirrored episodes): trained on 1000 for 60
     # epochs it found Naive MARL's leader 0.87 of the time with the goal at the top, too weak a
     # frozen adversary for the hiding comparison.
@@ -141,18 +150,18 @@ def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
     return {"table": "table/table.md", "rows": summary["rows"]}
 
 
-def stage_ours(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
+def stage_ours(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
     from training.adversaries import load_adversary
     from training.identity import IdentityHidingReward
     from training.ppo_cli import run_ppo_stage
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
     _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
-                               extra_reward=IdentityHidingReward(adversary, lam=1.0))
-    return {"checkpoint": "ours/checkpoint.pt", "metrics": metrics}
+                               extra_reward=IdentityHidingReward(adversary, lam=lam))
+    return {"checkpoint": "ours/checkpoint.pt", "hiding_weight": lam, "metrics": metrics}
 
 
-def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
+def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
     from training.adversaries import load_adversary, save_adversary
     from training.identity import AdversaryCoTrainer, IdentityHidingReward
     from training.ppo_cli import run_ppo_stage
@@ -160,10 +169,27 @@ def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int) -> dict[
     adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
     cotrainer = AdversaryCoTrainer(adversary, seed=seed)
     _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads), str(run / "cotrained"), budget.eval_episodes,
-                               extra_reward=IdentityHidingReward(adversary, lam=1.0), on_update=cotrainer)
+                               extra_reward=IdentityHidingReward(adversary, lam=lam), on_update=cotrainer)
     save_adversary(run / "cotrained" / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
     (run / "cotrained" / "adversary_history.json").write_text(json.dumps(cotrainer.history))
-    return {"checkpoint": "cotrained/checkpoint.pt", "adversary": "cotrained/adversary.pt", "metrics": metrics}
+    return {"checkpoint": "cotrained/checkpoint.pt", "adversary": "cotrained/adversary.pt", "hiding_weight": lam,
+            "metrics": metrics}
+
+
+def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dict[str, Any] | None = None) -> dict[str, Any]:
+    from training.ppo_cli import initial_policy, run_ppo_stage
+    from training.robust import ObserverPopulation, RobustConfig
+
+    cfg = RobustConfig.from_dict({**budget.robust, **(robust or {}), "seed": seed})
+    init = cfg.init
+    if init == "naive":
+        init = str(run / "naive" / "checkpoint.pt")
+    population = ObserverPopulation(cfg)
+    _, metrics = run_ppo_stage("robust", _ppo_config(budget, seed, threads), str(run / "robust"), budget.eval_episodes,
+                               extra_reward=population, on_update=population.on_update, policy=initial_policy(init))
+    population.save(run / "robust" / "observers")
+    return {"checkpoint": "robust/checkpoint.pt", "robust": asdict(cfg), "population": population.summary(),
+            "metrics": metrics}
 
 
 def stage_zheng(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
@@ -193,7 +219,7 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     out: dict[str, Any] = {}
     for method in (*methods, REFERENCE):
         ctrl = method_controller(run, method)
-        out[method] = {gs: _evaluate_goal_set(ctrl, frozen, budget, seed, top, fresh=method != REFERENCE)
+        out[method] = {gs: _evaluate_goal_set(ctrl, frozen, budget, seed, top)
                        for gs, top in EVAL_GOAL_SETS.items()}
     return out
 
@@ -204,10 +230,11 @@ def _load_frozen(run: Path):
     return load_adversary(run / "adversary" / "checkpoint.pt")
 
 
-def _evaluate_goal_set(ctrl, frozen, budget: Budget, seed: int, goal_at_top: bool, fresh: bool) -> dict[str, Any]:
+def _evaluate_goal_set(ctrl, frozen, budget: Budget, seed: int, goal_at_top: bool) -> dict[str, Any]:
     from sim.rollout import episode_metrics
-    from training.adversary_data import as_tensors, make_datasets, rollout_episodes
-    from training.adversary_train import evaluate_adversary, train_adversary
+    from training.adversary_data import as_tensors, rollout_episodes
+    from training.adversary_train import evaluate_adversary
+    from training.observe import ObserveConfig, observe
     from training.observers import observer_accuracies
 
     offset = 1 if goal_at_top else 0  # a different test set per goal set, the same for every method
@@ -223,11 +250,10 @@ def _evaluate_goal_set(ctrl, frozen, budget: Budget, seed: int, goal_at_top: boo
         "frozen_adversary_accuracy": evaluate_adversary(frozen, test)["accuracy"],
         "observers": observer_accuracies(test.positions, test.leader),
     }
-    if fresh:  # a fresh Scalable-LSTM trained on this method's own episodes, tested on the test set above
-        data = make_datasets(ctrl, train=budget.fresh_train, test=1, seed=seed + 9000 + offset, goal_at_top=goal_at_top)
-        res = train_adversary(data.train, _adv_config(budget, seed), test=test, progress=True)
-        row["fresh_adversary_accuracy"] = res.metrics["test_accuracy"]
-        row["fresh_adversary_test_episodes"] = res.metrics["test_episodes"]
+    # The fresh-observer test: both observers trained from scratch on the team's own episodes.
+    cfg = ObserveConfig(train_episodes=budget.observe_train, test_episodes=budget.observe_test,
+                        goal_at_top=goal_at_top, seed=seed + 9000 + offset, max_epochs=budget.observe_epochs)
+    row["observe"] = observe(ctrl, cfg, progress=True)["observers"]
     big = rollout_episodes(ctrl, budget.eval_episodes, n_agents=12, goal_at_top=goal_at_top, seed=seed + 7100 + offset)
     row["zero_shot_n12"] = {**episode_metrics(big), "frozen_adversary_accuracy": evaluate_adversary(frozen, big)["accuracy"]}
     return row
@@ -238,7 +264,7 @@ def _progress_share(ep) -> np.ndarray:
     return np.clip((d[:, 0] - d[:, -1]) / np.maximum(d[:, 0], 1e-9), 0.0, 1.0).mean(axis=1)
 
 
-STAGES = ("naive", "adversary", "ours", "cotrained", "zheng", "table", "evaluation")
+STAGES = ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")
 
 
 def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, threads: int = 0,
@@ -266,6 +292,7 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
         ("adversary", lambda: stage_adversary(run, budget, seed)),
         ("ours", lambda: stage_ours(run, budget, seed, threads)),
         ("cotrained", lambda: stage_cotrained(run, budget, seed, threads)),
+        ("robust", lambda: stage_robust(run, budget, seed, threads)),
     ]
     if not skip_zheng:
         stages.append(("zheng", lambda: stage_zheng(run, budget, seed)))

@@ -6,7 +6,7 @@ import argparse
 
 
 def register(train_sub: argparse._SubParsersAction) -> None:
-    p = train_sub.add_parser("all", help="stage 1 → 2 → 3 → 4 and the Zheng baseline into one run folder (resumable)")
+    p = train_sub.add_parser("all", help="stage 1 → 2 → 3 → 4, robust hiding and the Zheng baseline into one run folder (resumable)")
     p.add_argument("--budget", default="default", choices=["default", "paper", "smoke"],
                    help="default: the README's; paper: 1e6 PPO frames and 200 adversary epochs; smoke: a couple of minutes")
     p.add_argument("--seed", type=int, default=0)
@@ -14,7 +14,7 @@ def register(train_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
     p.add_argument("--skip-zheng", action="store_true", help="leave out the Zheng et al. GA baseline")
     p.add_argument("--stop-after", default=None, metavar="STAGE",
-                   help="stop once this stage is done (naive, adversary, ours, cotrained, zheng, table, evaluation); "
+                   help="stop once this stage is done (naive, adversary, ours, cotrained, robust, zheng, table, evaluation); "
                         "the same command without it resumes")
     p.set_defaults(func=_train_all)
 
@@ -23,11 +23,13 @@ def register_report(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="markdown report with figures from one or more `train all` run folders")
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="one folder per training seed")
     p.add_argument("--out", default=None, help="report folder (default RUN_DIR/report)")
+    p.add_argument("--sweep", default=None, metavar="SWEEP_DIR", help="a `leaderid sweep` folder: adds the hiding–task frontier")
     p.set_defaults(func=_report)
 
     b = sub.add_parser("bundle", help="make training/bundled/ (artifacts, report, metrics.json, README tables) "
                                       "from one finished `train all` folder")
     b.add_argument("run_dir", metavar="RUN_DIR")
+    b.add_argument("--sweep", default=None, metavar="SWEEP_DIR", help="a `leaderid sweep` folder whose frontier is bundled too")
     b.set_defaults(func=_bundle)
 
 
@@ -44,7 +46,7 @@ def _train_all(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from training.report import write_report
 
-    path = write_report([*args.run_dirs], args.out)
+    path = write_report([*args.run_dirs], args.out, sweep=args.sweep)
     print(f"wrote {path}")
     return 0
 
@@ -52,7 +54,7 @@ def _report(args: argparse.Namespace) -> int:
 def _bundle(args: argparse.Namespace) -> int:
     from training.bundle import BUNDLED, bundle_run
 
-    bundle_run(args.run_dir)
+    bundle_run(args.run_dir, sweep=args.sweep)
     print(f"bundled {args.run_dir} into {BUNDLED}: controllers, scalable_lstm.pt, zheng.json, figures/, metrics.json; "
           "README tables rendered")
     return 0

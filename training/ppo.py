@@ -37,6 +37,11 @@ class PPOConfig:
     top_goal_share: float = TRAIN_TOP_GOAL_SHARE
     """Share of training episodes with the goal at the top (the study's goals); the rest are drawn from
     the paper's region. The default is every method's training distribution (``training.goals``)."""
+    success_bonus: float = 50.0
+    """Reward to every agent on each step at which the bonus test passes (the reference's +50)."""
+    bonus_test: str = "team"
+    """When the +50 bonus fires (``LeaderFollowerConfig.bonus_test``): the success test (``team``) or
+    the reference's every-agent-within-0.12 (``strict``)."""
     seed: int = 0
     """Seed of torch, the environments and the sampling."""
     lr: float = 1e-3
@@ -182,7 +187,8 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     bf16 = bool(cfg.bf16)
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share), cfg.n_envs)
+    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share,
+                                                bonus_test=cfg.bonus_test, success_bonus=cfg.success_bonus), cfg.n_envs)
     policy = policy if policy is not None else TeamPolicy()
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
     t_len, b, n = cfg.steps, cfg.n_envs, cfg.n_agents

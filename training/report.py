@@ -25,7 +25,7 @@ import numpy as np
 __all__ = ["NAMES", "write_report", "load_run", "readme_blocks", "ci95"]
 
 NAMES = {"oracle": "Oracle (all agents told the goal)", "scripted_pd": "Scripted PD", "zheng": "Zheng et al.",
-         "naive": "Naive MARL", "ours": "Ours", "cotrained": "Co-trained"}
+         "naive": "Naive MARL", "ours": "Ours", "cotrained": "Co-trained", "robust": "Robust"}
 GOAL_SETS = {"region": "paper's region", "top": "goal at top"}
 ARCH_NAMES = {"random": "Random guess", "lstm": "LSTM", "cnn": "Zheng et al. (CNN)", "scalable_lstm": "Scalable-LSTM"}
 
@@ -93,7 +93,8 @@ def best_rule(row: dict[str, Any]) -> tuple[str, float]:
 def comparison_table(evals: list[dict]) -> list[str]:
     """The headline table: success and hiding, both goal sets, one row per method and the oracle."""
     lines = ["| method | goal set | success | strict success | leader at goal | task reward | success n = 12 (zero-shot) "
-             "| frozen adversary | fresh adversary | best hand-made rule |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| frozen adversary | fresh Scalable-LSTM | fresh SetObserver | best hand-made rule |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in _methods(evals):
         for gs, gs_name in GOAL_SETS.items():
             rules = [best_rule(e[m][gs]) for e in evals if m in e]
@@ -105,7 +106,8 @@ def comparison_table(evals: list[dict]) -> list[str]:
                 _cell(_get(evals, m, gs, "task", "task_reward"), 1),
                 _cell(_get(evals, m, gs, "zero_shot_n12", "success_rate")),
                 _cell(_get(evals, m, gs, "frozen_adversary_accuracy")),
-                _cell(_get(evals, m, gs, "fresh_adversary_accuracy")), rule]) + " |")
+                _cell(_get(evals, m, gs, "observe", "scalable_lstm", "accuracy")),
+                _cell(_get(evals, m, gs, "observe", "set_observer", "accuracy")), rule]) + " |")
     return lines
 
 
@@ -190,9 +192,14 @@ def findings(evals: list[dict]) -> list[str]:
         if "ours" in methods and "naive" in methods:
             out.append(f"- {gs_name}: the frozen adversary finds the leader of Naive MARL "
                        f"{mean('naive', gs, 'frozen_adversary_accuracy'):.3f} of the time and of Ours "
-                       f"{mean('ours', gs, 'frozen_adversary_accuracy'):.3f}; a fresh Scalable-LSTM trained on each "
-                       f"team's own episodes finds them {mean('naive', gs, 'fresh_adversary_accuracy'):.3f} and "
-                       f"{mean('ours', gs, 'fresh_adversary_accuracy'):.3f}.")
+                       f"{mean('ours', gs, 'frozen_adversary_accuracy'):.3f}.")
+        fresh = [m for m in methods if _get(evals, m, gs, "observe", "set_observer", "accuracy")]
+        if fresh:
+            out.append(f"- {gs_name}: observers trained afresh on each team's own episodes (Scalable-LSTM / "
+                       f"SetObserver) find the leader of " + "; ".join(
+                           f"{NAMES[m]} {mean(m, gs, 'observe', 'scalable_lstm', 'accuracy'):.3f} / "
+                           f"{mean(m, gs, 'observe', 'set_observer', 'accuracy'):.3f}" for m in fresh)
+                       + f" (chance {1 / 6:.3f}).")
         if "oracle" in methods:
             learned = [m for m in ("naive", "ours", "cotrained") if m in methods]
             gaps = ", ".join(f"{NAMES[m]} {mean(m, gs, 'task', 'success_rate'):.3f}" for m in learned)
@@ -231,28 +238,146 @@ def _bar_figure(evals: list[dict], gs: str, path: Path) -> None:
 
 
 def _snapshots(run: Path, out: Path, seed: int) -> list[str]:
-    """Zheng et al. and Ours for the same goal; Ours for three goals (goal at top)."""
+    """Zheng et al., Ours and Robust for the same goal; Ours and Robust for three goals (goal at top)."""
     from sim.render import snapshot_strip
     from training.adversary_data import rollout_episodes
     from training.pipeline import method_controller
 
     written = []
-    for method in ("zheng", "ours"):
+    for method in ("zheng", "ours", "robust"):
         try:
             ctrl = method_controller(run, method)
         except (ValueError, FileNotFoundError):
             continue
         ep = rollout_episodes(ctrl, 3, goal_at_top=True, seed=seed + 4242)
-        for i in ((0,) if method == "zheng" else (0, 1, 2)):
+        for i in ((0,) if method == "zheng" else (0, 1, 2)):  # the same goals for Ours and Robust
             name = f"snapshots_{method}_goal{i}.png"
             snapshot_strip(ep, i, out / name)
             written.append(name)
     return written
 
 
+# --------------------------------------------------------------------------------------- frontier
+
+OBSERVER_NAMES = {"scalable_lstm": "Scalable-LSTM", "set_observer": "SetObserver"}
+COLORS = {"naive": "tab:blue", "ours": "tab:orange", "cotrained": "tab:green", "robust": "tab:red",
+          "scripted_pd": "tab:gray", "zheng": "tab:purple", "oracle": "black"}
+
+
+def _best_observer(observe: dict[str, Any]) -> float:
+    """The fresh-observer figure of one team: the more accurate of its observers (final step)."""
+    return max(v["accuracy"] for v in observe.values())
+
+
+def frontier_groups(results: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """Sweep points grouped by method and settings (one entry per seed)."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in results:
+        settings = ", ".join(f"{k}={v}" for k, v in sorted(r["settings"].items())) or "—"
+        groups.setdefault((r["method"], settings), []).append(r)
+    return dict(sorted(groups.items(), key=lambda kv: (list(COLORS).index(kv[0][0]), kv[0][1])))
+
+
+def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str]:
+    """Success against fresh-observer accuracy: every sweep point (mean ± 95 % t-interval over seeds)
+    and the pipeline's own methods, per goal set."""
+    lines = ["| method | settings | goal set | seeds | success | fresh Scalable-LSTM | fresh SetObserver | best observer "
+             "| SetObserver at step 20 |", "|---|---|---|---|---|---|---|---|---|"]
+    goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results)]
+    for (method, settings), rows in frontier_groups(results).items():
+        for gs in goal_sets:
+            got = [r["goal_sets"][gs] for r in rows if gs in r["goal_sets"]]
+            if not got:
+                continue
+            obs = [g["observe"]["observers"] for g in got]
+            lines.append("| " + " | ".join([
+                NAMES[method], settings, GOAL_SETS[gs], ", ".join(str(r["seed"]) for r in rows),
+                _cell([g["task"]["success_rate"] for g in got]),
+                _cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
+                _cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
+                _cell([_best_observer(o) for o in obs]),
+                _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs])]) + " |")
+    for m in _methods(evals):
+        for gs in goal_sets:
+            obs = _get(evals, m, gs, "observe")
+            if not obs:
+                continue
+            lines.append("| " + " | ".join([
+                NAMES[m], "`train all` run", GOAL_SETS[gs], ", ".join(str(i) for i in range(len(obs))),
+                _cell(_get(evals, m, gs, "task", "success_rate")),
+                _cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
+                _cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
+                _cell([_best_observer(o) for o in obs]),
+                _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs])]) + " |")
+    return lines
+
+
+def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path, n_agents: int = 6) -> None:
+    """Success (new test) against the best fresh observer's accuracy, one panel per goal set."""
+    plt = _plt()
+    goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results) or
+                 any(_get(evals, m, gs, "observe") for m in _methods(evals))]
+    fig, axes = plt.subplots(1, len(goal_sets), figsize=(6 * len(goal_sets), 4.6), squeeze=False)
+    for ax, gs in zip(axes[0], goal_sets):
+        by_method: dict[str, list[tuple[float, float, float, float, str]]] = {}
+        for (method, settings), rows in frontier_groups(results).items():
+            got = [r["goal_sets"][gs] for r in rows if gs in r["goal_sets"]]
+            if not got:
+                continue
+            x = ci95([_best_observer(g["observe"]["observers"]) for g in got])
+            y = ci95([g["task"]["success_rate"] for g in got])
+            by_method.setdefault(method, []).append((x[0], y[0], x[1], y[1], settings))
+        for method, pts in by_method.items():
+            pts.sort()
+            ax.errorbar([p[0] for p in pts], [p[1] for p in pts], xerr=[p[2] for p in pts], yerr=[p[3] for p in pts],
+                        marker="o", capsize=3, color=COLORS[method], label=f"{NAMES[method]} (sweep)")
+            for p in pts:
+                ax.annotate(p[4].replace("hiding_weight=", "λ="), (p[0], p[1]), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
+        for m in _methods(evals):
+            obs = _get(evals, m, gs, "observe")
+            if not obs:
+                continue
+            x = float(np.mean([_best_observer(o) for o in obs]))
+            y = float(np.mean(_get(evals, m, gs, "task", "success_rate")))
+            ax.scatter([x], [y], marker="s" if m in ("scripted_pd", "zheng", "oracle") else "D", s=50,
+                       color=COLORS.get(m, "k"), edgecolor="k", zorder=5, label=NAMES[m].split(" (")[0])
+        ax.axvline(1 / n_agents, color="k", ls=":", lw=1, label=f"chance (1/{n_agents})")
+        ax.set_xlim(0, 1.02)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("fresh-observer accuracy (the better observer, last step)")
+        ax.set_ylabel("success rate")
+        ax.set_title(f"Hiding–task frontier ({GOAL_SETS[gs]})")
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    fig.legend(uniq.values(), uniq.keys(), loc="lower center", ncol=min(5, len(uniq)), fontsize=8)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def frontier_section(sweep: Path, evals: list[dict], out_dir: Path) -> list[str]:
+    from training.sweep import load_sweep, sweep_results
+
+    results = sweep_results(sweep)
+    if not results:
+        return ["## Hiding–task frontier", "", f"(no finished points in {sweep} yet)", ""]
+    spec = load_sweep(sweep / "sweep.toml")
+    seconds = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in results)
+    frontier_figure(results, evals, out_dir / "frontier.png")
+    obs = spec.observe
+    return ["## Hiding–task frontier", "",
+            f"Sweep `{spec.name}` (`leaderid sweep {sweep / 'sweep.toml'}`): budget `{spec.budget}`, seeds "
+            f"{list(spec.seeds)}, {len(results)} finished points, {seconds / 3600:.2f} CPU-hours of training and "
+            f"measuring. Fresh observers trained on {obs.get('train_episodes', 1000)} of each team's episodes and "
+            f"tested on {obs.get('test_episodes', 500)}; success on {obs.get('episodes', 1000)} test episodes.", "",
+            "![frontier](frontier.png)", "", *frontier_table(results, evals), ""]
+
+
 # ------------------------------------------------------------------------------------------ report
 
-def write_report(run_dirs: list[str | Path], out: str | Path | None = None) -> Path:
+def write_report(run_dirs: list[str | Path], out: str | Path | None = None, sweep: str | Path | None = None) -> Path:
     paths = [Path(r) for r in run_dirs]
     runs = [load_run(p) for p in paths]
     evals = [r["evaluation"] for r in runs]
@@ -267,14 +392,18 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None) -> P
              f"(`training/goals.py`).", "",
              "Success: at the last step the team's centroid is within 0.15 of the goal and every agent within "
              "0.25·√(n/6). Strict success: every agent within 0.12 (the reference's bonus radius). Frozen adversary: "
-             "the stage-2 Scalable-LSTM trained on Naive MARL; fresh adversary: a Scalable-LSTM trained from scratch "
-             f"on {budget.get('fresh_train', budget['adversary_train'])} of the method's own episodes; best hand-made rule: the most accurate of "
-             "the rules in `training/observers.py`. Chance is 1/6 ≈ 0.167.", "",
+             "the stage-2 Scalable-LSTM trained on Naive MARL; fresh Scalable-LSTM / SetObserver: the fresh-observer "
+             f"test (`leaderid observe`), each observer trained from scratch on {budget.get('observe_train', '?')} of the "
+             f"method's own episodes and tested on {budget.get('observe_test', '?')} fresh ones, accuracy at the last "
+             "step; best hand-made rule: the most accurate of the rules in `training/observers.py`. Chance is "
+             "1/6 ≈ 0.167.", "",
              "## Comparison", "", *comparison_table(evals), "", "### What the numbers say", "", *findings(evals), ""]
     for gs in GOAL_SETS:
         _bar_figure(evals, gs, out_dir / f"rewards_{gs}.png")
         lines += [f"![rewards, {GOAL_SETS[gs]}](rewards_{gs}.png)", ""]
 
+    if sweep is not None:
+        lines += frontier_section(Path(sweep), evals, out_dir)
     lines += ["### Success in the paper's region by goal height", "",
               "The same test episodes as the table above; in brackets the number of episodes in each band.", "",
               *success_by_goal_height(paths[0], _methods(evals), budget["eval_episodes"], seeds[0]), ""]
@@ -319,7 +448,8 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
     """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.bundle``)."""
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
            "seed": metrics["seed"]}
-    stage_of = {"naive.pt": "naive", "ours.pt": "ours", "cotrained.pt": "cotrained", "scalable_lstm.pt": "adversary",
+    stage_of = {"naive.pt": "naive", "ours.pt": "ours", "cotrained.pt": "cotrained", "robust.pt": "robust",
+                "scalable_lstm.pt": "adversary",
                 "zheng.json": "zheng"}
     artifacts = ["| file | stage | seconds | commit | sha256 |", "|---|---|---|---|---|"]
     for name, digest in metrics.get("artifacts", {}).items():
@@ -337,4 +467,6 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
         "findings": "\n".join(findings([run["evaluation"]])),
         "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
         "timings": "\n".join(timings([run])),
+        "frontier": "\n".join(frontier_table(metrics["frontier"]["results"], [run["evaluation"]]))
+                    if metrics.get("frontier") else "(no sweep bundled)",
     }

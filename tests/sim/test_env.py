@@ -81,6 +81,22 @@ def test_reward_progress_and_success_bonus():
     assert torch.all(res.reward > 49)
 
 
+@pytest.mark.parametrize("bonus_test", ["team", "strict"])
+def test_bonus_fires_on_the_configured_test(bonus_test):
+    # Six agents at rest on a circle of radius 0.2 around the goal: the success test passes (centroid on
+    # the goal, every agent within 0.25), the reference's strict test (every agent within 0.12) does not.
+    cfg = LeaderFollowerConfig(n_agents=6, bonus_test=bonus_test)
+    env = LeaderFollowerEnv(cfg, 1)
+    angles = torch.arange(6) * (2 * torch.pi / 6)
+    pos = 0.2 * torch.stack([angles.cos(), angles.sin()], -1).unsqueeze(0)
+    env.set_state(pos, torch.zeros(1, 6, 2), torch.zeros(1, 2))
+    env.step(torch.zeros(1, 6, dtype=torch.long))
+    res = env.step(torch.zeros(1, 6, dtype=torch.long))
+    assert bool(res.success[0])
+    expected = 50.0 if bonus_test == "team" else 0.0
+    torch.testing.assert_close(res.reward, torch.full((1, 6), expected), atol=1e-4, rtol=0)
+
+
 @pytest.mark.parametrize("bad, message", [
     (torch.zeros(2, 3, dtype=torch.long), "shape (4, 3)"),
     (torch.zeros(4, 3), "integers"),

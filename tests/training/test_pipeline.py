@@ -26,7 +26,7 @@ def test_smoke_pipeline_and_report(tmp_path):
 
     skip_zheng = not _zheng_available()
     run = run_pipeline(tmp_path / "run", "smoke", seed=0, threads=1, skip_zheng=skip_zheng)
-    for stage in ("naive", "adversary", "table", "ours", "cotrained", "evaluation"):
+    for stage in ("naive", "adversary", "table", "ours", "cotrained", "robust", "evaluation"):
         marker = json.loads((run / stage / "stage.json").read_text())
         assert marker["provenance"]["command"] and marker["provenance"]["commit"], stage
     evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
@@ -39,8 +39,11 @@ def test_smoke_pipeline_and_report(tmp_path):
             assert row["task"]["episodes"] == budget.eval_episodes
             assert set(row["observers"]) >= {"furthest_ahead", "moves_first"}
             assert row["zero_shot_n12"]["episodes"] == budget.eval_episodes
-            if method != REFERENCE:
-                assert row["fresh_adversary_test_episodes"] == budget.eval_episodes
+            # The fresh-observer test of every team: both observers, trained on its own episodes.
+            assert set(row["observe"]) == {"scalable_lstm", "set_observer"}, method
+            for o in row["observe"].values():
+                lo, hi = o["ci95"]
+                assert lo <= o["accuracy"] <= hi and o["epochs_run"] <= budget.observe_epochs
     # Every method is measured on the same test episodes: Scripted PD's row is what a plain rollout
     # of those seeds gives, on each goal set.
     for gs, top in EVAL_GOAL_SETS.items():
@@ -49,9 +52,16 @@ def test_smoke_pipeline_and_report(tmp_path):
         # The physical reference reaches the goal; a broken success test or goal set would not.
         assert evaluation[REFERENCE][gs]["task"]["success_rate"] >= 0.9
     # One training distribution, written into every learned run's config.
-    for stage in ("naive", "ours", "cotrained"):
+    for stage in ("naive", "ours", "cotrained", "robust"):
         cfg = load_checkpoint(run / stage / "checkpoint.pt")["config"]["ppo"]
         assert cfg["top_goal_share"] == TRAIN_TOP_GOAL_SHARE and cfg["bf16"] is False, stage
+        assert cfg["bonus_test"] == "team", stage
+    # The robust stage saved its population (both architectures) and their on-line history.
+    population = json.loads((run / "robust" / "observers" / "population.json").read_text())
+    assert sorted(population["resets"]) == ["observer0_scalable_lstm", "observer1_set_observer"]
+    assert sum(population["resets"].values()) >= 1  # the smoke budget re-initialises every update
+    history = json.loads((run / "robust" / "observers" / "observer_history.json").read_text())
+    assert len(history) == BUDGETS["smoke"].frames // (BUDGETS["smoke"].n_envs * 50)
     if not skip_zheng:
         genome = json.loads((run / "zheng" / "genome.json").read_text())
         assert genome["ga"]["top_goal_share"] == TRAIN_TOP_GOAL_SHARE

@@ -1,0 +1,114 @@
+"""`leaderid sweep`: sweep files are checked, a two-point smoke sweep runs on local Ray, resumes
+without rerunning a finished point, and its folder feeds the report's frontier."""
+
+import json
+
+import pytest
+
+from training.sweep import load_sweep, run_sweep, sweep_results
+
+SMOKE = """
+name = "smoke"
+budget = "smoke"
+seeds = [0]
+
+[[points]]
+method = "naive"
+
+[[points]]
+method = "robust"
+hiding_weight = 2.0
+observers = ["scalable_lstm"]
+warmup_steps = 1
+reset_every = 1
+
+[observe]
+train_episodes = 40
+test_episodes = 20
+episodes = 30
+max_epochs = 2
+goal_sets = ["top"]
+observers = ["scalable_lstm"]
+"""
+
+
+def test_sweep_file_grid_and_errors(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('budget = "smoke"\nseeds = [0, 1]\n[[points]]\nmethod = "robust"\nhiding_weight = [0.5, 2.0]\n'
+                    'reward = ["prob", "indicator"]\n')
+    spec = load_sweep(path)
+    assert len(spec.points) == 2 * 2 * 2 and len({p.label for p in spec.points}) == 8
+    assert spec.points[0].label == "robust_hiding_weight=0.5_reward=prob__seed0"
+    bad = {
+        'budget = "huge"\n[[points]]\nmethod = "naive"\n': "budget must be one of",
+        '[[points]]\nmethod = "magic"\n': "method must be one of",
+        '[[points]]\nmethod = "robust"\nhiding_wieght = 1.0\n': "unknown robust setting",
+        '[[points]]\nmethod = "naive"\nhiding_weight = 1.0\n': "takes no settings",
+        'seeds = []\n[[points]]\nmethod = "naive"\n': "seeds must be",
+        'seed = [0]\n[[points]]\nmethod = "naive"\n': "unknown key",
+        '[[points]]\nmethod = "naive"\n[observe]\ntrain = 3\n': "unknown \\[observe\\] key",
+        'name = "x"\n': "at least one \\[\\[points\\]\\]",
+        '[[points]\n': "not valid TOML",
+    }
+    for text, message in bad.items():
+        path.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            load_sweep(path)
+
+
+@pytest.mark.slow
+def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
+    ray = pytest.importorskip("ray")
+    sweep_file = tmp_path / "smoke.toml"
+    sweep_file.write_text(SMOKE)
+    out = tmp_path / "sweep"
+    try:
+        run_sweep(sweep_file, out, num_cpus=2, threads=1)
+    finally:
+        ray.shutdown()
+    results = {r["method"]: r for r in sweep_results(out)}
+    assert set(results) == {"naive", "robust"}
+    for r in results.values():
+        top = r["goal_sets"]["top"]
+        assert top["task"]["episodes"] == 30
+        obs = top["observe"]["observers"]["scalable_lstm"]
+        assert 0.0 <= obs["accuracy"] <= 1.0 and obs["epochs_run"] <= 2
+        assert top["observe"]["train_episodes"] == 40 and top["observe"]["test_episodes"] == 20
+    # Each point is an ordinary run folder: its stage, with provenance, and the shared stage linked in.
+    robust = out / "points" / results["robust"]["label"]
+    assert json.loads((robust / "robust" / "stage.json").read_text())["provenance"]["commit"]
+    naive = out / "points" / results["naive"]["label"]
+    assert (naive / "naive").is_symlink() and (naive / "naive" / "checkpoint.pt").is_file()
+    assert json.loads((robust / "point.json").read_text())["settings"]["hiding_weight"] == 2.0
+    # Resuming: every point is done, so nothing runs (Ray is not even started) and nothing changes.
+    stamp = {p: p.stat().st_mtime_ns for p in out.glob("points/*/result.json")}
+    run_sweep(sweep_file, out)
+    assert not ray.is_initialized()
+    assert {p: p.stat().st_mtime_ns for p in out.glob("points/*/result.json")} == stamp
+    # A lost result is measured again from the finished stage, without retraining it.
+    ckpt = (robust / "robust" / "checkpoint.pt").stat().st_mtime_ns
+    (robust / "result.json").unlink()
+    try:
+        run_sweep(sweep_file, out, num_cpus=1)
+    finally:
+        ray.shutdown()
+    assert (robust / "result.json").is_file() and (robust / "robust" / "checkpoint.pt").stat().st_mtime_ns == ckpt
+
+
+def test_frontier_table_and_figure_from_results(tmp_path):
+    from training.report import frontier_figure, frontier_table
+
+    def point(method, weight, seed, success, acc):
+        obs = {"scalable_lstm": {"accuracy": acc, "accuracy_step20": acc / 2},
+               "set_observer": {"accuracy": acc + 0.05, "accuracy_step20": acc / 2}}
+        return {"method": method, "settings": {"hiding_weight": weight}, "seed": seed, "label": f"{method}{weight}{seed}",
+                "train_seconds": 1.0, "goal_sets": {"top": {"task": {"success_rate": success}, "observe": {"observers": obs}}}}
+
+    results = [point("robust", 1.0, s, 0.9, 0.6 + 0.01 * s) for s in range(3)] + [point("robust", 4.0, 0, 0.5, 0.3)]
+    lines = frontier_table(results, [])
+    rows = [line for line in lines[2:]]
+    assert len(rows) == 2
+    assert "| Robust | hiding_weight=1.0 | goal at top | 0, 1, 2 | 0.900 ± 0.000 | 0.610 ± 0.025 |" in rows[0]
+    assert "| 0.660 ± " in rows[0]  # best observer: the SetObserver, 0.05 above
+    frontier_figure(results, [], tmp_path / "f.png")
+    assert (tmp_path / "f.png").stat().st_size > 10_000

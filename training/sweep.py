@@ -1,0 +1,315 @@
+"""``leaderid sweep SWEEP.toml``: training runs of a sweep through Ray, resumable, one run folder each.
+
+A sweep file names a budget, seeds and points::
+
+    name = "frontier"
+    budget = "default"            # a `leaderid train all` budget
+    seeds = [0, 1, 2]
+
+    [[points]]
+    method = "robust"             # naive, ours, cotrained or robust
+    hiding_weight = [0.5, 1, 2]   # a list expands to one point per value (a grid over every list)
+    reward = "prob"               # any other key is a setting of the method (robust: RobustConfig)
+
+    [observe]                     # the fresh-observer test of every point (training.observe)
+    train_episodes = 1000
+    test_episodes = 500
+    goal_sets = ["top", "region"]
+    observers = ["scalable_lstm", "set_observer"]
+
+Layout (``--out``, default ``runs/sweeps/NAME``)::
+
+    OUT/sweep.toml                the sweep file as run
+    OUT/seed{S}/                  what the points of seed S share: naive/ and adversary/ stages
+    OUT/points/{label}__seed{S}/  one ordinary run folder per point: its stage, point.json, result.json
+
+Every stage is a `leaderid train all` stage, so a point folder is a run folder that ``leaderid report``
+reads; a finished stage (``stage.json``) and a finished point (``result.json``) are never rerun, so
+the same command resumes an interrupted sweep. Ray runs the points (``--ray-address`` for a cluster,
+a local Ray by default) with one CPU and one torch thread each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SweepSpec", "Point", "load_sweep", "run_point", "run_sweep", "sweep_results", "SWEEP_METHODS"]
+
+SWEEP_METHODS = ("naive", "ours", "cotrained", "robust")
+NEEDS = {"naive": ("naive",), "ours": ("naive", "adversary"), "cotrained": ("naive", "adversary"), "robust": ()}
+"""Shared stages a point of each method reads from its seed's folder (robust trains from scratch
+unless its ``init`` is ``naive``)."""
+OBSERVE_KEYS = {"train_episodes", "test_episodes", "goal_sets", "observers", "max_epochs", "episodes"}
+
+
+@dataclass(frozen=True)
+class Point:
+    method: str
+    settings: dict[str, Any]
+    seed: int
+
+    @property
+    def label(self) -> str:
+        parts = [self.method] + [f"{k}={_fmt(v)}" for k, v in sorted(self.settings.items())]
+        return "__".join(["_".join(parts), f"seed{self.seed}"]).replace("/", "-")
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    name: str
+    budget: str
+    seeds: tuple[int, ...]
+    points: tuple[Point, ...]
+    observe: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def needs(self, point: Point) -> tuple[str, ...]:
+        if point.method == "robust" and point.settings.get("init") == "naive":
+            return ("naive",)
+        return NEEDS[point.method]
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and check a sweep file; every error names the key and what it should be."""
+    from training.pipeline import BUDGETS
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no sweep file at {path}")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path} is not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - {"name", "budget", "seeds", "points", "observe"})
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {', '.join(unknown)}; a sweep has name, budget, seeds, points, observe")
+    name = str(data.get("name") or path.stem)
+    budget = data.get("budget", "default")
+    if budget not in BUDGETS:
+        raise ValueError(f"{path}: budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    seeds = data.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        raise ValueError(f"{path}: seeds must be a non-empty list of non-negative integers, got {seeds!r}")
+    raw = data.get("points")
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"{path}: give at least one [[points]] table with a method ({', '.join(SWEEP_METHODS)})")
+    points: list[Point] = []
+    for i, table in enumerate(raw, 1):
+        table = dict(table)
+        method = table.pop("method", None)
+        if method not in SWEEP_METHODS:
+            raise ValueError(f"{path}: point {i}: method must be one of {', '.join(SWEEP_METHODS)}, got {method!r}")
+        keys = sorted(table)
+        grids = [v if isinstance(v, list) and k != "observers" else [v] for k, v in ((k, table[k]) for k in keys)]
+        for combo in itertools.product(*grids) if keys else [()]:
+            settings = dict(zip(keys, combo))
+            _check_settings(path, i, method, settings)
+            points += [Point(method, settings, s) for s in seeds]
+    labels = [p.label for p in points]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"{path}: two points have the same method, settings and seed")
+    observe = dict(data.get("observe", {}))
+    bad = sorted(set(observe) - OBSERVE_KEYS)
+    if bad:
+        raise ValueError(f"{path}: unknown [observe] key(s) {', '.join(bad)}; known: {', '.join(sorted(OBSERVE_KEYS))}")
+    return SweepSpec(name, budget, tuple(seeds), tuple(points), observe, text)
+
+
+def _check_settings(path: Path, i: int, method: str, settings: dict[str, Any]) -> None:
+    if method == "robust":
+        from training.robust import RobustConfig
+
+        try:
+            RobustConfig.from_dict({k: v for k, v in settings.items()})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: point {i} (robust): {exc}") from None
+        return
+    allowed = {"naive": set(), "ours": {"hiding_weight"}, "cotrained": {"hiding_weight"}}[method]
+    bad = sorted(set(settings) - allowed)
+    if bad:
+        raise ValueError(f"{path}: point {i} ({method}) takes {', '.join(sorted(allowed)) or 'no settings'}, "
+                         f"got {', '.join(bad)}")
+
+
+# ------------------------------------------------------------------------------------------ one point
+
+def _ensure_shared(base: Path, stages: tuple[str, ...], budget_name: str, seed: int, threads: int) -> None:
+    from training import pipeline
+
+    budget = pipeline.BUDGETS[budget_name]
+    fns = {"naive": lambda: pipeline.stage_naive(base, budget, seed, threads),
+           "adversary": lambda: pipeline.stage_adversary(base, budget, seed)}
+    for name in ("naive", "adversary"):
+        if name in stages or (name == "naive" and "adversary" in stages):
+            if pipeline._done(base / name) is None:
+                t0 = time.perf_counter()
+                info = fns[name]()
+                pipeline._finish(base / name, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
+
+
+def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str, Any], threads: int = 1,
+              needs: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Train one point (its seed's shared stages first, if missing) and measure it; resumable."""
+    import torch
+
+    from training import pipeline
+
+    out = Path(out)
+    folder = out / "points" / point.label
+    done = folder / "result.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    if threads:
+        torch.set_num_threads(threads)
+    base = out / f"seed{point.seed}"
+    _ensure_shared(base, needs, budget_name, point.seed, threads)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in needs:  # the shared stages appear inside the point's run folder
+        link = folder / name
+        if not link.exists():
+            link.symlink_to(Path("..") / ".." / base.name / name, target_is_directory=True)
+    (folder / "point.json").write_text(json.dumps({"method": point.method, "settings": point.settings,
+                                                   "seed": point.seed, "budget": budget_name}, indent=2))
+    budget = pipeline.BUDGETS[budget_name]
+    stage_dir = folder / point.method
+    if pipeline._done(stage_dir) is None:
+        t0 = time.perf_counter()
+        info = _train(folder, point, budget, threads)
+        pipeline._finish(stage_dir, {"stage": point.method, "seconds": round(time.perf_counter() - t0, 1), "result": info})
+    t0 = time.perf_counter()
+    result = {"method": point.method, "settings": point.settings, "seed": point.seed, "label": point.label,
+              "train_seconds": json.loads((stage_dir / "stage.json").read_text())["seconds"],
+              "goal_sets": measure_point(stage_dir / "checkpoint.pt", observe, point.seed)}
+    result["measure_seconds"] = round(time.perf_counter() - t0, 1)
+    done.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def _point_task(out: Path, point: Point, budget_name: str, observe: dict[str, Any], threads: int,
+                needs: tuple[str, ...], *after: Any) -> dict[str, Any]:
+    """Ray task: ``after`` are the tasks (already finished when this runs) it had to wait for."""
+    return run_point(out, point, budget_name, observe, threads, needs)
+
+
+def _train(folder: Path, point: Point, budget, threads: int) -> dict[str, Any]:
+    from training import pipeline
+
+    s = point.settings
+    if point.method == "naive":
+        return pipeline.stage_naive(folder, budget, point.seed, threads)
+    if point.method == "ours":
+        return pipeline.stage_ours(folder, budget, point.seed, threads, lam=float(s.get("hiding_weight", 1.0)))
+    if point.method == "cotrained":
+        return pipeline.stage_cotrained(folder, budget, point.seed, threads, lam=float(s.get("hiding_weight", 1.0)))
+    return pipeline.stage_robust(folder, budget, point.seed, threads, robust=s)
+
+
+def measure_point(checkpoint: Path, observe: dict[str, Any], seed: int) -> dict[str, Any]:
+    """Success (1000 test episodes, the evaluation's seeds) and the fresh-observer test per goal set."""
+    from sim.rollout import episode_metrics
+    from training.adversary_data import rollout_episodes
+    from training.goals import EVAL_GOAL_SETS
+    from training.observe import OBSERVERS, ObserveConfig
+    from training.observe import observe as fresh_observe
+
+    out: dict[str, Any] = {}
+    episodes = int(observe.get("episodes", 1000))
+    for gs in observe.get("goal_sets", ["top"]):
+        top = EVAL_GOAL_SETS[gs]
+        test = rollout_episodes(str(checkpoint), episodes, goal_at_top=top, seed=seed + 7000 + int(top))
+        cfg = ObserveConfig(train_episodes=int(observe.get("train_episodes", 1000)),
+                            test_episodes=int(observe.get("test_episodes", 500)), goal_at_top=top, seed=seed + 20_000,
+                            max_epochs=int(observe.get("max_epochs", ObserveConfig.max_epochs)))
+        obs = fresh_observe(str(checkpoint), cfg, tuple(observe.get("observers", OBSERVERS)), progress=False)
+        out[gs] = {"task": episode_metrics(test), "observe": obs}
+    return out
+
+
+# ---------------------------------------------------------------------------------------- the sweep
+
+def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str | None = None,
+              num_cpus: int | None = None, threads: int = 1) -> Path:
+    """Run every unfinished point of a sweep file through Ray; returns the sweep folder."""
+    spec = load_sweep(path)
+    out = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
+    out.mkdir(parents=True, exist_ok=True)
+    old = out / "sweep.toml"
+    if old.is_file() and load_sweep(old).budget != spec.budget:
+        raise ValueError(f"{out} holds a sweep with budget {load_sweep(old).budget!r}; give another --out")
+    old.write_text(spec.source)
+    todo = [p for p in spec.points if not (out / "points" / p.label / "result.json").is_file()]
+    print(f"sweep {spec.name}: {len(spec.points)} points, {len(spec.points) - len(todo)} already done", flush=True)
+    if not todo:
+        return out
+    try:
+        import ray
+    except ImportError:
+        raise SystemExit("leaderid sweep runs its points through Ray: pip install -e \".[cluster]\"") from None
+    from tqdm import tqdm
+
+    if not ray.is_initialized():
+        if ray_address:
+            ray.init(address=ray_address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(_point_task)
+    # Shared stages first (one task per seed that needs them), so that points of one seed do not race;
+    # a point's task takes its seed's task as an argument, which Ray finishes before starting it.
+    shared: dict[int, Any] = {}
+    for seed in sorted({p.seed for p in todo}):
+        needs = tuple(sorted({s for p in todo if p.seed == seed for s in spec.needs(p)}))
+        if needs:
+            shared[seed] = ray.remote(num_cpus=1)(_ensure_shared).remote(out.resolve() / f"seed{seed}", needs,
+                                                                         spec.budget, seed, threads)
+    refs = {}
+    for p in todo:
+        after = [shared[p.seed]] if p.seed in shared and spec.needs(p) else []
+        ref = remote.options(name=p.label).remote(out.resolve(), p, spec.budget, spec.observe, threads, spec.needs(p), *after)
+        refs[ref] = p
+    pending = list(refs)
+    failures = []
+    with tqdm(total=len(pending), desc=f"sweep {spec.name}", unit="point") as bar:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            try:
+                ray.get(ready[0])
+            except Exception as exc:  # a failed point is reported; the others go on
+                failures.append(f"{refs[ready[0]].label}: {exc}")
+            bar.update(1)
+    if failures:
+        raise RuntimeError("some points failed (the rest are saved; run the command again to retry them):\n" + "\n".join(failures))
+    return out
+
+
+def sweep_results(folder: str | Path) -> list[dict[str, Any]]:
+    """Every finished point's result.json of a sweep folder."""
+    return [json.loads(p.read_text()) for p in sorted(Path(folder).glob("points/*/result.json"))]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="run a sweep file's training runs through Ray (resumable), one run folder each")
+    p.add_argument("sweep_file", metavar="SWEEP.toml")
+    p.add_argument("--out", default=None, help="sweep folder (default runs/sweeps/NAME)")
+    p.add_argument("--ray-address", default=None, help="a running Ray cluster (default: a local Ray on this machine)")
+    p.add_argument("--num-cpus", type=int, default=None, help="local Ray: points run at once (default: every core)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per point (default 1)")
+    p.set_defaults(func=_sweep)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads)
+    print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {out}")
+    return 0
