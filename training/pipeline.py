@@ -82,7 +82,8 @@ BUDGETS = {
     # epochs it found Naive MARL's leader 0.87 of the time with the goal at the top, too weak a
     # frozen adversary for the hiding comparison.
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
-                      adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True),
+                      adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
+                      observe_epochs=60, robust={"hiding_weight": 10.0}),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
@@ -141,10 +142,10 @@ def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 
 def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
     """Table I (paper and improved settings) and the team-size / temporal figures, on this run's Naive
-    MARL and on Scripted PD."""
+    MARL (the paper's Table I team; ``leaderid adversary table --controllers`` adds others)."""
     from training.adversary_train import TableConfig, write_table
 
-    cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"), "scripted_pd"), test_episodes=budget.adversary_test,
+    cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"),), test_episodes=budget.adversary_test,
                       seed=seed, epochs=budget.table_epochs, scale=budget.table_scale)
     summary = write_table(run / "table", cfg)
     return {"table": "table/table.md", "rows": summary["rows"]}

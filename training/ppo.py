@@ -180,7 +180,7 @@ class PPOResult:
 
 def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger=None,
               policy: TeamPolicy | None = None, progress: bool = True, desc: str = "ppo",
-              on_update: Callable[[int, Rollout], None] | None = None) -> PPOResult:
+              on_update: Callable[[int, Rollout], dict[str, float] | None] | None = None) -> PPOResult:
     """Train a team policy; ``extra_reward`` adds per-step team rewards computed from each rollout."""
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -251,11 +251,12 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         t2 = time.perf_counter()
         t_rollout += t1 - t0
         t_update += t2 - t1
-        if on_update is not None:
-            on_update(update, ro)
+        hook_stats = on_update(update, ro) if on_update is not None else None
         frames = (update + 1) * cfg.frames_per_update
         success = float(ro.success.float().mean())
         row = {k: v / count for k, v in stats.items()}
+        if isinstance(hook_stats, dict):  # e.g. the robust stage's observers: logged with the rest
+            row.update(hook_stats)
         row.update({
             "charts/success_rate": success,
             "charts/task_return": float(ro.rewards.sum(0).mean()),

@@ -23,6 +23,19 @@ def register(train_sub: argparse._SubParsersAction) -> None:
                        help="adversary name or checkpoint (default: the bundled Scalable-LSTM trained on Naive MARL)")
         q.add_argument("--lambda-mu", type=float, default=1.0, help="weight λ_μ of the identity-hiding reward")
         q.set_defaults(func=_train_identity, algo=algo)
+    from training.robust import AGGREGATES, REWARDS, RobustConfig
+
+    d = RobustConfig()
+    r = train_sub.add_parser("robust", help="robust hiding: PPO against a population of observers that keep learning")
+    add_ppo_arguments(r)
+    r.add_argument("--hiding-weight", type=float, default=d.hiding_weight, help=f"λ, the most a step can cost (default {d.hiding_weight})")
+    r.add_argument("--hiding-reward", choices=REWARDS, default=d.reward, help=f"per-step penalty (default {d.reward})")
+    r.add_argument("--aggregate", choices=AGGREGATES, default=d.aggregate, help=f"over the population (default {d.aggregate})")
+    r.add_argument("--observers", default=",".join(d.observers), help=f"architectures of the population (default {','.join(d.observers)})")
+    r.add_argument("--observer-steps", type=int, default=d.observer_steps, help=f"observer steps per team update (default {d.observer_steps})")
+    r.add_argument("--replay", type=int, default=d.replay, help=f"rollouts kept for the observers (default {d.replay})")
+    r.add_argument("--reset-every", type=int, default=d.reset_every, help=f"updates between re-initialisations (default {d.reset_every}; 0: never)")
+    r.set_defaults(func=_train_robust)
 
 
 def add_ppo_arguments(p: argparse.ArgumentParser) -> None:
@@ -66,10 +79,14 @@ def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
     ax[0].set_xlabel("environment frames")
     ax[0].set_ylabel("per-agent return (training rollouts)")
     ax[0].legend()
-    ax[1].plot(frames, [h["charts/success_rate"] for h in history])
+    ax[1].plot(frames, [h["charts/success_rate"] for h in history], label="team success (stochastic policy)")
+    # The robust stage logs each observer's accuracy on every rollout before it trains on it.
+    for key in sorted({k for h in history for k in h if k.endswith("/final_accuracy")}):
+        ax[1].plot(frames, [h.get(key, float("nan")) for h in history], lw=1,
+                   label=key.split("/")[0].split("_", 1)[1] + " accuracy (before training on the rollout)")
     ax[1].set_ylim(-0.02, 1.02)
     ax[1].set_xlabel("environment frames")
-    ax[1].set_ylabel("team success (stochastic policy)")
+    ax[1].legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -126,6 +143,27 @@ def _train_naive(args: argparse.Namespace) -> int:
           f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
     for key, e in m["eval"].items():
         print(f"  {key}: success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+    return 0
+
+
+def _train_robust(args: argparse.Namespace) -> int:
+    from training.robust import ObserverPopulation, RobustConfig
+
+    rc = RobustConfig(hiding_weight=args.hiding_weight, reward=args.hiding_reward, aggregate=args.aggregate,
+                      observers=tuple(o.strip() for o in args.observers.split(",") if o.strip()),
+                      observer_steps=args.observer_steps, replay=args.replay, reset_every=args.reset_every,
+                      seed=args.seed)
+    population = ObserverPopulation(rc)
+    cfg = ppo_config_from_args(args)
+    run_dir, m = run_ppo_stage("robust", cfg, args.out, args.eval_episodes, policy=initial_policy(args.init),
+                               extra_reward=population, on_update=population.on_update)
+    population.save(run_dir / "observers")
+    print(f"run folder: {run_dir}")
+    print(f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s; observers on the last rollouts: "
+          + ", ".join(f"{k} {v:.3f}" for k, v in population.summary()["last10"].items() if k.endswith("final_accuracy")))
+    for key, e in m["eval"].items():
+        print(f"  {key}: success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+    print(f"next: leaderid observe --controller {run_dir / 'checkpoint.pt'} --goal-at-top")
     return 0
 
 

@@ -173,7 +173,7 @@ class ObserverPopulation:
         return -self.cfg.hiding_weight * pen.t().to(ro.positions.dtype)
 
     # -- the update hook ------------------------------------------------------------------------
-    def on_update(self, update: int, ro: Rollout) -> None:
+    def on_update(self, update: int, ro: Rollout) -> dict[str, float]:
         if self.cfg.reset_every and update > 0 and update % self.cfg.reset_every == 0:
             k = (update // self.cfg.reset_every - 1) % len(self.members)
             old = self.members[k]
@@ -183,6 +183,7 @@ class ObserverPopulation:
         for m in self.members:
             self._train(m, self.cfg.observer_steps)
         self.history.append({"update": update, **self._last})
+        return dict(self._last)
 
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat(self._replay_x)
