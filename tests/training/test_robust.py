@@ -130,3 +130,16 @@ def test_robust_ppo_smoke_runs_through_the_hooks():
     res = train_ppo(PPOConfig(frames=2 * 32 * 50, n_envs=32), extra_reward=pop, on_update=pop.on_update, progress=False)
     assert len(pop.history) == 2 and pop.members[0].resets == 1
     assert res.history[-1]["charts/extra_return"] <= 0.0
+
+
+def test_train_robust_command_writes_a_run_folder_with_its_population(tmp_path, capsys):
+    from app.cli import main
+    from training.checkpoint import load_checkpoint
+
+    out = tmp_path / "run"
+    assert main(["train", "robust", "--frames", "2000", "--n-envs", "20", "--observers", "scalable_lstm",
+                 "--hiding-weight", "3", "--eval-episodes", "10", "--out", str(out)]) == 0
+    assert "observers on the last rollouts" in capsys.readouterr().out
+    assert load_checkpoint(out / "checkpoint.pt")["config"]["algo"] == "robust"
+    assert (out / "observers" / "observer0_scalable_lstm.pt").is_file()
+    assert "observer0_scalable_lstm/final_accuracy" in (out / "scalars.csv").read_text().splitlines()[0]
