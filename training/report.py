@@ -269,18 +269,42 @@ def _best_observer(observe: dict[str, Any]) -> float:
     return max(v["accuracy"] for v in observe.values())
 
 
+SWEPT = ("naive", "ours", "cotrained", "robust")
+"""Methods a sweep trains: their `train all` runs join the sweep's points of the same settings."""
+
+
+def pipeline_points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The learned methods of `train all` runs as frontier points (settings as the sweep names them)."""
+    out = []
+    for r in runs:
+        for m in SWEPT:
+            by_gs = r["evaluation"].get(m)
+            if not by_gs:
+                continue
+            settings = ({} if m == "naive" else {"hiding_weight": 1.0} if m in ("ours", "cotrained")
+                        else dict(r["budget"].get("robust") or {}))
+            goal_sets = {gs: {"task": row["task"], "observe": {"observers": row["observe"]}}
+                         for gs, row in by_gs.items() if "observe" in row}
+            if goal_sets:
+                out.append({"method": m, "settings": settings, "seed": r["seed"], "source": "train all",
+                            "label": f"train all: {m}, seed {r['seed']}", "goal_sets": goal_sets})
+    return out
+
+
 def frontier_groups(results: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
     """Sweep points grouped by method and settings (one entry per seed)."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results:
-        settings = ", ".join(f"{k}={v}" for k, v in sorted(r["settings"].items())) or "—"
+        settings = ", ".join(f"{k}={float(v) if k == 'hiding_weight' else v}"
+                             for k, v in sorted(r["settings"].items())) or "—"
         groups.setdefault((r["method"], settings), []).append(r)
     return dict(sorted(groups.items(), key=lambda kv: (list(COLORS).index(kv[0][0]), kv[0][1])))
 
 
 def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str]:
-    """Success against fresh-observer accuracy: every sweep point (mean ± 95 % t-interval over seeds)
-    and the pipeline's own methods, per goal set."""
+    """Success against fresh-observer accuracy: every group of points (a sweep's and the `train all`
+    runs' learned methods; mean ± 95 % t-interval over seeds) and the runs' other methods (Scripted PD,
+    Zheng et al., the oracle), per goal set."""
     lines = ["| method | settings | goal set | seeds | success | fresh Scalable-LSTM | fresh SetObserver | best observer "
              "| SetObserver at step 20 |", "|---|---|---|---|---|---|---|---|---|"]
     goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results)]
@@ -297,7 +321,7 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
                 _cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
                 _cell([_best_observer(o) for o in obs]),
                 _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs])]) + " |")
-    for m in _methods(evals):
+    for m in (m for m in _methods(evals) if m not in SWEPT):
         for gs in goal_sets:
             obs = _get(evals, m, gs, "observe")
             if not obs:
@@ -330,11 +354,11 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
         for method, pts in by_method.items():
             pts.sort()
             ax.errorbar([p[0] for p in pts], [p[1] for p in pts], xerr=[p[2] for p in pts], yerr=[p[3] for p in pts],
-                        marker="o", capsize=3, color=COLORS[method], label=f"{NAMES[method]} (sweep)")
+                        marker="o", capsize=3, color=COLORS[method], label=NAMES[method])
             for p in pts:
                 ax.annotate(p[4].replace("hiding_weight=", "λ="), (p[0], p[1]), fontsize=7, xytext=(3, 3),
                             textcoords="offset points")
-        for m in _methods(evals):
+        for m in (m for m in _methods(evals) if m not in SWEPT):
             obs = _get(evals, m, gs, "observe")
             if not obs:
                 continue
@@ -357,21 +381,25 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
     plt.close(fig)
 
 
-def frontier_section(sweep: Path, evals: list[dict], out_dir: Path) -> list[str]:
+def frontier_section(sweep: Path, runs: list[dict[str, Any]], out_dir: Path) -> list[str]:
     from training.sweep import load_sweep, sweep_results
 
-    results = sweep_results(sweep)
-    if not results:
+    swept = sweep_results(sweep)
+    if not swept:
         return ["## Hiding–task frontier", "", f"(no finished points in {sweep} yet)", ""]
     spec = load_sweep(sweep / "sweep.toml")
-    seconds = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in results)
+    seconds = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in swept)
+    results = swept + pipeline_points(runs)
+    evals = [r["evaluation"] for r in runs]
     frontier_figure(results, evals, out_dir / "frontier.png")
     obs = spec.observe
     return ["## Hiding–task frontier", "",
             f"Sweep `{spec.name}` (`leaderid sweep {sweep / 'sweep.toml'}`): budget `{spec.budget}`, seeds "
-            f"{list(spec.seeds)}, {len(results)} finished points, {seconds / 3600:.2f} CPU-hours of training and "
-            f"measuring. Fresh observers trained on {obs.get('train_episodes', 1000)} of each team's episodes and "
-            f"tested on {obs.get('test_episodes', 500)}; success on {obs.get('episodes', 1000)} test episodes.", "",
+            f"{list(spec.seeds)}, {len(swept)} finished points of {len(spec.points)}, {seconds / 3600:.2f} "
+            f"CPU-hours of training and measuring; the learned methods of the `train all` run(s) join the points "
+            f"of the same settings. Fresh observers trained on {obs.get('train_episodes', 1000)} of each team's "
+            f"episodes and tested on {obs.get('test_episodes', 500)}; success on {obs.get('episodes', 1000)} test "
+            "episodes (the evaluation's seeds).", "",
             "![frontier](frontier.png)", "", *frontier_table(results, evals), ""]
 
 
@@ -403,7 +431,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
         lines += [f"![rewards, {GOAL_SETS[gs]}](rewards_{gs}.png)", ""]
 
     if sweep is not None:
-        lines += frontier_section(Path(sweep), evals, out_dir)
+        lines += frontier_section(Path(sweep), runs, out_dir)
     lines += ["### Success in the paper's region by goal height", "",
               "The same test episodes as the table above; in brackets the number of episodes in each band.", "",
               *success_by_goal_height(paths[0], _methods(evals), budget["eval_episodes"], seeds[0]), ""]
@@ -467,6 +495,7 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
         "findings": "\n".join(findings([run["evaluation"]])),
         "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
         "timings": "\n".join(timings([run])),
-        "frontier": "\n".join(frontier_table(metrics["frontier"]["results"], [run["evaluation"]]))
+        "frontier": "\n".join(frontier_table(metrics["frontier"]["results"] + pipeline_points([{**run, "budget": metrics["budget"]}]),
+                                              [run["evaluation"]]))
                     if metrics.get("frontier") else "(no sweep bundled)",
     }

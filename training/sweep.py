@@ -10,6 +10,7 @@ A sweep file names a budget, seeds and points::
     method = "robust"             # naive, ours, cotrained or robust
     hiding_weight = [0.5, 1, 2]   # a list expands to one point per value (a grid over every list)
     reward = "prob"               # any other key is a setting of the method (robust: RobustConfig)
+    # seeds = [0]                 # this table's own seeds instead of the sweep's
 
     [observe]                     # the fresh-observer test of every point (training.observe)
     train_episodes = 1000
@@ -110,6 +111,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     for i, table in enumerate(raw, 1):
         table = dict(table)
         method = table.pop("method", None)
+        point_seeds = table.pop("seeds", seeds)
+        if not isinstance(point_seeds, list) or not point_seeds or not all(isinstance(x, int) and x >= 0 for x in point_seeds):
+            raise ValueError(f"{path}: point {i}: seeds must be a non-empty list of non-negative integers, got {point_seeds!r}")
         if method not in SWEEP_METHODS:
             raise ValueError(f"{path}: point {i}: method must be one of {', '.join(SWEEP_METHODS)}, got {method!r}")
         keys = sorted(table)
@@ -117,7 +121,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         for combo in itertools.product(*grids) if keys else [()]:
             settings = dict(zip(keys, combo))
             _check_settings(path, i, method, settings)
-            points += [Point(method, settings, s) for s in seeds]
+            points += [Point(method, settings, s) for s in point_seeds]
     labels = [p.label for p in points]
     if len(set(labels)) != len(labels):
         raise ValueError(f"{path}: two points have the same method, settings and seed")
@@ -125,7 +129,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     bad = sorted(set(observe) - OBSERVE_KEYS)
     if bad:
         raise ValueError(f"{path}: unknown [observe] key(s) {', '.join(bad)}; known: {', '.join(sorted(OBSERVE_KEYS))}")
-    return SweepSpec(name, budget, tuple(seeds), tuple(points), observe, text)
+    return SweepSpec(name, budget, tuple(sorted({p.seed for p in points})), tuple(points), observe, text)
 
 
 def _check_settings(path: Path, i: int, method: str, settings: dict[str, Any]) -> None:
