@@ -112,3 +112,17 @@ def test_frontier_table_and_figure_from_results(tmp_path):
     assert "| 0.660 ± " in rows[0]  # best observer: the SetObserver, 0.05 above
     frontier_figure(results, [], tmp_path / "f.png")
     assert (tmp_path / "f.png").stat().st_size > 10_000
+
+
+def test_the_committed_frontier_sweep_is_valid():
+    from pathlib import Path
+
+    from training.pipeline import BUDGETS
+
+    spec = load_sweep(Path(__file__).resolve().parents[2] / "training" / "sweeps" / "frontier.toml")
+    assert spec.budget == "default" and all(p.method == "robust" for p in spec.points)
+    # With the `train all` run's robust stage (seed 0, the default budget's setting) the bundled
+    # setting has three seeds.
+    bundled = BUDGETS["default"].robust
+    same = [p.seed for p in spec.points if p.settings == bundled]
+    assert sorted(same + [0]) == [0, 1, 2]
