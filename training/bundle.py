@@ -87,6 +87,18 @@ def render_readme(text: str, metrics: dict[str, Any]) -> str:
     return BLOCK.sub(sub, text)
 
 
+def rerender_readmes(dest: Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> list[Path]:
+    """Render the READMEs' generated blocks again from the committed ``metrics.json`` (after a change
+    to how a block is written); no artifact changes."""
+    metrics = bundled_metrics(dest)
+    done = []
+    for readme in readmes:
+        if readme.is_file():
+            readme.write_text(render_readme(readme.read_text(), metrics))
+            done.append(readme)
+    return done
+
+
 def sha256(path: Path) -> str:
     import hashlib
 

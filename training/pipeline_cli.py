@@ -28,7 +28,9 @@ def register_report(sub: argparse._SubParsersAction) -> None:
 
     b = sub.add_parser("bundle", help="make training/bundled/ (artifacts, report, metrics.json, README tables) "
                                       "from one finished `train all` folder")
-    b.add_argument("run_dir", metavar="RUN_DIR")
+    b.add_argument("run_dir", metavar="RUN_DIR", nargs="?", help="the finished `train all` folder")
+    b.add_argument("--readmes-only", action="store_true",
+                   help="only render the READMEs' generated blocks again from the committed metrics.json")
     b.add_argument("--sweep", default=None, metavar="SWEEP_DIR", help="a `leaderid sweep` folder whose frontier is bundled too")
     b.set_defaults(func=_bundle)
 
@@ -52,8 +54,14 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _bundle(args: argparse.Namespace) -> int:
-    from training.bundle import BUNDLED, bundle_run
+    from training.bundle import BUNDLED, bundle_run, rerender_readmes
 
+    if args.readmes_only:
+        for path in rerender_readmes():
+            print(f"rendered {path}")
+        return 0
+    if args.run_dir is None:
+        raise ValueError("give RUN_DIR (a finished `leaderid train all` folder), or --readmes-only")
     bundle_run(args.run_dir, sweep=args.sweep)
     print(f"bundled {args.run_dir} into {BUNDLED}: controllers, scalable_lstm.pt, zheng.json, figures/, metrics.json; "
           "README tables rendered")

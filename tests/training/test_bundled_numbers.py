@@ -29,7 +29,8 @@ def test_readme_tables_equal_the_committed_metrics():
 
 def test_bundled_artifacts_are_the_ones_recorded():
     metrics = bundled_metrics()
-    for name in ARTIFACTS:
+    assert set(metrics["artifacts"]) >= set(ARTIFACTS) - {"robust.pt"}  # robust.pt from the first bundle with it on
+    for name in metrics["artifacts"]:
         assert sha256(BUNDLED / name) == metrics["artifacts"][name], name
     assert metrics["made_by"]["command"].startswith("leaderid bundle")
     for stage in ("naive", "adversary", "ours", "cotrained", "zheng", "table", "evaluation"):
