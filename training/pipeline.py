@@ -14,12 +14,18 @@
 Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A stage that
 finished wrote ``RUN/<stage>/stage.json`` (with the command, commit and package versions that made
 it); running the command again skips it, so an interrupted pipeline picks up at the stage it was in.
+A stage being run holds ``RUN/<stage>/.claim`` (its process id): a second ``train all`` on the same
+folder runs the stages nobody holds whose inputs are ready and shares the evaluation's methods, so
+two processes (one torch thread each) use both cores of a small machine.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
+import os
+import socket
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -97,7 +103,7 @@ def _done(stage_dir: Path) -> dict[str, Any] | None:
 def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
     from training.provenance import provenance
 
-    info = {**info, "provenance": provenance()}
+    info = {**info, "process": os.getpid(), "provenance": provenance()}
     stage_dir.mkdir(parents=True, exist_ok=True)
     (stage_dir / "stage.json").write_text(json.dumps(info, indent=2, default=float))
     return info
@@ -211,18 +217,36 @@ def method_controller(run: Path, method: str):
     return load_controller(str(run / method / "checkpoint.pt"))
 
 
-def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, ...]) -> dict[str, Any]:
+def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, ...]) -> dict[str, Any] | None:
     """Task metrics and leader-identification accuracy for every method and the oracle, on both goal
-    sets (the same test episodes' seeds for every method), and zero-shot n = 12."""
+    sets (the same test episodes' seeds for every method), and zero-shot n = 12.
+
+    Each method's rows go to ``evaluation/methods/METHOD.json`` as soon as they are measured, under a
+    per-method claim: several ``train all`` processes on one folder share the methods between them,
+    and an interrupted evaluation keeps the methods it finished. Returns None while methods that
+    other processes hold are unfinished."""
     from training.goals import EVAL_GOAL_SETS
 
+    folder = run / "evaluation" / "methods"
+    folder.mkdir(parents=True, exist_ok=True)
     frozen = _load_frozen(run)
-    out: dict[str, Any] = {}
-    for method in (*methods, REFERENCE):
-        ctrl = method_controller(run, method)
-        out[method] = {gs: _evaluate_goal_set(ctrl, frozen, budget, seed, top)
-                       for gs, top in EVAL_GOAL_SETS.items()}
-    return out
+    everything = (*methods, REFERENCE)
+    for method in everything:
+        done = folder / f"{method}.json"
+        stage = {"scripted_pd": None, REFERENCE: None}.get(method, method)
+        if done.is_file() or (stage is not None and _done(run / stage) is None):
+            continue  # finished, or its training stage is not (the pipeline comes back for it)
+        with _claim(folder / method) as mine:
+            if not mine or done.is_file():
+                continue
+            ctrl = method_controller(run, method)
+            rows = {gs: _evaluate_goal_set(ctrl, frozen, budget, seed, top) for gs, top in EVAL_GOAL_SETS.items()}
+            tmp = done.with_suffix(".tmp")
+            tmp.write_text(json.dumps(rows, default=float))
+            tmp.replace(done)
+    if not all((folder / f"{m}.json").is_file() for m in everything):
+        return None
+    return {m: json.loads((folder / f"{m}.json").read_text()) for m in everything}
 
 
 def _load_frozen(run: Path):
@@ -266,6 +290,68 @@ def _progress_share(ep) -> np.ndarray:
 
 
 STAGES = ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")
+POLL_S = 5.0
+"""Seconds between looks at stages another process is running."""
+
+
+def _needs(stage: str, names: list[str], budget: Budget) -> tuple[str, ...]:
+    """Stages that must be finished before ``stage`` starts (the evaluation waits per method)."""
+    needs = {"adversary": ("naive",), "ours": ("adversary",), "cotrained": ("adversary",), "table": ("naive",)}
+    if stage == "robust" and (budget.robust or {}).get("init") == "naive":
+        return ("naive",)
+    return needs.get(stage, ())
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _claimed_by_other(stage_dir: Path) -> bool:
+    """Another live process on this machine is running this stage (its ``.claim`` names it)."""
+    claim = stage_dir / ".claim"
+    try:
+        info = json.loads(claim.read_text())
+    except (FileNotFoundError, ValueError):
+        return False
+    return info.get("host") == socket.gethostname() and info.get("pid") != os.getpid() and _alive(int(info["pid"]))
+
+
+@contextlib.contextmanager
+def _claim(stage_dir: Path, shared: bool = False):
+    """Hold ``stage_dir/.claim`` while running the stage, so that a second ``train all`` on the same
+    folder runs other stages meanwhile. Yields False if another live process holds it. A claim left
+    by a process that died is taken over. ``shared`` stages (the evaluation) claim per method instead."""
+    if shared:
+        yield True
+        return
+    stage_dir.mkdir(parents=True, exist_ok=True)
+    claim = stage_dir / ".claim"
+    body = json.dumps({"pid": os.getpid(), "host": socket.gethostname()})
+    for _ in range(2):
+        try:
+            fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            if _claimed_by_other(stage_dir):
+                yield False
+                return
+            claim.unlink(missing_ok=True)  # stale: its process is gone
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(body)
+        break
+    else:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        claim.unlink(missing_ok=True)
 
 
 def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, threads: int = 0,
@@ -299,16 +385,42 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
         stages.append(("zheng", lambda: stage_zheng(run, budget, seed)))
     stages.append(("table", lambda: stage_table(run, budget, seed)))
     stages.append(("evaluation", lambda: stage_evaluation(run, budget, seed, methods)))
-    for i, (name, fn) in enumerate(stages, 1):
-        stage_dir = run / name
-        if _done(stage_dir) is not None:
-            print(f"[{i}/{len(stages)}] {name}: already done, skipped", flush=True)
+    names = [name for name, _ in stages]
+    fns = dict(stages)
+    total = len(stages)
+    for i, name in enumerate(names, 1):
+        if _done(run / name) is not None:
+            print(f"[{i}/{total}] {name}: already done, skipped", flush=True)
+    started: set[str] = set()
+    waiting: set[str] = set()
+    while True:
+        pending = [n for n in names if _done(run / n) is None]
+        if not pending or (stop_after is not None and _done(run / stop_after) is not None):
+            break
+        runnable = [n for n in pending if n == "evaluation" or not _claimed_by_other(run / n)]
+        runnable = [n for n in runnable if all(_done(run / d) is not None for d in _needs(n, names, budget))]
+        if not runnable:  # everything left waits on stages another process is running
+            time.sleep(POLL_S)
             continue
-        print(f"[{i}/{len(stages)}] {name} ...", flush=True)
+        name = runnable[0]
+        i = names.index(name) + 1
         t0 = time.perf_counter()
-        info = fn()
-        _finish(stage_dir, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
-        print(f"[{i}/{len(stages)}] {name}: done in {time.perf_counter() - t0:.0f} s", flush=True)
+        with _claim(run / name, shared=name == "evaluation") as mine:
+            if not mine:
+                continue
+            if name not in started:
+                print(f"[{i}/{total}] {name} ...", flush=True)
+                started.add(name)
+            info = fns[name]()
+            if info is None:  # evaluation: methods that other processes hold are not finished yet
+                if name not in waiting:
+                    print(f"[{i}/{total}] {name}: waiting for methods another process is measuring", flush=True)
+                    waiting.add(name)
+                time.sleep(POLL_S)
+                continue
+            if _done(run / name) is None:
+                _finish(run / name, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
+        print(f"[{i}/{total}] {name}: done in {time.perf_counter() - t0:.0f} s", flush=True)
         if name == stop_after:
             print(f"stopped after {name} (--stop-after); run the command again without it to go on", flush=True)
             break
