@@ -1,4 +1,5 @@
-"""Researcher pages of one study: the live monitor and the export downloads.
+"""Researcher pages of one study: the live monitor, its power planning (also as JSON under
+``/researcher/api``) and the export downloads.
 
 Every route here is under ``/researcher`` and the router itself depends on the researcher sign-in
 (``require_researcher``), so a route added later cannot forget it; a request without the sign-in
@@ -11,13 +12,15 @@ import io
 import zipfile
 from urllib.parse import quote
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
 from app.exports import Table, collect, data_dictionary, table_csv
 from app.human_vs_ai import COLUMNS as AI_COLUMNS
+from app.power_planning import ALPHA, POWER, monitor_power
 from app.research_monitor import STATUSES, study_monitor
 from app.services.errors import Conflict, NotFound, Unauthenticated
 from app.web.researcher import signed_in
@@ -44,12 +47,23 @@ def _base_url(site: Site, request: Request) -> str:
     return (site.settings.public_url or str(request.base_url)).rstrip("/")
 
 
+# The power form's fields (GET, so the page's minute refresh keeps them). FastAPI refuses an
+# over-long one with a 422 that names it; app.power_planning checks the content.
+POWER_A = Query(None, max_length=200, description="first condition (default: the first)")
+POWER_B = Query(None, max_length=200, description="second condition (default: the second)")
+DIFFERENCE = Query(None, max_length=200,
+                   description="accuracy difference to detect, in percentage points (e.g. 10)")
+
+
 @router.get("/studies/{slug}", name="researcher_study")
-async def study_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
+async def study_page(slug: str, request: Request, a: str | None = POWER_A,
+                     b: str | None = POWER_B, difference: str | None = DIFFERENCE,
+                     site: Site = Depends(get_site)) -> Response:
     def run(session: Session):  # noqa: ANN202
         return study_monitor(session, site.study(session, slug), site.secret, site.now())
 
     monitor = await site.read(run)
+    power = await run_in_threadpool(monitor_power, monitor.export, a, b, difference)
     base = _base_url(site, request)
     code = monitor.study.definition.completion.prolific_code
     links = {
@@ -60,7 +74,25 @@ async def study_page(slug: str, request: Request, site: Site = Depends(get_site)
     }
     return site.render(request, "researcher/study.html", {
         "study": None, "participant": None, "m": monitor, "statuses": STATUSES, "links": links,
-        "prolific_code": code, "files": FILES, "slug": slug})
+        "prolific_code": code, "files": FILES, "slug": slug, "power": power,
+        "power_level": POWER, "power_alpha": ALPHA},
+        422 if power.bad_input else 200)
+
+
+@router.get("/api/studies/{slug}/power", name="researcher_power")
+async def power_json(slug: str, a: str | None = POWER_A, b: str | None = POWER_B,
+                     difference: str | None = DIFFERENCE,
+                     site: Site = Depends(get_site)) -> Response:
+    """The monitor's power planning as JSON: 200 with ``plan`` (or ``plan: null`` and a
+    ``message`` while the data cannot give one), 422 ``{"detail": ...}`` for bad input."""
+    def run(session: Session):  # noqa: ANN202
+        return collect(session, site.study(session, slug), site.secret, site.now())
+
+    export = await site.read(run)
+    power = await run_in_threadpool(monitor_power, export, a, b, difference)
+    if power.bad_input:
+        return JSONResponse({"detail": power.message}, status_code=422)
+    return JSONResponse(power.as_json())
 
 
 def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
