@@ -7,18 +7,22 @@ functions so that the site starts without torch until a researcher asks for the 
   again exactly as the stimulus builder did (``leaderid episodes --controller ALGO --episodes 1
   --goal-at-top --seed SEED --n-agents N``);
 - ``scalable_lstm_probabilities(positions)``: the bundled Scalable-LSTM's probability of each agent
-  being the leader at every frame, from the frames seen so far.
+  being the leader at every frame, from the frames seen so far;
+- ``bundled_metrics_file()``: where the bundled artifacts' ``metrics.json`` is (for the study
+  bundle of ``leaderid export --bundle``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["ADVERSARY", "RolledEpisode", "reroll_episode", "scalable_lstm_probabilities"]
+__all__ = ["ADVERSARY", "RolledEpisode", "bundled_metrics_file", "reroll_episode",
+           "scalable_lstm_probabilities"]
 
 ADVERSARY = "scalable_lstm"
 
@@ -91,3 +95,10 @@ def scalable_lstm_probabilities(positions: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         probs = model.predict_proba(torch.from_numpy(np.ascontiguousarray(positions, np.float32))[None])
     return probs[0].double().numpy()
+
+
+def bundled_metrics_file() -> Path:
+    """``training/bundled/metrics.json``: the evaluation and provenance of the bundled artifacts."""
+    from training.bundle import BUNDLED  # the standard library only, no torch
+
+    return BUNDLED / "metrics.json"

@@ -52,7 +52,27 @@ def _export(args: argparse.Namespace) -> int:
     from app.exports import collect, write_export
     from app.models import utcnow
 
-    out = Path(args.out)
+    if args.out is None and args.bundle is None:
+        raise ValueError("say where to write: --out DIR (the files), --bundle ARCHIVE (one .zip, "
+                         ".tar.gz or .tgz archive), or both")
+    bundle = None
+    if args.bundle is not None:
+        from app.study_bundle import archive_kind
+
+        bundle = Path(args.bundle)
+        archive_kind(bundle)  # a wrong name fails before the database is read
+        if bundle.is_dir():
+            raise ValueError(f"--bundle {args.bundle!r} is a folder; give the archive's file name, "
+                             f"e.g. {bundle / (args.study + '-bundle.zip')}")
+    elif args.study_file:
+        raise ValueError("--study-file goes with --bundle (it names the study file to put in it)")
+    study_files = [Path(p) for p in args.study_file]
+    for path in study_files:
+        from app.study_def import load_study_definition
+
+        if load_study_definition(path).name != args.study:
+            raise ValueError(f"--study-file {str(path)!r} defines the study "
+                             f"{load_study_definition(path).name!r}, not {args.study!r}")
     with _study(args.study) as (settings, session, study):
         export = collect(session, study, settings.secret(), utcnow())
         ai_table = None
@@ -64,13 +84,35 @@ def _export(args: argparse.Namespace) -> int:
                 ai_table = human_vs_ai_table(session, study, settings.secret(), progress=True)
             except ValueError as exc:
                 ai_error = exc
-    written = write_export(export, out, extra=[ai_table] if ai_table else [], plots=not args.no_plots)
-    if ai_table is not None and not args.no_plots:
-        from app.human_vs_ai import human_vs_ai_png
+        if bundle is not None:
+            from app.study_bundle import manifest_path_of, read_stimulus_files
 
-        path = out / "human-vs-ai.png"
-        path.write_bytes(human_vs_ai_png(ai_table, [a for _, a in study.conditions]))
-        written.append(path)
+            stimulus_files = read_stimulus_files(session, study)
+            manifest = manifest_path_of(session, study)
+    extra = [ai_table] if ai_table else []
+    figures: dict[str, bytes] = {}
+    if not args.no_plots:
+        from app.export_plots import human_study_png
+
+        figures["human-study.png"] = human_study_png(export)
+        if ai_table is not None:
+            from app.human_vs_ai import human_vs_ai_png
+
+            figures["human-vs-ai.png"] = human_vs_ai_png(ai_table, [a for _, a in study.conditions])
+    written = []
+    if args.out is not None:
+        out = Path(args.out)
+        written = write_export(export, out, extra=extra, plots=False)
+        for name, data in figures.items():
+            (out / name).write_bytes(data)
+            written.append(out / name)
+    if bundle is not None:
+        from app.study_bundle import write_bundle
+
+        made = write_bundle(bundle, export, stimulus_files, manifest_path=manifest,
+                            study_files=[*study_files, *settings.study_files], extra=extra,
+                            figures=figures)
+        written.append(made.path)
     print(f"study {study.slug!r}: {len(export.participants.rows)} participants, "
           f"{len(export.trials.rows)} answers")
     for s in export.summary_for("completed"):
@@ -211,12 +253,22 @@ def _block_repeat(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     export = subparsers.add_parser(
-        "export", help="write a study's CSV files, data dictionary and plots",
+        "export", help="write a study's CSV files, data dictionary and plots (or a bundle of them)",
         description="Write trials.csv, participants.csv, summary.csv, condition-tests.csv, "
                     "data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
-                    "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL).")
+                    "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL). "
+                    "--bundle ARCHIVE writes them into one archive with the study's definition, "
+                    "the stimulus manifest, the SHA-256 of every video and poster served, the "
+                    "code version and the bundled artifacts' metrics.json.")
     export.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
-    export.add_argument("--out", required=True, metavar="DIR", help="folder to write (created)")
+    export.add_argument("--out", metavar="DIR", help="folder to write (created)")
+    export.add_argument("--bundle", metavar="ARCHIVE",
+                        help="also (or instead) write a reproducible study bundle: a file ending "
+                             "in .zip, .tar.gz or .tgz (replaced if it exists)")
+    export.add_argument("--study-file", action="append", default=[], metavar="FILE",
+                        help="the study file to put in the bundle, when the site was started with "
+                             "`serve --study FILE` (default: the one of LEADERID_STUDY_FILES that "
+                             "defines the study)")
     export.add_argument("--no-ai", action="store_true",
                         help="skip the human-vs-AI comparison (it re-rolls every stimulus)")
     export.add_argument("--no-plots", action="store_true", help="CSV files only")
