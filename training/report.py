@@ -472,6 +472,20 @@ def _rule_names(evals: list[dict]) -> list[str]:
 
 # ------------------------------------------------------------------------------------ README blocks
 
+def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
+    import tomllib
+
+    front = metrics["frontier"]
+    spec = tomllib.loads(front["sweep_file"])
+    done = front["results"]
+    hours = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in done) / 3600
+    head = (f"Sweep `{spec.get('name')}` (`training/sweeps/frontier.toml`, budget `{spec.get('budget')}`): "
+            f"{len(done)} points finished, {hours:.2f} CPU-hours of training and measuring (one torch thread "
+            f"per point); with them the `train all` run's learned methods (seed {metrics['seed']}).")
+    table = frontier_table(done + pipeline_points([{**run, "budget": metrics["budget"]}]), [run["evaluation"]])
+    return head + "\n\n" + "\n".join(table)
+
+
 def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
     """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.bundle``)."""
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
@@ -495,7 +509,5 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
         "findings": "\n".join(findings([run["evaluation"]])),
         "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
         "timings": "\n".join(timings([run])),
-        "frontier": "\n".join(frontier_table(metrics["frontier"]["results"] + pipeline_points([{**run, "budget": metrics["budget"]}]),
-                                              [run["evaluation"]]))
-                    if metrics.get("frontier") else "(no sweep bundled)",
+        "frontier": _frontier_block(metrics, run) if metrics.get("frontier") else "(no sweep bundled)",
     }
