@@ -255,7 +255,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export = subparsers.add_parser(
         "export", help="write a study's CSV files, data dictionary and plots (or a bundle of them)",
         description="Write trials.csv, participants.csv, summary.csv, condition-tests.csv, "
-                    "data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
+                    "repeated-measures.csv (within-subjects studies), data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
                     "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL). "
                     "--bundle ARCHIVE writes them into one archive with the study's definition, "
                     "the stimulus manifest, the SHA-256 of every video and poster served, the "

@@ -80,7 +80,9 @@ def human_study_png(export: StudyExport) -> bytes:
     _bars(axes[2], names, [r.confidence for r in rows], 1.0,
           "Humans' confidence" + _p(results, "mean_confidence"), f"confidence ({slider.min}-{slider.max})",
           slider.max)
-    completed = sum(r.participants for r in rows)
+    # Within subjects every participant is in every condition's row.
+    completed = (max((r.participants for r in rows), default=0) if export.study.within
+                 else sum(r.participants for r in rows))
     fig.suptitle(f"{export.study.title}: {completed} completed participants, 95% intervals "
                  f"(lower is better for the team)", fontsize=11)
     return _png(fig)

@@ -7,6 +7,8 @@
 - ``summary.csv``: per sample and condition, n, accuracy (Wilson 95 %), mean score and mean
   confidence (t 95 %);
 - ``condition-tests.csv``: the tests between conditions (see ``app.export_stats``);
+- ``repeated-measures.csv`` (within-subjects studies only): a GEE logistic model of correctness on
+  condition with participants as clusters, one row per pair of conditions (``app.export_gee``);
 - ``data-dictionary.csv``: every column of every file, its type, unit and meaning.
 
 ``write_export`` writes them (and ``human-study.png``) into a folder; the researcher pages serve the
@@ -30,6 +32,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.export_gee import GEE_MODEL, GeeContrast, gee_contrasts
 from app.export_stats import (
     Estimate,
     TestResult,
@@ -40,6 +43,7 @@ from app.export_stats import (
 )
 from app.models import Answer, Condition, Participant, ParticipantStatus, Stimulus, Trial
 from app.security import pseudonym
+from app.services.assignment import order_of
 from app.services.studies import StudyContext
 
 __all__ = [
@@ -122,9 +126,13 @@ class StudyExport:
     tests: Table
     summaries: list[ConditionSummary]
     test_results: dict[str, list[TestResult]]
+    # Within subjects: the GEE table and its rows (None between subjects).
+    repeated: Table | None = None
+    contrasts: list[GeeContrast] | None = None
 
     def tables(self) -> list[Table]:
-        return [self.trials, self.participants, self.summary, self.tests]
+        tables = [self.trials, self.participants, self.summary, self.tests]
+        return tables + [self.repeated] if self.repeated is not None else tables
 
     def summary_for(self, sample: str) -> list[ConditionSummary]:
         return [s for s in self.summaries if s.sample == sample]
@@ -192,8 +200,8 @@ TIME = ("datetime", "ISO 8601, UTC")
 TRIAL_COLUMNS = [
     _c("participant_id", "string", "", "Pseudonymous participant id: a keyed hash (HMAC-SHA256 under "
        "the site's secret key) of the participant's random public id; never a platform id."),
-    _c("condition", "string", "", "The algorithm (between-subjects condition) whose videos the "
-       "participant saw."),
+    _c("condition", "string", "", "The algorithm whose video this answer is about: the participant's "
+       "condition (between subjects), or this block's condition (within subjects)."),
     _c("stimulus_id", "string", "", "Id of the stimulus (video pair) in the stimulus set's manifest."),
     _c("stimulus_seed", "integer", "", "Seed of the stimulus's episode: `leaderid episodes "
        "--controller CONDITION --episodes 1 --goal-at-top --seed SEED` reproduces it."),
@@ -202,6 +210,9 @@ TRIAL_COLUMNS = [
        "demos first (scored videos are shuffled per participant)."),
     _c("trial_number", "integer", "", "Number of the video within its phase (1..demos or 1..trials)."),
     _c("phase", "string", "", "'demo' (practice, not scored into totals) or 'scored'."),
+    _c("block", "integer", "", "0 for the practice videos; else the scored block, 1-based, in the "
+       "order the participant saw them (between subjects every scored video is in block 1; within "
+       "subjects one block per condition, in the participant's condition_order)."),
     _c("true_leader", "integer", "agent number", "Number drawn on the leader in the video."),
     _c("choice", "integer", "agent number", "Number of the agent the participant chose."),
     _c("correct", "0/1", "", "1 if choice equals true_leader, else 0."),
@@ -239,7 +250,15 @@ TRIAL_COLUMNS = [
 
 PARTICIPANT_COLUMNS = [
     _c("participant_id", "string", "", TRIAL_COLUMNS[0].description),
-    _c("condition", "string", "", "Assigned algorithm; empty if the participant never consented."),
+    _c("condition", "string", "", "Assigned algorithm (between subjects); empty if the participant "
+       "never consented, and within subjects, where every participant sees every condition (see "
+       "condition_order)."),
+    _c("order_row", "integer", "", "Within subjects: the row (0-based) of the counterbalancing "
+       "square (a Williams balanced Latin square; 2n rows for an odd number n of conditions) that "
+       "the participant's blocks follow, assigned to the least filled row; empty between "
+       "subjects."),
+    _c("condition_order", "string", "", "The conditions of the participant's blocks, first "
+       "block first, joined by '>' (between subjects: the one condition); empty before consent."),
     _c("status", "string", "", "started (entered, not consented), in_progress, completed, withdrawn, "
        "or abandoned (started or in progress and inactive for longer than the study's "
        "assignment.active_minutes at export time)."),
@@ -320,7 +339,9 @@ TEST_COLUMNS = [
        "per-participant accuracy, mean score and mean confidence are bounded, skewed and tied, so a "
        "rank test rather than ANOVA). mann-whitney-u: two-sided, every pair of conditions, "
        "Holm-corrected (p_holm). chi-square: condition x correct/wrong over all scored answers; "
-       "secondary, as it treats a person's answers as independent."),
+       "secondary, as it treats a person's answers as independent. These are the tests of a "
+       "between-subjects study; a within-subjects study (design = \"within\") has rows that "
+       "say they are not computed, and its model is in repeated-measures.csv."),
     _c("comparison", "string", "", "The conditions compared."),
     _c("statistic", "float", "", "H (Kruskal-Wallis), U (Mann-Whitney, of the first condition), or "
        "chi-square."),
@@ -331,6 +352,33 @@ TEST_COLUMNS = [
     _c("unit", "string", "", "participant or answer."),
     _c("note", "string", "", "Why a test could not be computed, or conditions left out."),
 ]
+
+GEE_COLUMNS = [
+    _c("sample", "string", "", "Answers the model uses: 'completed' (the scored answers of "
+       "participants who completed the study)."),
+    _c("model", "string", "", "The model: " + GEE_MODEL + ". Only within-subjects studies "
+       "(design = \"within\") have this file: every participant answers in every condition, so "
+       "the answers are clustered by participant; a between-subjects study keeps the tests of "
+       "condition-tests.csv."),
+    _c("comparison", "string", "", "'CONDITION vs REFERENCE': the contrast of this row."),
+    _c("condition", "string", "", "The condition whose odds of a correct answer are compared."),
+    _c("reference", "string", "", "The condition it is compared with."),
+    _c("estimate", "float", "log odds ratio", "Difference in log odds of a correct answer, "
+       "condition minus reference (the GEE coefficient or the difference of two)."),
+    _c("std_error", "float", "log odds ratio", "Robust (sandwich) standard error of the estimate."),
+    _c("odds_ratio", "float", "ratio", "exp(estimate): odds of a correct answer in the condition "
+       "over those in the reference; below 1 the condition hides the leader better."),
+    _c("or_ci_low", "float", "ratio", "Lower bound of the 95% Wald interval of the odds ratio."),
+    _c("or_ci_high", "float", "ratio", "Upper bound of the 95% Wald interval of the odds ratio."),
+    _c("p_value", "float", "", "Two-sided p-value of the contrast (Wald z test), uncorrected."),
+    _c("n_answers", "integer", "answers", "Scored answers in the model."),
+    _c("n_participants", "integer", "participants", "Clusters (completed participants) in the "
+       "model."),
+    _c("working_correlation", "float", "", "The estimated exchangeable correlation between two "
+       "answers of one participant."),
+    _c("note", "string", "", "Why the model could not be fitted, or a warning from the fit."),
+]
+
 
 DICTIONARY_COLUMNS = [
     _c("file", "string", "", "The exported file the column is in."),
@@ -390,13 +438,17 @@ def _mean(values: Sequence[float]) -> float | None:
 def answer_rows(session: Session, study: StudyContext) -> list[Any]:
     """Every stored answer of the study as a plain row (no ORM objects: a full study reads in a
     fraction of the time): the ``answers`` columns by name, plus ``trial_position``,
-    ``trial_issued_at``, ``trial_stopped_at``, ``trial_issue_count``, ``stimulus_id``,
+    ``trial_issued_at``, ``trial_stopped_at``, ``trial_issue_count``, ``stimulus_id``, ``trial_block``,
     ``stimulus_key``, ``stimulus_seed``, ``n_agents``, ``public_id`` and ``algorithm``; in
-    condition, participant and trial order."""
+    condition, participant and trial order (within subjects: participant and trial order, each
+    participant's blocks together)."""
+    order = ((Participant.id, Trial.position) if study.within
+             else (Condition.position, Participant.id, Trial.position))
     return session.execute(
         select(*Answer.__table__.columns, Trial.position.label("trial_position"),
                Trial.issued_at.label("trial_issued_at"), Trial.stopped_at.label("trial_stopped_at"),
                Trial.issue_count.label("trial_issue_count"), Trial.stimulus_id.label("stimulus_id"),
+               Trial.block.label("trial_block"),
                Stimulus.stimulus_key, Stimulus.seed.label("stimulus_seed"), Stimulus.n_agents,
                Participant.public_id, Condition.algorithm)
         .join(Trial, Answer.trial_id == Trial.id)
@@ -404,7 +456,7 @@ def answer_rows(session: Session, study: StudyContext) -> list[Any]:
         .join(Participant, Answer.participant_id == Participant.id)
         .join(Condition, Stimulus.condition_id == Condition.id)
         .where(Participant.study_id == study.id)
-        .order_by(Condition.position, Participant.id, Trial.position)).all()
+        .order_by(*order)).all()
 
 
 def collect(session: Session, study: StudyContext, secret: str, now: datetime) -> StudyExport:
@@ -425,7 +477,7 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         number = position + 1 if a.is_demo else position - demos + 1
         trials.rows.append([
             pid(a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed, a.n_agents, position + 1,
-            number, "demo" if a.is_demo else "scored", a.leader_label, a.choice_label, a.correct,
+            number, "demo" if a.is_demo else "scored", a.trial_block, a.leader_label, a.choice_label, a.correct,
             a.confidence, a.score, a.trial_issued_at, a.trial_stopped_at, a.received_at,
             a.trial_issue_count, a.server_stop_elapsed_ms,
             a.server_elapsed_ms, a.reported_video_time, a.reported_time_left, a.time_left_used,
@@ -451,8 +503,10 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         reasons = ["correct_before_video"] if blind_p is not None and blind_p < FLAG_P_VALUE else []
         status_of[p.id] = derived_status(p.status, p.last_seen_at, now, active)
         q = p.questionnaire or {}
+        order = _condition_order(study, p, algorithms)
         participants.rows.append([
-            pid(p.public_id), algorithms.get(p.condition_id), status_of[p.id], p.status, p.platform,
+            pid(p.public_id), algorithms.get(p.condition_id), p.order_row, order,
+            status_of[p.id], p.status, p.platform,
             p.mode, p.created_at, p.consented_at, p.consent_version, p.assigned_at,
             p.comprehension_attempts, p.comprehension_passed_at, p.trials_finished_at, p.completed_at,
             p.withdrawn_at, p.last_seen_at,
@@ -464,23 +518,71 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
             ";".join(reasons), *[q.get(c.name[2:]) for c in questions]])
 
     by_condition: dict[str, list[Participant]] = defaultdict(list)
+    # The answers of a participant in a condition: all of theirs between subjects, those of the
+    # condition's block within subjects (every participant is a member of every condition).
+    answers_in: dict[str, dict[int, list[Any]]] = {a: {} for _, a in study.conditions}
     for p in people:
-        if p.condition_id in algorithms:
+        if study.within and p.order_row is not None:
+            for _, algorithm in study.conditions:
+                by_condition[algorithm].append(p)
+                answers_in[algorithm][p.id] = [a for a in per_person.get(p.id, [])
+                                               if a.algorithm == algorithm]
+        elif p.condition_id in algorithms:
             by_condition[algorithms[p.condition_id]].append(p)
+            answers_in[algorithms[p.condition_id]][p.id] = per_person.get(p.id, [])
     summaries = []
     for sample in SAMPLES:
         for _, algorithm in study.conditions:
             members = [p for p in by_condition[algorithm]
                        if sample == "all" or p.status == ParticipantStatus.COMPLETED]
-            summaries.append(_summarise(sample, algorithm, members, per_person))
+            summaries.append(_summarise(sample, algorithm, members, answers_in[algorithm]))
     summary = Table("summary.csv", list(SUMMARY_COLUMNS), [_summary_row(s) for s in summaries])
-    tests, results = _tests(study, by_condition, per_person)
+    if study.within:
+        tests, results = _within_tests()
+        contrasts = _gee(study, people, per_person, pid)
+        repeated = Table("repeated-measures.csv", list(GEE_COLUMNS),
+                         [c.row() for c in contrasts])
+    else:
+        tests, results = _tests(study, by_condition, per_person)
+        contrasts, repeated = None, None
     return StudyExport(study=study, created_at=now, trials=trials, participants=participants,
-                       summary=summary, tests=tests, summaries=summaries, test_results=results)
+                       summary=summary, tests=tests, summaries=summaries, test_results=results,
+                       repeated=repeated, contrasts=contrasts)
+
+
+def _condition_order(study: StudyContext, p: Participant, algorithms: dict[int, str]) -> str | None:
+    if p.order_row is not None:
+        return ">".join(name for _, name in order_of(study, p.order_row))
+    return algorithms.get(p.condition_id)
+
+
+def _gee(study: StudyContext, people: Sequence[Participant], per_person: dict[int, list[Any]],
+         pid: Any) -> list[GeeContrast]:
+    """The GEE contrasts on the completed participants' scored answers."""
+    done = [p for p in people if p.status == ParticipantStatus.COMPLETED]
+    rows = [(pid(p.public_id), a.algorithm, bool(a.correct))
+            for p in done for a in per_person.get(p.id, []) if not a.is_demo]
+    return gee_contrasts(rows, [name for _, name in study.conditions])
+
+
+WITHIN_NOTE = ("not computed: a within-subjects study's conditions share their participants, so "
+               "the between-subjects tests do not apply; see repeated-measures.csv (GEE)")
+
+
+def _within_tests() -> tuple[Table, dict[str, list[TestResult]]]:
+    table = Table("condition-tests.csv", list(TEST_COLUMNS))
+    results: dict[str, list[TestResult]] = {}
+    for measure, test, unit in (*((m, "kruskal-wallis", "participant") for m, _ in MEASURES),
+                                ("correct", "chi-square", "answer")):
+        results[measure] = [TestResult(test, "all conditions", None, None, None, 0, WITHIN_NOTE)]
+        table.rows.append(["completed", measure, test, "all conditions", None, None, None, None,
+                           0, unit, WITHIN_NOTE])
+    return table, results
 
 
 def _summarise(sample: str, algorithm: str, members: list[Participant],
                per_person: dict[int, list[Any]]) -> ConditionSummary:
+    """``per_person``: each member's answers in this condition."""
     scored_by = {p.id: [a for a in per_person.get(p.id, []) if not a.is_demo] for p in members}
     with_answers = [p for p in members if scored_by[p.id]]
     answers = [a for p in with_answers for a in scored_by[p.id]]

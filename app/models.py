@@ -98,7 +98,8 @@ class Study(Base):
 
 
 class Condition(Base):
-    """One between-subjects condition: the algorithm whose videos its participants see."""
+    """One condition: the algorithm whose videos its participants see (between subjects), or
+    one of the blocks every participant sees (within subjects)."""
 
     __tablename__ = "conditions"
     __table_args__ = (UniqueConstraint("study_id", "algorithm"),)
@@ -171,6 +172,9 @@ class Participant(Base):
     withdrawn_at: Mapped[datetime | None] = mapped_column(nullable=True)
     completion_code: Mapped[str | None] = mapped_column(String(64), nullable=True)
     questionnaire: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # Within subjects: the row of the study's counterbalancing square whose condition order the
+    # participant's blocks follow (``condition_id`` stays empty); None between subjects.
+    order_row: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
     condition: Mapped[Condition | None] = relationship()
     identity: Mapped[WorkerIdentity | None] = relationship(
@@ -211,6 +215,8 @@ class Trial(Base):
     stimulus_id: Mapped[int] = mapped_column(ForeignKey("stimuli.id", ondelete="CASCADE"))
     position: Mapped[int] = mapped_column(Integer)
     is_demo: Mapped[bool] = mapped_column(Boolean)
+    # 0: the practice videos; 1..k: the scored block (between subjects every scored video is in 1).
+    block: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     issued_at: Mapped[datetime | None] = mapped_column(nullable=True)
     issue_count: Mapped[int] = mapped_column(Integer, default=0)
     stopped_at: Mapped[datetime | None] = mapped_column(nullable=True)

@@ -54,6 +54,9 @@ class Msg:
                "{choices}.")
     SAME = "Choose two different conditions to compare (both are {name!r})."
     FEW_CONDITIONS = "This study has one condition only; power planning compares two."
+    WITHIN = ("This study is within subjects: every participant sees every condition, so the "
+              "plan for independent groups (a two-sample t-test) does not apply; the conditions "
+              "are compared by the GEE model of repeated-measures.csv.")
     NOT_NUMBER = ("The difference {value!r} is not a number; type the accuracy difference in "
                   "percentage points, e.g. 10 for 10 %.")
     OUT_OF_RANGE = ("The difference must be more than 0 and less than 100 percentage points "
@@ -272,6 +275,8 @@ def monitor_power(export: StudyExport, a: str | None, b: str | None,
                   difference: str | None) -> PowerView:
     """The monitor's power section for the form's raw fields (never raises on their content)."""
     conditions = tuple(name for _, name in export.study.conditions)
+    if export.study.within:
+        return PowerView(conditions, None, None, Msg.WITHIN)
     try:
         request = parse_request(conditions, a, b, difference)
     except PowerInputError as exc:

@@ -4,7 +4,9 @@ Per condition: participants by status, the balance the assignment sees (complete
 against the target per condition), the live accuracy / mean score / mean confidence with their 95 %
 intervals (every stored scored answer, the ``all`` sample of ``summary.csv``) and the same for the
 completed participants; and a participant list with progress, last activity and any flag of
-``participants.csv`` (answers no honest viewer gives). Because every
+``participants.csv`` (answers no honest viewer gives). Within subjects the balance is that of the
+order rows (every participant is in every condition) and the GEE contrasts of
+``repeated-measures.csv`` sit beside the per-condition intervals. Because every
 figure is read off ``app.exports.collect``, the page and the downloaded files cannot disagree.
 """
 
@@ -18,7 +20,7 @@ from sqlalchemy.orm import Session
 
 from app.exports import ABANDONED, ConditionSummary, StudyExport, collect
 from app.models import ParticipantStatus
-from app.services.assignment import condition_fill
+from app.services.assignment import condition_fill, order_fill, order_of
 from app.services.studies import StudyContext
 
 __all__ = ["ConditionStatus", "ParticipantLine", "StudyMonitor", "STATUSES", "study_monitor"]
@@ -81,6 +83,9 @@ class StudyMonitor:
 def study_monitor(session: Session, study: StudyContext, secret: str, now: datetime) -> StudyMonitor:
     export = collect(session, study, secret, now)
     rows = export.participants.dicts()
+    if study.within:
+        conditions, not_consented = _order_balance(session, study, rows, now)
+        return _monitor(study, now, export, rows, conditions, not_consented)
     fill = condition_fill(session, study, now)
     by_condition = {algorithm: Counter() for _, algorithm in study.conditions}
     not_consented: Counter = Counter()
@@ -92,6 +97,27 @@ def study_monitor(session: Session, study: StudyContext, secret: str, now: datet
         ConditionStatus(algorithm, {s: by_condition[algorithm][s] for s in STATUSES}, fill.get(cid, 0),
                         cap, sum(by_condition[algorithm].values()))
         for cid, algorithm in study.conditions]
+    return _monitor(study, now, export, rows, conditions, not_consented)
+
+
+def _order_balance(session: Session, study: StudyContext, rows: list[dict], now: datetime
+                   ) -> tuple[list[ConditionStatus], Counter]:
+    """Within subjects: one line per order row of the counterbalancing square."""
+    fill = order_fill(session, study, now)
+    by_row: dict[int, Counter] = {row: Counter() for row in fill}
+    not_consented: Counter = Counter()
+    for r in rows:
+        target = by_row.get(r["order_row"]) if r["order_row"] is not None else None
+        (target if target is not None else not_consented)[r["status"]] += 1
+    lines = [ConditionStatus(f"order {row + 1}: " + " > ".join(a for _, a in order_of(study, row)),
+                             {s: by_row[row][s] for s in STATUSES}, fill[row], None,
+                             sum(by_row[row].values()))
+             for row in fill]
+    return lines, not_consented
+
+
+def _monitor(study: StudyContext, now: datetime, export: StudyExport, rows: list[dict],
+             conditions: list[ConditionStatus], not_consented: Counter) -> StudyMonitor:
     total = study.total_trials
     lines = [ParticipantLine(r["participant_id"], r["condition"], r["status"], r["platform"],
                              r["answers"], total, r["total_score"], r["created_at"], r["last_seen_at"],

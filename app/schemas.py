@@ -48,6 +48,9 @@ class TrialOut(BaseModel):
     is_demo: bool
     number: int = Field(description="1-based number within the practice or the scored trials")
     of: int
+    block: int = Field(0, description="0 for the practice, else the 1-based scored block (within "
+                       "subjects one block per condition; the condition itself is not sent)")
+    blocks: int = Field(1, description="scored blocks of the study (1 between subjects)")
     n_agents: int
     labels: list[int]
     video: VideoUrls

@@ -61,7 +61,7 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
             print(f"Warning: study {definition.name!r} gives seed = {seed}; anyone who can read "
                   f"the study file can recompute its leaders. Remove it for a secret seed.")
         build_stimulus_set(
-            root, algorithms, demos=definition.demos, trials=definition.pool_size,
+            root, algorithms, demos=definition.demos, trials=definition.pool_for(len(algorithms)),
             n_agents=definition.n_agents, seed=seed, size=definition.video.size,
             seconds=definition.video.seconds, fps=definition.video.fps,
             formats=tuple(definition.video.formats), progress=progress)

@@ -6,6 +6,11 @@ is built), the numbers of demo
 and scored trials, the video, the score rule, the confidence slider, the consent text and version,
 the comprehension check, the end questionnaire and the completion code rule. See
 ``app/studies/default.toml`` for a commented example.
+
+``design = "between"`` (the default, the authors' protocol) gives each participant one condition
+and ``trials`` scored videos of it. ``design = "within"`` shows every participant every condition,
+one block of ``trials_per_block`` scored videos per condition, in a counterbalanced order
+(``app.services.blocks``); such a study sets ``trials_per_block`` instead of ``trials``.
 """
 
 from __future__ import annotations
@@ -125,6 +130,9 @@ class StudyDefinition(_Strict):
     conditions: Literal["auto"] | tuple[str, ...] = "auto"
     demos: int = Field(3, ge=0, le=20)
     trials: int = Field(50, ge=1, le=500)
+    design: Literal["between", "within"] = "between"
+    # Within subjects: scored videos per condition block (one block per condition).
+    trials_per_block: int | None = Field(None, ge=1, le=500)
     # Scored videos per condition to draw each participant's ``trials`` from (None: exactly
     # ``trials``, the same videos for everyone in a condition, in a shuffled order). A larger pool
     # means two participants share only part of their videos, so a list of answers passed on is
@@ -153,7 +161,30 @@ class StudyDefinition(_Strict):
         return value
 
     @model_validator(mode="after")
+    def _design(self) -> StudyDefinition:
+        if self.design == "between":
+            if self.trials_per_block is not None:
+                raise ValueError("trials_per_block: only a within-subjects study (design = "
+                                 "\"within\") has blocks; a between-subjects study sets trials")
+            return self
+        if self.trials_per_block is None:
+            raise ValueError("trials_per_block: a within-subjects study (design = \"within\") "
+                             "needs the number of scored videos per condition block")
+        if isinstance(self.conditions, tuple):
+            if len(self.conditions) < 2:
+                raise ValueError("design: a within-subjects study needs at least two conditions")
+            needed = self.trials_per_block * len(self.conditions)
+            if self.pool is not None and self.pool < needed:
+                raise ValueError(
+                    f"pool = {self.pool} is smaller than trials_per_block x conditions = {needed}: "
+                    f"a participant's blocks never show the same episode twice, so every "
+                    f"condition needs {needed} different scored videos")
+        return self
+
+    @model_validator(mode="after")
     def _pool_holds_the_trials(self) -> StudyDefinition:
+        if self.design == "within":
+            return self
         if self.pool is not None and self.pool < self.trials:
             raise ValueError(f"pool = {self.pool} is smaller than trials = {self.trials}: the pool "
                              f"is what each participant's {self.trials} scored videos are drawn from")
@@ -161,8 +192,23 @@ class StudyDefinition(_Strict):
 
     @property
     def pool_size(self) -> int:
-        """Scored videos per condition in the study (``pool``, or ``trials`` without one)."""
+        """Scored videos per condition in the study (``pool``, or ``trials`` without one); for a
+        within-subjects study see ``pool_for``."""
         return self.pool if self.pool is not None else self.trials
+
+    def pool_for(self, n_conditions: int) -> int:
+        """Scored videos each condition needs with ``n_conditions`` conditions: within subjects
+        at least ``trials_per_block`` per block, from different episodes in every block."""
+        if self.design == "between":
+            return self.pool_size
+        return self.pool if self.pool is not None else self.scored_trials(n_conditions)
+
+    def scored_trials(self, n_conditions: int) -> int:
+        """Scored videos per participant: ``trials``, or one block per condition."""
+        if self.design == "between":
+            return self.trials
+        assert self.trials_per_block is not None
+        return self.trials_per_block * n_conditions
 
     def stimuli_dir(self, default_root: Path) -> Path:
         """Folder of the stimulus set: ``stimuli`` if given, else ``default_root/<name>``."""
@@ -191,6 +237,9 @@ def load_study_definition(path: str | Path) -> StudyDefinition:
     if not path.is_file():
         raise FileNotFoundError(f"no study definition at {path}")
     data = _read(path)
+    if data.get("design") == "within" and "trials" in data:
+        raise ValueError(f"{path}: trials: a within-subjects study (design = \"within\") sets "
+                         f"trials_per_block, the scored videos of each condition's block, not trials")
     try:
         definition = StudyDefinition.model_validate(data)
     except ValidationError as exc:

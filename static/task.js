@@ -163,7 +163,8 @@
     }
   }
   function label(tr) {
-    return (tr.is_demo ? "Practice " : "Video ") + tr.number + " of " + tr.of +
+    var part = !tr.is_demo && tr.blocks > 1 ? "Part " + tr.block + " of " + tr.blocks + " · " : "";
+    return part + (tr.is_demo ? "Practice " : "Video ") + tr.number + " of " + tr.of +
       (tr.is_demo ? " (not scored)" : "");
   }
   function showChoices() {

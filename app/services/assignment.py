@@ -1,6 +1,7 @@
-"""Balanced between-subjects assignment: the least filled condition first.
+"""Balanced assignment: the least filled condition first (between subjects), or the least filled
+row of the counterbalancing square (within subjects: ``app.services.blocks``), by the same rule.
 
-A condition's fill counts its completed participants and those in progress who were active in the
+A condition's (or row's) fill counts its completed participants and those in progress who were active in the
 last ``active_minutes``. The choice is made inside the caller's write transaction with the study row
 locked (``SELECT … FOR UPDATE`` on PostgreSQL; SQLite's ``BEGIN IMMEDIATE`` already holds the
 database's write lock), so two participants arriving at once cannot both take the last place.
@@ -16,10 +17,11 @@ from sqlalchemy.orm import Session
 
 from app.models import Participant, ParticipantStatus, Stimulus, Study, Trial
 from app.security import new_token
+from app.services.blocks import order_rows
 from app.services.errors import Msg, StudyFull
 from app.services.studies import StudyContext
 
-__all__ = ["assign_condition", "condition_fill", "lock_study"]
+__all__ = ["assign_condition", "condition_fill", "lock_study", "order_fill", "order_of"]
 
 
 def lock_study(session: Session, study_id: int) -> None:
@@ -43,6 +45,34 @@ def condition_fill(session: Session, study: StudyContext, now: datetime) -> dict
     return fill
 
 
+def order_fill(session: Session, study: StudyContext, now: datetime) -> dict[int, int]:
+    """Within subjects, per order row: completed + in-progress participants active in the window."""
+    since = now - timedelta(minutes=study.definition.assignment.active_minutes)
+    rows = session.execute(
+        select(Participant.order_row, func.count())
+        .where(Participant.study_id == study.id, Participant.order_row.is_not(None),
+               or_(Participant.status == ParticipantStatus.COMPLETED,
+                   and_(Participant.status == ParticipantStatus.IN_PROGRESS,
+                        Participant.last_seen_at >= since)))
+        .group_by(Participant.order_row)).all()
+    fill = {row: 0 for row in range(len(order_rows(len(study.conditions))))}
+    fill.update({int(row): int(n) for row, n in rows if row in fill})
+    return fill
+
+
+def order_of(study: StudyContext, row: int) -> tuple[tuple[int, str], ...]:
+    """The (condition id, algorithm) of each block of order row ``row``, first block first."""
+    return tuple(study.conditions[i] for i in order_rows(len(study.conditions))[row])
+
+
+def _ever_ordered(session: Session, study: StudyContext) -> dict[int, int]:
+    rows = session.execute(
+        select(Participant.order_row, func.count())
+        .where(Participant.study_id == study.id, Participant.order_row.is_not(None))
+        .group_by(Participant.order_row)).all()
+    return {int(row): int(n) for row, n in rows}
+
+
 def _ever_assigned(session: Session, study: StudyContext) -> dict[int, int]:
     rows = session.execute(
         select(Participant.condition_id, func.count())
@@ -53,7 +83,16 @@ def _ever_assigned(session: Session, study: StudyContext) -> dict[int, int]:
 
 def has_room(session: Session, study: StudyContext, now: datetime) -> bool:
     cap = study.definition.assignment.participants_per_condition
-    return cap is None or any(n < cap for n in condition_fill(session, study, now).values())
+    if cap is None:
+        return True
+    if study.within:  # every participant is in every condition
+        return sum(order_fill(session, study, now).values()) < cap
+    return any(n < cap for n in condition_fill(session, study, now).values())
+
+
+def is_assigned(participant: Participant) -> bool:
+    """Whether the participant has a condition (between) or an order of blocks (within)."""
+    return participant.condition_id is not None or participant.order_row is not None
 
 
 def assign_condition(session: Session, study: StudyContext, participant: Participant,
@@ -61,8 +100,12 @@ def assign_condition(session: Session, study: StudyContext, participant: Partici
     """Give ``participant`` a condition and its trial plan; returns the condition id.
 
     Idempotent: a participant who already has a condition keeps it. Raises ``StudyFull`` when
-    every condition has reached ``participants_per_condition``.
+    every condition has reached ``participants_per_condition``. Within subjects the participant
+    gets an order row instead (``assign_order``) and the first block's condition id is returned.
     """
+    if study.within:
+        row = assign_order(session, study, participant, now)
+        return order_of(study, row)[0][0]
     if participant.condition_id is not None:
         return participant.condition_id
     lock_study(session, study.id)
@@ -83,6 +126,54 @@ def assign_condition(session: Session, study: StudyContext, participant: Partici
     return chosen
 
 
+def assign_order(session: Session, study: StudyContext, participant: Participant,
+                 now: datetime) -> int:
+    """Within subjects: give ``participant`` the least filled order row and its blocks' trials.
+
+    The same rule as ``assign_condition`` (fill, then ever assigned, then the row's number), under
+    the same lock; idempotent. ``participants_per_condition`` caps the participants in all (each
+    is in every condition); ``StudyFull`` past it.
+    """
+    if participant.order_row is not None:
+        return participant.order_row
+    lock_study(session, study.id)
+    session.refresh(participant)
+    if participant.order_row is not None:
+        return participant.order_row
+    fill = order_fill(session, study, now)
+    cap = study.definition.assignment.participants_per_condition
+    if cap is not None and sum(fill.values()) >= cap:
+        raise StudyFull(Msg.STUDY_FULL)
+    ever = _ever_ordered(session, study)
+    chosen = min(fill, key=lambda row: (fill[row], ever.get(row, 0), row))
+    participant.order_row = chosen
+    participant.assigned_at = now
+    _plan_blocks(session, study, participant, order_of(study, chosen))
+    return chosen
+
+
+def _plan_blocks(session: Session, study: StudyContext, participant: Participant,
+                 order: tuple[tuple[int, str], ...]) -> None:
+    condition_ids = [cid for cid, _ in order]
+    stimuli = session.execute(select(Stimulus.id, Stimulus.condition_id, Stimulus.role, Stimulus.index)
+                              .where(Stimulus.condition_id.in_(condition_ids))
+                              .order_by(Stimulus.role, Stimulus.index)).all()
+    demos = [sid for sid, cid, role, _ in stimuli if role == "demo" and cid == condition_ids[0]]
+    trial_of = {(cid, index): sid for sid, cid, role, index in stimuli if role == "trial"}
+    # Trial i of every condition starts from the same positions and goal (a paired stimulus set),
+    # so the blocks draw disjoint episode indices: no participant sees one episode twice.
+    shared = sorted(set.intersection(*({i for c, i in trial_of if c == cid} for cid in condition_ids)))
+    per_block = study.definition.trials_per_block or 0
+    drawn = secrets.SystemRandom().sample(shared, per_block * len(order))
+    plan = [(sid, 0) for sid in demos]
+    for block, cid in enumerate(condition_ids, start=1):
+        plan += [(trial_of[(cid, i)], block) for i in drawn[(block - 1) * per_block:block * per_block]]
+    session.execute(insert(Trial), [
+        {"token": new_token(), "participant_id": participant.id, "stimulus_id": sid,
+         "position": position, "is_demo": block == 0, "block": block, "issue_count": 0}
+        for position, (sid, block) in enumerate(plan)])
+
+
 def _plan_trials(session: Session, study: StudyContext, participant: Participant,
                  condition_id: int) -> None:
     stimuli = session.execute(select(Stimulus.id, Stimulus.role)
@@ -96,5 +187,6 @@ def _plan_trials(session: Session, study: StudyContext, participant: Participant
     # One multi-row INSERT: a few dozen ORM objects per arrival were the slowest part of a burst.
     session.execute(insert(Trial), [
         {"token": new_token(), "participant_id": participant.id, "stimulus_id": sid,
-         "position": position, "is_demo": position < len(demos), "issue_count": 0}
+         "position": position, "is_demo": position < len(demos),
+         "block": 0 if position < len(demos) else 1, "issue_count": 0}
         for position, sid in enumerate(demos + scored)])

@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from app.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
 from app.security import hash_token, new_public_id, new_session_token, same
-from app.services.assignment import assign_condition, has_room
+from app.services.assignment import assign_condition, has_room, is_assigned
 from app.services.entry import EntryParams
 from app.services.errors import Conflict, Forbidden, Gone, Invalid, Msg, StudyFull, Unauthenticated
 from app.services.studies import StudyContext
@@ -198,7 +198,7 @@ def progress(session: Session, study: StudyContext, participant: Participant) ->
         .where(Answer.participant_id == participant.id)).one()
     return Progress(answered=int(answered), total=study.total_trials,
                     demos_total=study.definition.demos, score=int(score),
-                    max_score=study.definition.trials * study.definition.score.max_points)
+                    max_score=study.scored_trials * study.definition.score.max_points)
 
 
 def stage(session: Session, study: StudyContext, participant: Participant) -> str:
@@ -207,7 +207,7 @@ def stage(session: Session, study: StudyContext, participant: Participant) -> st
         return Stage.WITHDRAWN
     if status == ParticipantStatus.COMPLETED:
         return Stage.DONE
-    if status == ParticipantStatus.STARTED or participant.condition_id is None:
+    if status == ParticipantStatus.STARTED or not is_assigned(participant):
         return Stage.CONSENT
     if participant.comprehension_passed_at is None:
         return Stage.INSTRUCTIONS
@@ -226,7 +226,7 @@ def _expect(session: Session, study: StudyContext, participant: Participant, wan
 def give_consent(session: Session, study: StudyContext, participant: Participant,
                  consent_version: str, now: datetime) -> None:
     """Store consent (version and time) and assign a condition; ``StudyFull`` if none has room."""
-    if participant.condition_id is not None and participant.status != ParticipantStatus.STARTED:
+    if is_assigned(participant) and participant.status != ParticipantStatus.STARTED:
         return  # consent given before (a repeated form post)
     _expect(session, study, participant, Stage.CONSENT)
     if consent_version != study.definition.consent.version:

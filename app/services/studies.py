@@ -42,8 +42,22 @@ class StudyContext:
         return self.definition.title
 
     @property
+    def within(self) -> bool:
+        return self.definition.design == "within"
+
+    @property
+    def scored_trials(self) -> int:
+        """Scored videos per participant (within subjects: every block's)."""
+        return self.definition.scored_trials(len(self.conditions))
+
+    @property
+    def blocks(self) -> int:
+        """Blocks of scored videos per participant: one per condition within subjects, else 1."""
+        return len(self.conditions) if self.within else 1
+
+    @property
     def total_trials(self) -> int:
-        return self.definition.demos + self.definition.trials
+        return self.definition.demos + self.scored_trials
 
     @staticmethod
     def from_row(study: Study) -> StudyContext:
@@ -58,6 +72,10 @@ class StudyContext:
 
 def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tuple[str, ...]:
     if definition.conditions == "auto":
+        if definition.design == "within" and len(stimuli.algorithms) < 2:
+            raise ValueError(f"study {definition.name!r}: design: a within-subjects study needs at "
+                             f"least two conditions; the stimulus set at {stimuli.root} has "
+                             f"{', '.join(stimuli.algorithms)}")
         return stimuli.algorithms
     missing = [a for a in definition.conditions if a not in stimuli.algorithms]
     if missing:
@@ -73,15 +91,27 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[s
     for algorithm in conditions:
         demos = stimuli.of(algorithm, "demo")
         trials = stimuli.of(algorithm, "trial")
-        pool = definition.pool_size
+        pool = definition.pool_for(len(conditions))
         if len(demos) < definition.demos or len(trials) < pool:
             needs = f"{pool} (pool)" if definition.pool is not None else str(pool)
+            if definition.design == "within" and definition.pool is None:
+                needs += " (trials_per_block x conditions: no episode twice per participant)"
             raise ValueError(
                 f"study {definition.name!r}: {algorithm} has {len(demos)} demo and {len(trials)} "
                 f"trial videos in {stimuli.root}, the study needs {definition.demos} and "
                 f"{needs}; rebuild the set or lower demos/trials/pool")
+        if definition.design == "within" and definition.pool is not None:
+            needed = definition.scored_trials(len(conditions))
+            if definition.pool < needed:
+                raise ValueError(
+                    f"study {definition.name!r}: pool = {definition.pool} is smaller than "
+                    f"trials_per_block x conditions = {needed}: a participant's blocks never show "
+                    f"the same episode twice")
         chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:pool]]
-    return {"conditions": list(conditions), "stimuli": chosen}
+    plan: dict[str, Any] = {"conditions": list(conditions), "stimuli": chosen}
+    if definition.design == "within":  # between-subjects plans keep their fingerprints
+        plan["design"] = {"design": "within", "trials_per_block": definition.trials_per_block}
+    return plan
 
 
 def _fingerprint(plan: dict[str, Any]) -> str:

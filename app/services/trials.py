@@ -30,6 +30,8 @@ class TrialView:
     stimulus: Stimulus
     number: int
     of: int
+    block: int = 0    # 0 practice, 1..blocks the scored block
+    blocks: int = 1
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,9 @@ class AnswerResult:
 def _view(study: StudyContext, trial: Trial) -> TrialView:
     demos = study.definition.demos
     if trial.is_demo:
-        return TrialView(trial, trial.stimulus, trial.position + 1, demos)
-    return TrialView(trial, trial.stimulus, trial.position - demos + 1, study.definition.trials)
+        return TrialView(trial, trial.stimulus, trial.position + 1, demos, 0, study.blocks)
+    return TrialView(trial, trial.stimulus, trial.position - demos + 1, study.scored_trials,
+                     trial.block, study.blocks)
 
 
 def _next_unanswered(session: Session, participant: Participant) -> Trial | None:

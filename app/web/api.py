@@ -43,7 +43,8 @@ def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token
     stopped = T.stop_score(study, view.trial)
     return TrialOut(
         token=view.trial.token, position=view.trial.position, is_demo=view.trial.is_demo,
-        number=view.number, of=view.of, n_agents=stimulus.n_agents,
+        number=view.number, of=view.of, block=view.block, blocks=view.blocks,
+        n_agents=stimulus.n_agents,
         labels=sorted(stimulus.labels),
         video=_videos(site, study, view.trial.token, "question", stimulus.question_token,
                       stimulus.formats, session_token),

@@ -309,7 +309,7 @@ def _task_extra(session: Session, study: StudyContext, participant: Participant)
         "trials_url": api_url(study.slug, "trials"), "next_url": study_url(study.slug, "next"),
         "seconds": study.seconds, "score": definition.score.model_dump(),
         "confidence": definition.confidence.model_dump(), "demos": definition.demos,
-        "trials": definition.trials, "public_id": participant.public_id,
+        "trials": study.scored_trials, "public_id": participant.public_id,
     }
     return {"config": config}
 

@@ -32,6 +32,8 @@ NEED_SIGN_IN = "Researcher pages need a sign-in: open /researcher/sign-in and en
 CSV_FILES = ("trials.csv", "participants.csv", "summary.csv", "condition-tests.csv",
              "data-dictionary.csv")
 FILES = (*CSV_FILES, "human-study.png", "human-vs-ai.csv", "human-vs-ai.png", "export.zip")
+# Only a within-subjects study has these (its repeated-measures model).
+WITHIN_FILES = ("repeated-measures.csv",)
 PROLIFIC_PARAMS = "PROLIFIC_PID={{%PROLIFIC_PID%}}&STUDY_ID={{%STUDY_ID%}}&SESSION_ID={{%SESSION_ID%}}"
 
 
@@ -74,7 +76,8 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
     }
     return site.render(request, "researcher/study.html", {
         "study": None, "participant": None, "m": monitor, "statuses": STATUSES, "links": links,
-        "prolific_code": code, "files": FILES, "slug": slug, "power": power,
+        "prolific_code": code,
+        "files": (*FILES, *WITHIN_FILES) if monitor.study.within else FILES, "slug": slug, "power": power,
         "power_level": POWER, "power_alpha": ALPHA},
         422 if power.bad_input else 200)
 
@@ -116,6 +119,9 @@ def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
     by_name = {t.name: t for t in [*tables, dictionary]}
     if name in by_name:
         return table_csv(by_name[name]).encode(), "text/csv; charset=utf-8"
+    if name in WITHIN_FILES:
+        raise NotFound(f"{name} is the repeated-measures model of a within-subjects study; "
+                       f"study {slug!r} is between subjects (see condition-tests.csv).")
     from app.export_plots import human_study_png
 
     png = human_study_png(export)
@@ -131,8 +137,9 @@ def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
 
 @router.get("/studies/{slug}/export/{name}", name="researcher_export")
 async def export_file(slug: str, name: str, site: Site = Depends(get_site)) -> Response:
-    if name not in FILES:
-        raise NotFound(f"No export called {name!r}; the files are {', '.join(FILES)}.")
+    if name not in FILES and name not in WITHIN_FILES:
+        raise NotFound(f"No export called {name!r}; the files are {', '.join(FILES)} (and "
+                       f"{', '.join(WITHIN_FILES)} for a within-subjects study).")
     body, media_type = await run_in_threadpool(_export_bytes, site, slug, name)
     disposition = "inline" if media_type == "image/png" else "attachment"
     return Response(body, media_type=media_type,

@@ -37,10 +37,12 @@ def fake_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def write_study_file(path: Path, stimuli: Path, **overrides: object) -> Path:
-    """A study TOML for tests; keyword overrides replace top-level keys (TOML literals as str)."""
+    """A study TOML for tests; keyword overrides replace top-level keys (TOML literals as str;
+    None leaves the key out)."""
     top = {"name": '"test-study"', "title": '"Test study"', "demos": "1", "trials": "2",
            "n_agents": "6", "conditions": '["scripted_pd", "naive"]', "stimuli": f'"{stimuli}"'}
-    top.update({k: str(v) for k, v in overrides.items()})
+    top.update({k: str(v) for k, v in overrides.items() if v is not None})
+    top = {k: v for k, v in top.items() if overrides.get(k, "") is not None}
     head = "\n".join(f"{k} = {v}" for k, v in top.items())
     path.write_text(head + "\n" + textwrap.dedent("""
         [score]
