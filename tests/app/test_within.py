@@ -225,6 +225,8 @@ def test_exports_carry_condition_block_and_order(tmp_path: Path, db_url: str,
         page = researcher.get("/researcher/studies/test-study")
         assert page.status_code == 200 and 'id="gee-table"' in page.text
         assert "scripted_pd &gt; naive" in page.text or "naive &gt; scripted_pd" in page.text
+        home = researcher.get("/researcher")
+        assert home.status_code == 200 and "within subjects: 2 blocks of 2" in home.text
         power = researcher.get("/researcher/api/studies/test-study/power")
         assert power.status_code == 200 and power.json()["plan"] is None
         assert "within subjects" in power.json()["message"]
