@@ -342,7 +342,7 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
     goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results) or
                  any(_get(evals, m, gs, "observe") for m in _methods(evals))]
     fig, axes = plt.subplots(1, len(goal_sets), figsize=(6 * len(goal_sets), 4.6), squeeze=False)
-    for ax, gs in zip(axes[0], goal_sets):
+    for ax, gs in zip(axes[0], goal_sets, strict=True):
         by_method: dict[str, list[tuple[float, float, float, float, str]]] = {}
         for (method, settings), rows in frontier_groups(results).items():
             got = [r["goal_sets"][gs] for r in rows if gs in r["goal_sets"]]
@@ -374,7 +374,7 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
         ax.set_title(f"Hiding–task frontier ({GOAL_SETS[gs]})")
         ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    uniq = dict(zip(labels, handles))
+    uniq = dict(zip(labels, handles, strict=True))
     fig.legend(uniq.values(), uniq.keys(), loc="lower center", ncol=min(5, len(uniq)), fontsize=8)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=120)

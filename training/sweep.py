@@ -119,7 +119,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         keys = sorted(table)
         grids = [v if isinstance(v, list) and k != "observers" else [v] for k, v in ((k, table[k]) for k in keys)]
         for combo in itertools.product(*grids) if keys else [()]:
-            settings = dict(zip(keys, combo))
+            settings = dict(zip(keys, combo, strict=True))
             _check_settings(path, i, method, settings)
             points += [Point(method, settings, s) for s in point_seeds]
     labels = [p.label for p in points]
@@ -157,11 +157,11 @@ def _ensure_shared(base: Path, stages: tuple[str, ...], budget_name: str, seed: 
     fns = {"naive": lambda: pipeline.stage_naive(base, budget, seed, threads),
            "adversary": lambda: pipeline.stage_adversary(base, budget, seed)}
     for name in ("naive", "adversary"):
-        if name in stages or (name == "naive" and "adversary" in stages):
-            if pipeline._done(base / name) is None:
-                t0 = time.perf_counter()
-                info = fns[name]()
-                pipeline._finish(base / name, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
+        wanted = name in stages or (name == "naive" and "adversary" in stages)
+        if wanted and pipeline._done(base / name) is None:
+            t0 = time.perf_counter()
+            info = fns[name]()
+            pipeline._finish(base / name, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
 
 
 def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str, Any], threads: int = 1,

@@ -112,7 +112,7 @@ def test_reset_reinitialises_round_robin_and_warms_up():
         pop(ro)
         pop.on_update(update, ro)
     assert [m.resets for m in pop.members] == [1, 1]  # update 2: observer 0, update 4: observer 1
-    assert all(m.model is not b for m, b in zip(pop.members, before))
+    assert all(m.model is not b for m, b in zip(pop.members, before, strict=True))
 
 
 def test_config_errors_name_the_setting():
