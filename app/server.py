@@ -64,7 +64,8 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
             root, algorithms, demos=definition.demos, trials=definition.pool_for(len(algorithms)),
             n_agents=definition.n_agents, seed=seed, size=definition.video.size,
             seconds=definition.video.seconds, fps=definition.video.fps,
-            formats=tuple(definition.video.formats), progress=progress)
+            formats=tuple(definition.video.formats), progress=progress,
+            clutter=definition.video.clutter)
     return load_stimulus_set(root)
 
 

@@ -63,6 +63,11 @@ class StimulusSet:
         return tuple(self.manifest["video"]["formats"])
 
     @property
+    def clutter(self) -> str:
+        """The distractor level the videos were rendered with (older manifests: ``"none"``)."""
+        return str(self.manifest["video"].get("clutter", "none"))
+
+    @property
     def seconds(self) -> float:
         return float(self.manifest["video"]["seconds"])
 
@@ -133,6 +138,8 @@ def load_stimulus_set(root: str | Path) -> StimulusSet:
         _require(key in manifest, path, f"no {key!r}")
     formats = tuple(manifest["video"].get("formats", ()))
     _require(bool(formats) and set(formats) <= {"webm", "mp4"}, path, "video.formats must list webm and/or mp4")
+    _require(manifest["video"].get("clutter", "none") in ("none", "medium", "high"), path,
+             "video.clutter must be none, medium or high")
     entries = tuple(_entry(raw, path, formats, root / "media") for raw in manifest["stimuli"])
     keys = [e.key for e in entries]
     _require(len(set(keys)) == len(keys), path, "two stimuli share an id")

@@ -38,6 +38,9 @@ class VideoSpec(_Strict):
     # MP4/H.264 plays in every browser participants use; WebM/VP9 too only when a study asks for
     # it (it doubles the videos to build before the first start).
     formats: tuple[Literal["webm", "mp4"], ...] = Field(("mp4",), min_length=1)
+    # Distractor shapes drawn into the videos (the same ones in a stimulus's question and review
+    # video); "none" is the authors' protocol.
+    clutter: Literal["none", "medium", "high"] = "none"
 
 
 class ScoreRule(_Strict):

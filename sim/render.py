@@ -8,6 +8,13 @@ Two versions of every clip:
   ``goal`` at all (the tests check exactly that).
 - ``review``: the leader in another colour, the goal (its success zone) shown, short trails.
 
+Visual clutter (``VideoSpec(clutter="medium" | "high", clutter_seed=S)``) adds distractor shapes
+to both versions, the same ones in each: thin bars, small squares and large rings in muted,
+non-agent colours, some static (baked into the background once) and some drifting (a
+premultiplied sprite per quarter-pixel phase, blitted under the agents like an agent's). Their
+layout follows from ``clutter_seed`` alone, never from the leader or the goal; ``"none"`` (the
+default) draws exactly what it drew before.
+
 The 51 physics frames (10 Hz) are stretched over ``seconds`` × ``fps`` video frames by linear
 interpolation, which is exact for this integrator: ``p[t+1] = p[t] + v[t+1]·dt``, so an agent moves
 at constant velocity within a step. The first and last video frames are the first and last
@@ -44,7 +51,7 @@ __all__ = [
     "QUESTION", "REVIEW", "VERSIONS", "FORMATS", "RENDER_VERSION", "VideoSpec", "VIEW",
     "AGENT_COLOUR", "LEADER_COLOUR", "GOAL_COLOUR", "BACKGROUND", "frame_positions", "world_to_pixel",
     "agent_radius_px", "render_frames", "write_video", "write_poster", "probe_metadata", "plot_paths",
-    "snapshot_strip", "render_episode", "main",
+    "snapshot_strip", "render_episode", "main", "CLUTTER_LEVELS", "clutter_layout",
 ]
 
 QUESTION, REVIEW = "question", "review"
@@ -68,6 +75,15 @@ GOAL_COLOUR = (40, 150, 70)
 TRAIL_SECONDS = 0.5
 """Trail length in seconds of video."""
 
+CLUTTER_LEVELS = ("none", "medium", "high")
+_CLUTTER_COUNTS = {"none": (0, 0), "medium": (7, 2), "high": (16, 4)}  # (static, drifting) shapes
+# Muted greys, sage, sand and mauve: far from the agents' blue and the leader's orange.
+CLUTTER_COLOURS = ((178, 178, 172), (168, 186, 166), (204, 190, 160), (196, 172, 186))
+_CLUTTER_OPACITY = 0.7
+# Drifting distractors move on a whole-pixel grid (4 sprites each instead of an agent's 64): they
+# are slow and faint, and building sub-pixel sprites for them cost more than the whole frame loop.
+_CLUTTER_PHASES = 1
+
 _PHASES = 4  # sprite positions are quantised to 1/4 pixel
 _YUV = np.array([[0.299, 0.587, 0.114], [-0.168736, -0.331264, 0.5], [0.5, -0.418688, -0.081312]])
 _YUV_SCALE = np.array([219.0, 224.0, 224.0]) / 255.0
@@ -78,11 +94,14 @@ _COLOUR_TAGS = ["-colorspace", "smpte170m", "-color_primaries", "smpte170m", "-c
 
 @dataclass(frozen=True)
 class VideoSpec:
-    """Size and timing of a clip: ``size`` × ``size`` pixels, ``seconds`` long at ``fps``."""
+    """Size and timing of a clip: ``size`` × ``size`` pixels, ``seconds`` long at ``fps``; distractor
+    shapes at ``clutter`` level laid out by ``clutter_seed``."""
 
     size: int = 480
     fps: int = 30
     seconds: float = 5.0
+    clutter: str = "none"
+    clutter_seed: int = 0
 
     def __post_init__(self) -> None:
         if not isinstance(self.size, int) or self.size < 32 or self.size > 4096 or self.size % 2:
@@ -91,6 +110,10 @@ class VideoSpec:
             raise ValueError(f"fps must be an integer in 1..120, got {self.fps!r}")
         if not 0 < float(self.seconds) <= 120 or round(self.seconds * self.fps) < 2:
             raise ValueError(f"seconds must be in (0, 120] and give at least 2 frames at {self.fps} fps, got {self.seconds!r}")
+        if self.clutter not in CLUTTER_LEVELS:
+            raise ValueError(f"clutter must be one of {', '.join(CLUTTER_LEVELS)}, got {self.clutter!r}")
+        if isinstance(self.clutter_seed, bool) or not isinstance(self.clutter_seed, int | np.integer) or self.clutter_seed < 0:
+            raise ValueError(f"clutter_seed must be an integer >= 0, got {self.clutter_seed!r}")
 
     @property
     def n_frames(self) -> int:
@@ -285,6 +308,7 @@ class _Scene:
         self.trail_frames = max(2, int(round(TRAIL_SECONDS * spec.fps))) if version == REVIEW else 0
         self.trail_r = max(0.8, 0.3 * self.radius)
         self.placements = self._placements().tolist()  # plain ints: the per-frame loop stays in Python
+        self._drifting()
         self.leader_flags = [bool(v) for v in self.is_leader]
         self.trail_colours = [self.planes_kind.flat(AGENT_COLOUR), self.planes_kind.flat(LEADER_COLOUR)]
         self.trail_span = 2 * int(np.ceil(self.trail_r)) + 2
@@ -300,10 +324,11 @@ class _Scene:
 
     # background ---------------------------------------------------------------------------------
     def _background(self, episodes: Episodes, index: int) -> list[np.ndarray]:
-        size, mode = self.spec.size, self.planes_kind.mode
+        spec, mode = self.spec, self.planes_kind.mode
+        size = spec.size
         if self.version == QUESTION:
-            return [p.copy() for p in _arena_planes(size, mode)]
-        img = _arena_rgb(size).copy()
+            return [p.copy() for p in _arena_planes(size, mode, spec.clutter, spec.clutter_seed)]
+        img = _arena_rgb(size, spec.clutter, spec.clutter_seed).copy()
         gx, gy = world_to_pixel(episodes.goal[index].astype(np.float64), size)
         threshold = float(_config(episodes).get("success_threshold", 0.12)) * size / (2 * VIEW)
         x0, x1 = max(0, int(gx - threshold) - 2), min(size, int(gx + threshold) + 3)
@@ -326,15 +351,29 @@ class _Scene:
         return self._sprites[key]
 
     def _placements(self) -> np.ndarray:
-        """(F, n, 4) ints: even top-left corner (x0, y0) and quarter-pixel phase (qx, qy) that put each
-        sprite's centre on the agent (the phase picks the pre-shifted sprite)."""
-        u = self.pix - (self.sprite_size / 2 - 1)
-        origin = 2 * np.floor(u / 2).astype(np.int64)
-        q = np.rint((u - origin) * _PHASES).astype(np.int64)
-        wrap = q >= 2 * _PHASES
-        q[wrap] -= 2 * _PHASES
-        origin[wrap] += 2
-        return np.concatenate([origin, q], axis=-1)
+        return _placements(self.pix, self.sprite_size)
+
+    # distractors --------------------------------------------------------------------------------
+    def _drifting(self) -> None:
+        """The drifting distractors' placements and sizes; their sprites are made on first use."""
+        spec = self.spec
+        _, _, shapes, xy = clutter_layout(spec.clutter, spec.clutter_seed, spec.n_frames, float(spec.seconds))
+        self.drift_shapes = shapes
+        self.drift_sizes = [2 * int(np.ceil(_shape_extent(sh) * spec.size / (2.0 * VIEW))) + 6 for sh in shapes]
+        pix = world_to_pixel(xy, spec.size)  # (F, k, 2)
+        self.drift_placements = [_placements(pix[:, k], p, _CLUTTER_PHASES).tolist()
+                                 for k, p in enumerate(self.drift_sizes)]
+        self._drift_sprites: dict[tuple[int, int, int], list] = {}
+
+    def _draw_drifting(self, f: int) -> None:
+        for k, placements in enumerate(self.drift_placements):
+            x0, y0, qx, qy = placements[f]
+            key = (k, qx, qy)
+            sprite = self._drift_sprites.get(key)
+            if sprite is None:
+                sprite = self._drift_sprites[key] = _shape_sprite(
+                    self.planes_kind, self.drift_sizes[k], self.drift_shapes[k], qx, qy)
+            _blit(self.frame_planes, self.planes_kind.scales, sprite, x0, y0)
 
     def _trails(self, f: int) -> None:
         """Fading dots at the agents' positions over the last ``trail_frames`` frames, under the discs."""
@@ -370,6 +409,7 @@ class _Scene:
         """Draw frame ``f`` into the scene's planes (overwritten by the next call) and return them."""
         for dst, src in zip(self.frame_planes, self.background, strict=True):
             np.copyto(dst, src)
+        self._draw_drifting(f)  # under the trails and the agents: an agent always hides a distractor
         self._trails(f)
         for slot in self.order:
             x0, y0, qx, qy = self.placements[f][slot]
@@ -378,8 +418,123 @@ class _Scene:
         return self.frame_planes
 
 
+def _placements(pix: np.ndarray, sprite_size: int, phases: int = _PHASES) -> np.ndarray:
+    """(..., 4) ints: even top-left corner (x0, y0) and 1/``phases``-pixel phase (qx, qy) that put a
+    ``sprite_size`` sprite's centre on each point of ``pix`` (the phase picks the pre-shifted sprite)."""
+    u = pix - (sprite_size / 2 - 1)
+    origin = 2 * np.floor(u / 2).astype(np.int64)
+    q = np.rint((u - origin) * phases).astype(np.int64)
+    wrap = q >= 2 * phases
+    q[wrap] -= 2 * phases
+    origin[wrap] += 2
+    return np.concatenate([origin, q], axis=-1)
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """A distractor, in world units: a ``bar`` (half-length ``a``, half-width ``b``), a ``square``
+    (half-side ``a``) or a ``ring`` (outer radius ``a``, line width ``b``), turned by ``angle``."""
+
+    kind: str
+    a: float
+    b: float
+    angle: float
+    colour: tuple[int, int, int]
+
+
+def _shape_extent(shape: _Shape) -> float:
+    return shape.a if shape.kind == "ring" else float(np.hypot(shape.a, shape.b))
+
+
+def _random_shape(rng: np.random.Generator, drifting: bool) -> _Shape:
+    # Sizes stay far from an agent's (a disc of radius 0.05): bars and squares much thinner or
+    # smaller, rings hollow and 2.4-3.6 times as wide. Drifting shapes are short bars and squares
+    # only: their sprites are redrawn every frame, and small ones keep that cheap.
+    kind = ("bar", "square")[int(rng.integers(2))] if drifting else ("bar", "square", "ring")[int(rng.integers(3))]
+    colour = CLUTTER_COLOURS[int(rng.integers(len(CLUTTER_COLOURS)))]
+    angle = float(rng.uniform(0.0, np.pi))
+    if kind == "bar":
+        length = rng.uniform(0.04, 0.07) if drifting else rng.uniform(0.07, 0.15)
+        return _Shape(kind, float(length), float(rng.uniform(0.008, 0.014)), angle, colour)
+    if kind == "square":
+        half = float(rng.uniform(0.01, 0.018))
+        return _Shape(kind, half, half, angle, colour)
+    return _Shape(kind, float(rng.uniform(0.12, 0.18)), 0.012, angle, colour)
+
+
+def _reflect(x: np.ndarray) -> np.ndarray:
+    """Fold positions into [-1, 1] as if bouncing off the walls."""
+    y = np.mod(x + 1.0, 4.0)
+    return np.where(y > 2.0, 4.0 - y, y) - 1.0
+
+
+@functools.lru_cache(maxsize=64)
+def clutter_layout(level: str, seed: int, n_frames: int, seconds: float):
+    """``(static shapes, their centres (m, 2), drifting shapes, their centres (n_frames, k, 2))`` in
+    world units: the distractors of one clip, from ``seed`` alone (the same for both versions)."""
+    if level not in CLUTTER_LEVELS:
+        raise ValueError(f"clutter must be one of {', '.join(CLUTTER_LEVELS)}, got {level!r}")
+    n_static, n_drift = _CLUTTER_COUNTS[level]
+    rng = np.random.default_rng(np.random.SeedSequence(entropy=int(seed), spawn_key=(CLUTTER_LEVELS.index(level),)))
+    static = tuple(_random_shape(rng, False) for _ in range(n_static))
+    static_xy = rng.uniform(-0.95, 0.95, size=(n_static, 2))
+    drift = tuple(_random_shape(rng, True) for _ in range(n_drift))
+    start = rng.uniform(-0.95, 0.95, size=(n_drift, 2))
+    heading = rng.uniform(0.0, 2 * np.pi, size=n_drift)
+    speed = rng.uniform(0.05, 0.2, size=n_drift)  # world units per second: slow beside the agents
+    velocity = np.stack([np.cos(heading), np.sin(heading)], axis=-1) * speed[:, None]
+    t = np.linspace(0.0, seconds, n_frames)[:, None, None]
+    drift_xy = _reflect(start[None] + velocity[None] * t)
+    for array in (static_xy, drift_xy):
+        array.flags.writeable = False
+    return static, static_xy, drift, drift_xy
+
+
+def _shape_coverage(xs: np.ndarray, ys: np.ndarray, cx: float, cy: float, shape: _Shape, scale: float) -> np.ndarray:
+    """Antialiased coverage of a distractor centred at pixel ``(cx, cy)``; ``scale`` pixels per world unit."""
+    dx, dy = xs - cx, ys - cy
+    a, b = shape.a * scale, shape.b * scale
+    if shape.kind == "ring":
+        d = np.sqrt(dx * dx + dy * dy)
+        return np.clip(a + 0.5 - d, 0.0, 1.0) - np.clip(a - b + 0.5 - d, 0.0, 1.0)
+    c, s = np.cos(shape.angle), np.sin(shape.angle)
+    u, v = dx * c + dy * s, dy * c - dx * s
+    return np.clip(a + 0.5 - np.abs(u), 0.0, 1.0) * np.clip(b + 0.5 - np.abs(v), 0.0, 1.0)
+
+
+def _shape_sprite(planes: _Planes, p: int, shape: _Shape, qx: int, qy: int) -> list:
+    """A drifting distractor as a blit sprite, centred at (p/2 - 1 + q/_CLUTTER_PHASES)."""
+    cx, cy = p / 2 - 1 + qx / _CLUTTER_PHASES, p / 2 - 1 + qy / _CLUTTER_PHASES
+    ys, xs = np.mgrid[0:p, 0:p] + 0.5
+    premul, alpha = np.zeros((p, p, 3)), np.zeros((p, p))
+    _over(premul, alpha, shape.colour, _CLUTTER_OPACITY * _shape_coverage(xs, ys, cx, cy, shape, planes.size / (2.0 * VIEW)))
+    return planes.sprite(premul, alpha)
+
+
 @functools.lru_cache(maxsize=8)
-def _arena_rgb(size: int) -> np.ndarray:
+def _arena_rgb(size: int, clutter: str = "none", clutter_seed: int = 0) -> np.ndarray:
+    """The arena with the static distractors of ``clutter`` baked in (none: the empty arena)."""
+    if clutter == "none":
+        return _empty_arena_rgb(size)
+    img = _empty_arena_rgb(size).copy()
+    shapes, centres, _, _ = clutter_layout(clutter, clutter_seed, 2, 1.0)
+    scale = size / (2.0 * VIEW)
+    for shape, (cx, cy) in zip(shapes, world_to_pixel(centres, size), strict=True):
+        reach = _shape_extent(shape) * scale + 2
+        x0, x1 = max(0, int(cx - reach)), min(size, int(cx + reach) + 1)
+        y0, y1 = max(0, int(cy - reach)), min(size, int(cy + reach) + 1)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        ys, xs = np.mgrid[y0:y1, x0:x1] + 0.5
+        a = _CLUTTER_OPACITY * _shape_coverage(xs, ys, cx, cy, shape, scale)
+        region = img[y0:y1, x0:x1]
+        region += (np.asarray(shape.colour, dtype=np.float64) - region) * a[..., None]
+    img.flags.writeable = False
+    return img
+
+
+@functools.lru_cache(maxsize=8)
+def _empty_arena_rgb(size: int) -> np.ndarray:
     """The empty arena: a light square inside the walls at ±1, a darker margin outside."""
     img = np.empty((size, size, 3))
     img[...] = OUTSIDE
@@ -397,8 +552,8 @@ def _arena_rgb(size: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _arena_planes(size: int, mode: str) -> list[np.ndarray]:
-    return _Planes(size, mode).opaque(_arena_rgb(size))
+def _arena_planes(size: int, mode: str, clutter: str = "none", clutter_seed: int = 0) -> list[np.ndarray]:
+    return _Planes(size, mode).opaque(_arena_rgb(size, clutter, clutter_seed))
 
 
 @functools.lru_cache(maxsize=4096)

@@ -35,6 +35,12 @@ manifest. The default seed 0 is for trying things out.
 Builds are resumable: files already in ``media/`` are kept (every file is written under a
 temporary name and renamed when complete), so an interrupted build picks up where it stopped and
 a build with more trials or algorithms renders only what is new.
+
+Clutter. ``clutter="medium"`` or ``"high"`` draws distractor shapes (``sim.render``) into both
+videos of every stimulus, the same in each, laid out from (seed, role, index) -- never from the
+leader -- so trial i of every algorithm has the same distractors, like its start. The manifest's
+``video.clutter`` records the level (a manifest without it is ``"none"``), and the level is part of
+every file token, so a set rebuilt with another level gets new files.
 """
 
 from __future__ import annotations
@@ -64,7 +70,8 @@ ROLES = ("demo", "trial")
 _VIDEO_FORMATS = ("webm", "mp4")
 
 # Domain tags keep the different streams drawn from one seed apart.
-_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER, _LABELS = 1, 2, 3, 4, 5, 6
+_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER, _LABELS, _CLUTTER = 1, 2, 3, 4, 5, 6, 7
+CLUTTER_LEVELS = ("none", "medium", "high")
 _HEX16 = re.compile(r"^[0-9a-f]{16}$")
 
 
@@ -92,6 +99,11 @@ def _token(seed: int, *key: int) -> str:
 
 def _episode_seed(seed: int, role: str, index: int) -> int:
     ss = np.random.SeedSequence(entropy=seed, spawn_key=(_EPISODE, ROLES.index(role), index))
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def _clutter_seed(seed: int, role: str, index: int) -> int:
+    ss = np.random.SeedSequence(entropy=seed, spawn_key=(_CLUTTER, ROLES.index(role), index))
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
@@ -125,6 +137,7 @@ class _Task:
     seconds: float
     formats: tuple[str, ...]
     media: str
+    clutter: str = "none"
 
 
 _CONTROLLERS: dict[str, Any] = {}
@@ -148,9 +161,12 @@ def _run_task(task: _Task) -> dict[str, Any]:
     cfg = LeaderFollowerConfig(n_agents=task.n_agents, goal_at_top=True)
     ep = rollout(_CONTROLLERS[task.algorithm], cfg, 1, task.episode_seed)
     ep.labels = display_labels(task.seed, task.algorithm, task.role, task.index, task.n_agents)[None]
-    spec = VideoSpec(task.size, task.fps, task.seconds)
+    spec = VideoSpec(task.size, task.fps, task.seconds, clutter=task.clutter,
+                     clutter_seed=_clutter_seed(task.seed, task.role, task.index))
     place = (_key(task.algorithm), ROLES.index(task.role), task.index, task.size, task.fps,
              int(round(task.seconds * 1000)), RENDER_VERSION, task.n_agents, _digest(ep))
+    if task.clutter != "none":  # sets without clutter keep the names they always had
+        place += (_CLUTTER, CLUTTER_LEVELS.index(task.clutter))
     media = Path(task.media)
     files: dict[str, Any] = {}
     written = kept = 0
@@ -268,7 +284,7 @@ def _alive(pid: int) -> bool:
 def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], demos: int = 3, trials: int = 50,
                        n_agents: int = 6, seed: int = 0, size: int = 480, seconds: float = 5.0, fps: int = 30,
                        formats: str | Sequence[str] = ("webm", "mp4"), workers: int = 2,
-                       progress: bool = True) -> Path:
+                       progress: bool = True, clutter: str = "none") -> Path:
     """Build (or complete) a stimulus set in ``out_dir`` and return the path of its manifest.json.
 
     Raises ValueError for bad arguments, naming the available controllers when one is not there.
@@ -284,6 +300,8 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     seed = _check_count("seed", seed, 0)
     workers = _check_count("workers", workers, 1)
     formats = _check_formats(formats)
+    if clutter not in CLUTTER_LEVELS:
+        raise ValueError(f"clutter must be one of {', '.join(CLUTTER_LEVELS)}, got {clutter!r}")
     VideoSpec(size, fps, seconds)  # checks size, fps and seconds
     for name in algorithms:
         load_controller(name)  # fail before any work if an artifact is broken
@@ -292,7 +310,7 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     media = out / MEDIA_DIR
     media.mkdir(parents=True, exist_ok=True)
     tasks = [_Task(algorithm, role, i, seed, _episode_seed(seed, role, i), n_agents, size, fps, float(seconds),
-                   formats, str(media))
+                   formats, str(media), clutter)
              for algorithm in algorithms for role, count in (("demo", demos), ("trial", trials)) for i in range(count)]
     with _BuildLock(out), open(out / "build.log", "a", encoding="utf-8") as log:
         for stale in media.glob(".*.part"):
@@ -300,7 +318,7 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
         start = time.perf_counter()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} build: algorithms={','.join(algorithms)} demos={demos} "
                   f"trials={trials} n_agents={n_agents} seed={seed} size={size} seconds={seconds} fps={fps} "
-                  f"formats={','.join(formats)} workers={workers}\n")
+                  f"formats={','.join(formats)} clutter={clutter} workers={workers}\n")
         log.flush()
         results = _execute(tasks, workers, progress, log)
         stimuli = []
@@ -314,7 +332,8 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
         manifest = {
             "format": MANIFEST_FORMAT, "schema_version": SCHEMA_VERSION, "created_by": _created_by(),
             "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials, "algorithms": algorithms,
-            "video": {"fps": fps, "seconds": float(seconds), "size": size, "formats": list(formats)},
+            "video": {"fps": fps, "seconds": float(seconds), "size": size, "formats": list(formats),
+                      "clutter": clutter},
             "stimuli": stimuli,
         }
         path = out / MANIFEST_NAME
@@ -442,6 +461,8 @@ def _validate(data: dict[str, Any]) -> None:
     formats = video.get("formats")
     _need(isinstance(formats, list) and formats and set(formats) <= set(_VIDEO_FORMATS) and len(set(formats)) == len(formats),
           f"'video.formats' must be distinct names among {list(_VIDEO_FORMATS)}, got {formats!r}")
+    _need(video.get("clutter", "none") in CLUTTER_LEVELS,
+          f"'video.clutter' must be one of {list(CLUTTER_LEVELS)}, got {video.get('clutter')!r}")
     stimuli = data.get("stimuli")
     _need(isinstance(stimuli, list), "'stimuli' must be a list")
     seen_ids: set[str] = set()

@@ -109,6 +109,8 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[s
                     f"the same episode twice")
         chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:pool]]
     plan: dict[str, Any] = {"conditions": list(conditions), "stimuli": chosen}
+    if stimuli.clutter != "none":  # plans without clutter keep their fingerprints
+        plan["clutter"] = stimuli.clutter
     if definition.design == "within":  # between-subjects plans keep their fingerprints
         plan["design"] = {"design": "within", "trials_per_block": definition.trials_per_block}
     return plan
@@ -125,6 +127,11 @@ def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusS
     if sizes != {definition.n_agents}:
         raise ValueError(f"study {definition.name!r} wants {definition.n_agents} agents; the "
                          f"stimulus set at {stimuli.root} has {sorted(sizes)}")
+    if stimuli.clutter != definition.video.clutter:
+        raise ValueError(
+            f"study {definition.name!r}: video.clutter = {definition.video.clutter!r}, but the "
+            f"stimulus set at {stimuli.root} was rendered with clutter {stimuli.clutter!r}; rebuild "
+            f"it (remove the folder) or change video.clutter")
     plan = _plan(definition, stimuli, conditions)
     fingerprint = _fingerprint(plan)
     snapshot = {

@@ -230,3 +230,102 @@ def test_module_entry_point_writes_a_clip(tmp_path, capsys):
     assert {"episode0_question.webm", "episode0_question.mp4", "episode0_review.webm", "episode0_review.mp4",
             "episode0_poster.png", "episode0_paths.png", "episode0_snapshots.png"} <= names
     assert "episode0_review.mp4" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------------------ clutter
+
+def _agent_mask(ep: Episodes, spec: render.VideoSpec, frames, pad: float) -> np.ndarray:
+    """(F, size, size) True within ``pad`` pixels of a disc's edge, for each listed frame."""
+    ys, xs = np.mgrid[0:spec.size, 0:spec.size] + 0.5
+    r = render.agent_radius_px(ep, spec.size) + pad
+    out = []
+    for f in frames:
+        c = expected_centres(ep, spec, f)
+        out.append(((xs[None] - c[:, 0, None, None]) ** 2 + (ys[None] - c[:, 1, None, None]) ** 2 <= r * r).any(0))
+    return np.stack(out)
+
+
+def _trail_mask(ep: Episodes, spec: render.VideoSpec, f: int, pad: float) -> np.ndarray:
+    """True near any place a disc has been over the last trail's worth of frames up to ``f``."""
+    k = int(round(render.TRAIL_SECONDS * spec.fps)) + 1
+    return _agent_mask(ep, spec, range(max(0, f - k), f + 1), pad).any(0)
+
+
+def _clutter_spec(level: str, **kw) -> render.VideoSpec:
+    return render.VideoSpec(size=SIZE, seconds=1.0, fps=10, clutter=level, clutter_seed=kw.pop("seed", 5), **kw)
+
+
+@pytest.mark.parametrize("level", ["medium", "high"])
+def test_clutter_changes_frames_only_outside_the_agents(level):
+    ep = synthetic()
+    plain = render.render_frames(ep, 0, render.QUESTION, _clutter_spec("none"))
+    busy = render.render_frames(ep, 0, render.QUESTION, _clutter_spec(level))
+    inside = _agent_mask(ep, _clutter_spec("none"), range(plain.shape[0]), pad=-1.0)
+    np.testing.assert_array_equal(busy[inside], plain[inside])  # an agent hides what is under it
+    changed = (busy != plain).any(-1) & ~inside
+    assert changed.mean(axis=(1, 2)).min() > 0.005  # distractors in every frame
+    # Some distractors drift: the difference from the plain frames is not the same in every frame.
+    assert (changed[0] != changed[-1]).any()
+    # Not agent-like: the agents are still the only coloured blobs, where the episode puts them.
+    for f in (0, busy.shape[0] - 1):
+        assert_centres(busy[f], expected_centres(ep, _clutter_spec(level), f), tol=1.0)
+    none_again = render.render_frames(ep, 0, render.QUESTION, render.VideoSpec(size=SIZE, seconds=1.0, fps=10))
+    np.testing.assert_array_equal(none_again, plain)  # "none" draws what it always drew
+
+
+def test_more_clutter_draws_more_and_the_seed_moves_it():
+    ep = synthetic()
+    plain = render.render_frames(ep, 0, render.QUESTION, _clutter_spec("none"), frames=[0])[0]
+    area = {}
+    for level in ("medium", "high"):
+        frame = render.render_frames(ep, 0, render.QUESTION, _clutter_spec(level), frames=[0])[0]
+        area[level] = (frame != plain).any(-1).sum()
+    assert area["high"] > area["medium"] > 0
+    a = render.render_frames(ep, 0, render.QUESTION, _clutter_spec("high", seed=1), frames=[0])[0]
+    b = render.render_frames(ep, 0, render.QUESTION, _clutter_spec("high", seed=2), frames=[0])[0]
+    assert (a != b).any()
+
+
+def test_question_and_review_share_the_distractors():
+    ep = synthetic(goal=(0.5, 0.9))
+    spec = _clutter_spec("high")
+    none = _clutter_spec("none")
+    threshold = 0.12 * SIZE / (2 * render.VIEW)
+    gx, gy = render.world_to_pixel(ep.goal[0], SIZE)
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE] + 0.5
+    goal_zone = (xs - gx) ** 2 + (ys - gy) ** 2 <= (threshold + 3) ** 2
+    question = render.render_frames(ep, 0, render.QUESTION, spec)
+    review = render.render_frames(ep, 0, render.REVIEW, spec)
+    plain_review = render.render_frames(ep, 0, render.REVIEW, none)
+    for f in (0, 4, question.shape[0] - 1):
+        away = ~goal_zone & ~_trail_mask(ep, spec, f, pad=3.0)
+        np.testing.assert_array_equal(review[f][away], question[f][away])
+        assert (review[f][away] != plain_review[f][away]).any()  # the review has them too
+
+
+def test_clutter_keeps_the_question_blind_to_leader_and_goal():
+    spec = _clutter_spec("high")
+    a = render.render_frames(synthetic(leader=0, goal=(-0.5, 0.9)), 0, render.QUESTION, spec)
+    b = render.render_frames(synthetic(leader=3, goal=(0.7, 0.9)), 0, render.QUESTION, spec)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_cluttered_video_and_poster_are_written(tmp_path):
+    ep = synthetic()
+    spec = _clutter_spec("high")
+    out = render.write_video(ep, 0, render.QUESTION, {"mp4": tmp_path / "q.mp4"}, spec)
+    frames = iio.imread(out["mp4"])
+    assert frames.shape == (10, SIZE, SIZE, 3)
+    assert_centres(frames[5], expected_centres(ep, spec, 5), tol=2.0)
+    poster = iio.imread(render.write_poster(ep, 0, tmp_path / "p.png", spec))
+    np.testing.assert_array_equal(poster, render.render_frames(ep, 0, render.QUESTION, spec, frames=[0])[0])
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"clutter": "lots"}, "clutter must be one of none, medium, high, got 'lots'"),
+    ({"clutter": None}, "clutter must be one of"),
+    ({"clutter": "high", "clutter_seed": -1}, "clutter_seed must be an integer >= 0"),
+])
+def test_bad_clutter_is_a_clear_error(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        render.VideoSpec(**kwargs)

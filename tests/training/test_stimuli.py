@@ -7,6 +7,7 @@ import re
 import shutil
 
 import imageio.v3 as iio
+import numpy as np
 import pytest
 import torch
 
@@ -49,7 +50,7 @@ def test_manifest_has_the_documented_shape(built):
     assert (m["format"], m["schema_version"]) == ("leaderid-stimuli", 1)
     assert m["created_by"].startswith("leaderid")
     assert (m["seed"], m["n_agents"], m["demos"], m["trials"], m["algorithms"]) == (7, 4, 1, 2, ALGORITHMS)
-    assert m["video"] == {"fps": 10, "seconds": 1.0, "size": 64, "formats": ["webm", "mp4"]}
+    assert m["video"] == {"fps": 10, "seconds": 1.0, "size": 64, "formats": ["webm", "mp4"], "clutter": "none"}
     places = [(s["algorithm"], s["role"], s["index"]) for s in m["stimuli"]]
     assert places == [(a, r, i) for a in ALGORITHMS for r, n in (("demo", 1), ("trial", 2)) for i in range(n)]
     for s in m["stimuli"]:
@@ -218,6 +219,7 @@ def test_unavailable_controller_names_the_available_ones(tmp_path):
     ({"demos": -1}, "demos"), ({"demos": 0, "trials": 0}, "at least 1"), ({"n_agents": 1}, "n_agents"),
     ({"size": 63}, "even"), ({"fps": 0}, "fps"), ({"formats": ("webm", "avi")}, "formats"),
     ({"formats": ()}, "formats"), ({"workers": 0}, "workers"), ({"seed": -3}, "seed"),
+    ({"clutter": "lots"}, "clutter must be one of none, medium, high, got 'lots'"),
 ])
 def test_bad_arguments_are_clear_errors(tmp_path, changes, match):
     with pytest.raises(ValueError, match=match):
@@ -255,6 +257,7 @@ def edit(path, tmp_path, change):
     (lambda d: d["stimuli"][1].update(id=d["stimuli"][0]["id"]), "twice"),
     (lambda d: d["stimuli"].pop(), "indices"),
     (lambda d: d["stimuli"][0].update(role="practice"), "role"),
+    (lambda d: d["video"].update(clutter="lots"), "video.clutter"),
 ])
 def test_load_manifest_rejects_bad_manifests(built, tmp_path, change, match):
     with pytest.raises(ManifestError, match=match):
@@ -301,3 +304,29 @@ def test_cli_build_check_and_render(tmp_path, capsys):
     assert (tmp_path / "look" / "episode1_review.webm").is_file()
     assert cli(["render", str(tmp_path / "ep.npz"), "--index", "2", "--out", str(tmp_path / "look")]) == 2
     assert "index must be in 0..1" in capsys.readouterr().err
+
+
+def test_clutter_is_recorded_and_gives_new_files_with_the_same_distractors_per_index(built, tmp_path):
+    old = load_manifest(built)
+    assert old["video"]["clutter"] == "none"
+    out = tmp_path / "cluttered"
+    shutil.copytree(built.parent, out)
+    busy = load_manifest(build(out, clutter="high"), check_files=True)
+    assert busy["video"]["clutter"] == "high"
+    assert [s["id"] for s in busy["stimuli"]] == [s["id"] for s in old["stimuli"]]
+    assert not {n for s in busy["stimuli"] for n in files_of(s)} & {n for s in old["stimuli"] for n in files_of(s)}
+    poster = {(s["algorithm"], s["role"], s["index"]): iio.imread(media_dir(out) / s["files"]["poster"]).astype(int)
+              for s in busy["stimuli"]}
+    plain = {(s["algorithm"], s["role"], s["index"]): iio.imread(media_dir(built) / s["files"]["poster"]).astype(int)
+             for s in old["stimuli"]}
+    for key in poster:
+        assert (poster[key] != plain[key]).any(-1).mean() > 0.01, key
+    # Trial 0 of both algorithms starts from the same positions: the same distractors too.
+    a, b = poster[("scripted_pd", "trial", 0)], poster[("random", "trial", 0)]
+    np.testing.assert_array_equal(a, b)
+
+
+def test_a_manifest_from_before_clutter_still_loads(built, tmp_path):
+    old = edit(built, tmp_path, lambda d: d["video"].pop("clutter"))
+    assert "clutter" not in json.loads(old.read_text())["video"]
+    assert load_manifest(old)["stimuli"]
