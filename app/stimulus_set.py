@@ -71,6 +71,11 @@ class StimulusSet:
     def seconds(self) -> float:
         return float(self.manifest["video"]["seconds"])
 
+    @property
+    def catch(self) -> list[StimulusEntry]:
+        """The attention-check stimuli (manifest role ``catch``; older manifests have none)."""
+        return sorted((e for e in self.entries if e.role == "catch"), key=lambda e: e.index)
+
     def of(self, algorithm: str, role: str) -> list[StimulusEntry]:
         return sorted((e for e in self.entries if e.algorithm == algorithm and e.role == role),
                       key=lambda e: e.index)
@@ -86,7 +91,7 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
     here = f"stimulus {sid}"
     for key in ("id", "algorithm", "role", "index", "leader_label", "labels", "files"):
         _require(key in raw, where, f"{here} has no {key!r}")
-    _require(raw["role"] in ("demo", "trial"), where, f"{here}: role must be demo or trial")
+    _require(raw["role"] in ("demo", "trial", "catch"), where, f"{here}: role must be demo, trial or catch")
     labels = tuple(int(x) for x in raw["labels"])
     n = int(raw.get("n_agents", len(labels)))
     _require(len(labels) == n and len(set(labels)) == n, where, f"{here}: labels must be {n} distinct numbers")
@@ -147,4 +152,7 @@ def load_stimulus_set(root: str | Path) -> StimulusSet:
         for role, count in (("demo", manifest["demos"]), ("trial", manifest["trials"])):
             have = sum(1 for e in entries if e.algorithm == algorithm and e.role == role)
             _require(have == count, path, f"{algorithm}: {have} {role} stimuli, manifest says {count}")
+    catch = manifest.get("catch", 0)
+    have = sum(1 for e in entries if e.role == "catch")
+    _require(have == catch, path, f"{have} catch stimuli, manifest says {catch}")
     return StimulusSet(root=root, manifest=manifest, entries=entries)

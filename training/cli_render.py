@@ -27,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
     build.add_argument("--formats", default="mp4",
                        help="video formats (default mp4, which every current browser plays; webm,mp4 adds VP9)")
+    build.add_argument("--catch", type=int, default=0,
+                       help="attention-check stimuli (only the leader moves; default 0)")
     build.add_argument("--clutter", default="none",
                        help="distractor shapes in the videos: none (default), medium or high")
     build.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
@@ -59,7 +61,8 @@ def _build(args: argparse.Namespace) -> int:
     path = build_stimulus_set(args.out, args.algorithms, demos=args.demos, trials=args.trials,
                               n_agents=args.n_agents, seed=args.seed, size=args.size, seconds=args.seconds,
                               fps=args.fps, formats=args.formats, workers=args.workers,
-                              progress=not args.no_progress, clutter=args.clutter)
+                              progress=not args.no_progress, clutter=args.clutter,
+                              catch=args.catch)
     manifest = load_manifest(path, check_files=True)
     n = len(manifest["stimuli"])
     videos = n * 2 * len(manifest["video"]["formats"])

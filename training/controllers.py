@@ -28,6 +28,12 @@ def _scripted_pd() -> Controller:
     return ScriptedPD()
 
 
+def _leader_only() -> Controller:
+    from training.catch import LeaderOnly
+
+    return LeaderOnly()
+
+
 def _bundled_checkpoint(name: str) -> Callable[[], Controller]:
     def load() -> Controller:
         return load_checkpoint_controller(BUNDLED_DIR / f"{name}.pt", name=name)
@@ -50,6 +56,7 @@ def _oracle() -> Controller:
 register_controller("random", RandomController)
 register_controller("scripted_pd", _scripted_pd)
 register_controller("oracle", _oracle)
+register_controller("leader_only", _leader_only)  # the catch trials' team (training.catch)
 for _name in ("naive", "ours", "cotrained", "robust"):
     register_controller(_name, _bundled_checkpoint(_name))
 register_controller("zheng", _bundled_zheng)

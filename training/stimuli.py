@@ -36,6 +36,13 @@ Builds are resumable: files already in ``media/`` are kept (every file is writte
 temporary name and renamed when complete), so an interrupted build picks up where it stopped and
 a build with more trials or algorithms renders only what is new.
 
+Catch trials. ``catch=K`` adds K attention-check stimuli (``role: "catch"``, ``algorithm:
+"leader_only"``, the manifest's ``catch: K``; a manifest without it has none): episodes of
+``training.catch.LeaderOnly``, in which only the leader moves toward the goal and the followers
+stand still, rolled out on the same test goals and rendered exactly like the others (same size,
+numbers, clutter, hidden goal in the question video, opaque file names). They belong to no
+algorithm: a study mixes the same K into every condition's scored trials.
+
 Clutter. ``clutter="medium"`` or ``"high"`` draws distractor shapes (``sim.render``) into both
 videos of every stimulus, the same in each, laid out from (seed, role, index) -- never from the
 leader -- so trial i of every algorithm has the same distractors, like its start. The manifest's
@@ -66,7 +73,8 @@ MANIFEST_FORMAT = "leaderid-stimuli"
 SCHEMA_VERSION = 1
 MANIFEST_NAME = "manifest.json"
 MEDIA_DIR = "media"
-ROLES = ("demo", "trial")
+ROLES = ("demo", "trial", "catch")
+CATCH_CONTROLLER = "leader_only"
 _VIDEO_FORMATS = ("webm", "mp4")
 
 # Domain tags keep the different streams drawn from one seed apart.
@@ -284,7 +292,7 @@ def _alive(pid: int) -> bool:
 def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], demos: int = 3, trials: int = 50,
                        n_agents: int = 6, seed: int = 0, size: int = 480, seconds: float = 5.0, fps: int = 30,
                        formats: str | Sequence[str] = ("webm", "mp4"), workers: int = 2,
-                       progress: bool = True, clutter: str = "none") -> Path:
+                       progress: bool = True, clutter: str = "none", catch: int = 0) -> Path:
     """Build (or complete) a stimulus set in ``out_dir`` and return the path of its manifest.json.
 
     Raises ValueError for bad arguments, naming the available controllers when one is not there.
@@ -296,6 +304,7 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     demos, trials = _check_count("demos", demos, 0), _check_count("trials", trials, 0)
     if demos + trials < 1:
         raise ValueError("demos + trials must be at least 1")
+    catch = _check_count("catch", catch, 0)
     n_agents = _check_count("n_agents", n_agents, 2)
     seed = _check_count("seed", seed, 0)
     workers = _check_count("workers", workers, 1)
@@ -312,12 +321,14 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     tasks = [_Task(algorithm, role, i, seed, _episode_seed(seed, role, i), n_agents, size, fps, float(seconds),
                    formats, str(media), clutter)
              for algorithm in algorithms for role, count in (("demo", demos), ("trial", trials)) for i in range(count)]
+    tasks += [_Task(CATCH_CONTROLLER, "catch", i, seed, _episode_seed(seed, "catch", i), n_agents, size, fps,
+                    float(seconds), formats, str(media), clutter) for i in range(catch)]
     with _BuildLock(out), open(out / "build.log", "a", encoding="utf-8") as log:
         for stale in media.glob(".*.part"):
             stale.unlink(missing_ok=True)  # half-written files of an interrupted build
         start = time.perf_counter()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} build: algorithms={','.join(algorithms)} demos={demos} "
-                  f"trials={trials} n_agents={n_agents} seed={seed} size={size} seconds={seconds} fps={fps} "
+                  f"trials={trials} catch={catch} n_agents={n_agents} seed={seed} size={size} seconds={seconds} fps={fps} "
                   f"formats={','.join(formats)} clutter={clutter} workers={workers}\n")
         log.flush()
         results = _execute(tasks, workers, progress, log)
@@ -331,7 +342,8 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
             })
         manifest = {
             "format": MANIFEST_FORMAT, "schema_version": SCHEMA_VERSION, "created_by": _created_by(),
-            "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials, "algorithms": algorithms,
+            "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials, "catch": catch,
+            "algorithms": algorithms,
             "video": {"fps": fps, "seconds": float(seconds), "size": size, "formats": list(formats),
                       "clutter": clutter},
             "stimuli": stimuli,
@@ -449,6 +461,7 @@ def _is_int(value: Any, low: int = 0) -> bool:
 def _validate(data: dict[str, Any]) -> None:
     for key in ("seed", "demos", "trials"):
         _need(_is_int(data.get(key)), f"{key!r} must be an integer >= 0, got {data.get(key)!r}")
+    _need(_is_int(data.get("catch", 0)), f"'catch' must be an integer >= 0, got {data.get('catch')!r}")
     _need(_is_int(data.get("n_agents"), 2), f"'n_agents' must be an integer >= 2, got {data.get('n_agents')!r}")
     algorithms = data.get("algorithms")
     _need(isinstance(algorithms, list) and algorithms and all(isinstance(a, str) and a for a in algorithms)
@@ -475,8 +488,12 @@ def _validate(data: dict[str, Any]) -> None:
         _need(s["id"] not in seen_ids, f"{where}: id {s['id']} appears twice")
         seen_ids.add(s["id"])
         where = f"stimulus {s['id']}"
-        _need(s.get("algorithm") in algorithms, f"{where}: algorithm {s.get('algorithm')!r} is not among {algorithms}")
         _need(s.get("role") in ROLES, f"{where}: role must be one of {list(ROLES)}, got {s.get('role')!r}")
+        if s["role"] == "catch":
+            _need(s.get("algorithm") == CATCH_CONTROLLER,
+                  f"{where}: a catch stimulus has algorithm {CATCH_CONTROLLER!r}, got {s.get('algorithm')!r}")
+        else:
+            _need(s.get("algorithm") in algorithms, f"{where}: algorithm {s.get('algorithm')!r} is not among {algorithms}")
         _need(_is_int(s.get("index")), f"{where}: index must be an integer >= 0")
         _need(s.get("n_agents") == data["n_agents"], f"{where}: n_agents {s.get('n_agents')!r} differs from the set's {data['n_agents']}")
         labels = s.get("labels")
@@ -508,3 +525,6 @@ def _validate(data: dict[str, Any]) -> None:
         for role, count in (("demo", data["demos"]), ("trial", data["trials"])):
             got = sorted(places.get((algorithm, role), []))
             _need(got == list(range(count)), f"{algorithm} {role}s: indices {got} where 0..{count - 1} were expected")
+    got = sorted(places.get((CATCH_CONTROLLER, "catch"), []))
+    count = data.get("catch", 0)
+    _need(got == list(range(count)), f"catch stimuli: indices {got} where 0..{count - 1} were expected")

@@ -43,11 +43,12 @@ def _write_video(path: Path, frames: np.ndarray, fps: int) -> None:
 def write_fake_stimulus_set(out_dir: Path, algorithms: tuple[str, ...] = ("scripted_pd",), *,
                             demos: int = 1, trials: int = 2, n_agents: int = 6, seconds: float = 2.0,
                             fps: int = 10, size: int = 64, formats: tuple[str, ...] = ("webm", "mp4"),
-                            seed: int = 0, share_media: bool = True) -> Path:
+                            seed: int = 0, share_media: bool = True, catch: int = 0) -> Path:
     """Write ``out_dir/manifest.json`` and ``out_dir/media``; returns the manifest path.
 
     With ``share_media`` every stimulus reuses one pair of encoded videos (copied under its own
-    tokens), which keeps large sets for the benchmark quick to write.
+    tokens), which keeps large sets for the benchmark quick to write. ``catch`` adds that many
+    attention-check stimuli (role ``catch``, algorithm ``leader_only``, as ``training.stimuli``).
     """
     rng = np.random.default_rng(seed)
     media = out_dir / "media"
@@ -55,37 +56,38 @@ def write_fake_stimulus_set(out_dir: Path, algorithms: tuple[str, ...] = ("scrip
     count = max(int(round(seconds * fps)), 2)
     cache: dict[str, bytes] = {}
     stimuli = []
-    for algorithm in algorithms:
-        for role, how_many in (("demo", demos), ("trial", trials)):
-            for index in range(how_many):
-                labels = list(range(1, n_agents + 1))
-                leader_slot = int(rng.integers(n_agents))
-                files: dict = {"question": {}, "review": {}}
-                qid, rid, pid = (secrets.token_hex(8) for _ in range(3))
-                for part, token, colour in (("question", qid, False), ("review", rid, True)):
-                    frames = None
-                    for fmt in formats:
-                        target = media / f"{token}.{fmt}"
-                        key = f"{part}.{fmt}"
-                        if share_media and key in cache:
-                            target.write_bytes(cache[key])
-                        else:
-                            if frames is None:
-                                frames = _frames(n_agents, size, count, rng, colour, leader_slot)
-                            _write_video(target, frames, fps)
-                            cache[key] = target.read_bytes()
-                        files[part][fmt] = target.name
-                poster = media / f"{pid}.png"
-                imageio.imwrite(poster, _frames(n_agents, size, 1, rng, False, 0)[0])
-                files["poster"] = poster.name
-                stimuli.append({
-                    "id": secrets.token_hex(8), "algorithm": algorithm, "role": role,
-                    "index": index, "leader_label": labels[leader_slot], "labels": labels,
-                    "n_agents": n_agents, "seed": seed * 1000 + len(stimuli),
-                    "goal": [0.0, 0.9], "success": True, "files": files})
+    places = [(a, role) for a in algorithms for role in ("demo", "trial")] + [("leader_only", "catch")]
+    for algorithm, role in places:
+        how_many = {"demo": demos, "trial": trials, "catch": catch}[role]
+        for index in range(how_many):
+            labels = list(range(1, n_agents + 1))
+            leader_slot = int(rng.integers(n_agents))
+            files: dict = {"question": {}, "review": {}}
+            qid, rid, pid = (secrets.token_hex(8) for _ in range(3))
+            for part, token, colour in (("question", qid, False), ("review", rid, True)):
+                frames = None
+                for fmt in formats:
+                    target = media / f"{token}.{fmt}"
+                    key = f"{part}.{fmt}"
+                    if share_media and key in cache:
+                        target.write_bytes(cache[key])
+                    else:
+                        if frames is None:
+                            frames = _frames(n_agents, size, count, rng, colour, leader_slot)
+                        _write_video(target, frames, fps)
+                        cache[key] = target.read_bytes()
+                    files[part][fmt] = target.name
+            poster = media / f"{pid}.png"
+            imageio.imwrite(poster, _frames(n_agents, size, 1, rng, False, 0)[0])
+            files["poster"] = poster.name
+            stimuli.append({
+                "id": secrets.token_hex(8), "algorithm": algorithm, "role": role,
+                "index": index, "leader_label": labels[leader_slot], "labels": labels,
+                "n_agents": n_agents, "seed": seed * 1000 + len(stimuli),
+                "goal": [0.0, 0.9], "success": True, "files": files})
     manifest = {
         "format": "leaderid-stimuli", "schema_version": 1, "created_by": "tests/app/fakeset.py",
-        "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials,
+        "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials, "catch": catch,
         "algorithms": list(algorithms),
         "video": {"fps": fps, "seconds": seconds, "size": size, "formats": list(formats)},
         "stimuli": stimuli,

@@ -220,6 +220,7 @@ def test_unavailable_controller_names_the_available_ones(tmp_path):
     ({"size": 63}, "even"), ({"fps": 0}, "fps"), ({"formats": ("webm", "avi")}, "formats"),
     ({"formats": ()}, "formats"), ({"workers": 0}, "workers"), ({"seed": -3}, "seed"),
     ({"clutter": "lots"}, "clutter must be one of none, medium, high, got 'lots'"),
+    ({"catch": -1}, "catch must be an integer >= 0"),
 ])
 def test_bad_arguments_are_clear_errors(tmp_path, changes, match):
     with pytest.raises(ValueError, match=match):
@@ -330,3 +331,40 @@ def test_a_manifest_from_before_clutter_still_loads(built, tmp_path):
     old = edit(built, tmp_path, lambda d: d["video"].pop("clutter"))
     assert "clutter" not in json.loads(old.read_text())["video"]
     assert load_manifest(old)["stimuli"]
+
+
+def test_catch_stimuli_show_only_the_leader_moving_and_look_like_the_others(built, tmp_path, one_thread):
+    from training.stimuli import CATCH_CONTROLLER
+
+    old = load_manifest(built)
+    assert old["catch"] == 0
+    out = tmp_path / "with-catch"
+    shutil.copytree(built.parent, out)
+    m = load_manifest(build(out, catch=2), check_files=True)
+    assert m["catch"] == 2
+    catch = [s for s in m["stimuli"] if s["role"] == "catch"]
+    assert [(s["algorithm"], s["index"]) for s in catch] == [(CATCH_CONTROLLER, 0), (CATCH_CONTROLLER, 1)]
+    # Adding catch stimuli leaves every other stimulus (and its files) as it was.
+    assert [s for s in m["stimuli"] if s["role"] != "catch"] == old["stimuli"]
+    other = next(s for s in m["stimuli"] if s["role"] == "trial")
+    for s in catch:
+        assert NAME.match(s["files"]["poster"]) and set(s["files"]["question"]) == set(other["files"]["question"])
+        q = iio.imread(media_dir(out) / s["files"]["question"]["mp4"])
+        assert q.shape == iio.imread(media_dir(out) / other["files"]["question"]["mp4"]).shape
+        # The recorded episode: only the leader acts; the followers never do (they move only when
+        # the leader pushes past them), so the leader travels much further than any of them.
+        ep = rollout(load_controller(CATCH_CONTROLLER), LeaderFollowerConfig(n_agents=4, goal_at_top=True), 1, s["seed"])
+        leader = int(ep.leader[0])
+        assert (np.delete(ep.actions[0], leader, axis=-1) == 0).all() and (ep.actions[0, :, leader] != 0).any()
+        path = np.linalg.norm(np.diff(ep.positions[0], axis=0), axis=-1).sum(axis=0)
+        assert path[leader] > 0.5 and np.delete(path, leader).max() < 0.5 * path[leader]
+        assert s["leader_label"] in s["labels"]
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda d: d.update(catch=3), "catch stimuli: indices"),
+    (lambda d: d.update(catch=-1), "'catch' must be an integer"),
+])
+def test_catch_counts_are_checked(built, tmp_path, change, match):
+    with pytest.raises(ManifestError, match=match):
+        load_manifest(edit(built, tmp_path, change))
