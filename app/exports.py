@@ -29,7 +29,7 @@ from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.export_gee import GEE_MODEL, GeeContrast, gee_contrasts
@@ -114,6 +114,7 @@ class ConditionSummary:
     score: Estimate
     confidence: Estimate
     total_score: Estimate
+    exclusions: str = "none"   # "none": everyone; "catch": the study's catch-trial rule applied
 
 
 @dataclass
@@ -129,13 +130,20 @@ class StudyExport:
     # Within subjects: the GEE table and its rows (None between subjects).
     repeated: Table | None = None
     contrasts: list[GeeContrast] | None = None
+    # Studies with catch trials: their results per condition (``catch.csv``).
+    catch: Table | None = None
 
     def tables(self) -> list[Table]:
         tables = [self.trials, self.participants, self.summary, self.tests]
-        return tables + [self.repeated] if self.repeated is not None else tables
+        tables += [self.repeated] if self.repeated is not None else []
+        return tables + [self.catch] if self.catch is not None else tables
 
-    def summary_for(self, sample: str) -> list[ConditionSummary]:
-        return [s for s in self.summaries if s.sample == sample]
+    def summary_for(self, sample: str, exclusions: str = "none") -> list[ConditionSummary]:
+        return [s for s in self.summaries if s.sample == sample and s.exclusions == exclusions]
+
+    @property
+    def has_exclusions(self) -> bool:
+        return any(s.exclusions != "none" for s in self.summaries)
 
 
 # ----------------------------------------------------------------------------------- cells
@@ -209,7 +217,10 @@ TRIAL_COLUMNS = [
     _c("trial_index", "integer", "", "Position of the video in the participant's sequence, 1-based, "
        "demos first (scored videos are shuffled per participant)."),
     _c("trial_number", "integer", "", "Number of the video within its phase (1..demos or 1..trials)."),
-    _c("phase", "string", "", "'demo' (practice, not scored into totals) or 'scored'."),
+    _c("phase", "string", "", "'demo' (practice, not scored into totals), 'scored', or 'catch' (an "
+       "attention check: a video in which only the leader moves, mixed in among the scored ones "
+       "and scored like them, but left out of the condition results and reported in catch.csv; "
+       "its condition is the participant's)."),
     _c("block", "integer", "", "0 for the practice videos; else the scored block, 1-based, in the "
        "order the participant saw them (between subjects every scored video is in block 1; within "
        "subjects one block per condition, in the participant's condition_order)."),
@@ -299,6 +310,28 @@ PARTICIPANT_COLUMNS = [
        "blind_p_value below 0.001 (right more often than guessing allows before the video showed "
        "anything: the answers came from elsewhere, e.g. another participant's list). Empty if not "
        "flagged."),
+    _c("catch_answers", "integer", "answers", "Catch trials answered (attention checks; not in "
+       "scored_answers)."),
+    _c("catch_failed", "integer", "answers", "Catch trials answered wrongly."),
+    _c("excluded", "0/1", "", "1 if the study's exclusion rule (exclude_if_catch_failed = N: at "
+       "least N catch trials failed) excludes the participant from the results with exclusions."),
+    _c("exclusion_reason", "string", "", "Why the participant is excluded, e.g. 'failed 2 of 2 "
+       "catch trials (exclude_if_catch_failed = 1)'; empty if not excluded."),
+]
+
+CATCH_COLUMNS = [
+    _c("sample", "string", "", "'completed' or 'all' (see summary.csv)."),
+    _c("condition", "string", "", "The participants' condition; 'all' for every condition together."),
+    _c("participants", "integer", "participants", "Participants with at least one catch answer."),
+    _c("catch_answers", "integer", "answers", "Catch answers (attention checks)."),
+    _c("catch_correct", "integer", "answers", "Correct catch answers."),
+    _c("catch_accuracy", "float", "proportion 0-1", "catch_correct / catch_answers."),
+    *[_c(f"catch_accuracy_ci_{side}", "float", "proportion 0-1",
+         f"{'Lower' if side == 'low' else 'Upper'} bound of the 95% Wilson score interval of "
+         f"catch_accuracy.") for side in ("low", "high")],
+    _c("excluded", "integer", "participants", "Of the participants, how many the study's rule "
+       "(exclude_if_catch_failed) excludes."),
+    _c("rule", "string", "", "The exclusion rule, e.g. 'exclude_if_catch_failed = 1 of 2'."),
 ]
 
 
@@ -307,10 +340,16 @@ def _ci(name: str, what: str, unit: str, method: str) -> list[Column]:
             _c(f"{name}_ci_high", "float", unit, f"Upper bound of the 95% {method} interval of {what}.")]
 
 
+EXCLUSIONS = _c("exclusions", "string", "", "'none': every participant of the sample; 'catch': "
+                "without the participants the study's catch-trial rule excludes (participants.csv "
+                "excluded = 1). Studies with catch trials have both; catch answers are never in "
+                "these figures (see catch.csv).")
+
 SUMMARY_COLUMNS = [
     _c("sample", "string", "", "'completed': answers of participants who completed the study (the "
        "analysis sample, also used for the tests and the figure); 'all': every stored answer, "
        "including participants still in progress or who abandoned (the live monitor's figures)."),
+    EXCLUSIONS,
     _c("condition", "string", "", "The algorithm."),
     _c("participants", "integer", "participants", "Participants with at least one scored answer in "
        "the sample."),
@@ -332,6 +371,7 @@ SUMMARY_COLUMNS = [
 
 TEST_COLUMNS = [
     _c("sample", "string", "", "Participants the test uses: 'completed' (see summary.csv)."),
+    EXCLUSIONS,
     _c("measure", "string", "", "accuracy, mean_score or mean_confidence: per-participant value over "
        "their scored answers; 'correct' for the chi-square test on pooled answers."),
     _c("test", "string", "", "kruskal-wallis: the omnibus test between all conditions, on one value "
@@ -444,17 +484,21 @@ def answer_rows(session: Session, study: StudyContext) -> list[Any]:
     participant's blocks together)."""
     order = ((Participant.id, Trial.position) if study.within
              else (Condition.position, Participant.id, Trial.position))
+    # A catch trial's stimulus hangs on the first condition; between subjects its answer counts
+    # under the participant's condition (within subjects every stimulus has its block's).
+    condition_id = (Stimulus.condition_id if study.within
+                    else func.coalesce(Participant.condition_id, Stimulus.condition_id))
     return session.execute(
         select(*Answer.__table__.columns, Trial.position.label("trial_position"),
                Trial.issued_at.label("trial_issued_at"), Trial.stopped_at.label("trial_stopped_at"),
                Trial.issue_count.label("trial_issue_count"), Trial.stimulus_id.label("stimulus_id"),
-               Trial.block.label("trial_block"),
+               Trial.block.label("trial_block"), Stimulus.role.label("stimulus_role"),
                Stimulus.stimulus_key, Stimulus.seed.label("stimulus_seed"), Stimulus.n_agents,
                Participant.public_id, Condition.algorithm)
         .join(Trial, Answer.trial_id == Trial.id)
         .join(Stimulus, Trial.stimulus_id == Stimulus.id)
         .join(Participant, Answer.participant_id == Participant.id)
-        .join(Condition, Stimulus.condition_id == Condition.id)
+        .join(Condition, condition_id == Condition.id)
         .where(Participant.study_id == study.id)
         .order_by(*order)).all()
 
@@ -475,9 +519,10 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         per_person[a.participant_id].append(a)
         position = a.trial_position
         number = position + 1 if a.is_demo else position - demos + 1
+        phase = "demo" if a.is_demo else ("catch" if is_catch(a) else "scored")
         trials.rows.append([
             pid(a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed, a.n_agents, position + 1,
-            number, "demo" if a.is_demo else "scored", a.trial_block, a.leader_label, a.choice_label, a.correct,
+            number, phase, a.trial_block, a.leader_label, a.choice_label, a.correct,
             a.confidence, a.score, a.trial_issued_at, a.trial_stopped_at, a.received_at,
             a.trial_issue_count, a.server_stop_elapsed_ms,
             a.server_elapsed_ms, a.reported_video_time, a.reported_time_left, a.time_left_used,
@@ -492,9 +537,17 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
     people = session.scalars(select(Participant).where(Participant.study_id == study.id)
                              .order_by(Participant.id)).all()
     status_of: dict[int, str] = {}
+    rule, n_catch = study.definition.catch_rule, study.definition.catch_trials
+    excluded: set[int] = set()
     for p in people:
         answers = per_person.get(p.id, [])
-        scored = [a for a in answers if not a.is_demo]
+        scored = [a for a in answers if is_scored(a)]
+        caught = [a for a in answers if is_catch(a)]
+        failed = sum(not a.correct for a in caught)
+        exclusion = (f"failed {failed} of {n_catch} catch trials (exclude_if_catch_failed = {rule})"
+                     if rule and failed >= rule else "")
+        if exclusion:
+            excluded.add(p.id)
         total = sum(a.score for a in scored)
         blind = [a for a in scored if is_blind(a)]
         blind_correct = sum(a.correct for a in blind)
@@ -515,7 +568,8 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
             sum(a.correct for a in scored) / len(scored) if scored else None, total,
             total / len(scored) if scored else None, _mean([a.confidence for a in scored]),
             sum(a.too_fast for a in answers), len(blind), blind_correct, blind_p, bool(reasons),
-            ";".join(reasons), *[q.get(c.name[2:]) for c in questions]])
+            ";".join(reasons), len(caught), failed, bool(exclusion), exclusion,
+            *[q.get(c.name[2:]) for c in questions]])
 
     by_condition: dict[str, list[Participant]] = defaultdict(list)
     # The answers of a participant in a condition: all of theirs between subjects, those of the
@@ -530,13 +584,21 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         elif p.condition_id in algorithms:
             by_condition[algorithms[p.condition_id]].append(p)
             answers_in[algorithms[p.condition_id]][p.id] = per_person.get(p.id, [])
+    # Without exclusions, and (studies with catch trials) with the rule's exclusions applied.
+    variants = {"none": by_condition}
+    if n_catch:
+        variants["catch"] = {a: [p for p in members if p.id not in excluded]
+                             for a, members in by_condition.items()}
     summaries = []
-    for sample in SAMPLES:
-        for _, algorithm in study.conditions:
-            members = [p for p in by_condition[algorithm]
-                       if sample == "all" or p.status == ParticipantStatus.COMPLETED]
-            summaries.append(_summarise(sample, algorithm, members, answers_in[algorithm]))
+    for exclusions, groups in variants.items():
+        for sample in SAMPLES:
+            for _, algorithm in study.conditions:
+                members = [p for p in groups.get(algorithm, [])
+                           if sample == "all" or p.status == ParticipantStatus.COMPLETED]
+                summaries.append(_summarise(sample, algorithm, members, answers_in[algorithm],
+                                            exclusions))
     summary = Table("summary.csv", list(SUMMARY_COLUMNS), [_summary_row(s) for s in summaries])
+    catch = _catch_table(study, by_condition, per_person, excluded) if n_catch else None
     if study.within:
         tests, results = _within_tests()
         contrasts = _gee(study, people, per_person, pid)
@@ -544,10 +606,43 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
                          [c.row() for c in contrasts])
     else:
         tests, results = _tests(study, by_condition, per_person)
+        if n_catch:
+            applied, _ = _tests(study, variants["catch"], per_person, "catch")
+            tests.rows += applied.rows
         contrasts, repeated = None, None
     return StudyExport(study=study, created_at=now, trials=trials, participants=participants,
                        summary=summary, tests=tests, summaries=summaries, test_results=results,
-                       repeated=repeated, contrasts=contrasts)
+                       repeated=repeated, contrasts=contrasts, catch=catch)
+
+
+def is_catch(answer: Any) -> bool:
+    """Whether an answer row is to a catch trial (an attention check)."""
+    return getattr(answer, "stimulus_role", None) == "catch"
+
+
+def is_scored(answer: Any) -> bool:
+    """Whether an answer row counts in the condition results: scored, neither demo nor catch."""
+    return not answer.is_demo and not is_catch(answer)
+
+
+def _catch_table(study: StudyContext, by_condition: dict[str, list[Participant]],
+                 per_person: dict[int, list[Any]], excluded: set[int]) -> Table:
+    table = Table("catch.csv", list(CATCH_COLUMNS))
+    rule = (f"exclude_if_catch_failed = {study.definition.catch_rule} of "
+            f"{study.definition.catch_trials}" if study.definition.catch_rule else "no exclusion")
+    groups = [(a, by_condition.get(a, [])) for _, a in study.conditions]
+    groups.append(("all", [p for _, members in groups for p in members]))
+    for sample in SAMPLES:
+        for name, members in groups:
+            members = [p for p in members if sample == "all" or p.status == ParticipantStatus.COMPLETED]
+            caught = {p.id: [a for a in per_person.get(p.id, []) if is_catch(a)] for p in members}
+            with_answers = [p for p in members if caught[p.id]]
+            answers = [a for p in with_answers for a in caught[p.id]]
+            correct = sum(a.correct for a in answers)
+            ci = wilson(correct, len(answers))
+            table.rows.append([sample, name, len(with_answers), len(answers), correct, ci.value,
+                               ci.low, ci.high, sum(p.id in excluded for p in with_answers), rule])
+    return table
 
 
 def _condition_order(study: StudyContext, p: Participant, algorithms: dict[int, str]) -> str | None:
@@ -561,7 +656,7 @@ def _gee(study: StudyContext, people: Sequence[Participant], per_person: dict[in
     """The GEE contrasts on the completed participants' scored answers."""
     done = [p for p in people if p.status == ParticipantStatus.COMPLETED]
     rows = [(pid(p.public_id), a.algorithm, bool(a.correct))
-            for p in done for a in per_person.get(p.id, []) if not a.is_demo]
+            for p in done for a in per_person.get(p.id, []) if is_scored(a)]
     return gee_contrasts(rows, [name for _, name in study.conditions])
 
 
@@ -575,15 +670,15 @@ def _within_tests() -> tuple[Table, dict[str, list[TestResult]]]:
     for measure, test, unit in (*((m, "kruskal-wallis", "participant") for m, _ in MEASURES),
                                 ("correct", "chi-square", "answer")):
         results[measure] = [TestResult(test, "all conditions", None, None, None, 0, WITHIN_NOTE)]
-        table.rows.append(["completed", measure, test, "all conditions", None, None, None, None,
+        table.rows.append(["completed", "none", measure, test, "all conditions", None, None, None, None,
                            0, unit, WITHIN_NOTE])
     return table, results
 
 
 def _summarise(sample: str, algorithm: str, members: list[Participant],
-               per_person: dict[int, list[Any]]) -> ConditionSummary:
+               per_person: dict[int, list[Any]], exclusions: str = "none") -> ConditionSummary:
     """``per_person``: each member's answers in this condition."""
-    scored_by = {p.id: [a for a in per_person.get(p.id, []) if not a.is_demo] for p in members}
+    scored_by = {p.id: [a for a in per_person.get(p.id, []) if is_scored(a)] for p in members}
     with_answers = [p for p in members if scored_by[p.id]]
     answers = [a for p in with_answers for a in scored_by[p.id]]
     correct = sum(a.correct for a in answers)
@@ -593,11 +688,12 @@ def _summarise(sample: str, algorithm: str, members: list[Participant],
         answers=len(answers), correct=correct, accuracy=wilson(correct, len(answers)),
         score=t_interval([float(a.score) for a in answers]),
         confidence=t_interval([float(a.confidence) for a in answers]),
-        total_score=t_interval([float(sum(a.score for a in scored_by[p.id])) for p in with_answers]))
+        total_score=t_interval([float(sum(a.score for a in scored_by[p.id])) for p in with_answers]),
+        exclusions=exclusions)
 
 
 def _summary_row(s: ConditionSummary) -> list[Any]:
-    return [s.sample, s.condition, s.participants, s.completed, s.answers, s.correct,
+    return [s.sample, s.exclusions, s.condition, s.participants, s.completed, s.answers, s.correct,
             s.accuracy.value, s.accuracy.low, s.accuracy.high,
             s.score.value, s.score.sd, s.score.low, s.score.high,
             s.confidence.value, s.confidence.sd, s.confidence.low, s.confidence.high,
@@ -605,13 +701,14 @@ def _summary_row(s: ConditionSummary) -> list[Any]:
 
 
 def _tests(study: StudyContext, by_condition: dict[str, list[Participant]],
-           per_person: dict[int, list[Any]]) -> tuple[Table, dict[str, list[TestResult]]]:
+           per_person: dict[int, list[Any]], exclusions: str = "none"
+           ) -> tuple[Table, dict[str, list[TestResult]]]:
     table = Table("condition-tests.csv", list(TEST_COLUMNS))
     values: dict[str, dict[str, list[float]]] = {m: {} for m, _ in MEASURES}
     pooled: dict[str, tuple[int, int]] = {}
     for _, algorithm in study.conditions:
-        done = [p for p in by_condition[algorithm] if p.status == ParticipantStatus.COMPLETED]
-        scored = [[a for a in per_person.get(p.id, []) if not a.is_demo] for p in done]
+        done = [p for p in by_condition.get(algorithm, []) if p.status == ParticipantStatus.COMPLETED]
+        scored = [[a for a in per_person.get(p.id, []) if is_scored(a)] for p in done]
         scored = [s for s in scored if s]
         values["accuracy"][algorithm] = [sum(a.correct for a in s) / len(s) for s in scored]
         values["mean_score"][algorithm] = [sum(a.score for a in s) / len(s) for s in scored]
@@ -624,7 +721,7 @@ def _tests(study: StudyContext, by_condition: dict[str, list[Participant]],
     results["correct"] = [chi_square(pooled)]
     for measure, found in results.items():
         for r in found:
-            table.rows.append(["completed", measure, r.test, r.comparison, r.statistic, r.df,
+            table.rows.append(["completed", exclusions, measure, r.test, r.comparison, r.statistic, r.df,
                                r.p_value, r.p_holm, r.n_units,
                                "answer" if r.test == "chi-square" else "participant", r.note])
     return table, results

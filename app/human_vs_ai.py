@@ -28,13 +28,14 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.export_stats import Estimate, wilson
-from app.exports import S_NOTE, TRIAL_COLUMNS, Column, Table, answer_rows
+from app.exports import S_NOTE, TRIAL_COLUMNS, Column, Table, answer_rows, is_catch
 from app.models import Stimulus, Study
 from app.security import pseudonym
 from app.services.studies import StudyContext
 
 __all__ = ["COLUMNS", "AIPrediction", "human_vs_ai_png", "human_vs_ai_table", "predict_stimuli"]
 
+CATCH_CONTROLLER = "leader_only"  # training.stimuli.CATCH_CONTROLLER (app/ reads no training internals)
 GOAL_TOLERANCE = 1e-4
 
 
@@ -119,7 +120,8 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
 
         iterator = tqdm(stimuli, desc="re-rolling stimuli for the AI", unit="stimulus")
     for s in iterator:
-        algorithm = algorithm_of[s.condition_id]
+        # A catch stimulus is an episode of the catch team, whichever condition its row hangs on.
+        algorithm = CATCH_CONTROLLER if s.role == "catch" else algorithm_of[s.condition_id]
         where = f"stimulus {s.stimulus_key} ({algorithm} {s.role} {s.index}, seed {s.seed})"
         if s.seed is None:
             problems.append(f"{where}: the manifest has no seed, it cannot be rolled out again")
@@ -178,7 +180,8 @@ def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
         full_choice, full_conf, full_p = ai.at(ai.steps)
         table.rows.append([
             pseudonym(secret, a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed,
-            a.trial_position + 1, "demo" if a.is_demo else "scored", a.leader_label,
+            a.trial_position + 1, "demo" if a.is_demo else ("catch" if is_catch(a) else "scored"),
+            a.leader_label,
             a.choice_label, a.correct, a.confidence, a.score, watched, frame + 1,
             stop_choice, stop_choice == a.leader_label, stop_conf, stop_p,
             full_choice, full_choice == a.leader_label, full_conf, full_p,

@@ -74,6 +74,19 @@ class StudyMonitor:
         return self.export.summary_for("completed")
 
     @property
+    def figure_tables(self) -> list[tuple[str, list[ConditionSummary], str]]:
+        """(title, rows, id suffix) of each figures table: without exclusions, and with the
+        catch-trial rule's exclusions where the study has catch trials."""
+        tables = [("Live figures (every stored scored answer)", self.live, "all"),
+                  ("Completed participants (the analysis sample)", self.completed, "completed")]
+        if self.export.has_exclusions:
+            tables += [("Live figures, with exclusions (catch-trial rule)",
+                        self.export.summary_for("all", "catch"), "all-excluded"),
+                       ("Completed participants, with exclusions (catch-trial rule)",
+                        self.export.summary_for("completed", "catch"), "completed-excluded")]
+        return tables
+
+    @property
     def balance_gap(self) -> int:
         """Largest difference in fill between two conditions."""
         fills = [c.fill for c in self.conditions]
@@ -121,7 +134,8 @@ def _monitor(study: StudyContext, now: datetime, export: StudyExport, rows: list
     total = study.total_trials
     lines = [ParticipantLine(r["participant_id"], r["condition"], r["status"], r["platform"],
                              r["answers"], total, r["total_score"], r["created_at"], r["last_seen_at"],
-                             r["flag_reason"] or "")
+                             r["flag_reason"] or (f"excluded: {r['exclusion_reason']}"
+                                                  if r["exclusion_reason"] else ""))
              for r in rows]
     lines.sort(key=lambda line: line.last_seen_at, reverse=True)
     return StudyMonitor(study=study, now=now, export=export,

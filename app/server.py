@@ -65,7 +65,7 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
             n_agents=definition.n_agents, seed=seed, size=definition.video.size,
             seconds=definition.video.seconds, fps=definition.video.fps,
             formats=tuple(definition.video.formats), progress=progress,
-            clutter=definition.video.clutter)
+            clutter=definition.video.clutter, catch=definition.catch_trials)
     return load_stimulus_set(root)
 
 

@@ -142,6 +142,12 @@ class StudyDefinition(_Strict):
     # of little use; the stimulus set must hold ``pool`` trial videos per condition.
     pool: int | None = Field(None, ge=1, le=5000)
     n_agents: int = Field(6, ge=2, le=20)
+    # Attention checks: this many extra scored videos whose leader is unmistakable (only it moves),
+    # mixed in among the scored ones at random places; reported apart from the conditions.
+    catch_trials: int = Field(0, ge=0, le=50)
+    # Exclude a participant who fails (answers wrongly) at least this many catch trials; default
+    # 1 when there are catch trials; 0 never excludes (the catch results are still reported).
+    exclude_if_catch_failed: int | None = Field(None, ge=0)
     seed: int | None = Field(None, ge=0)  # None: a secret random seed (app.study_seeds)
     stimuli: Path | None = None
     video: VideoSpec = VideoSpec()
@@ -183,6 +189,28 @@ class StudyDefinition(_Strict):
                     f"a participant's blocks never show the same episode twice, so every "
                     f"condition needs {needed} different scored videos")
         return self
+
+    @model_validator(mode="after")
+    def _catch(self) -> StudyDefinition:
+        if self.catch_trials == 0:
+            if self.exclude_if_catch_failed not in (None, 0):
+                raise ValueError("exclude_if_catch_failed: the study has no catch trials "
+                                 "(catch_trials = 0), so no one can fail one")
+            return self
+        if self.design == "within":
+            raise ValueError("catch_trials: catch trials are mixed into a between-subjects "
+                             "study's scored videos; a within-subjects study cannot have them yet")
+        if self.exclude_if_catch_failed is not None and self.exclude_if_catch_failed > self.catch_trials:
+            raise ValueError(f"exclude_if_catch_failed = {self.exclude_if_catch_failed} is more than "
+                             f"catch_trials = {self.catch_trials}: no participant could be excluded")
+        return self
+
+    @property
+    def catch_rule(self) -> int:
+        """Failed catch trials that exclude a participant (0: no exclusion)."""
+        if self.catch_trials == 0:
+            return 0
+        return 1 if self.exclude_if_catch_failed is None else self.exclude_if_catch_failed
 
     @model_validator(mode="after")
     def _pool_holds_the_trials(self) -> StudyDefinition:

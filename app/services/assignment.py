@@ -181,9 +181,15 @@ def _plan_trials(session: Session, study: StudyContext, participant: Participant
                               .order_by(Stimulus.role, Stimulus.index)).all()
     demos = [sid for sid, role in stimuli if role == "demo"]
     pool = [sid for sid, role in stimuli if role == "trial"]
+    catch = session.scalars(select(Stimulus.id).where(Stimulus.study_id == study.id,
+                                                      Stimulus.role == "catch")
+                            .order_by(Stimulus.index)).all()
     # Demos keep their order (the same practice for everyone); the scored videos are drawn from the
-    # condition's pool (all of it without ``pool =``) and shuffled, per person.
-    scored = secrets.SystemRandom().sample(pool, min(study.definition.trials, len(pool)))
+    # condition's pool (all of it without ``pool =``), the catch trials join them, and all are
+    # shuffled per person, so a catch trial's place says nothing.
+    rng = secrets.SystemRandom()
+    scored = rng.sample(pool, min(study.definition.trials, len(pool))) + list(catch)
+    rng.shuffle(scored)
     # One multi-row INSERT: a few dozen ORM objects per arrival were the slowest part of a burst.
     session.execute(insert(Trial), [
         {"token": new_token(), "participant_id": participant.id, "stimulus_id": sid,

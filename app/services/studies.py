@@ -47,8 +47,9 @@ class StudyContext:
 
     @property
     def scored_trials(self) -> int:
-        """Scored videos per participant (within subjects: every block's)."""
-        return self.definition.scored_trials(len(self.conditions))
+        """Scored videos per participant (within subjects: every block's), catch trials included:
+        the participant cannot tell them apart."""
+        return self.definition.scored_trials(len(self.conditions)) + self.definition.catch_trials
 
     @property
     def blocks(self) -> int:
@@ -109,6 +110,14 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[s
                     f"the same episode twice")
         chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:pool]]
     plan: dict[str, Any] = {"conditions": list(conditions), "stimuli": chosen}
+    if definition.catch_trials:  # plans without catch trials keep their fingerprints
+        catch = stimuli.catch
+        if len(catch) < definition.catch_trials:
+            raise ValueError(
+                f"study {definition.name!r}: catch_trials = {definition.catch_trials}, but the "
+                f"stimulus set at {stimuli.root} has {len(catch)} catch stimuli; rebuild it "
+                f"(remove the folder) or lower catch_trials")
+        plan["catch"] = [e.key for e in catch[:definition.catch_trials]]
     if stimuli.clutter != "none":  # plans without clutter keep their fingerprints
         plan["clutter"] = stimuli.clutter
     if definition.design == "within":  # between-subjects plans keep their fingerprints
@@ -180,6 +189,19 @@ def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusS
                 question_token=entry.token(next(iter(entry.question.values()))),
                 review_token=entry.token(next(iter(entry.review.values()))),
                 poster_token=entry.token(entry.poster), formats=list(stimuli.formats)))
+    # Catch stimuli belong to no condition; their rows hang on the first one (a stimulus row needs
+    # one) and every participant's catch trials count under the participant's own condition.
+    first = session.scalar(select(Condition.id).where(Condition.study_id == study.id,
+                                                      Condition.position == 0))
+    for key in plan.get("catch", []):
+        entry = by_key[key]
+        session.add(Stimulus(
+            study_id=study.id, condition_id=first, stimulus_key=entry.key, role="catch",
+            index=entry.index, leader_label=entry.leader_label, labels=list(entry.labels),
+            n_agents=entry.n_agents, seed=entry.seed, success=entry.success,
+            question_token=entry.token(next(iter(entry.question.values()))),
+            review_token=entry.token(next(iter(entry.review.values()))),
+            poster_token=entry.token(entry.poster), formats=list(stimuli.formats)))
     session.flush()
     session.refresh(study)
     return study

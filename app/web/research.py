@@ -34,6 +34,8 @@ CSV_FILES = ("trials.csv", "participants.csv", "summary.csv", "condition-tests.c
 FILES = (*CSV_FILES, "human-study.png", "human-vs-ai.csv", "human-vs-ai.png", "export.zip")
 # Only a within-subjects study has these (its repeated-measures model).
 WITHIN_FILES = ("repeated-measures.csv",)
+# Only a study with catch trials has this (their results, apart from the conditions').
+CATCH_FILES = ("catch.csv",)
 PROLIFIC_PARAMS = "PROLIFIC_PID={{%PROLIFIC_PID%}}&STUDY_ID={{%STUDY_ID%}}&SESSION_ID={{%SESSION_ID%}}"
 
 
@@ -119,6 +121,9 @@ def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
     by_name = {t.name: t for t in [*tables, dictionary]}
     if name in by_name:
         return table_csv(by_name[name]).encode(), "text/csv; charset=utf-8"
+    if name in CATCH_FILES:
+        raise NotFound(f"{name} holds the results of catch trials; study {slug!r} has none "
+                       f"(catch_trials = 0).")
     if name in WITHIN_FILES:
         raise NotFound(f"{name} is the repeated-measures model of a within-subjects study; "
                        f"study {slug!r} is between subjects (see condition-tests.csv).")
@@ -137,7 +142,7 @@ def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
 
 @router.get("/studies/{slug}/export/{name}", name="researcher_export")
 async def export_file(slug: str, name: str, site: Site = Depends(get_site)) -> Response:
-    if name not in FILES and name not in WITHIN_FILES:
+    if name not in FILES and name not in WITHIN_FILES and name not in CATCH_FILES:
         raise NotFound(f"No export called {name!r}; the files are {', '.join(FILES)} (and "
                        f"{', '.join(WITHIN_FILES)} for a within-subjects study).")
     body, media_type = await run_in_threadpool(_export_bytes, site, slug, name)
