@@ -13,7 +13,8 @@ import pytest
 from sqlalchemy import select
 
 from app.db import Database
-from app.models import Stimulus, Trial
+from app.exports import collect, write_export
+from app.models import Stimulus, Trial, utcnow
 from app.services.studies import sync_study
 from app.stimulus_set import load_stimulus_set
 from app.study_def import load_study_definition
@@ -93,6 +94,10 @@ def test_catch_trials_are_mixed_in_scored_reported_apart_and_exclude(tmp_path: P
         assert page.status_code == 200
         assert 'id="catch"' in page.text and 'id="figures-completed-excluded"' in page.text
         assert "excluded: failed 2 of 2 catch trials" in page.text
+        with env.db.read() as session:  # `leaderid export` and the bundle write the same tables
+            written = write_export(collect(session, env.study, env.settings.secret(), utcnow()),
+                                   tmp_path / "out", plots=False)
+        assert "catch.csv" in {path.name for path in written}
     env.db.dispose()
     assert len(places) > 1  # the catch trials' places vary across participants
     # The browser sees a catch trial exactly like another: the same keys, nothing about its role.
