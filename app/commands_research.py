@@ -115,12 +115,21 @@ def _export(args: argparse.Namespace) -> int:
         written.append(made.path)
     print(f"study {study.slug!r}: {len(export.participants.rows)} participants, "
           f"{len(export.trials.rows)} answers")
-    for s in export.summary_for("completed"):
-        acc = "–" if s.accuracy.value is None else (
-            f"{100 * s.accuracy.value:.1f}% [{100 * s.accuracy.low:.1f}, {100 * s.accuracy.high:.1f}]")
-        score = "–" if s.score.value is None else f"{s.score.value:.1f}"
-        print(f"  {s.condition:>14}: {s.participants} completed, {s.answers} scored answers, "
-              f"accuracy {acc}, mean score {score}")
+    variants = ("none", "catch") if export.has_exclusions else ("none",)
+    for exclusions in variants:
+        if len(variants) > 1:
+            print("  without exclusions:" if exclusions == "none" else
+                  f"  with exclusions (exclude_if_catch_failed = {study.definition.catch_rule}):")
+        for s in export.summary_for("completed", exclusions):
+            acc = "–" if s.accuracy.value is None else (
+                f"{100 * s.accuracy.value:.1f}% [{100 * s.accuracy.low:.1f}, {100 * s.accuracy.high:.1f}]")
+            score = "–" if s.score.value is None else f"{s.score.value:.1f}"
+            print(f"  {s.condition:>14}: {s.participants} completed, {s.answers} scored answers, "
+                  f"accuracy {acc}, mean score {score}")
+    if export.catch is not None:
+        overall = next(r for r in export.catch.dicts() if r["sample"] == "completed" and r["condition"] == "all")
+        print(f"  catch trials: {overall['catch_correct']} of {overall['catch_answers']} right; "
+              f"{overall['excluded']} completed participants excluded (catch.csv)")
     for path in written:
         print(f"wrote {path}")
     if ai_error is not None:

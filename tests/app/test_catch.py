@@ -203,3 +203,35 @@ def test_sync_refuses_a_set_without_enough_catch_stimuli(tmp_path: Path, sqlite_
             sync_study(s, definition, load_stimulus_set(fake_set))
     finally:
         db.dispose()
+
+
+def test_export_command_prints_both_summaries(tmp_path: Path, sqlite_url: str, catch_set: Path,
+                                              monkeypatch: pytest.MonkeyPatch, capsys) -> None:  # noqa: ANN001
+    from app.cli import main
+    from app.settings import get_settings
+
+    env = build_env(tmp_path, sqlite_url, catch_set, trials="3", catch_trials="2")
+    with env.client:
+        for fail in (False, True):
+            person = Person(env.client.app)
+            person.begin()
+            leaders = _leaders(env)
+            while (trial := person.trial().json()["trial"]) is not None:
+                leader, role = leaders[trial["token"]]
+                assert person.stop(trial["token"]).status_code == 200
+                choice = _wrong(leader) if fail and role == "catch" else leader
+                assert person.answer(trial["token"], choice).status_code == 200
+            assert person.questionnaire().status_code == 303
+    monkeypatch.setenv("LEADERID_DATA_DIR", str(env.settings.data_dir))
+    monkeypatch.setenv("DATABASE_URL", env.db.url)
+    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
+    get_settings.cache_clear()
+    try:
+        assert main(["export", "--study", "test-study", "--out", str(tmp_path / "out"), "--no-ai"]) == 0
+    finally:
+        get_settings.cache_clear()
+        env.db.dispose()
+    printed = capsys.readouterr().out
+    assert "without exclusions:" in printed and "with exclusions (exclude_if_catch_failed = 1):" in printed
+    assert "catch trials: 2 of 4 right; 1 completed participants excluded (catch.csv)" in printed
+    assert (tmp_path / "out" / "catch.csv").is_file()
