@@ -63,8 +63,18 @@ class StimulusSet:
         return tuple(self.manifest["video"]["formats"])
 
     @property
+    def clutter(self) -> str:
+        """The distractor level the videos were rendered with (older manifests: ``"none"``)."""
+        return str(self.manifest["video"].get("clutter", "none"))
+
+    @property
     def seconds(self) -> float:
         return float(self.manifest["video"]["seconds"])
+
+    @property
+    def catch(self) -> list[StimulusEntry]:
+        """The attention-check stimuli (manifest role ``catch``; older manifests have none)."""
+        return sorted((e for e in self.entries if e.role == "catch"), key=lambda e: e.index)
 
     def of(self, algorithm: str, role: str) -> list[StimulusEntry]:
         return sorted((e for e in self.entries if e.algorithm == algorithm and e.role == role),
@@ -81,7 +91,7 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
     here = f"stimulus {sid}"
     for key in ("id", "algorithm", "role", "index", "leader_label", "labels", "files"):
         _require(key in raw, where, f"{here} has no {key!r}")
-    _require(raw["role"] in ("demo", "trial"), where, f"{here}: role must be demo or trial")
+    _require(raw["role"] in ("demo", "trial", "catch"), where, f"{here}: role must be demo, trial or catch")
     labels = tuple(int(x) for x in raw["labels"])
     n = int(raw.get("n_agents", len(labels)))
     _require(len(labels) == n and len(set(labels)) == n, where, f"{here}: labels must be {n} distinct numbers")
@@ -133,6 +143,8 @@ def load_stimulus_set(root: str | Path) -> StimulusSet:
         _require(key in manifest, path, f"no {key!r}")
     formats = tuple(manifest["video"].get("formats", ()))
     _require(bool(formats) and set(formats) <= {"webm", "mp4"}, path, "video.formats must list webm and/or mp4")
+    _require(manifest["video"].get("clutter", "none") in ("none", "medium", "high"), path,
+             "video.clutter must be none, medium or high")
     entries = tuple(_entry(raw, path, formats, root / "media") for raw in manifest["stimuli"])
     keys = [e.key for e in entries]
     _require(len(set(keys)) == len(keys), path, "two stimuli share an id")
@@ -140,4 +152,7 @@ def load_stimulus_set(root: str | Path) -> StimulusSet:
         for role, count in (("demo", manifest["demos"]), ("trial", manifest["trials"])):
             have = sum(1 for e in entries if e.algorithm == algorithm and e.role == role)
             _require(have == count, path, f"{algorithm}: {have} {role} stimuli, manifest says {count}")
+    catch = manifest.get("catch", 0)
+    have = sum(1 for e in entries if e.role == "catch")
+    _require(have == catch, path, f"{have} catch stimuli, manifest says {catch}")
     return StimulusSet(root=root, manifest=manifest, entries=entries)
