@@ -40,7 +40,7 @@ def _version(name: str) -> str:
 def provenance(command: list[str] | None = None) -> dict[str, Any]:
     """``command`` defaults to this process's command line, as ``leaderid ...`` when run through it."""
     argv = list(sys.argv if command is None else command)
-    if argv and Path(argv[0]).name in ("leaderid", "__main__.py"):
-        argv[0] = "leaderid"
+    if argv and (Path(argv[0]).name in ("leaderid", "__main__.py") or Path(argv[0]).parts[-2:] == ("app", "cli.py")):
+        argv[0] = "leaderid"  # the entry point, `python -m app.cli` and `python app/cli.py` are one command
     return {"command": shlex.join(argv), "commit": git_commit(), "python": platform.python_version(),
             "packages": {p: _version(p) for p in _PACKAGES}, "machine": platform.machine()}
