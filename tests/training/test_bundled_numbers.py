@@ -29,12 +29,16 @@ def test_readme_tables_equal_the_committed_metrics():
 
 def test_bundled_artifacts_are_the_ones_recorded():
     metrics = bundled_metrics()
-    assert set(metrics["artifacts"]) >= set(ARTIFACTS) - {"robust.pt"}  # robust.pt from the first bundle with it on
-    for name in metrics["artifacts"]:
+    assert set(metrics["artifacts"]) == set(ARTIFACTS)
+    for name in ARTIFACTS:
         assert sha256(BUNDLED / name) == metrics["artifacts"][name], name
-    assert metrics["made_by"]["command"].startswith("leaderid bundle")
-    for stage in ("naive", "adversary", "ours", "cotrained", "zheng", "table", "evaluation"):
-        assert metrics["stages"][stage]["provenance"]["command"].startswith("leaderid train all"), stage
+    def leaderid(command: str) -> str:  # `python -m app.cli` is `leaderid` (older markers kept its path)
+        first, _, rest = command.partition(" ")
+        return f"leaderid {rest}" if first.endswith("app/cli.py") else command
+
+    assert leaderid(metrics["made_by"]["command"]).startswith("leaderid bundle")
+    for stage in ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation"):
+        assert leaderid(metrics["stages"][stage]["provenance"]["command"]).startswith("leaderid train all"), stage
 
 
 def test_render_replaces_only_generated_blocks():

@@ -143,3 +143,32 @@ def test_train_robust_command_writes_a_run_folder_with_its_population(tmp_path, 
     assert load_checkpoint(out / "checkpoint.pt")["config"]["algo"] == "robust"
     assert (out / "observers" / "observer0_scalable_lstm.pt").is_file()
     assert "observer0_scalable_lstm/final_accuracy" in (out / "scalars.csv").read_text().splitlines()[0]
+
+
+def test_bundled_robust_is_a_controller_everywhere(tmp_path, capsys):
+    """`robust` is usable by name like the paper's controllers: evaluate, episodes, stimuli, study files."""
+    import json as _json
+
+    from app.cli import main
+    from app.study_def import load_study_definition
+    from sim.episodes import load_episodes
+    from training.controllers import available_controllers, load_controller
+    from training.stimuli import build_stimulus_set
+
+    assert "robust" in available_controllers()
+    assert load_controller("robust").name == "robust"
+    assert main(["evaluate", "--controller", "robust", "--episodes", "20", "--json"]) == 0
+    metrics = _json.loads(capsys.readouterr().out)
+    assert metrics["episodes"] == 20 and 0.0 <= metrics["success_rate"] <= 1.0
+    assert main(["episodes", "--controller", "robust", "--episodes", "3", "--out", str(tmp_path / "e.npz")]) == 0
+    assert load_episodes(tmp_path / "e.npz").controller == "robust"
+    manifest = build_stimulus_set(tmp_path / "set", ["robust"], demos=0, trials=1, size=96, seconds=1.0, fps=10,
+                                  formats=("mp4",), workers=1, progress=False)
+    assert "robust" in manifest.read_text()
+    import re
+    from pathlib import Path
+
+    default = (Path(__file__).resolve().parents[2] / "app" / "studies" / "default.toml").read_text()
+    text = re.sub(r'(?m)^conditions = "auto".*$', 'conditions = ["naive", "robust"]', default)
+    (tmp_path / "study.toml").write_text(text)
+    assert load_study_definition(tmp_path / "study.toml").conditions == ("naive", "robust")
