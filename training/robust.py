@@ -143,6 +143,7 @@ class ObserverPopulation:
         self.members = [self._fresh(name) for name in self.cfg.observers]
         self._replay_x: list[torch.Tensor] = []
         self._replay_y: list[torch.Tensor] = []
+        self._replay: tuple[torch.Tensor, torch.Tensor] | None = None
         self._last: dict[str, float] = {}
 
     def _fresh(self, name: str) -> _Member:
@@ -170,6 +171,7 @@ class ObserverPopulation:
         self._replay_x.append(x.detach().clone())
         self._replay_y.append(y.clone())
         del self._replay_x[:-self.cfg.replay], self._replay_y[:-self.cfg.replay]
+        self._replay = None  # concatenated again at the next observer step
         return -self.cfg.hiding_weight * pen.t().to(ro.positions.dtype)
 
     # -- the update hook ------------------------------------------------------------------------
@@ -186,8 +188,9 @@ class ObserverPopulation:
         return dict(self._last)
 
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor]:
-        x = torch.cat(self._replay_x)
-        y = torch.cat(self._replay_y)
+        if self._replay is None:  # once per rollout, not once per gradient step
+            self._replay = (torch.cat(self._replay_x), torch.cat(self._replay_y))
+        x, y = self._replay
         idx = torch.randint(0, x.shape[0], (min(self.cfg.observer_batch, x.shape[0]),), generator=self.gen)
         xb = x[idx].clone()
         flip = torch.rand(len(idx), generator=self.gen) < 0.5  # the task is symmetric about x = 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import secrets
 from datetime import datetime, timedelta
+from typing import Any
 
 from sqlalchemy import and_, func, insert, or_, select
 from sqlalchemy.orm import Session
@@ -30,16 +31,22 @@ def lock_study(session: Session, study_id: int) -> None:
         session.execute(select(Study.id).where(Study.id == study_id).with_for_update())
 
 
-def condition_fill(session: Session, study: StudyContext, now: datetime) -> dict[int, int]:
-    """Per condition id: completed participants + in-progress ones active since the window began."""
+def _active_counts(session: Session, study: StudyContext, column, now: datetime) -> list[tuple[Any, int]]:
+    """(value of ``column``, participants) for completed participants and in-progress ones active
+    since the assignment window began, grouped by ``column`` (a condition id or an order row)."""
     since = now - timedelta(minutes=study.definition.assignment.active_minutes)
-    rows = session.execute(
-        select(Participant.condition_id, func.count())
-        .where(Participant.study_id == study.id, Participant.condition_id.is_not(None),
+    return session.execute(
+        select(column, func.count())
+        .where(Participant.study_id == study.id, column.is_not(None),
                or_(Participant.status == ParticipantStatus.COMPLETED,
                    and_(Participant.status == ParticipantStatus.IN_PROGRESS,
                         Participant.last_seen_at >= since)))
-        .group_by(Participant.condition_id)).all()
+        .group_by(column)).all()
+
+
+def condition_fill(session: Session, study: StudyContext, now: datetime) -> dict[int, int]:
+    """Per condition id: completed participants + in-progress ones active since the window began."""
+    rows = _active_counts(session, study, Participant.condition_id, now)
     fill = {cid: 0 for cid, _ in study.conditions}
     fill.update({cid: int(n) for cid, n in rows if cid in fill})
     return fill
@@ -47,14 +54,7 @@ def condition_fill(session: Session, study: StudyContext, now: datetime) -> dict
 
 def order_fill(session: Session, study: StudyContext, now: datetime) -> dict[int, int]:
     """Within subjects, per order row: completed + in-progress participants active in the window."""
-    since = now - timedelta(minutes=study.definition.assignment.active_minutes)
-    rows = session.execute(
-        select(Participant.order_row, func.count())
-        .where(Participant.study_id == study.id, Participant.order_row.is_not(None),
-               or_(Participant.status == ParticipantStatus.COMPLETED,
-                   and_(Participant.status == ParticipantStatus.IN_PROGRESS,
-                        Participant.last_seen_at >= since)))
-        .group_by(Participant.order_row)).all()
+    rows = _active_counts(session, study, Participant.order_row, now)
     fill = {row: 0 for row in range(len(order_rows(len(study.conditions))))}
     fill.update({int(row): int(n) for row, n in rows if row in fill})
     return fill
