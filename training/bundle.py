@@ -21,7 +21,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bundle_run", "render_readme", "bundled_metrics", "sha256", "README_FILES", "BLOCK", "ARTIFACTS"]
+__all__ = ["bundle_run", "bundle_frontier", "render_readme", "bundled_metrics", "sha256", "README_FILES", "BLOCK", "ARTIFACTS"]
 
 ROOT = Path(__file__).resolve().parent.parent
 BUNDLED = Path(__file__).resolve().parent / "bundled"
@@ -70,6 +70,58 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
         if readme.is_file():
             readme.write_text(render_readme(readme.read_text(), metrics))
     return metrics
+
+
+FRONTIER_HEADING = "## Hiding–task frontier"
+NEXT_HEADING = "### Success in the paper's region by goal height"
+
+
+def bundle_frontier(sweep: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> dict[str, Any]:
+    """Add a sweep's frontier to the bundled set without its `train all` folder: the fixed points (and
+    the learned methods the sweep did not train at the same settings and seed) come from the bundled
+    ``metrics.json``. Writes ``figures/report/frontier.png``, puts the frontier section into
+    ``figures/report/report.md`` (in place of an earlier one), records the sweep and this command's
+    provenance in ``metrics.json`` and renders the READMEs' blocks again."""
+    from training.provenance import provenance
+    from training.report import frontier_section
+    from training.sweep import load_sweep, sweep_results
+
+    made_by = provenance()
+    sweep, dest = Path(sweep), Path(dest)
+    if not (sweep / "sweep.toml").is_file():
+        raise ValueError(f"{sweep} is not a `leaderid sweep` folder (no sweep.toml)")
+    metrics = bundled_metrics(dest)
+    results = sweep_results(sweep)
+    if not results:
+        raise ValueError(f"{sweep} has no finished point yet; run `leaderid sweep {sweep / 'sweep.toml'}` first")
+    run = {"evaluation": metrics["evaluation"], "budget": metrics["budget"], "seed": metrics["seed"]}
+    report_dir = dest / "figures" / "report"
+    report_dir.mkdir(parents=True, exist_ok=True)
+    section = "\n".join(frontier_section(sweep, [run], report_dir))
+    report = report_dir / "report.md"
+    if report.is_file():
+        report.write_text(splice_section(report.read_text(), section))
+    spec = load_sweep(sweep / "sweep.toml")
+    metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": results, "made_by": made_by}
+    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    for readme in readmes:
+        if readme.is_file():
+            readme.write_text(render_readme(readme.read_text(), metrics))
+    return metrics
+
+
+def splice_section(text: str, section: str) -> str:
+    """``text`` (a report) with its frontier section replaced by ``section``, or ``section`` put before
+    the goal-height section (at the end when there is none)."""
+    start = text.find(FRONTIER_HEADING)
+    if start >= 0:
+        ends = [i for i in (text.find("\n## ", start + 1) + 1, text.find(NEXT_HEADING, start)) if i > 0]
+        cut = min(ends) if ends else len(text)
+        return text[:start] + section.rstrip("\n") + "\n\n" + text[cut:]
+    at = text.find(NEXT_HEADING)
+    if at < 0:
+        return text.rstrip("\n") + "\n\n" + section
+    return text[:at] + section.rstrip("\n") + "\n\n" + text[at:]
 
 
 def render_readme(text: str, metrics: dict[str, Any]) -> str:

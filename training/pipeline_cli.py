@@ -31,7 +31,9 @@ def register_report(sub: argparse._SubParsersAction) -> None:
     b.add_argument("run_dir", metavar="RUN_DIR", nargs="?", help="the finished `train all` folder")
     b.add_argument("--readmes-only", action="store_true",
                    help="only render the READMEs' generated blocks again from the committed metrics.json")
-    b.add_argument("--sweep", default=None, metavar="SWEEP_DIR", help="a `leaderid sweep` folder whose frontier is bundled too")
+    b.add_argument("--sweep", default=None, metavar="SWEEP_DIR",
+                   help="a `leaderid sweep` folder whose frontier is bundled too; without RUN_DIR, the frontier is added "
+                        "to the bundled set as it is (its fixed points from training/bundled/metrics.json)")
     b.set_defaults(func=_bundle)
 
 
@@ -54,14 +56,20 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _bundle(args: argparse.Namespace) -> int:
-    from training.bundle import BUNDLED, bundle_run, rerender_readmes
+    from training.bundle import BUNDLED, bundle_frontier, bundle_run, rerender_readmes
 
     if args.readmes_only:
         for path in rerender_readmes():
             print(f"rendered {path}")
         return 0
+    if args.run_dir is None and args.sweep is not None:
+        bundle_frontier(args.sweep)
+        print(f"added the frontier of {args.sweep} to {BUNDLED}: figures/report/frontier.png, report.md, metrics.json; "
+              "README tables rendered")
+        return 0
     if args.run_dir is None:
-        raise ValueError("give RUN_DIR (a finished `leaderid train all` folder), or --readmes-only")
+        raise ValueError("give RUN_DIR (a finished `leaderid train all` folder), --sweep SWEEP_DIR alone (add a sweep's "
+                         "frontier to the bundled set), or --readmes-only")
     bundle_run(args.run_dir, sweep=args.sweep)
     print(f"bundled {args.run_dir} into {BUNDLED}: controllers, scalable_lstm.pt, zheng.json, figures/, metrics.json; "
           "README tables rendered")

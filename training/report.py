@@ -291,13 +291,22 @@ def pipeline_points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _settings_key(settings: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={float(v) if k == 'hiding_weight' else v}" for k, v in sorted(settings.items())) or "—"
+
+
+def merge_points(swept: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A sweep's points and the `train all` runs' learned methods; where both hold the same method,
+    settings and seed, the sweep's point (measured by the sweep's own observe settings) is kept."""
+    have = {(r["method"], _settings_key(r["settings"]), r["seed"]) for r in swept}
+    return swept + [p for p in pipeline_points(runs) if (p["method"], _settings_key(p["settings"]), p["seed"]) not in have]
+
+
 def frontier_groups(results: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
     """Sweep points grouped by method and settings (one entry per seed)."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results:
-        settings = ", ".join(f"{k}={float(v) if k == 'hiding_weight' else v}"
-                             for k, v in sorted(r["settings"].items())) or "—"
-        groups.setdefault((r["method"], settings), []).append(r)
+        groups.setdefault((r["method"], _settings_key(r["settings"])), []).append(r)
     return dict(sorted(groups.items(), key=lambda kv: (list(COLORS).index(kv[0][0]), kv[0][1])))
 
 
@@ -389,7 +398,7 @@ def frontier_section(sweep: Path, runs: list[dict[str, Any]], out_dir: Path) -> 
         return ["## Hiding–task frontier", "", f"(no finished points in {sweep} yet)", ""]
     spec = load_sweep(sweep / "sweep.toml")
     seconds = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in swept)
-    results = swept + pipeline_points(runs)
+    results = merge_points(swept, runs)
     evals = [r["evaluation"] for r in runs]
     frontier_figure(results, evals, out_dir / "frontier.png")
     obs = spec.observe
@@ -481,8 +490,13 @@ def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
     hours = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in done) / 3600
     head = (f"Sweep `{spec.get('name')}` (`training/sweeps/frontier.toml`, budget `{spec.get('budget')}`): "
             f"{len(done)} points finished, {hours:.2f} CPU-hours of training and measuring (one torch thread "
-            f"per point); with them the `train all` run's learned methods (seed {metrics['seed']}).")
-    table = frontier_table(done + pipeline_points([{**run, "budget": metrics["budget"]}]), [run["evaluation"]])
+            f"per point); with them the bundled `train all` run's learned methods (seed {metrics['seed']}) where the "
+            f"sweep has no point of the same settings and seed, and its other methods as fixed points.")
+    made = front.get("made_by")
+    if made:
+        head += (f" Bundled by `{made.get('command', '?')}` at commit `{made.get('commit', '?')[:12]}`; figure: "
+                 "`training/bundled/figures/report/frontier.png`.")
+    table = frontier_table(merge_points(done, [{**run, "budget": metrics["budget"]}]), [run["evaluation"]])
     return head + "\n\n" + "\n".join(table)
 
 

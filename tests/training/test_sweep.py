@@ -121,8 +121,52 @@ def test_the_committed_frontier_sweep_is_valid():
 
     spec = load_sweep(Path(__file__).resolve().parents[2] / "training" / "sweeps" / "frontier.toml")
     assert spec.budget == "default" and all(p.method == "robust" for p in spec.points)
-    # With the `train all` run's robust stage (seed 0, the default budget's setting) the bundled
-    # setting has three seeds.
+    # The bundled setting (the default budget's robust stage) has three seeds in the sweep itself.
     bundled = BUDGETS["default"].robust
     same = [p.seed for p in spec.points if p.settings == bundled]
-    assert sorted(same + [0]) == [0, 1, 2]
+    assert sorted(same) == [0, 1, 2]
+
+
+def test_bundle_frontier_from_bundled_metrics(tmp_path):
+    """`leaderid bundle --sweep DIR` without a run folder: fixed points from the bundled metrics, the
+    sweep's point replaces the bundled run's at the same settings and seed, a second call replaces the
+    report's section instead of adding one."""
+    from pathlib import Path
+
+    from training.bundle import BLOCK, bundle_frontier
+
+    def obs(acc):
+        return {"scalable_lstm": {"accuracy": acc, "accuracy_step20": acc / 2},
+                "set_observer": {"accuracy": acc, "accuracy_step20": acc / 2}}
+
+    dest = tmp_path / "bundled"
+    (dest / "figures" / "report").mkdir(parents=True)
+    metrics = json.loads((Path(__file__).resolve().parents[2] / "training" / "bundled" / "metrics.json").read_text())
+    metrics.pop("frontier", None)
+    assert metrics["budget"]["robust"] == {"hiding_weight": 10.0} and metrics["seed"] == 0
+    metrics["evaluation"]["robust"]["top"]["task"]["success_rate"] = 0.11
+    (dest / "metrics.json").write_text(json.dumps(metrics))
+    (dest / "figures" / "report" / "report.md").write_text("# r\n\n## Comparison\n\nx\n\n"
+                                                         "### Success in the paper's region by goal height\n\ny\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("a\n<!-- generated: frontier (leaderid bundle; do not edit) -->\nold\n"
+                      "<!-- end generated: frontier -->\nb\n")
+    sweep = tmp_path / "sweep"
+    (sweep / "points" / "p").mkdir(parents=True)
+    (sweep / "sweep.toml").write_text(SMOKE)
+    point = {"method": "robust", "settings": {"hiding_weight": 10.0}, "seed": 0, "label": "p", "train_seconds": 3600.0,
+             "goal_sets": {"top": {"task": {"success_rate": 0.9}, "observe": {"observers": obs(0.7)}}}}
+    (sweep / "points" / "p" / "result.json").write_text(json.dumps(point))
+    for _ in range(2):
+        out = bundle_frontier(sweep, dest, (readme,))
+    report = (dest / "figures" / "report" / "report.md").read_text()
+    assert report.count("## Hiding–task frontier") == 1 and report.index("## Hiding–task frontier") < report.index(
+        "### Success in the paper's region")
+    assert (dest / "figures" / "report" / "frontier.png").stat().st_size > 10_000
+    assert out["frontier"]["made_by"]["command"] and json.loads((dest / "metrics.json").read_text())["frontier"]
+    block = BLOCK.search(readme.read_text()).group("body")
+    robust = [line for line in block.splitlines() if line.startswith("| Robust")]
+    assert len(robust) == 1 and "| goal at top | 0 | 0.900 |" in robust[0]  # the sweep's point, not the run's 0.11
+    assert any(line.startswith("| Oracle") for line in block.splitlines())
+    with pytest.raises(ValueError, match="not a `leaderid sweep` folder"):
+        bundle_frontier(tmp_path / "nowhere", dest, (readme,))
