@@ -120,7 +120,7 @@ def test_the_committed_frontier_sweep_is_valid():
     from training.pipeline import BUDGETS
 
     spec = load_sweep(Path(__file__).resolve().parents[2] / "training" / "sweeps" / "frontier.toml")
-    assert spec.budget == "default" and all(p.method == "robust" for p in spec.points)
+    assert spec.budget == "default" and {p.method for p in spec.points} == {"robust", "ours"}
     # The bundled setting (the default budget's robust stage) has three seeds in the sweep itself.
     bundled = BUDGETS["default"].robust
     same = [p.seed for p in spec.points if p.settings == bundled]
