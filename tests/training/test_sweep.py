@@ -123,7 +123,7 @@ def test_the_committed_frontier_sweep_is_valid():
     assert spec.budget == "default" and {p.method for p in spec.points} == {"robust", "ours"}
     # The bundled setting (the default budget's robust stage) has three seeds in the sweep itself.
     bundled = BUDGETS["default"].robust
-    same = [p.seed for p in spec.points if p.settings == bundled]
+    same = [p.seed for p in spec.points if p.method == "robust" and p.settings == bundled]
     assert sorted(same) == [0, 1, 2]
 
 
