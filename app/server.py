@@ -60,12 +60,16 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
         else:
             print(f"Warning: study {definition.name!r} gives seed = {seed}; anyone who can read "
                   f"the study file can recompute its leaders. Remove it for a secret seed.")
+        # With [factors], every combination's videos (and catch videos) with its own settings.
+        specs = definition.condition_specs(algorithms) if definition.factors.varied else None
         build_stimulus_set(
-            root, algorithms, demos=definition.demos, trials=definition.pool_for(len(algorithms)),
+            root, algorithms, demos=definition.demos,
+            trials=definition.pool_for(definition.condition_count(len(algorithms))),
             n_agents=definition.n_agents, seed=seed, size=definition.video.size,
             seconds=definition.video.seconds, fps=definition.video.fps,
             formats=tuple(definition.video.formats), progress=progress,
-            clutter=definition.video.clutter, catch=definition.catch_trials)
+            clutter=definition.video.clutter, catch=definition.catch_trials,
+            conditions=[c.as_dict() for c in specs] if specs else None)
     return load_stimulus_set(root)
 
 

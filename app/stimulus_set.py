@@ -3,6 +3,10 @@
 The manifest format is written by ``training.stimuli``; this module only checks what the site relies
 on (format, schema version, every stimulus entry and every media file it names) so that a broken
 set fails at start-up with a message, not in front of a participant.
+
+A set built for a study with ``[factors]`` lists its conditions (name, algorithm, n_agents,
+clutter, seconds) and names each stimulus's condition; a plain set has one condition per
+algorithm, named by it, with the set-wide n_agents, clutter and seconds (``StimulusSet.conditions``).
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ class StimulusEntry:
     question: dict[str, str]   # format -> file name
     review: dict[str, str]
     poster: str
+    # The condition's name: the algorithm in a plain set (None for its catch stimuli, which belong
+    # to no condition); in a set with factors, the condition the stimulus was rendered for.
+    condition: str | None = None
 
     @staticmethod
     def token(file_name: str) -> str:
@@ -72,12 +79,37 @@ class StimulusSet:
         return float(self.manifest["video"]["seconds"])
 
     @property
+    def has_factors(self) -> bool:
+        """Whether the set was built for conditions with factors (the manifest lists them)."""
+        return "conditions" in self.manifest
+
+    @property
+    def conditions(self) -> dict[str, dict[str, Any]]:
+        """Each condition's name, algorithm, n_agents, clutter and seconds, by name."""
+        if self.has_factors:
+            return {str(c["name"]): {"name": str(c["name"]), "algorithm": str(c["algorithm"]),
+                                     "n_agents": int(c["n_agents"]), "clutter": str(c["clutter"]),
+                                     "seconds": float(c["seconds"])}
+                    for c in self.manifest["conditions"]}
+        return {a: {"name": a, "algorithm": a, "n_agents": int(self.manifest.get("n_agents", 0) or
+                                                               self._agents_of(a)),
+                    "clutter": self.clutter, "seconds": self.seconds} for a in self.algorithms}
+
+    def _agents_of(self, algorithm: str) -> int:
+        return next((e.n_agents for e in self.entries if e.algorithm == algorithm), 0)
+
+    @property
     def catch(self) -> list[StimulusEntry]:
         """The attention-check stimuli (manifest role ``catch``; older manifests have none)."""
         return sorted((e for e in self.entries if e.role == "catch"), key=lambda e: e.index)
 
-    def of(self, algorithm: str, role: str) -> list[StimulusEntry]:
-        return sorted((e for e in self.entries if e.algorithm == algorithm and e.role == role),
+    def catch_for(self, condition: str) -> list[StimulusEntry]:
+        """A set with factors: the catch stimuli rendered like ``condition``'s videos."""
+        return [e for e in self.catch if e.condition == condition]
+
+    def of(self, condition: str, role: str) -> list[StimulusEntry]:
+        """The demo or trial stimuli of a condition (a plain set: of an algorithm)."""
+        return sorted((e for e in self.entries if e.condition == condition and e.role == role),
                       key=lambda e: e.index)
 
 
@@ -86,7 +118,8 @@ def _require(cond: bool, where: Path, message: str) -> None:
         raise ManifestError(f"{where}: {message}")
 
 
-def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Path) -> StimulusEntry:
+def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Path,
+           conditions: dict[str, Any] | None) -> StimulusEntry:
     sid = raw.get("id", "?")
     here = f"stimulus {sid}"
     for key in ("id", "algorithm", "role", "index", "leader_label", "labels", "files"):
@@ -96,6 +129,13 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
     n = int(raw.get("n_agents", len(labels)))
     _require(len(labels) == n and len(set(labels)) == n, where, f"{here}: labels must be {n} distinct numbers")
     _require(int(raw["leader_label"]) in labels, where, f"{here}: leader_label is not one of its labels")
+    if conditions is None:
+        condition = None if raw["role"] == "catch" else str(raw["algorithm"])
+    else:
+        condition = raw.get("condition")
+        _require(condition in conditions, where, f"{here}: condition {condition!r} is not in the manifest's conditions")
+        _require(int(conditions[condition]["n_agents"]) == n, where,
+                 f"{here}: {n} agents, its condition {condition} has {conditions[condition]['n_agents']}")
     files = raw["files"]
     names: list[str] = []
     parts: dict[str, dict[str, str]] = {}
@@ -121,7 +161,7 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
         key=str(raw["id"]), algorithm=str(raw["algorithm"]), role=str(raw["role"]),
         index=int(raw["index"]), leader_label=int(raw["leader_label"]), labels=labels, n_agents=n,
         seed=raw.get("seed"), success=raw.get("success"), question=parts["question"],
-        review=parts["review"], poster=str(files["poster"]))
+        review=parts["review"], poster=str(files["poster"]), condition=condition)
 
 
 def load_stimulus_set(root: str | Path) -> StimulusSet:
@@ -145,14 +185,30 @@ def load_stimulus_set(root: str | Path) -> StimulusSet:
     _require(bool(formats) and set(formats) <= {"webm", "mp4"}, path, "video.formats must list webm and/or mp4")
     _require(manifest["video"].get("clutter", "none") in ("none", "medium", "high"), path,
              "video.clutter must be none, medium or high")
-    entries = tuple(_entry(raw, path, formats, root / "media") for raw in manifest["stimuli"])
+    conditions = None
+    if "conditions" in manifest:
+        raw_conditions = manifest["conditions"]
+        _require(isinstance(raw_conditions, list) and bool(raw_conditions)
+                 and all(isinstance(c, dict) and {"name", "algorithm", "n_agents", "clutter", "seconds"} <= set(c)
+                         for c in raw_conditions), path,
+                 "conditions must list objects with name, algorithm, n_agents, clutter and seconds")
+        conditions = {str(c["name"]): c for c in raw_conditions}
+        _require(len(conditions) == len(raw_conditions), path, "two conditions share a name")
+        for c in raw_conditions:
+            _require(c["algorithm"] in manifest["algorithms"] and c["clutter"] in ("none", "medium", "high")
+                     and float(c["seconds"]) > 0, path, f"condition {c['name']}: bad algorithm, clutter or seconds")
+    entries = tuple(_entry(raw, path, formats, root / "media", conditions) for raw in manifest["stimuli"])
     keys = [e.key for e in entries]
     _require(len(set(keys)) == len(keys), path, "two stimuli share an id")
-    for algorithm in manifest["algorithms"]:
-        for role, count in (("demo", manifest["demos"]), ("trial", manifest["trials"])):
-            have = sum(1 for e in entries if e.algorithm == algorithm and e.role == role)
-            _require(have == count, path, f"{algorithm}: {have} {role} stimuli, manifest says {count}")
     catch = manifest.get("catch", 0)
-    have = sum(1 for e in entries if e.role == "catch")
-    _require(have == catch, path, f"{have} catch stimuli, manifest says {catch}")
+    for name in conditions or manifest["algorithms"]:
+        counts = [("demo", manifest["demos"]), ("trial", manifest["trials"])]
+        if conditions is not None:
+            counts.append(("catch", catch))  # a set with factors: catch stimuli per condition
+        for role, count in counts:
+            have = sum(1 for e in entries if e.condition == name and e.role == role)
+            _require(have == count, path, f"{name}: {have} {role} stimuli, manifest says {count}")
+    if conditions is None:
+        have = sum(1 for e in entries if e.role == "catch")
+        _require(have == catch, path, f"{have} catch stimuli, manifest says {catch}")
     return StimulusSet(root=root, manifest=manifest, entries=entries)

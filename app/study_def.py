@@ -11,6 +11,26 @@ the comprehension check, the end questionnaire and the completion code rule. See
 and ``trials`` scored videos of it. ``design = "within"`` shows every participant every condition,
 one block of ``trials_per_block`` scored videos per condition, in a counterbalanced order
 (``app.services.blocks``); such a study sets ``trials_per_block`` instead of ``trials``.
+
+Conditions with more factors than the algorithm. A condition is a combination of an algorithm,
+a team size, a clutter level and a video length. Without a ``[factors]`` table every condition
+is one algorithm, shown with the study-wide ``n_agents``, ``[video] clutter`` and ``[video]
+seconds`` (today's studies, whose conditions are named by their algorithm alone). A ``[factors]``
+table lists two or more levels of any of ``n_agents``, ``clutter`` and ``seconds``; the
+conditions are then every combination of an algorithm of ``conditions`` with one level of each
+listed factor (a full factorial design)::
+
+    conditions = ["scripted_pd", "ours"]
+    [factors]
+    clutter = ["none", "high"]          # 2 algorithms x 2 clutter levels = 4 conditions
+
+A factor listed in ``[factors]`` is not also set study-wide (``n_agents``, ``[video] clutter``,
+``[video] seconds``); those that are not listed keep the study-wide value for every condition.
+Each condition is named by its algorithm and its levels of the listed factors, in the order
+n_agents, clutter, seconds, joined by ``/``: ``ours/12-agents``, ``ours/high-clutter``,
+``ours/no-clutter/10s`` (``condition_specs``). The name is what the database, the monitor and
+every export call the condition; the exports add its algorithm, n_agents, clutter and seconds
+in columns of their own.
 """
 
 from __future__ import annotations
@@ -18,11 +38,16 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Literal
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-__all__ = ["StudyDefinition", "ScoreRule", "load_study_definition"]
+__all__ = ["ConditionSpec", "Factors", "StudyDefinition", "ScoreRule", "condition_name",
+           "load_study_definition"]
+
+FACTORS = ("n_agents", "clutter", "seconds")
+ClutterLevel = Literal["none", "medium", "high"]
 
 SLUG_PATTERN = r"^[a-z0-9][a-z0-9-]{0,62}$"
 
@@ -40,7 +65,91 @@ class VideoSpec(_Strict):
     formats: tuple[Literal["webm", "mp4"], ...] = Field(("mp4",), min_length=1)
     # Distractor shapes drawn into the videos (the same ones in a stimulus's question and review
     # video); "none" is the authors' protocol.
-    clutter: Literal["none", "medium", "high"] = "none"
+    clutter: ClutterLevel = "none"
+
+
+@dataclass(frozen=True)
+class ConditionSpec:
+    """One condition: what its videos show (see the module docstring)."""
+
+    name: str
+    algorithm: str
+    n_agents: int
+    clutter: str
+    seconds: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "algorithm": self.algorithm, "n_agents": self.n_agents,
+                "clutter": self.clutter, "seconds": float(self.seconds)}
+
+    @staticmethod
+    def from_dict(raw: dict[str, Any]) -> ConditionSpec:
+        return ConditionSpec(name=str(raw["name"]), algorithm=str(raw["algorithm"]),
+                             n_agents=int(raw["n_agents"]), clutter=str(raw["clutter"]),
+                             seconds=float(raw["seconds"]))
+
+
+_CLUTTER_WORD = {"none": "no-clutter", "medium": "medium-clutter", "high": "high-clutter"}
+
+
+def condition_name(algorithm: str, levels: dict[str, Any]) -> str:
+    """A condition's name: the algorithm, then each varied factor's level (``levels`` holds only
+    the factors that vary), e.g. ``ours/12-agents/high-clutter/10s``."""
+    parts = [algorithm]
+    if "n_agents" in levels:
+        parts.append(f"{int(levels['n_agents'])}-agents")
+    if "clutter" in levels:
+        parts.append(_CLUTTER_WORD[levels["clutter"]])
+    if "seconds" in levels:
+        parts.append(f"{float(levels['seconds']):g}s")
+    return "/".join(parts)
+
+
+def _distinct_levels(name: str, values: tuple[Any, ...] | None) -> tuple[Any, ...] | None:
+    if values is None:
+        return None
+    if len(values) < 2:
+        raise ValueError(f"a factor needs at least two levels (one level is a study-wide "
+                         f"setting: set {'[video] ' if name != 'n_agents' else ''}{name} instead)")
+    seen: set[Any] = set()
+    for value in values:
+        if value in seen:
+            raise ValueError(f"{value!r} is listed twice: two conditions would be identical")
+        seen.add(value)
+    return values
+
+
+class Factors(_Strict):
+    """Factors crossed with the algorithms; each lists two or more levels (None: not varied)."""
+
+    n_agents: tuple[Annotated[int, Field(ge=2, le=20)], ...] | None = None
+    clutter: tuple[ClutterLevel, ...] | None = None
+    seconds: tuple[Annotated[float, Field(gt=0, le=60)], ...] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            unknown = sorted(set(data) - set(FACTORS))
+            if unknown:
+                raise ValueError(
+                    f"unknown factor {', '.join(map(repr, unknown))}; the factors a condition can "
+                    f"vary are {', '.join(FACTORS)} (the algorithms are the conditions list)")
+        return data
+
+    @field_validator("n_agents", "clutter", "seconds")
+    @classmethod
+    def _levels(cls, value: tuple[Any, ...] | None, info: Any) -> tuple[Any, ...] | None:
+        return _distinct_levels(info.field_name, value)
+
+    @property
+    def varied(self) -> dict[str, tuple[Any, ...]]:
+        """The listed factors and their levels, in the order n_agents, clutter, seconds."""
+        return {f: getattr(self, f) for f in FACTORS if getattr(self, f) is not None}
+
+    @property
+    def combinations(self) -> int:
+        return math.prod(len(v) for v in self.varied.values())
 
 
 class ScoreRule(_Strict):
@@ -143,7 +252,8 @@ class StudyDefinition(_Strict):
     pool: int | None = Field(None, ge=1, le=5000)
     n_agents: int = Field(6, ge=2, le=20)
     # Attention checks: this many extra scored videos whose leader is unmistakable (only it moves),
-    # mixed in among the scored ones at random places; reported apart from the conditions.
+    # mixed in among the scored ones at random places (within subjects: across the blocks, each
+    # shown with the settings of the block it falls in); reported apart from the conditions.
     catch_trials: int = Field(0, ge=0, le=50)
     # Exclude a participant who fails (answers wrongly) at least this many catch trials; default
     # 1 when there are catch trials; 0 never excludes (the catch results are still reported).
@@ -151,6 +261,8 @@ class StudyDefinition(_Strict):
     seed: int | None = Field(None, ge=0)  # None: a secret random seed (app.study_seeds)
     stimuli: Path | None = None
     video: VideoSpec = VideoSpec()
+    # Factors crossed with the algorithms (module docstring); empty: a condition is an algorithm.
+    factors: Factors = Factors()
     score: ScoreRule = ScoreRule()
     confidence: Confidence = Confidence()
     assignment: Assignment = Assignment()
@@ -170,6 +282,37 @@ class StudyDefinition(_Strict):
         return value
 
     @model_validator(mode="after")
+    def _factors(self) -> StudyDefinition:
+        varied = self.factors.varied
+        both = [f"{'' if f == 'n_agents' else 'video.'}{f}" for f in varied
+                if (f in self.model_fields_set if f == "n_agents" else f in self.video.model_fields_set)]
+        if both:
+            raise ValueError(f"factors: {', '.join(both)} is set study-wide and listed in [factors]; "
+                             f"a factor's levels are in [factors] only (remove the study-wide one)")
+        return self
+
+    def condition_count(self, n_algorithms: int) -> int:
+        """Conditions the study has with ``n_algorithms`` algorithms: times every factor's levels."""
+        return n_algorithms * self.factors.combinations
+
+    def condition_specs(self, algorithms: tuple[str, ...] | list[str]) -> tuple[ConditionSpec, ...]:
+        """Every condition, algorithm by algorithm, then the factors' levels in the order listed
+        (the last factor varying fastest); named as the module docstring says."""
+        varied = self.factors.varied
+        combos: list[dict[str, Any]] = [{}]
+        for factor, levels in varied.items():
+            combos = [{**c, factor: level} for c in combos for level in levels]
+        specs = []
+        for algorithm in algorithms:
+            for combo in combos:
+                specs.append(ConditionSpec(
+                    name=condition_name(algorithm, combo), algorithm=algorithm,
+                    n_agents=int(combo.get("n_agents", self.n_agents)),
+                    clutter=str(combo.get("clutter", self.video.clutter)),
+                    seconds=float(combo.get("seconds", self.video.seconds))))
+        return tuple(specs)
+
+    @model_validator(mode="after")
     def _design(self) -> StudyDefinition:
         if self.design == "between":
             if self.trials_per_block is not None:
@@ -180,9 +323,10 @@ class StudyDefinition(_Strict):
             raise ValueError("trials_per_block: a within-subjects study (design = \"within\") "
                              "needs the number of scored videos per condition block")
         if isinstance(self.conditions, tuple):
-            if len(self.conditions) < 2:
+            count = self.condition_count(len(self.conditions))
+            if count < 2:
                 raise ValueError("design: a within-subjects study needs at least two conditions")
-            needed = self.trials_per_block * len(self.conditions)
+            needed = self.trials_per_block * count
             if self.pool is not None and self.pool < needed:
                 raise ValueError(
                     f"pool = {self.pool} is smaller than trials_per_block x conditions = {needed}: "
@@ -197,9 +341,6 @@ class StudyDefinition(_Strict):
                 raise ValueError("exclude_if_catch_failed: the study has no catch trials "
                                  "(catch_trials = 0), so no one can fail one")
             return self
-        if self.design == "within":
-            raise ValueError("catch_trials: catch trials are mixed into a between-subjects "
-                             "study's scored videos; a within-subjects study cannot have them yet")
         if self.exclude_if_catch_failed is not None and self.exclude_if_catch_failed > self.catch_trials:
             raise ValueError(f"exclude_if_catch_failed = {self.exclude_if_catch_failed} is more than "
                              f"catch_trials = {self.catch_trials}: no participant could be excluded")

@@ -229,6 +229,8 @@
   }
   function begin(tr, score) {
     trial = tr;
+    // Each condition has its own video length: the countdown runs over this trial's.
+    if (tr.seconds) { config.seconds = tr.seconds; }
     t = {loaded: now()};
     t.issued = t.loaded - (tr.elapsed || 0) * 1000;
     choice = null; replays = 0; videoTime = null; answerKey = null; feedback = null; moved = false;

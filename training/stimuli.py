@@ -48,6 +48,17 @@ videos of every stimulus, the same in each, laid out from (seed, role, index) --
 leader -- so trial i of every algorithm has the same distractors, like its start. The manifest's
 ``video.clutter`` records the level (a manifest without it is ``"none"``), and the level is part of
 every file token, so a set rebuilt with another level gets new files.
+
+Conditions with more factors. ``conditions=[{"name", "algorithm", "n_agents", "clutter",
+"seconds"}, ...]`` (a study's ``[factors]``, ``app.study_def.ConditionSpec.as_dict``) renders
+each condition's demos and trials with that condition's team size, clutter and length, and
+(with ``catch=K``) K catch stimuli per condition with the same settings, so a catch video looks
+like the scored videos of the block it is shown in. The manifest then lists the conditions
+(``"conditions"``) and names each stimulus's (``"condition"``); ``n_agents``, ``video.seconds``
+and ``video.clutter`` stay the set-wide defaults. Stimulus ids, display numbers and file tokens
+are keyed by the condition's name instead of the algorithm's. Conditions that are the algorithms
+themselves with the set-wide settings (no factor varied) give the manifest of a plain set, byte
+for byte.
 """
 
 from __future__ import annotations
@@ -78,7 +89,7 @@ CATCH_CONTROLLER = "leader_only"
 _VIDEO_FORMATS = ("webm", "mp4")
 
 # Domain tags keep the different streams drawn from one seed apart.
-_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER, _LABELS, _CLUTTER = 1, 2, 3, 4, 5, 6, 7
+_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER, _LABELS, _CLUTTER, _CONDITION = 1, 2, 3, 4, 5, 6, 7, 8
 CLUTTER_LEVELS = ("none", "medium", "high")
 _HEX16 = re.compile(r"^[0-9a-f]{16}$")
 
@@ -146,6 +157,12 @@ class _Task:
     formats: tuple[str, ...]
     media: str
     clutter: str = "none"
+    condition: str | None = None  # the condition's name in a set with factors; None: plain set
+
+    @property
+    def place_name(self) -> str:
+        """What ids and display numbers are keyed by: the condition, else the algorithm."""
+        return self.condition if self.condition is not None else self.algorithm
 
 
 _CONTROLLERS: dict[str, Any] = {}
@@ -168,13 +185,15 @@ def _run_task(task: _Task) -> dict[str, Any]:
         _CONTROLLERS[task.algorithm] = load_controller(task.algorithm)
     cfg = LeaderFollowerConfig(n_agents=task.n_agents, goal_at_top=True)
     ep = rollout(_CONTROLLERS[task.algorithm], cfg, 1, task.episode_seed)
-    ep.labels = display_labels(task.seed, task.algorithm, task.role, task.index, task.n_agents)[None]
+    ep.labels = display_labels(task.seed, task.place_name, task.role, task.index, task.n_agents)[None]
     spec = VideoSpec(task.size, task.fps, task.seconds, clutter=task.clutter,
                      clutter_seed=_clutter_seed(task.seed, task.role, task.index))
     place = (_key(task.algorithm), ROLES.index(task.role), task.index, task.size, task.fps,
              int(round(task.seconds * 1000)), RENDER_VERSION, task.n_agents, _digest(ep))
     if task.clutter != "none":  # sets without clutter keep the names they always had
         place += (_CLUTTER, CLUTTER_LEVELS.index(task.clutter))
+    if task.condition is not None:  # two conditions never share a file
+        place += (_CONDITION, _key(task.condition))
     media = Path(task.media)
     files: dict[str, Any] = {}
     written = kept = 0
@@ -225,6 +244,32 @@ def _check_algorithms(algorithms: str | Sequence[str]) -> list[str]:
             f"controller{'s' if len(missing) > 1 else ''} not available: {', '.join(missing)}; "
             f"available now: {', '.join(available)} (or the path of a checkpoint file)")
     return algorithms
+
+
+def _check_conditions(conditions: Sequence[dict[str, Any]] | None, algorithms: list[str], n_agents: int,
+                      clutter: str, seconds: float) -> list[dict[str, Any]] | None:
+    """The conditions of a set with factors, checked; None when they are the plain algorithms."""
+    if conditions is None:
+        return None
+    specs = []
+    for raw in conditions:
+        spec = {"name": str(raw["name"]), "algorithm": str(raw["algorithm"]),
+                "n_agents": _check_count("n_agents", raw["n_agents"], 2), "clutter": str(raw["clutter"]),
+                "seconds": float(raw["seconds"])}
+        if spec["clutter"] not in CLUTTER_LEVELS:
+            raise ValueError(f"condition {spec['name']}: clutter must be one of {', '.join(CLUTTER_LEVELS)}")
+        if spec["algorithm"] not in algorithms:
+            raise ValueError(f"condition {spec['name']}: algorithm {spec['algorithm']!r} is not among {algorithms}")
+        specs.append(spec)
+    names = [c["name"] for c in specs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"two conditions share a name: {names}")
+    settings = [(c["algorithm"], c["n_agents"], c["clutter"], c["seconds"]) for c in specs]
+    if len(set(settings)) != len(settings):
+        raise ValueError("two conditions have the same algorithm, n_agents, clutter and seconds")
+    plain = [{"name": a, "algorithm": a, "n_agents": n_agents, "clutter": clutter, "seconds": float(seconds)}
+             for a in algorithms]
+    return None if specs == plain else specs
 
 
 def _is_checkpoint(name: str) -> bool:
@@ -292,8 +337,12 @@ def _alive(pid: int) -> bool:
 def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], demos: int = 3, trials: int = 50,
                        n_agents: int = 6, seed: int = 0, size: int = 480, seconds: float = 5.0, fps: int = 30,
                        formats: str | Sequence[str] = ("webm", "mp4"), workers: int = 2,
-                       progress: bool = True, clutter: str = "none", catch: int = 0) -> Path:
+                       progress: bool = True, clutter: str = "none", catch: int = 0,
+                       conditions: Sequence[dict[str, Any]] | None = None) -> Path:
     """Build (or complete) a stimulus set in ``out_dir`` and return the path of its manifest.json.
+
+    ``conditions`` (optional): the conditions of a study with factors (module docstring); their
+    algorithms must be among ``algorithms``.
 
     Raises ValueError for bad arguments, naming the available controllers when one is not there.
     """
@@ -312,17 +361,29 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     if clutter not in CLUTTER_LEVELS:
         raise ValueError(f"clutter must be one of {', '.join(CLUTTER_LEVELS)}, got {clutter!r}")
     VideoSpec(size, fps, seconds)  # checks size, fps and seconds
+    specs = _check_conditions(conditions, algorithms, n_agents, clutter, seconds)
+    for spec in specs or ():
+        VideoSpec(size, fps, spec["seconds"])
     for name in algorithms:
         load_controller(name)  # fail before any work if an artifact is broken
 
     out = Path(out_dir)
     media = out / MEDIA_DIR
     media.mkdir(parents=True, exist_ok=True)
-    tasks = [_Task(algorithm, role, i, seed, _episode_seed(seed, role, i), n_agents, size, fps, float(seconds),
-                   formats, str(media), clutter)
-             for algorithm in algorithms for role, count in (("demo", demos), ("trial", trials)) for i in range(count)]
-    tasks += [_Task(CATCH_CONTROLLER, "catch", i, seed, _episode_seed(seed, "catch", i), n_agents, size, fps,
-                    float(seconds), formats, str(media), clutter) for i in range(catch)]
+    if specs is None:
+        tasks = [_Task(algorithm, role, i, seed, _episode_seed(seed, role, i), n_agents, size, fps, float(seconds),
+                       formats, str(media), clutter)
+                 for algorithm in algorithms for role, count in (("demo", demos), ("trial", trials))
+                 for i in range(count)]
+        tasks += [_Task(CATCH_CONTROLLER, "catch", i, seed, _episode_seed(seed, "catch", i), n_agents, size, fps,
+                        float(seconds), formats, str(media), clutter) for i in range(catch)]
+    else:
+        tasks = [_Task(c["algorithm"], role, i, seed, _episode_seed(seed, role, i), c["n_agents"], size, fps,
+                       c["seconds"], formats, str(media), c["clutter"], c["name"])
+                 for c in specs for role, count in (("demo", demos), ("trial", trials)) for i in range(count)]
+        tasks += [_Task(CATCH_CONTROLLER, "catch", i, seed, _episode_seed(seed, "catch", i), c["n_agents"], size,
+                        fps, c["seconds"], formats, str(media), c["clutter"], c["name"])
+                  for c in specs for i in range(catch)]
     with _BuildLock(out), open(out / "build.log", "a", encoding="utf-8") as log:
         for stale in media.glob(".*.part"):
             stale.unlink(missing_ok=True)  # half-written files of an interrupted build
@@ -334,12 +395,15 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
         results = _execute(tasks, workers, progress, log)
         stimuli = []
         for task, res in zip(tasks, results, strict=True):
-            stimuli.append({
-                "id": _token(seed, _ID, _key(task.algorithm), ROLES.index(task.role), task.index),
+            entry = {
+                "id": _token(seed, _ID, _key(task.place_name), ROLES.index(task.role), task.index),
                 "algorithm": task.algorithm, "role": task.role, "index": task.index,
-                "leader_label": res["leader_label"], "labels": res["labels"], "n_agents": n_agents,
+                "leader_label": res["leader_label"], "labels": res["labels"], "n_agents": task.n_agents,
                 "seed": task.episode_seed, "goal": res["goal"], "success": res["success"], "files": res["files"],
-            })
+            }
+            if task.condition is not None:
+                entry["condition"] = task.condition
+            stimuli.append(entry)
         manifest = {
             "format": MANIFEST_FORMAT, "schema_version": SCHEMA_VERSION, "created_by": _created_by(),
             "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials, "catch": catch,
@@ -348,6 +412,8 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
                       "clutter": clutter},
             "stimuli": stimuli,
         }
+        if specs is not None:
+            manifest["conditions"] = specs
         path = out / MANIFEST_NAME
         tmp = out / f".{MANIFEST_NAME}.part"
         tmp.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
@@ -458,6 +524,25 @@ def _is_int(value: Any, low: int = 0) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= low
 
 
+def _validate_conditions(data: dict[str, Any], algorithms: list[str]) -> dict[str, dict[str, Any]] | None:
+    """The manifest's conditions by name (a set with factors), or None (a plain set)."""
+    if "conditions" not in data:
+        return None
+    raw = data["conditions"]
+    _need(isinstance(raw, list) and raw, "'conditions' must be a non-empty list")
+    found: dict[str, dict[str, Any]] = {}
+    for c in raw:
+        _need(isinstance(c, dict) and isinstance(c.get("name"), str) and c["name"], f"condition {c!r} needs a name")
+        _need(c["name"] not in found, f"condition {c['name']!r} appears twice")
+        _need(c.get("algorithm") in algorithms, f"condition {c['name']}: algorithm {c.get('algorithm')!r} is not among {algorithms}")
+        _need(_is_int(c.get("n_agents"), 2), f"condition {c['name']}: n_agents must be an integer >= 2")
+        _need(c.get("clutter") in CLUTTER_LEVELS, f"condition {c['name']}: clutter must be one of {list(CLUTTER_LEVELS)}")
+        _need(isinstance(c.get("seconds"), int | float) and not isinstance(c.get("seconds"), bool) and c["seconds"] > 0,
+              f"condition {c['name']}: seconds must be positive")
+        found[c["name"]] = c
+    return found
+
+
 def _validate(data: dict[str, Any]) -> None:
     for key in ("seed", "demos", "trials"):
         _need(_is_int(data.get(key)), f"{key!r} must be an integer >= 0, got {data.get(key)!r}")
@@ -478,6 +563,7 @@ def _validate(data: dict[str, Any]) -> None:
           f"'video.clutter' must be one of {list(CLUTTER_LEVELS)}, got {video.get('clutter')!r}")
     stimuli = data.get("stimuli")
     _need(isinstance(stimuli, list), "'stimuli' must be a list")
+    conditions = _validate_conditions(data, algorithms)
     seen_ids: set[str] = set()
     seen_files: set[str] = set()
     places: dict[tuple[str, str], list[int]] = {}
@@ -495,10 +581,19 @@ def _validate(data: dict[str, Any]) -> None:
         else:
             _need(s.get("algorithm") in algorithms, f"{where}: algorithm {s.get('algorithm')!r} is not among {algorithms}")
         _need(_is_int(s.get("index")), f"{where}: index must be an integer >= 0")
-        _need(s.get("n_agents") == data["n_agents"], f"{where}: n_agents {s.get('n_agents')!r} differs from the set's {data['n_agents']}")
+        n_agents = data["n_agents"]
+        if conditions is not None:
+            condition = conditions.get(s.get("condition"))
+            _need(condition is not None, f"{where}: condition {s.get('condition')!r} is not among {list(conditions)}")
+            _need(s["role"] == "catch" or condition["algorithm"] == s["algorithm"],
+                  f"{where}: algorithm {s['algorithm']!r} is not its condition's {condition['algorithm']!r}")
+            n_agents = condition["n_agents"]
+        else:
+            _need("condition" not in s, f"{where}: names a condition, but the manifest lists none")
+        _need(s.get("n_agents") == n_agents, f"{where}: n_agents {s.get('n_agents')!r} differs from the {n_agents} expected")
         labels = s.get("labels")
-        _need(isinstance(labels, list) and len(labels) == data["n_agents"] and all(_is_int(v, 1) for v in labels)
-              and len(set(labels)) == len(labels), f"{where}: labels must be {data['n_agents']} distinct integers >= 1")
+        _need(isinstance(labels, list) and len(labels) == n_agents and all(_is_int(v, 1) for v in labels)
+              and len(set(labels)) == len(labels), f"{where}: labels must be {n_agents} distinct integers >= 1")
         _need(s.get("leader_label") in labels, f"{where}: leader_label {s.get('leader_label')!r} is not one of the labels")
         _need(_is_int(s.get("seed")), f"{where}: seed must be an integer >= 0")
         goal = s.get("goal")
@@ -520,7 +615,13 @@ def _validate(data: dict[str, Any]) -> None:
         for name in _file_names(s):
             _need(name not in seen_files, f"{where}: file {name} is named twice in the manifest")
             seen_files.add(name)
-        places.setdefault((s["algorithm"], s["role"]), []).append(s["index"])
+        places.setdefault((s.get("condition", s["algorithm"]), s["role"]), []).append(s["index"])
+    if conditions is not None:
+        for name in conditions:
+            for role, count in (("demo", data["demos"]), ("trial", data["trials"]), ("catch", data.get("catch", 0))):
+                got = sorted(places.get((name, role), []))
+                _need(got == list(range(count)), f"{name} {role}s: indices {got} where 0..{count - 1} were expected")
+        return
     for algorithm in algorithms:
         for role, count in (("demo", data["demos"]), ("trial", data["trials"])):
             got = sorted(places.get((algorithm, role), []))

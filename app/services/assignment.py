@@ -10,6 +10,7 @@ database's write lock), so two participants arriving at once cannot both take th
 from __future__ import annotations
 
 import secrets
+from collections import defaultdict
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -164,14 +165,55 @@ def _plan_blocks(session: Session, study: StudyContext, participant: Participant
     # so the blocks draw disjoint episode indices: no participant sees one episode twice.
     shared = sorted(set.intersection(*({i for c, i in trial_of if c == cid} for cid in condition_ids)))
     per_block = study.definition.trials_per_block or 0
-    drawn = secrets.SystemRandom().sample(shared, per_block * len(order))
-    plan = [(sid, 0) for sid in demos]
+    rng = secrets.SystemRandom()
+    drawn = rng.sample(shared, per_block * len(order))
+    scored: list[tuple[int, int]] = []
     for block, cid in enumerate(condition_ids, start=1):
-        plan += [(trial_of[(cid, i)], block) for i in drawn[(block - 1) * per_block:block * per_block]]
+        scored += [(trial_of[(cid, i)], block) for i in drawn[(block - 1) * per_block:block * per_block]]
+    plan = [(sid, 0) for sid in demos] + _mix_catch(session, study, scored, condition_ids, rng)
     session.execute(insert(Trial), [
         {"token": new_token(), "participant_id": participant.id, "stimulus_id": sid,
          "position": position, "is_demo": block == 0, "block": block, "issue_count": 0}
         for position, (sid, block) in enumerate(plan)])
+
+
+def _catch_stimuli(session: Session, study: StudyContext) -> dict[int | None, list[int]]:
+    """The study's catch stimulus ids in index order: by condition id in a study with factors
+    (each condition has its own), else all under None (shared by every condition)."""
+    rows = session.execute(select(Stimulus.id, Stimulus.condition_id)
+                           .where(Stimulus.study_id == study.id, Stimulus.role == "catch")
+                           .order_by(Stimulus.index, Stimulus.id)).all()
+    found: dict[int | None, list[int]] = defaultdict(list)
+    for sid, cid in rows:
+        found[cid if study.has_factors else None].append(sid)
+    return found
+
+
+def _mix_catch(session: Session, study: StudyContext, scored: list[tuple[int, int]],
+               condition_ids: list[int], rng: secrets.SystemRandom) -> list[tuple[int, int]]:
+    """Within subjects: the scored (stimulus id, block) list with the catch trials put in at
+    random places across the blocks. A catch trial joins the block it lands in (the block of the
+    scored video before it, or of the first one at the very start), and in a study with factors
+    it is that block's condition's catch video, so it looks like the block's other videos; catch
+    trial k always uses catch episode k, so no episode comes twice."""
+    count = study.definition.catch_trials
+    if not count:
+        return scored
+    catch = _catch_stimuli(session, study)
+    places = set(rng.sample(range(len(scored) + count), count))
+    mixed: list[tuple[int, int]] = []
+    rest = iter(scored)
+    k = 0
+    for position in range(len(scored) + count):
+        if position not in places:
+            mixed.append(next(rest))
+            continue
+        # The block it lands in: of the scored video before it, or of the first.
+        block = mixed[-1][1] if mixed else scored[0][1]
+        pool = catch[condition_ids[block - 1] if study.has_factors else None]
+        mixed.append((pool[k], block))
+        k += 1
+    return mixed
 
 
 def _plan_trials(session: Session, study: StudyContext, participant: Participant,
@@ -181,9 +223,7 @@ def _plan_trials(session: Session, study: StudyContext, participant: Participant
                               .order_by(Stimulus.role, Stimulus.index)).all()
     demos = [sid for sid, role in stimuli if role == "demo"]
     pool = [sid for sid, role in stimuli if role == "trial"]
-    catch = session.scalars(select(Stimulus.id).where(Stimulus.study_id == study.id,
-                                                      Stimulus.role == "catch")
-                            .order_by(Stimulus.index)).all()
+    catch = _catch_stimuli(session, study)[condition_id if study.has_factors else None]
     # Demos keep their order (the same practice for everyone); the scored videos are drawn from the
     # condition's pool (all of it without ``pool =``), the catch trials join them, and all are
     # shuffled per person, so a catch trial's place says nothing.

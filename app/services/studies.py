@@ -4,6 +4,12 @@ A study row keeps a snapshot of its definition; its conditions and stimuli (with
 are rows of their own. Re-syncing an unchanged study only refreshes texts (title, consent, ...);
 changing what participants see (conditions, numbers of trials, the stimulus set) is refused once
 anyone has taken part, because it would mix two designs in one data set.
+
+A condition row's ``algorithm`` column holds the condition's name: its algorithm's name in a
+study without ``[factors]`` (as it always has), else the name of the combination
+(``app.study_def``, e.g. ``ours/high-clutter``). What each condition shows (algorithm,
+n_agents, clutter, seconds) is kept in the study's snapshot (``resolved.condition_specs``;
+older snapshots: every condition is its algorithm with the study-wide settings).
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from sqlalchemy.orm import Session
 
 from app.models import Condition, Participant, Stimulus, Study
 from app.stimulus_set import StimulusSet
-from app.study_def import StudyDefinition
+from app.study_def import ConditionSpec, StudyDefinition
 
 __all__ = ["StudyContext", "StudyRegistry", "resolve_conditions", "sync_study"]
 
@@ -36,6 +42,30 @@ class StudyContext:
     conditions: tuple[tuple[int, str], ...]
     media_dir: Path
     is_open: bool
+    # What each condition shows, in the order of ``conditions``.
+    specs: tuple[ConditionSpec, ...] = ()
+
+    def spec(self, condition_id: int) -> ConditionSpec:
+        """The condition's algorithm, n_agents, clutter and seconds."""
+        for (cid, _), spec in zip(self.conditions, self.specs, strict=True):
+            if cid == condition_id:
+                return spec
+        raise KeyError(condition_id)
+
+    def spec_named(self, name: str) -> ConditionSpec | None:
+        return next((s for s in self.specs if s.name == name), None)
+
+    def seconds_for(self, condition_id: int) -> float:
+        """Length of the videos of a condition (the score's countdown runs over it)."""
+        try:
+            return self.spec(condition_id).seconds
+        except KeyError:
+            return self.seconds
+
+    @property
+    def has_factors(self) -> bool:
+        """Whether a condition is more than its algorithm (the study has ``[factors]``)."""
+        return bool(self.definition.factors.varied)
 
     @property
     def title(self) -> str:
@@ -64,16 +94,22 @@ class StudyContext:
     def from_row(study: Study) -> StudyContext:
         resolved = study.definition["resolved"]
         definition = StudyDefinition.model_validate(study.definition["definition"])
+        conditions = tuple((c.id, c.algorithm) for c in study.conditions)
+        seconds = float(resolved["seconds"])
+        stored = {c["name"]: ConditionSpec.from_dict(c) for c in resolved.get("condition_specs", [])}
+        specs = tuple(stored.get(name) or ConditionSpec(name, name, definition.n_agents,
+                                                        definition.video.clutter, seconds)
+                      for _, name in conditions)
         return StudyContext(
-            id=study.id, slug=study.slug, definition=definition, seconds=float(resolved["seconds"]),
-            formats=tuple(resolved["formats"]),
-            conditions=tuple((c.id, c.algorithm) for c in study.conditions),
-            media_dir=Path(resolved["media_dir"]), is_open=study.is_open)
+            id=study.id, slug=study.slug, definition=definition, seconds=seconds,
+            formats=tuple(resolved["formats"]), conditions=conditions,
+            media_dir=Path(resolved["media_dir"]), is_open=study.is_open, specs=specs)
 
 
-def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tuple[str, ...]:
+def _algorithms(definition: StudyDefinition, stimuli: StimulusSet) -> tuple[str, ...]:
     if definition.conditions == "auto":
-        if definition.design == "within" and len(stimuli.algorithms) < 2:
+        if (definition.design == "within"
+                and definition.condition_count(len(stimuli.algorithms)) < 2):
             raise ValueError(f"study {definition.name!r}: design: a within-subjects study needs at "
                              f"least two conditions; the stimulus set at {stimuli.root} has "
                              f"{', '.join(stimuli.algorithms)}")
@@ -87,8 +123,42 @@ def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tup
     return tuple(definition.conditions)
 
 
-def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[str, ...]) -> dict[str, Any]:
+def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tuple[ConditionSpec, ...]:
+    """The study's conditions, checked against what the stimulus set holds for each."""
+    algorithms = _algorithms(definition, stimuli)
+    if not definition.factors.varied:
+        # Plain conditions: the set-wide length (the set is what the videos are).
+        return tuple(ConditionSpec(a, a, definition.n_agents, definition.video.clutter,
+                                   stimuli.seconds) for a in algorithms)
+    specs = definition.condition_specs(algorithms)
+    if not stimuli.has_factors:
+        raise ValueError(
+            f"study {definition.name!r} crosses its algorithms with [factors] "
+            f"({', '.join(definition.factors.varied)}), but the stimulus set at {stimuli.root} was "
+            f"built without them; rebuild it (remove the folder) or remove [factors]")
+    held = stimuli.conditions
+    for spec in specs:
+        if len(spec.name) > 64:
+            raise ValueError(f"study {definition.name!r}: condition name {spec.name!r} is longer "
+                             f"than 64 characters; use shorter algorithm names")
+        have = held.get(spec.name)
+        if have is None:
+            raise ValueError(
+                f"study {definition.name!r}: the stimulus set at {stimuli.root} has no videos for "
+                f"condition {spec.name} (it has {', '.join(held)}); rebuild it (remove the "
+                f"folder) or change the study's conditions or [factors]")
+        if ConditionSpec.from_dict(have) != spec:
+            raise ValueError(
+                f"study {definition.name!r}: condition {spec.name}: the stimulus set at "
+                f"{stimuli.root} rendered it with {have}, the study wants {spec.as_dict()}; "
+                f"rebuild it (remove the folder)")
+    return specs
+
+
+def _plan(definition: StudyDefinition, stimuli: StimulusSet,
+          specs: tuple[ConditionSpec, ...]) -> dict[str, Any]:
     chosen = {}
+    conditions = tuple(s.name for s in specs)
     for algorithm in conditions:
         demos = stimuli.of(algorithm, "demo")
         trials = stimuli.of(algorithm, "trial")
@@ -110,7 +180,18 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[s
                     f"the same episode twice")
         chosen[algorithm] = [e.key for e in demos[:definition.demos] + trials[:pool]]
     plan: dict[str, Any] = {"conditions": list(conditions), "stimuli": chosen}
-    if definition.catch_trials:  # plans without catch trials keep their fingerprints
+    if definition.catch_trials and definition.factors.varied:
+        # Catch stimuli per condition, rendered like its videos.
+        plan["catch"] = {}
+        for name in conditions:
+            catch = stimuli.catch_for(name)
+            if len(catch) < definition.catch_trials:
+                raise ValueError(
+                    f"study {definition.name!r}: catch_trials = {definition.catch_trials}, but the "
+                    f"stimulus set at {stimuli.root} has {len(catch)} catch stimuli for {name}; "
+                    f"rebuild it (remove the folder) or lower catch_trials")
+            plan["catch"][name] = [e.key for e in catch[:definition.catch_trials]]
+    elif definition.catch_trials:  # plans without catch trials keep their fingerprints
         catch = stimuli.catch
         if len(catch) < definition.catch_trials:
             raise ValueError(
@@ -120,6 +201,8 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet, conditions: tuple[s
         plan["catch"] = [e.key for e in catch[:definition.catch_trials]]
     if stimuli.clutter != "none":  # plans without clutter keep their fingerprints
         plan["clutter"] = stimuli.clutter
+    if definition.factors.varied:  # plans of plain conditions keep their fingerprints
+        plan["factors"] = [s.as_dict() for s in specs]
     if definition.design == "within":  # between-subjects plans keep their fingerprints
         plan["design"] = {"design": "within", "trials_per_block": definition.trials_per_block}
     return plan
@@ -131,23 +214,25 @@ def _fingerprint(plan: dict[str, Any]) -> str:
 
 def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusSet) -> Study:
     """Create or update the study from its definition and stimulus set; returns the row."""
-    conditions = resolve_conditions(definition, stimuli)
-    sizes = {e.n_agents for e in stimuli.entries if e.algorithm in conditions}
-    if sizes != {definition.n_agents}:
+    specs = resolve_conditions(definition, stimuli)
+    conditions = tuple(s.name for s in specs)
+    sizes = {e.n_agents for e in stimuli.entries if e.condition in conditions}
+    if not definition.factors.varied and sizes != {definition.n_agents}:
         raise ValueError(f"study {definition.name!r} wants {definition.n_agents} agents; the "
                          f"stimulus set at {stimuli.root} has {sorted(sizes)}")
-    if stimuli.clutter != definition.video.clutter:
+    if not definition.factors.varied and stimuli.clutter != definition.video.clutter:
         raise ValueError(
             f"study {definition.name!r}: video.clutter = {definition.video.clutter!r}, but the "
             f"stimulus set at {stimuli.root} was rendered with clutter {stimuli.clutter!r}; rebuild "
             f"it (remove the folder) or change video.clutter")
-    plan = _plan(definition, stimuli, conditions)
+    plan = _plan(definition, stimuli, specs)
     fingerprint = _fingerprint(plan)
     snapshot = {
         "definition": definition.model_dump(mode="json"),
         "resolved": {"seconds": stimuli.seconds, "formats": list(stimuli.formats),
                      "media_dir": str(stimuli.media_dir.resolve()), "fingerprint": fingerprint,
-                     "conditions": list(conditions)},
+                     "conditions": list(conditions),
+                     "condition_specs": [s.as_dict() for s in specs]},
     }
     study = session.scalar(select(Study).where(Study.slug == definition.name))
     if study is not None:
@@ -189,14 +274,20 @@ def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusS
                 question_token=entry.token(next(iter(entry.question.values()))),
                 review_token=entry.token(next(iter(entry.review.values()))),
                 poster_token=entry.token(entry.poster), formats=list(stimuli.formats)))
-    # Catch stimuli belong to no condition; their rows hang on the first one (a stimulus row needs
-    # one) and every participant's catch trials count under the participant's own condition.
-    first = session.scalar(select(Condition.id).where(Condition.study_id == study.id,
-                                                      Condition.position == 0))
-    for key in plan.get("catch", []):
+    # Catch stimuli of a plain set belong to no condition; their rows hang on the first one (a
+    # stimulus row needs one) and every catch trial counts under the condition of the participant
+    # (between subjects) or of the block it is shown in (within). A study with factors has catch
+    # stimuli per condition, each row on its own condition.
+    ids = dict(session.execute(select(Condition.algorithm, Condition.id)
+                               .where(Condition.study_id == study.id)).all())
+    first = ids[conditions[0]]
+    catch_plan = plan.get("catch", [])
+    placed = ([(ids[name], key) for name, keys in catch_plan.items() for key in keys]
+              if isinstance(catch_plan, dict) else [(first, key) for key in catch_plan])
+    for condition_id, key in placed:
         entry = by_key[key]
         session.add(Stimulus(
-            study_id=study.id, condition_id=first, stimulus_key=entry.key, role="catch",
+            study_id=study.id, condition_id=condition_id, stimulus_key=entry.key, role="catch",
             index=entry.index, leader_label=entry.leader_label, labels=list(entry.labels),
             n_agents=entry.n_agents, seed=entry.seed, success=entry.success,
             question_token=entry.token(next(iter(entry.question.values()))),

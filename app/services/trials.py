@@ -90,7 +90,8 @@ def stop_score(study: StudyContext, trial: Trial) -> Scored | None:
     if trial.stopped_at is None or trial.issued_at is None:
         return None
     leader = trial.stimulus.leader_label
-    return score_answer(study.definition.score, study.seconds, choice=leader, leader=leader,
+    return score_answer(study.definition.score, study.seconds_for(trial.stimulus.condition_id),
+                        choice=leader, leader=leader,
                         reported_video_time=trial.stop_video_time, issued_at=trial.issued_at,
                         stopped_at=trial.stopped_at, received_at=trial.stopped_at)
 
@@ -114,7 +115,7 @@ def record_stop(session: Session, study: StudyContext, participant: Participant,
         raise Conflict(Msg.NOT_ISSUED)
     if trial.stopped_at is None:
         trial.stopped_at = now
-        trial.stop_video_time = min(video_time, study.seconds)
+        trial.stop_video_time = min(video_time, study.seconds_for(trial.stimulus.condition_id))
         trial.stop_client_ms = client_ms
     return trial
 
@@ -130,8 +131,9 @@ def _validate(study: StudyContext, stimulus: Stimulus, body: AnswerIn) -> None:
                       f"(got {body.confidence}).")
     if slider.require_move and body.confidence_moved is not True:
         raise Invalid(Msg.CONFIDENCE_NOT_MOVED)
-    if body.video_time is not None and body.video_time > study.seconds + 0.5:
-        raise Invalid(f"video_time {body.video_time} is past the end of the {study.seconds:g}-s video.")
+    seconds = study.seconds_for(stimulus.condition_id)
+    if body.video_time is not None and body.video_time > seconds + 0.5:
+        raise Invalid(f"video_time {body.video_time} is past the end of the {seconds:g}-s video.")
 
 
 def _result(session: Session, study: StudyContext, participant: Participant, answer: Answer,
@@ -163,7 +165,8 @@ def submit_answer(session: Session, study: StudyContext, participant: Participan
     video_time = body.video_time
     if video_time is None and trial.stop_video_time is not None:
         video_time = trial.stop_video_time
-    scored = score_answer(study.definition.score, study.seconds, choice=body.choice,
+    scored = score_answer(study.definition.score, study.seconds_for(stimulus.condition_id),
+                          choice=body.choice,
                           leader=stimulus.leader_label, reported_video_time=video_time,
                           issued_at=trial.issued_at, stopped_at=trial.stopped_at, received_at=now)
     space_to_click = (body.click_ms - body.space_ms

@@ -50,7 +50,7 @@ def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token
                       stimulus.formats, session_token),
         poster=media_url(study.slug, view.trial.token, "poster", stimulus.poster_token, "png",
                          site.secret, session_token),
-        seconds=study.seconds, elapsed=T.elapsed_seconds(view.trial, site.now()),
+        seconds=study.seconds_for(stimulus.condition_id), elapsed=T.elapsed_seconds(view.trial, site.now()),
         stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time,
         stop_points=stopped.score if stopped else None,
         stop_clamped=stopped.clamped if stopped else False)

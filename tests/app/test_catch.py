@@ -180,8 +180,6 @@ def test_default_has_no_catch_trials(tmp_path: Path, catch_set: Path) -> None:
     ({"catch_trials": "2", "exclude_if_catch_failed": "3"}, "exclude_if_catch_failed",
      "more than catch_trials = 2"),
     ({"exclude_if_catch_failed": "1"}, "exclude_if_catch_failed", "no catch trials"),
-    ({"catch_trials": "1", "design": '"within"', "trials": None, "trials_per_block": "1"},
-     "catch_trials", "within-subjects"),
 ])
 def test_bad_catch_values_name_the_key(tmp_path: Path, catch_set: Path, overrides: dict,
                                        key: str, phrase: str) -> None:
