@@ -41,9 +41,10 @@ class GeeContrast:
     n_participants: int
     working_correlation: float | None
     note: str = ""
+    exclusions: str = "none"  # "catch": fitted without the participants the catch rule excludes
 
     def row(self) -> list[object]:
-        return ["completed", GEE_MODEL, self.comparison, self.condition, self.reference,
+        return ["completed", self.exclusions, GEE_MODEL, self.comparison, self.condition, self.reference,
                 self.estimate, self.std_error, self.odds_ratio, self.or_low, self.or_high,
                 self.p_value, self.n_answers, self.n_participants, self.working_correlation,
                 self.note]

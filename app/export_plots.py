@@ -63,28 +63,42 @@ def _p(results: dict, measure: str) -> str:
 
 
 def human_study_png(export: StudyExport) -> bytes:
-    """Humans' score, accuracy and confidence per algorithm (completed participants), 95 % CIs."""
+    """Humans' score, accuracy and confidence per condition (completed participants), 95 % CIs.
+
+    A study with an exclusion rule (catch trials) gets two rows of panels: on top the figures with
+    the rule's exclusions applied, below those of all participants (the test p-values in the
+    titles are those of condition-tests.csv without exclusions, on the lower row only)."""
     from matplotlib.figure import Figure
 
-    rows = export.summary_for("completed")
-    names = [r.condition for r in rows]
+    variants = [("completed participants", export.summary_for("completed"), export.test_results)]
+    if export.has_exclusions:
+        variants.insert(0, ("with exclusions (catch-trial rule)",
+                            export.summary_for("completed", "catch"), {}))
     max_points = export.study.definition.score.max_points
     slider = export.study.definition.confidence
-    fig = Figure(figsize=(12, 4.2), layout="constrained")
-    axes = fig.subplots(1, 3)
-    results = export.test_results
-    _bars(axes[0], names, [r.score for r in rows], 1.0, "Humans' score" + _p(results, "mean_score"),
-          "mean points per video", max_points)
-    _bars(axes[1], names, [r.accuracy for r in rows], 100.0,
-          "Humans' accuracy" + _p(results, "accuracy"), "correct answers (%)", 100)
-    _bars(axes[2], names, [r.confidence for r in rows], 1.0,
-          "Humans' confidence" + _p(results, "mean_confidence"), f"confidence ({slider.min}-{slider.max})",
-          slider.max)
-    # Within subjects every participant is in every condition's row.
-    completed = (max((r.participants for r in rows), default=0) if export.study.within
-                 else sum(r.participants for r in rows))
-    fig.suptitle(f"{export.study.title}: {completed} completed participants, 95% intervals "
-                 f"(lower is better for the team)", fontsize=11)
+    fig = Figure(figsize=(12, 4.2 * len(variants)), layout="constrained")
+    grid = fig.subplots(len(variants), 3, squeeze=False)
+    counts = []
+    for axes, (what, rows, results) in zip(grid, variants, strict=True):
+        names = [r.condition for r in rows]
+        tag = f" ({what})" if len(variants) > 1 else ""
+        _bars(axes[0], names, [r.score for r in rows], 1.0,
+              "Humans' score" + tag + _p(results, "mean_score"), "mean points per video", max_points)
+        _bars(axes[1], names, [r.accuracy for r in rows], 100.0,
+              "Humans' accuracy" + tag + _p(results, "accuracy"), "correct answers (%)", 100)
+        _bars(axes[2], names, [r.confidence for r in rows], 1.0,
+              "Humans' confidence" + tag + _p(results, "mean_confidence"),
+              f"confidence ({slider.min}-{slider.max})", slider.max)
+        # Within subjects every participant is in every condition's row.
+        counts.append(max((r.participants for r in rows), default=0) if export.study.within
+                      else sum(r.participants for r in rows))
+    if len(variants) > 1:
+        who = (f"{counts[1]} completed participants, {counts[1] - counts[0]} excluded by the "
+               f"catch-trial rule")
+    else:
+        who = f"{counts[0]} completed participants"
+    fig.suptitle(f"{export.study.title}: {who}, 95% intervals (lower is better for the team)",
+                 fontsize=11)
     return _png(fig)
 
 

@@ -24,7 +24,7 @@ import io
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -205,11 +205,31 @@ def _s(name: str, description: str) -> Column:
 
 
 TIME = ("datetime", "ISO 8601, UTC")
+
+
+def _factor_columns(what: str, agents: bool = True) -> list[Column]:
+    """What a condition shows, beside its name (``what``: whose condition it is)."""
+    columns = [_c("algorithm", "string", "", f"The algorithm of {what} (a condition is an algorithm, "
+                  "or with the study's [factors] an algorithm with a team size, clutter and video "
+                  "length).")]
+    if agents:
+        columns.append(_c("n_agents", "integer", "agents", f"Team size of {what}."))
+    columns += [_c("clutter", "string", "", f"Distractor level (none, medium, high) of {what}."),
+                _s("seconds", f"Video length of {what}; the countdown of the score runs over it.")]
+    return columns
+
+
 TRIAL_COLUMNS = [
     _c("participant_id", "string", "", "Pseudonymous participant id: a keyed hash (HMAC-SHA256 under "
        "the site's secret key) of the participant's random public id; never a platform id."),
-    _c("condition", "string", "", "The algorithm whose video this answer is about: the participant's "
-       "condition (between subjects), or this block's condition (within subjects)."),
+    _c("condition", "string", "", "The condition this answer is in: the participant's condition "
+       "(between subjects), or the condition of this block (within subjects, catch trials "
+       "included). Its name is the algorithm's, or with the study's [factors] the algorithm and "
+       "the factors' levels, e.g. 'ours/high-clutter' (see algorithm, n_agents, clutter, seconds)."),
+    _c("algorithm", "string", "", "The algorithm (controller) of the video: the condition's, or "
+       "leader_only for a catch trial (only the leader moves)."),
+    _c("clutter", "string", "", "Distractor level (none, medium, high) of the video, its condition's."),
+    _s("seconds", "Length of the video (its condition's); the countdown of the score runs over it."),
     _c("stimulus_id", "string", "", "Id of the stimulus (video pair) in the stimulus set's manifest."),
     _c("stimulus_seed", "integer", "", "Seed of the stimulus's episode: `leaderid episodes "
        "--controller CONDITION --episodes 1 --goal-at-top --seed SEED` reproduces it."),
@@ -220,7 +240,7 @@ TRIAL_COLUMNS = [
     _c("phase", "string", "", "'demo' (practice, not scored into totals), 'scored', or 'catch' (an "
        "attention check: a video in which only the leader moves, mixed in among the scored ones "
        "and scored like them, but left out of the condition results and reported in catch.csv; "
-       "its condition is the participant's)."),
+       "its condition is the participant's, within subjects that of the block it is shown in)."),
     _c("block", "integer", "", "0 for the practice videos; else the scored block, 1-based, in the "
        "order the participant saw them (between subjects every scored video is in block 1; within "
        "subjects one block per condition, in the participant's condition_order)."),
@@ -261,8 +281,9 @@ TRIAL_COLUMNS = [
 
 PARTICIPANT_COLUMNS = [
     _c("participant_id", "string", "", TRIAL_COLUMNS[0].description),
-    _c("condition", "string", "", "Assigned algorithm (between subjects); empty if the participant "
-       "never consented, and within subjects, where every participant sees every condition (see "
+    _c("condition", "string", "", "Assigned condition (between subjects; its algorithm, team size, "
+       "clutter and length are in summary.csv and trials.csv); empty if the participant never "
+       "consented, and within subjects, where every participant sees every condition (see "
        "condition_order)."),
     _c("order_row", "integer", "", "Within subjects: the row (0-based) of the counterbalancing "
        "square (a Williams balanced Latin square; 2n rows for an odd number n of conditions) that "
@@ -321,7 +342,10 @@ PARTICIPANT_COLUMNS = [
 
 CATCH_COLUMNS = [
     _c("sample", "string", "", "'completed' or 'all' (see summary.csv)."),
-    _c("condition", "string", "", "The participants' condition; 'all' for every condition together."),
+    _c("condition", "string", "", "The condition: between subjects the participants', within "
+       "subjects that of the block each catch trial was shown in; 'all' for every condition "
+       "together (each participant once)."),
+    *_factor_columns("the condition (empty for 'all')"),
     _c("participants", "integer", "participants", "Participants with at least one catch answer."),
     _c("catch_answers", "integer", "answers", "Catch answers (attention checks)."),
     _c("catch_correct", "integer", "answers", "Correct catch answers."),
@@ -350,7 +374,9 @@ SUMMARY_COLUMNS = [
        "analysis sample, also used for the tests and the figure); 'all': every stored answer, "
        "including participants still in progress or who abandoned (the live monitor's figures)."),
     EXCLUSIONS,
-    _c("condition", "string", "", "The algorithm."),
+    _c("condition", "string", "", "The condition: its algorithm, or with the study's [factors] the "
+       "algorithm and the factors' levels (e.g. 'ours/high-clutter')."),
+    *_factor_columns("the condition"),
     _c("participants", "integer", "participants", "Participants with at least one scored answer in "
        "the sample."),
     _c("participants_completed", "integer", "participants", "Of those, how many completed."),
@@ -396,6 +422,7 @@ TEST_COLUMNS = [
 GEE_COLUMNS = [
     _c("sample", "string", "", "Answers the model uses: 'completed' (the scored answers of "
        "participants who completed the study)."),
+    EXCLUSIONS,
     _c("model", "string", "", "The model: " + GEE_MODEL + ". Only within-subjects studies "
        "(design = \"within\") have this file: every participant answers in every condition, so "
        "the answers are clustered by participant; a between-subjects study keeps the tests of "
@@ -494,7 +521,7 @@ def answer_rows(session: Session, study: StudyContext) -> list[Any]:
                Trial.issue_count.label("trial_issue_count"), Trial.stimulus_id.label("stimulus_id"),
                Trial.block.label("trial_block"), Stimulus.role.label("stimulus_role"),
                Stimulus.stimulus_key, Stimulus.seed.label("stimulus_seed"), Stimulus.n_agents,
-               Participant.public_id, Condition.algorithm)
+               Participant.public_id, Participant.order_row, Condition.algorithm)
         .join(Trial, Answer.trial_id == Trial.id)
         .join(Stimulus, Trial.stimulus_id == Stimulus.id)
         .join(Participant, Answer.participant_id == Participant.id)
@@ -520,8 +547,11 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         position = a.trial_position
         number = position + 1 if a.is_demo else position - demos + 1
         phase = "demo" if a.is_demo else ("catch" if is_catch(a) else "scored")
+        name = condition_of(study, a)
+        spec = study.spec_named(name)
         trials.rows.append([
-            pid(a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed, a.n_agents, position + 1,
+            pid(a.public_id), name, CATCH_ALGORITHM if is_catch(a) else (spec and spec.algorithm),
+            spec and spec.clutter, spec and spec.seconds, a.stimulus_key, a.stimulus_seed, a.n_agents, position + 1,
             number, phase, a.trial_block, a.leader_label, a.choice_label, a.correct,
             a.confidence, a.score, a.trial_issued_at, a.trial_stopped_at, a.received_at,
             a.trial_issue_count, a.server_stop_elapsed_ms,
@@ -580,7 +610,7 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
             for _, algorithm in study.conditions:
                 by_condition[algorithm].append(p)
                 answers_in[algorithm][p.id] = [a for a in per_person.get(p.id, [])
-                                               if a.algorithm == algorithm]
+                                               if condition_of(study, a) == algorithm]
         elif p.condition_id in algorithms:
             by_condition[algorithms[p.condition_id]].append(p)
             answers_in[algorithms[p.condition_id]][p.id] = per_person.get(p.id, [])
@@ -597,11 +627,15 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
                            if sample == "all" or p.status == ParticipantStatus.COMPLETED]
                 summaries.append(_summarise(sample, algorithm, members, answers_in[algorithm],
                                             exclusions))
-    summary = Table("summary.csv", list(SUMMARY_COLUMNS), [_summary_row(s) for s in summaries])
+    summary = Table("summary.csv", list(SUMMARY_COLUMNS),
+                    [_summary_row(s, study) for s in summaries])
     catch = _catch_table(study, by_condition, per_person, excluded) if n_catch else None
     if study.within:
         tests, results = _within_tests()
         contrasts = _gee(study, people, per_person, pid)
+        if n_catch:  # the same model without the participants the catch rule excludes
+            contrasts += _gee(study, [p for p in people if p.id not in excluded], per_person, pid,
+                              "catch")
         repeated = Table("repeated-measures.csv", list(GEE_COLUMNS),
                          [c.row() for c in contrasts])
     else:
@@ -613,6 +647,25 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
     return StudyExport(study=study, created_at=now, trials=trials, participants=participants,
                        summary=summary, tests=tests, summaries=summaries, test_results=results,
                        repeated=repeated, contrasts=contrasts, catch=catch)
+
+
+CATCH_ALGORITHM = "leader_only"
+
+
+def condition_of(study: StudyContext, answer: Any) -> str:
+    """The condition an answer row counts in: within subjects a catch trial's is that of the
+    block it was shown in (a plain set's catch stimuli hang on the first condition)."""
+    if (study.within and is_catch(answer) and answer.order_row is not None
+            and answer.trial_block >= 1):
+        return order_of(study, answer.order_row)[answer.trial_block - 1][1]
+    return answer.algorithm
+
+
+def _factors(study: StudyContext, name: str, agents: bool = True) -> list[Any]:
+    spec = study.spec_named(name)
+    if spec is None:
+        return [None] * (4 if agents else 3)
+    return ([spec.algorithm] + ([spec.n_agents] if agents else []) + [spec.clutter, spec.seconds])
 
 
 def is_catch(answer: Any) -> bool:
@@ -631,17 +684,23 @@ def _catch_table(study: StudyContext, by_condition: dict[str, list[Participant]]
     rule = (f"exclude_if_catch_failed = {study.definition.catch_rule} of "
             f"{study.definition.catch_trials}" if study.definition.catch_rule else "no exclusion")
     groups = [(a, by_condition.get(a, [])) for _, a in study.conditions]
-    groups.append(("all", [p for _, members in groups for p in members]))
+    # Every participant once (within subjects each is a member of every condition).
+    everyone = list({p.id: p for _, members in groups for p in members}.values())
+    groups.append(("all", everyone))
     for sample in SAMPLES:
         for name, members in groups:
             members = [p for p in members if sample == "all" or p.status == ParticipantStatus.COMPLETED]
-            caught = {p.id: [a for a in per_person.get(p.id, []) if is_catch(a)] for p in members}
+            # Within subjects a condition's catch answers are those shown in its block.
+            caught = {p.id: [a for a in per_person.get(p.id, []) if is_catch(a) and (
+                name == "all" or not study.within or condition_of(study, a) == name)]
+                for p in members}
             with_answers = [p for p in members if caught[p.id]]
             answers = [a for p in with_answers for a in caught[p.id]]
             correct = sum(a.correct for a in answers)
             ci = wilson(correct, len(answers))
-            table.rows.append([sample, name, len(with_answers), len(answers), correct, ci.value,
-                               ci.low, ci.high, sum(p.id in excluded for p in with_answers), rule])
+            table.rows.append([sample, name, *_factors(study, name), len(with_answers),
+                               len(answers), correct, ci.value, ci.low, ci.high,
+                               sum(p.id in excluded for p in with_answers), rule])
     return table
 
 
@@ -652,12 +711,14 @@ def _condition_order(study: StudyContext, p: Participant, algorithms: dict[int, 
 
 
 def _gee(study: StudyContext, people: Sequence[Participant], per_person: dict[int, list[Any]],
-         pid: Any) -> list[GeeContrast]:
-    """The GEE contrasts on the completed participants' scored answers."""
+         pid: Any, exclusions: str = "none") -> list[GeeContrast]:
+    """The GEE contrasts on the completed participants' scored answers (``people``: those the
+    exclusions leave)."""
     done = [p for p in people if p.status == ParticipantStatus.COMPLETED]
     rows = [(pid(p.public_id), a.algorithm, bool(a.correct))
             for p in done for a in per_person.get(p.id, []) if is_scored(a)]
-    return gee_contrasts(rows, [name for _, name in study.conditions])
+    return [replace(c, exclusions=exclusions)
+            for c in gee_contrasts(rows, [name for _, name in study.conditions])]
 
 
 WITHIN_NOTE = ("not computed: a within-subjects study's conditions share their participants, so "
@@ -692,8 +753,8 @@ def _summarise(sample: str, algorithm: str, members: list[Participant],
         exclusions=exclusions)
 
 
-def _summary_row(s: ConditionSummary) -> list[Any]:
-    return [s.sample, s.exclusions, s.condition, s.participants, s.completed, s.answers, s.correct,
+def _summary_row(s: ConditionSummary, study: StudyContext) -> list[Any]:
+    return [s.sample, s.exclusions, s.condition, *_factors(study, s.condition), s.participants, s.completed, s.answers, s.correct,
             s.accuracy.value, s.accuracy.low, s.accuracy.high,
             s.score.value, s.score.sd, s.score.low, s.score.high,
             s.confidence.value, s.confidence.sd, s.confidence.low, s.confidence.high,

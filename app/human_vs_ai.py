@@ -28,7 +28,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.export_stats import Estimate, wilson
-from app.exports import S_NOTE, TRIAL_COLUMNS, Column, Table, answer_rows, is_catch
+from app.exports import S_NOTE, TRIAL_COLUMNS, Column, Table, answer_rows, condition_of, is_catch
 from app.models import Stimulus, Study
 from app.security import pseudonym
 from app.services.studies import StudyContext
@@ -169,17 +169,21 @@ def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
     ids = sorted({a.stimulus_id for a in rows})
     stimuli = session.scalars(select(Stimulus).where(Stimulus.id.in_(ids))).all() if ids else []
     manifest_path = session.scalar(select(Study.manifest_path).where(Study.id == study.id))
-    predictions = predict_stimuli(stimuli, dict(study.conditions), manifest_path, progress)
-    seconds = study.seconds
+    # A condition's controller is its algorithm (with [factors] the name says more than that).
+    algorithm_of = {cid: spec.algorithm for (cid, _), spec in zip(study.conditions, study.specs,
+                                                                  strict=True)}
+    predictions = predict_stimuli(stimuli, algorithm_of, manifest_path, progress)
     table = Table("human-vs-ai.csv", list(COLUMNS))
     for a in rows:
+        spec = study.spec_named(a.algorithm)
+        seconds = spec.seconds if spec is not None else study.seconds  # the video's own length
         ai = predictions[a.stimulus_key]
         watched = min(max(seconds - a.time_left_used, 0.0), seconds)
         frame = min(ai.steps, math.floor(watched / seconds * ai.steps + 1e-9))
         stop_choice, stop_conf, stop_p = ai.at(frame)
         full_choice, full_conf, full_p = ai.at(ai.steps)
         table.rows.append([
-            pseudonym(secret, a.public_id), a.algorithm, a.stimulus_key, a.stimulus_seed,
+            pseudonym(secret, a.public_id), condition_of(study, a), a.stimulus_key, a.stimulus_seed,
             a.trial_position + 1, "demo" if a.is_demo else ("catch" if is_catch(a) else "scored"),
             a.leader_label,
             a.choice_label, a.correct, a.confidence, a.score, watched, frame + 1,

@@ -17,6 +17,11 @@ SD with ddof = 1). Assumptions, also stated on the page and in the README:
   far; from a small pilot it is noisy, and "the observed difference" is optimistic more often than
   not. The study's own test (``condition-tests.csv``) is Mann-Whitney U, whose efficiency relative
   to the t-test is 0.955 for normal data: plan about 5 % more participants for it.
+
+Exclusions. In a study with an exclusion rule (catch trials, ``exclude_if_catch_failed``) the
+plan is made from the participants the rule keeps (``participants.csv`` excluded = 0), as the
+analysis will be; the plan from all completed participants is given beside it
+(``PowerView.plan_all``, the page's second table, ``plan_all_participants`` in the JSON).
 """
 
 from __future__ import annotations
@@ -133,10 +138,13 @@ def parse_request(conditions: Sequence[str], a: str | None, b: str | None,
     return PowerRequest(a, b, points / 100.0)
 
 
-def accuracies_by_condition(export: StudyExport) -> dict[str, list[float]]:
-    """Per condition, the accuracy of each completed participant with scored answers."""
+def accuracies_by_condition(export: StudyExport, exclusions: bool = False) -> dict[str, list[float]]:
+    """Per condition, the accuracy of each completed participant with scored answers (with
+    ``exclusions``: of those the study's exclusion rule keeps)."""
     found: dict[str, list[float]] = {name: [] for _, name in export.study.conditions}
     for row in export.participants.dicts():
+        if exclusions and row["excluded"]:
+            continue
         if (row["stored_status"] == ParticipantStatus.COMPLETED and row["scored_answers"]
                 and row["condition"] in found):
             found[row["condition"]].append(float(row["accuracy"]))
@@ -231,8 +239,18 @@ def plan(a: str, values_a: Sequence[float], b: str, values_b: Sequence[float],
                      note="" if observed is not None else Msg.ZERO_DIFFERENCE)
 
 
-def plan_for_export(export: StudyExport, request: PowerRequest) -> PowerPlan:
-    values = accuracies_by_condition(export)
+def applies_exclusions(export: StudyExport) -> bool:
+    """Whether the study has an exclusion rule the plan follows."""
+    return export.study.definition.catch_rule > 0
+
+
+def plan_for_export(export: StudyExport, request: PowerRequest,
+                    exclusions: bool | None = None) -> PowerPlan:
+    """The plan from the completed participants, without those the exclusion rule excludes
+    (``exclusions``: default, whenever the study has a rule)."""
+    if exclusions is None:
+        exclusions = applies_exclusions(export)
+    values = accuracies_by_condition(export, exclusions)
     return plan(request.a, values[request.a], request.b, values[request.b], request.difference)
 
 
@@ -246,21 +264,31 @@ class PowerView:
     message: str = ""
     bad_input: bool = False    # the message is about the researcher's input (HTTP 422)
     form: tuple[str, str, str] = ("", "", "")  # what the form shows again: a, b, difference
+    # "catch": ``plan`` leaves out the participants the exclusion rule excludes, and ``plan_all``
+    # is the plan from every completed participant; "none": the study has no exclusion rule.
+    exclusions: str = "none"
+    plan_all: PowerPlan | None = None
 
     def as_json(self) -> dict:
-        plan = self.plan
         return {
             "conditions": list(self.conditions),
             "a": self.request.a if self.request else None,
             "b": self.request.b if self.request else None,
             "alpha": ALPHA, "power": POWER, "method": METHOD, "unit": "participant",
-            "plan": None if plan is None else {
-                "n_a": plan.n_a, "n_b": plan.n_b, "mean_accuracy_a": plan.mean_a,
-                "mean_accuracy_b": plan.mean_b, "sd_a": plan.sd_a, "sd_b": plan.sd_b,
-                "pooled_sd": plan.pooled_sd, "note": plan.note,
-                "observed": _target_json(plan.observed), "typed": _target_json(plan.typed)},
+            "exclusions": self.exclusions,
+            "plan": _plan_json(self.plan),
+            "plan_all_participants": _plan_json(self.plan_all) if self.exclusions != "none" else None,
             "message": self.message,
         }
+
+
+def _plan_json(plan: PowerPlan | None) -> dict | None:
+    if plan is None:
+        return None
+    return {"n_a": plan.n_a, "n_b": plan.n_b, "mean_accuracy_a": plan.mean_a,
+            "mean_accuracy_b": plan.mean_b, "sd_a": plan.sd_a, "sd_b": plan.sd_b,
+            "pooled_sd": plan.pooled_sd, "note": plan.note,
+            "observed": _target_json(plan.observed), "typed": _target_json(plan.typed)}
 
 
 def _target_json(target: Target | None) -> dict | None:
@@ -283,7 +311,16 @@ def monitor_power(export: StudyExport, a: str | None, b: str | None,
         return PowerView(conditions, None, None, str(exc), bad_input=True,
                          form=(a or "", b or "", difference or ""))
     form = (request.a, request.b, (difference or "").strip())
+    exclusions = "catch" if applies_exclusions(export) else "none"
+    plan_all = None
+    if exclusions != "none":
+        try:
+            plan_all = plan_for_export(export, request, exclusions=False)
+        except NotEnoughData:
+            plan_all = None
     try:
-        return PowerView(conditions, request, plan_for_export(export, request), form=form)
+        return PowerView(conditions, request, plan_for_export(export, request), form=form,
+                         exclusions=exclusions, plan_all=plan_all)
     except NotEnoughData as exc:
-        return PowerView(conditions, request, None, str(exc), form=form)
+        return PowerView(conditions, request, None, str(exc), form=form, exclusions=exclusions,
+                         plan_all=plan_all)

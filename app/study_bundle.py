@@ -298,6 +298,8 @@ def _study_snapshot(export: StudyExport, study_file: Path | None, note: str) -> 
     return _json({
         "study": study.slug, "title": study.title,
         "conditions": [name for _, name in study.conditions],
+        # What each condition shows: algorithm, n_agents, clutter, seconds.
+        "condition_specs": [spec.as_dict() for spec in study.specs],
         "definition": study.definition.model_dump(mode="json"),
         "seconds": study.seconds, "formats": list(study.formats),
         "study_file": study_file.name if study_file else None, "study_file_note": note})
