@@ -61,5 +61,9 @@ async def media(slug: str, name: str, request: Request, e: str | None = None, s:
     # The ETag is the participant's own too (Starlette's would be the same for everyone who gets
     # that file, and so name it).
     etag = media_etag(site.secret, slug, name, stat.st_mtime_ns, stat.st_size)
-    return FileResponse(path, media_type=MEDIA_TYPES[ext], stat_result=stat,
-                        headers={"Cache-Control": CACHE, "ETag": f'"{etag}"'})
+    response = FileResponse(path, media_type=MEDIA_TYPES[ext], stat_result=stat,
+                            headers={"Cache-Control": CACHE, "ETag": f'"{etag}"'})
+    # No Last-Modified: a set renders its catch videos last, so the files' times would tell a
+    # catch trial from a scored one (the participant's own ETag is the validator).
+    del response.headers["last-modified"]
+    return response

@@ -20,7 +20,9 @@ def test_question_video_supports_range_requests_and_caching(sqlite_env: Env) -> 
     assert full.status_code == 200 and full.headers["content-type"] == "video/webm"
     assert full.headers["accept-ranges"] == "bytes"
     assert full.headers["cache-control"] == "private, max-age=21600, immutable"
-    assert full.headers.get("etag") and full.headers.get("last-modified")
+    # The participant's own ETag, and no Last-Modified: file times would tell catch videos
+    # (rendered last) from the scored ones.
+    assert full.headers.get("etag") and "last-modified" not in full.headers
     part = person.client.get(url, headers={"Range": "bytes=10-99"})
     assert part.status_code == 206
     assert part.headers["content-range"] == f"bytes 10-99/{len(full.content)}"
