@@ -281,16 +281,6 @@ class StudyDefinition(_Strict):
                 raise ValueError("conditions: an algorithm is listed twice")
         return value
 
-    @model_validator(mode="after")
-    def _factors(self) -> StudyDefinition:
-        varied = self.factors.varied
-        both = [f"{'' if f == 'n_agents' else 'video.'}{f}" for f in varied
-                if (f in self.model_fields_set if f == "n_agents" else f in self.video.model_fields_set)]
-        if both:
-            raise ValueError(f"factors: {', '.join(both)} is set study-wide and listed in [factors]; "
-                             f"a factor's levels are in [factors] only (remove the study-wide one)")
-        return self
-
     def condition_count(self, n_algorithms: int) -> int:
         """Conditions the study has with ``n_algorithms`` algorithms: times every factor's levels."""
         return n_algorithms * self.factors.combinations
@@ -409,6 +399,16 @@ def load_study_definition(path: str | Path) -> StudyDefinition:
     if not path.is_file():
         raise FileNotFoundError(f"no study definition at {path}")
     data = _read(path)
+    factors = data.get("factors")
+    if isinstance(factors, dict):
+        # Checked on the file, not the model: a stored snapshot holds every setting.
+        video = data.get("video") if isinstance(data.get("video"), dict) else {}
+        both = [f"{'' if f == 'n_agents' else 'video.'}{f}" for f in FACTORS
+                if f in factors and (f in data if f == "n_agents" else f in video)]
+        if both:
+            raise ValueError(f"{path}: factors: {', '.join(both)} is set study-wide and listed in "
+                             f"[factors]; a factor's levels are in [factors] only (remove the "
+                             f"study-wide one)")
     if data.get("design") == "within" and "trials" in data:
         raise ValueError(f"{path}: trials: a within-subjects study (design = \"within\") sets "
                          f"trials_per_block, the scored videos of each condition's block, not trials")
