@@ -98,8 +98,10 @@ class Study(Base):
 
 
 class Condition(Base):
-    """One condition: the algorithm whose videos its participants see (between subjects), or
-    one of the blocks every participant sees (within subjects)."""
+    """One condition: what its participants see (between subjects), or one of the blocks every
+    participant sees (within subjects). ``algorithm`` holds the condition's name: its algorithm's
+    name, or with the study's ``[factors]`` the algorithm and the factors' levels (e.g.
+    ``ours/high-clutter``; what each shows is in the study's snapshot, ``app.services.studies``)."""
 
     __tablename__ = "conditions"
     __table_args__ = (UniqueConstraint("study_id", "algorithm"),)

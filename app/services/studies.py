@@ -63,6 +63,18 @@ class StudyContext:
             return self.seconds
 
     @property
+    def agents_text(self) -> str:
+        """The team sizes the videos show, for the participant's instructions ("6", "6 or 12")."""
+        sizes = sorted({s.n_agents for s in self.specs}) or [self.definition.n_agents]
+        return " or ".join(str(n) for n in sizes)
+
+    @property
+    def seconds_text(self) -> str:
+        """The videos' lengths in seconds, for the instructions ("5", "5 or 10")."""
+        lengths = sorted({s.seconds for s in self.specs}) or [self.seconds]
+        return " or ".join(f"{v:g}" for v in lengths)
+
+    @property
     def has_factors(self) -> bool:
         """Whether a condition is more than its algorithm (the study has ``[factors]``)."""
         return bool(self.definition.factors.varied)

@@ -204,9 +204,17 @@ def test_scores_count_down_over_each_conditions_own_length(tmp_path: Path, sqlit
     env = type("E", (), {"db": db, "client": client})()
     seen = {}
     with env.client:
-        for _ in range(4):  # one participant per condition (least filled first)
+        for i in range(4):  # one participant per condition (least filled first)
             person = Person(env.client.app)
-            person.begin()
+            if i == 0:  # the instructions name every team size and length
+                assert person.start_direct().status_code == 303
+                assert person.consent().status_code == 303
+                text = person.get("/instructions").text
+                assert "6 or 12 robots" in text and "for 1 or 2 seconds" in text
+                assert person.pass_check().status_code == 303
+                person.page_csrf("/task")
+            else:
+                person.begin()
             trial = person.trial().json()["trial"]
             token = trial["token"]
             assert trial["n_agents"] == len(trial["labels"])
