@@ -290,3 +290,65 @@ def test_catch_trials_are_mixed_across_the_blocks_and_reported_apart(
             + int(catch[("completed", "scripted_pd")]["catch_answers"])) == 6
     assert {r["exclusions"] for r in files["repeated-measures.csv"]} == {"none", "catch"}
     env.db.dispose()
+
+
+# ----------------------------------------------------------- exclusions in the plot and the plan
+
+def test_power_plan_and_figure_apply_the_exclusion_rule_with_all_participants_beside(
+        tmp_path: Path, sqlite_url: str, within_catch_set: Path) -> None:
+    from app.export_plots import human_study_png
+    from app.exports import collect
+    from app.power_planning import accuracies_by_condition, monitor_power
+    from tests.app.test_catch import _leaders, _wrong
+
+    env = build_env(tmp_path, sqlite_url, within_catch_set, trials="2", catch_trials="2")
+    with env.client:
+        for i in range(6):  # 3 per condition; participant 0 and 1 fail a catch trial
+            person = Person(env.client.app)
+            person.begin()
+            leaders = _leaders(env)
+            n = 0
+            while (state := person.trial().json())["trial"] is not None:
+                token = state["trial"]["token"]
+                leader, role = leaders[token]
+                wrong = (role == "catch" and i < 2) or (role == "trial" and (i + n) % 3 == 0)
+                assert person.stop(token).status_code == 200
+                assert person.answer(token, _wrong(leader) if wrong else leader).status_code == 200
+                n += 1
+            assert person.questionnaire().status_code == 303
+        with env.db.read() as session:
+            export = collect(session, env.study, "secret", _now())
+    assert sum(r["excluded"] for r in export.participants.dicts()) == 2
+    kept, everyone = accuracies_by_condition(export, True), accuracies_by_condition(export)
+    assert sum(map(len, kept.values())) == 4 and sum(map(len, everyone.values())) == 6
+    view = monitor_power(export, "scripted_pd", "naive", "20")
+    assert view.exclusions == "catch" and view.as_json()["exclusions"] == "catch"
+    assert view.plan_all is not None and view.plan_all.n_a + view.plan_all.n_b == 6
+    if view.plan is not None:  # the plan itself is from the participants the rule keeps
+        assert view.plan.n_a + view.plan.n_b == 4
+    # The figure: a row of panels with the exclusions above the one of all participants.
+    with_rows = iio.imread(human_study_png(export))
+    assert with_rows.shape[0] > 1.5 * iio.imread(human_study_png(
+        type(export)(**{**export.__dict__, "summaries": [s for s in export.summaries
+                                                         if s.exclusions == "none"]}))).shape[0]
+    env.db.dispose()
+
+
+def _now():  # noqa: ANN202
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC)
+
+
+def test_serve_builds_a_missing_set_per_condition(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from app.server import ensure_stimuli
+    from tests.app.conftest import make_settings
+
+    root = tmp_path / "built"
+    path = factor_file(tmp_path / "s.toml", root, demos="0", trials="1", seed="3",
+                       factors="\n[factors]\nseconds = [1.0, 2.0]\n")
+    definition = load_study_definition(path)
+    stimuli = ensure_stimuli(definition, make_settings(tmp_path, "sqlite://", path), progress=False)
+    assert {n: c["seconds"] for n, c in stimuli.conditions.items()} == {
+        "scripted_pd/1s": 1.0, "scripted_pd/2s": 2.0}
+    assert [len(stimuli.of(n, "trial")) for n in stimuli.conditions] == [1, 1]

@@ -150,6 +150,12 @@ def test_two_algorithms_by_two_clutter_levels_within_subjects_with_catch_trials(
     assert all(v["last_modified"] is None for v in seen)
 
     assert sign_in(env.client, "test-researcher-token").status_code == 303
+    # The monitor shows the figures and the model without and with the exclusions.
+    monitor = env.client.get("/researcher/studies/test-study")
+    assert monitor.status_code == 200
+    for marker in ('id="figures-completed"', 'id="figures-completed-excluded"', 'id="catch"',
+                   'data-exclusions="none"', 'data-exclusions="catch"', CONDITIONS[3]):
+        assert marker in monitor.text, marker
     files = {}
     for name in ("trials.csv", "participants.csv", "summary.csv", "catch.csv",
                  "repeated-measures.csv", "data-dictionary.csv"):
