@@ -315,7 +315,7 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
     runs' learned methods; mean ± 95 % t-interval over seeds) and the runs' other methods (Scripted PD,
     Zheng et al., the oracle), per goal set."""
     lines = ["| method | settings | goal set | seeds | success | fresh Scalable-LSTM | fresh SetObserver | best observer "
-             "| SetObserver at step 20 |", "|---|---|---|---|---|---|---|---|---|"]
+             "| SetObserver at step 20 | its own SetObserver at the end of training |", "|---|---|---|---|---|---|---|---|---|---|"]
     goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results)]
     for (method, settings), rows in frontier_groups(results).items():
         for gs in goal_sets:
@@ -329,7 +329,8 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
                 _cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
                 _cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
                 _cell([_best_observer(o) for o in obs]),
-                _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs])]) + " |")
+                _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs]),
+                _cell([(r.get("training_observers") or {}).get("set_observer") for r in rows])]) + " |")
     for m in (m for m in _methods(evals) if m not in SWEPT):
         for gs in goal_sets:
             obs = _get(evals, m, gs, "observe")
@@ -341,7 +342,7 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
                 _cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
                 _cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
                 _cell([_best_observer(o) for o in obs]),
-                _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs])]) + " |")
+                _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs]), "—"]) + " |")
     return lines
 
 

@@ -299,8 +299,34 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
 
 
 def sweep_results(folder: str | Path) -> list[dict[str, Any]]:
-    """Every finished point's result.json of a sweep folder."""
-    return [json.loads(p.read_text()) for p in sorted(Path(folder).glob("points/*/result.json"))]
+    """Every finished point's result.json of a sweep folder, with ``training_observers``: what the
+    observers the team trained against scored at the end of training (see `training_observers`)."""
+    out = []
+    for path in sorted(Path(folder).glob("points/*/result.json")):
+        result = json.loads(path.read_text())
+        result["training_observers"] = training_observers(path.parent / result["method"])
+        out.append(result)
+    return out
+
+
+def training_observers(stage: Path, last: int = 10) -> dict[str, float] | None:
+    """Mean final-step accuracy over the last ``last`` updates of each observer a robust team trained
+    against (``scalars.csv``: measured on each new rollout before the observer trains on it), by
+    architecture; None for a stage without such observers."""
+    import csv
+
+    path = stage / "scalars.csv"
+    if not path.is_file():
+        return None
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    out: dict[str, list[float]] = {}
+    for row in rows[-last:]:
+        for key, value in row.items():
+            if key and key.startswith("observer") and key.endswith("/final_accuracy") and value not in ("", None):
+                arch = key.split("/")[0].split("_", 1)[1]
+                out.setdefault(arch, []).append(float(value))
+    return {arch: sum(v) / len(v) for arch, v in out.items()} or None
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -74,6 +74,10 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
         obs = top["observe"]["observers"]["scalable_lstm"]
         assert 0.0 <= obs["accuracy"] <= 1.0 and obs["epochs_run"] <= 2
         assert top["observe"]["train_episodes"] == 40 and top["observe"]["test_episodes"] == 20
+    # What the robust team's own observers scored at the end of training (its scalars.csv); naive has none.
+    assert set(results["robust"]["training_observers"]) == {"scalable_lstm"}
+    assert 0.0 <= results["robust"]["training_observers"]["scalable_lstm"] <= 1.0
+    assert results["naive"]["training_observers"] is None
     # Each point is an ordinary run folder: its stage, with provenance, and the shared stage linked in.
     robust = out / "points" / results["robust"]["label"]
     assert json.loads((robust / "robust" / "stage.json").read_text())["provenance"]["commit"]
@@ -110,6 +114,7 @@ def test_frontier_table_and_figure_from_results(tmp_path):
     assert len(rows) == 2
     assert "| Robust | hiding_weight=1.0 | goal at top | 0, 1, 2 | 0.900 ± 0.000 | 0.610 ± 0.025 |" in rows[0]
     assert "| 0.660 ± " in rows[0]  # best observer: the SetObserver, 0.05 above
+    assert rows[0].endswith("| — |")  # no training observers recorded for these points
     frontier_figure(results, [], tmp_path / "f.png")
     assert (tmp_path / "f.png").stat().st_size > 10_000
 
