@@ -281,10 +281,11 @@ TRIAL_COLUMNS = [
 
 PARTICIPANT_COLUMNS = [
     _c("participant_id", "string", "", TRIAL_COLUMNS[0].description),
-    _c("condition", "string", "", "Assigned condition (between subjects; its algorithm, team size, "
-       "clutter and length are in summary.csv and trials.csv); empty if the participant never "
-       "consented, and within subjects, where every participant sees every condition (see "
+    _c("condition", "string", "", "Assigned condition (between subjects; what it shows is in the "
+       "next four columns); empty if the participant never consented, and within subjects, where every participant sees every condition (see "
        "condition_order)."),
+    *_factor_columns("the assigned condition (between subjects; empty within subjects and "
+                     "before consent)"),
     _c("order_row", "integer", "", "Within subjects: the row (0-based) of the counterbalancing "
        "square (a Williams balanced Latin square; 2n rows for an odd number n of conditions) that "
        "the participant's blocks follow, assigned to the least filled row; empty between "
@@ -588,7 +589,8 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
         q = p.questionnaire or {}
         order = _condition_order(study, p, algorithms)
         participants.rows.append([
-            pid(p.public_id), algorithms.get(p.condition_id), p.order_row, order,
+            pid(p.public_id), algorithms.get(p.condition_id),
+            *_factors(study, algorithms.get(p.condition_id) or ""), p.order_row, order,
             status_of[p.id], p.status, p.platform,
             p.mode, p.created_at, p.consented_at, p.consent_version, p.assigned_at,
             p.comprehension_attempts, p.comprehension_passed_at, p.trials_finished_at, p.completed_at,

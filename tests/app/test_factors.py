@@ -232,6 +232,16 @@ def test_scores_count_down_over_each_conditions_own_length(tmp_path: Path, sqlit
             seen[trial["seconds"], trial["n_agents"]] = answer.json()["score"]
     # With the study-wide 1-s length a 2-s video's 1.2 s would be past the end; with 5 s, 80.
     assert seen == {(1.0, 6): 100, (2.0, 6): 50, (1.0, 12): 100, (2.0, 12): 50}
+    from app.exports import collect
+
+    with db.read() as session:
+        export = collect(session, study, "secret", _now())
+    # Between subjects participants.csv says what each one's condition shows.
+    assert {(r["condition"], r["algorithm"], r["n_agents"], r["clutter"], r["seconds"])
+            for r in export.participants.dicts()} == {
+        (c.name, "scripted_pd", c.n_agents, "none", c.seconds) for c in study.specs}
+    assert {(r["condition"], r["seconds"]) for r in export.trials.dicts()} == {
+        (c.name, c.seconds) for c in study.specs}
     env.db.dispose()
 
 
