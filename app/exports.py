@@ -9,7 +9,14 @@
 - ``condition-tests.csv``: the tests between conditions (see ``app.export_stats``);
 - ``repeated-measures.csv`` (within-subjects studies only): a GEE logistic model of correctness on
   condition with participants as clusters, one row per pair of conditions (``app.export_gee``);
+- ``catch.csv`` (studies with catch trials): the attention checks' results per condition;
 - ``data-dictionary.csv``: every column of every file, its type, unit and meaning.
+
+Wherever a condition appears, its name (the algorithm, or with the study's ``[factors]`` the
+algorithm and the factors' levels) comes with its algorithm, n_agents, clutter and seconds in
+columns of their own. A study with an exclusion rule (catch trials) has every result twice:
+``exclusions = none`` (every participant) and ``catch`` (without those the rule excludes) --
+summary.csv, condition-tests.csv and repeated-measures.csv alike.
 
 ``write_export`` writes them (and ``human-study.png``) into a folder; the researcher pages serve the
 same bytes. Participants appear under a pseudonym (a keyed hash of their public id under the site's

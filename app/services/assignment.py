@@ -5,6 +5,11 @@ A condition's (or row's) fill counts its completed participants and those in pro
 last ``active_minutes``. The choice is made inside the caller's write transaction with the study row
 locked (``SELECT … FOR UPDATE`` on PostgreSQL; SQLite's ``BEGIN IMMEDIATE`` already holds the
 database's write lock), so two participants arriving at once cannot both take the last place.
+
+Catch trials join the scored videos at random places: between subjects shuffled in with them,
+within subjects at random places across the blocks, each joining the block it lands in (in a
+study with ``[factors]``, as that block's condition's catch video). The block orders stay those of
+the square, so catch trials leave the counterbalancing as it is.
 """
 
 from __future__ import annotations
