@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections import Counter
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -242,6 +243,12 @@ def test_scores_count_down_over_each_conditions_own_length(tmp_path: Path, sqlit
         (c.name, "scripted_pd", c.n_agents, "none", c.seconds) for c in study.specs}
     assert {(r["condition"], r["seconds"]) for r in export.trials.dicts()} == {
         (c.name, c.seconds) for c in study.specs}
+    # The AI comparison re-rolls each condition's algorithm with the condition's team size.
+    from app.human_vs_ai import human_vs_ai_table
+
+    with db.read() as session:
+        ai = human_vs_ai_table(session, study, "secret").dicts()
+    assert sorted(r["condition"] for r in ai) == sorted(c.name for c in study.specs)
     env.db.dispose()
 
 
@@ -362,3 +369,40 @@ def test_serve_builds_a_missing_set_per_condition(tmp_path: Path, monkeypatch: p
     assert {n: c["seconds"] for n, c in stimuli.conditions.items()} == {
         "scripted_pd/1s": 1.0, "scripted_pd/2s": 2.0}
     assert [len(stimuli.of(n, "trial")) for n in stimuli.conditions] == [1, 1]
+
+
+class _Definition:
+    catch_trials = 2
+
+
+class _Study:
+    definition = _Definition()
+
+    def __init__(self, has_factors: bool) -> None:
+        self.has_factors = has_factors
+
+
+@pytest.mark.parametrize("has_factors", [False, True])
+def test_catch_places_cover_every_block_and_keep_the_scored_order(
+        monkeypatch: pytest.MonkeyPatch, has_factors: bool) -> None:
+    import secrets
+
+    from app.services import assignment
+
+    pools = {10: [101, 102], 20: [201, 202]} if has_factors else {None: [901, 902]}
+    monkeypatch.setattr(assignment, "_catch_stimuli", lambda session, study: pools)
+    scored = [(1, 1), (2, 1), (3, 2), (4, 2)]  # (stimulus, block): conditions 10 then 20
+    blocks, places = Counter(), Counter()
+    for _ in range(400):
+        mixed = assignment._mix_catch(None, _Study(has_factors), scored, [10, 20],
+                                      secrets.SystemRandom())
+        assert [m for m in mixed if m[0] < 100] == scored  # the scored videos keep their order
+        assert [m[1] for m in mixed] == sorted(m[1] for m in mixed)  # blocks stay together
+        catch = [(i, sid, block) for i, (sid, block) in enumerate(mixed) if sid > 100]
+        assert len(catch) == 2 and catch[0][1] % 100 == 1 and catch[1][1] % 100 == 2
+        for i, sid, block in catch:
+            if has_factors:  # the catch video of the block's own condition
+                assert sid // 100 == (1 if block == 1 else 2)
+            blocks[block] += 1
+            places[i] += 1
+    assert set(blocks) == {1, 2} and set(places) == set(range(6))
