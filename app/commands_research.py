@@ -126,6 +126,12 @@ def _export(args: argparse.Namespace) -> int:
             score = "–" if s.score.value is None else f"{s.score.value:.1f}"
             print(f"  {s.condition:>14}: {s.participants} completed, {s.answers} scored answers, "
                   f"accuracy {acc}, mean score {score}")
+    for c in export.contrasts or []:  # within subjects: the repeated-measures model
+        fit = ("–" if c.odds_ratio is None else
+               f"OR {c.odds_ratio:.3g} [{c.or_low or float('nan'):.3g}, {c.or_high or float('nan'):.3g}], "
+               f"p {c.p_value if c.p_value is not None else float('nan'):.3g}")
+        print(f"  GEE {c.comparison} (exclusions {c.exclusions}): {fit}"
+              f"{'; ' + c.note if c.note else ''}")
     if export.catch is not None:
         overall = next(r for r in export.catch.dicts() if r["sample"] == "completed" and r["condition"] == "all")
         print(f"  catch trials: {overall['catch_correct']} of {overall['catch_answers']} right; "

@@ -406,3 +406,39 @@ def test_catch_places_cover_every_block_and_keep_the_scored_order(
             blocks[block] += 1
             places[i] += 1
     assert set(blocks) == {1, 2} and set(places) == set(range(6))
+
+
+def test_export_command_prints_the_model_without_and_with_exclusions(
+        tmp_path: Path, sqlite_url: str, within_catch_set: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture) -> None:
+    from app.cli import main
+    from app.settings import get_settings
+    from tests.app.test_catch import _leaders, _wrong
+
+    env = build_env(tmp_path, sqlite_url, within_catch_set, design='"within"', trials=None,
+                    trials_per_block="1", catch_trials="2")
+    with env.client:
+        for i in range(3):
+            person = Person(env.client.app)
+            person.begin()
+            leaders = _leaders(env)
+            while (trial := person.trial().json()["trial"]) is not None:
+                leader, role = leaders[trial["token"]]
+                assert person.stop(trial["token"]).status_code == 200
+                choice = _wrong(leader) if (role == "catch") == (i == 0) else leader
+                assert person.answer(trial["token"], choice).status_code == 200
+            assert person.questionnaire().status_code == 303
+    monkeypatch.setenv("LEADERID_DATA_DIR", str(env.settings.data_dir))
+    monkeypatch.setenv("DATABASE_URL", env.db.url)
+    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
+    get_settings.cache_clear()
+    try:
+        assert main(["export", "--study", "test-study", "--out", str(tmp_path / "out"), "--no-ai"]) == 0
+    finally:
+        get_settings.cache_clear()
+        env.db.dispose()
+    printed = capsys.readouterr().out
+    assert "GEE naive vs scripted_pd (exclusions none)" in printed
+    assert "GEE naive vs scripted_pd (exclusions catch)" in printed
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "out" / "repeated-measures.csv").read_text())))
+    assert [r["exclusions"] for r in rows] == ["none", "catch"]
