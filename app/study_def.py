@@ -140,7 +140,13 @@ class Factors(_Strict):
     @field_validator("n_agents", "clutter", "seconds")
     @classmethod
     def _levels(cls, value: tuple[Any, ...] | None, info: Any) -> tuple[Any, ...] | None:
-        return _distinct_levels(info.field_name, value)
+        value = _distinct_levels(info.field_name, value)
+        if info.field_name == "seconds" and value is not None:
+            names = [f"{float(v):g}" for v in value]
+            if len(set(names)) != len(names):
+                raise ValueError(f"levels {list(value)} are too close: two conditions would have "
+                                 f"the same name ({', '.join(n + 's' for n in names)})")
+        return value
 
     @property
     def varied(self) -> dict[str, tuple[Any, ...]]:

@@ -68,6 +68,7 @@ def test_a_study_without_factors_keeps_its_algorithm_names(tmp_path: Path, fake_
     ('clutter = ["none", "lots"]', {}, "'none', 'medium' or 'high'"),
     ('clutter = ["high", "high"]', {}, "two conditions would be identical"),
     ('seconds = [5.0, 5]', {}, "two conditions would be identical"),
+    ('seconds = [1.25, 1.2500001]', {}, "the same name"),
     ('clutter = ["high"]', {}, "at least two levels"),
     ('n_agents = [6, 12]', {"n_agents": "6"}, "set study-wide and listed in [factors]"),
 ])
