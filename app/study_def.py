@@ -292,8 +292,9 @@ class StudyDefinition(_Strict):
         return n_algorithms * self.factors.combinations
 
     def condition_specs(self, algorithms: tuple[str, ...] | list[str]) -> tuple[ConditionSpec, ...]:
-        """Every condition, algorithm by algorithm, then the factors' levels in the order listed
-        (the last factor varying fastest); named as the module docstring says."""
+        """Every condition: algorithm by algorithm, then each factor's levels in the order the
+        file lists them, the factors taken as n_agents, clutter, seconds (seconds varying
+        fastest); named as the module docstring says."""
         varied = self.factors.varied
         combos: list[dict[str, Any]] = [{}]
         for factor, levels in varied.items():
