@@ -9,10 +9,12 @@ __all__ = ["register"]
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from app.server import serve
+    from app.server import prepare_only, serve
     from app.settings import get_settings
 
     settings = get_settings()
+    if args.prepare_only:
+        return prepare_only(settings, [Path(p) for p in args.study] or None)
     return serve(settings, args.host, args.port, [Path(p) for p in args.study] or None,
                  workers=args.workers, allow_dev=args.dev)
 
@@ -45,6 +47,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="allow development mode (LEADERID_ENV unset) on a --host that other "
                             "machines reach; refused without it (a study runs in production mode, "
                             "see the README's Deployment section)")
+    serve.add_argument("--prepare-only", action="store_true",
+                       help="migrate the database, build every study's missing stimulus set (with its "
+                            "[factors], catch trials and clutter) and sync the studies, then exit "
+                            "without serving: the videos are ready before the study goes live")
     serve.set_defaults(func=_serve)
     migrate = subparsers.add_parser("migrate", help="bring the study database to the latest schema")
     migrate.add_argument("--revision", default="head", help="target revision (default head)")

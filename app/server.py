@@ -154,6 +154,19 @@ def check_exposure(settings: Settings, host: str, allow_dev: bool) -> str | None
     return DEV_EXPOSED.format(host=host, data=settings.data_dir.resolve())
 
 
+def prepare_only(settings: Settings, study_files: list[Path] | None = None) -> int:
+    """``leaderid serve --prepare-only``: what the start does before serving, then exit."""
+    db, definitions = prepare(settings, study_files)
+    for definition in definitions:
+        root = definition.stimuli_dir(settings.stimuli_dir())
+        stimuli = load_stimulus_set(root)
+        print(f"Study {definition.name!r}: {len(stimuli.entries)} stimuli ready at {root}")
+    print(f"database: {db.dialect}, data folder: {settings.data_dir.resolve()}; start it with the same "
+          f"command without --prepare-only")
+    db.dispose()
+    return 0
+
+
 def serve(settings: Settings, host: str, port: int, study_files: list[Path] | None = None,
           workers: int = 1, allow_dev: bool = False) -> int:
     """Serve until Ctrl+C. With ``workers`` > 1 uvicorn runs that many processes, each building

@@ -443,3 +443,37 @@ def test_export_command_prints_the_model_without_and_with_exclusions(
     assert "GEE naive vs scripted_pd (exclusions catch)" in printed
     rows = list(csv.DictReader(io.StringIO((tmp_path / "out" / "repeated-measures.csv").read_text())))
     assert [r["exclusions"] for r in rows] == ["none", "catch"]
+
+
+def test_serve_prepare_only_builds_and_syncs_then_exits(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    """`leaderid serve --prepare-only`: the videos of every condition are built and the study synced
+    before it goes live; nothing is served; a second call finds everything ready."""
+    from sqlalchemy import create_engine, text
+
+    from app.cli import main
+    from app.settings import get_settings
+
+    root = tmp_path / "built"
+    path = factor_file(tmp_path / "s.toml", root, demos="0", trials="1", seed="3",
+                       factors="\n[factors]\nseconds = [1.0, 2.0]\n")
+    data = tmp_path / "data"
+    monkeypatch.setenv("LEADERID_DATA_DIR", str(data))
+    monkeypatch.delenv("DATABASE_URL", raising=False)
+    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
+    get_settings.cache_clear()
+    try:
+        assert main(["serve", "--prepare-only", "--study", str(path)]) == 0
+        first = (root / "manifest.json").stat().st_mtime_ns
+        assert main(["serve", "--prepare-only", "--study", str(path)]) == 0
+        url = get_settings().resolved_database_url()
+    finally:
+        get_settings.cache_clear()
+    printed = capsys.readouterr().out
+    assert printed.count("'test-study': 2 stimuli ready") == 2 and "without --prepare-only" in printed
+    assert (root / "manifest.json").stat().st_mtime_ns == first  # built once
+    engine = create_engine(url)
+    with engine.connect() as conn:
+        names = sorted(r[0] for r in conn.execute(text("SELECT algorithm FROM conditions")))
+    engine.dispose()
+    assert names == ["scripted_pd/1s", "scripted_pd/2s"]
