@@ -328,20 +328,25 @@ class _Scene:
         size = spec.size
         if self.version == QUESTION:
             return [p.copy() for p in _arena_planes(size, mode, spec.clutter, spec.clutter_seed)]
-        img = _arena_rgb(size, spec.clutter, spec.clutter_seed).copy()
+        # The review arena is the cached one with the goal drawn in: only the goal's box (on even
+        # pixels, so that yuv's half-size planes see whole 2x2 blocks) is converted again, which
+        # gives the same bytes as converting the whole image.
+        planes = [p.copy() for p in _arena_planes(size, mode, spec.clutter, spec.clutter_seed)]
         gx, gy = world_to_pixel(episodes.goal[index].astype(np.float64), size)
         threshold = float(_config(episodes).get("success_threshold", 0.12)) * size / (2 * VIEW)
-        x0, x1 = max(0, int(gx - threshold) - 2), min(size, int(gx + threshold) + 3)
-        y0, y1 = max(0, int(gy - threshold) - 2), min(size, int(gy + threshold) + 3)
+        x0, x1 = max(0, int(gx - threshold) - 2) & ~1, min(size, (int(gx + threshold) + 4) & ~1)
+        y0, y1 = max(0, int(gy - threshold) - 2) & ~1, min(size, (int(gy + threshold) + 4) & ~1)
         if x0 < x1 and y0 < y1:
+            region = _arena_rgb(size, spec.clutter, spec.clutter_seed)[y0:y1, x0:x1].copy()
             ys, xs = np.mgrid[y0:y1, x0:x1] + 0.5
             zone = _coverage(xs, ys, gx, gy, threshold)
             ring = zone - _coverage(xs, ys, gx, gy, threshold - max(1.0, size / 320.0))
             dot = _coverage(xs, ys, gx, gy, max(1.5, 0.4 * self.radius))
-            region = img[y0:y1, x0:x1]
             for colour, a in ((GOAL_COLOUR, 0.18 * zone), (GOAL_COLOUR, 0.85 * ring), ((20, 95, 40), dot)):
                 region += (np.asarray(colour, dtype=np.float64) - region) * a[..., None]
-        return self.planes_kind.opaque(img)
+            for plane, part, k in zip(planes, self.planes_kind.opaque(region), self.planes_kind.scales, strict=True):
+                plane[:, y0 // k: y1 // k, x0 // k: x1 // k] = part
+        return planes
 
     # agents -------------------------------------------------------------------------------------
     def _sprite(self, label: str, leader: bool, qx: int, qy: int) -> list:
