@@ -297,9 +297,16 @@ def _settings_key(settings: dict[str, Any]) -> str:
 
 def merge_points(swept: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """A sweep's points and the `train all` runs' learned methods; where both hold the same method,
-    settings and seed, the sweep's point (measured by the sweep's own observe settings) is kept."""
-    have = {(r["method"], _settings_key(r["settings"]), r["seed"]) for r in swept}
-    return swept + [p for p in pipeline_points(runs) if (p["method"], _settings_key(p["settings"]), p["seed"]) not in have]
+    settings and seed, the sweep's point (measured by the sweep's own observe settings) is kept for
+    the goal sets it measured and the run's for the others."""
+    have = {(r["method"], _settings_key(r["settings"]), r["seed"]): set(r["goal_sets"]) for r in swept}
+    out = list(swept)
+    for p in pipeline_points(runs):
+        taken = have.get((p["method"], _settings_key(p["settings"]), p["seed"]), set())
+        rest = {gs: v for gs, v in p["goal_sets"].items() if gs not in taken}
+        if rest:
+            out.append({**p, "goal_sets": rest})
+    return out
 
 
 def frontier_groups(results: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
@@ -319,18 +326,19 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
     goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results)]
     for (method, settings), rows in frontier_groups(results).items():
         for gs in goal_sets:
-            got = [r["goal_sets"][gs] for r in rows if gs in r["goal_sets"]]
+            here = [r for r in rows if gs in r["goal_sets"]]
+            got = [r["goal_sets"][gs] for r in here]
             if not got:
                 continue
             obs = [g["observe"]["observers"] for g in got]
             lines.append("| " + " | ".join([
-                NAMES[method], settings, GOAL_SETS[gs], ", ".join(str(r["seed"]) for r in rows),
+                NAMES[method], settings, GOAL_SETS[gs], ", ".join(str(r["seed"]) for r in here),
                 _cell([g["task"]["success_rate"] for g in got]),
                 _cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
                 _cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
                 _cell([_best_observer(o) for o in obs]),
                 _cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs]),
-                _cell([(r.get("training_observers") or {}).get("set_observer") for r in rows])]) + " |")
+                _cell([(r.get("training_observers") or {}).get("set_observer") for r in here])]) + " |")
     for m in (m for m in _methods(evals) if m not in SWEPT):
         for gs in goal_sets:
             obs = _get(evals, m, gs, "observe")
@@ -347,12 +355,14 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
 
 
 def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path, n_agents: int = 6) -> None:
-    """Success (new test) against the best fresh observer's accuracy, one panel per goal set."""
+    """Success (new test) against the best fresh observer's accuracy: one panel per goal set (the
+    whole range, chance as a line) and below it the same points over the range they occupy, with
+    each point's settings written beside it."""
     plt = _plt()
     goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results) or
                  any(_get(evals, m, gs, "observe") for m in _methods(evals))]
-    fig, axes = plt.subplots(1, len(goal_sets), figsize=(6 * len(goal_sets), 4.6), squeeze=False)
-    for ax, gs in zip(axes[0], goal_sets, strict=True):
+    fig, axes = plt.subplots(2, len(goal_sets), figsize=(6.5 * len(goal_sets), 9.5), squeeze=False)
+    for col, gs in enumerate(goal_sets):
         by_method: dict[str, list[tuple[float, float, float, float, str]]] = {}
         for (method, settings), rows in frontier_groups(results).items():
             got = [r["goal_sets"][gs] for r in rows if gs in r["goal_sets"]]
@@ -361,32 +371,46 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
             x = ci95([_best_observer(g["observe"]["observers"]) for g in got])
             y = ci95([g["task"]["success_rate"] for g in got])
             by_method.setdefault(method, []).append((x[0], y[0], x[1], y[1], settings))
-        for method, pts in by_method.items():
-            pts.sort()
-            ax.errorbar([p[0] for p in pts], [p[1] for p in pts], xerr=[p[2] for p in pts], yerr=[p[3] for p in pts],
-                        marker="o", capsize=3, color=COLORS[method], label=NAMES[method])
-            for p in pts:
-                ax.annotate(p[4].replace("hiding_weight=", "λ="), (p[0], p[1]), fontsize=7, xytext=(3, 3),
-                            textcoords="offset points")
+        fixed = []
         for m in (m for m in _methods(evals) if m not in SWEPT):
             obs = _get(evals, m, gs, "observe")
-            if not obs:
-                continue
-            x = float(np.mean([_best_observer(o) for o in obs]))
-            y = float(np.mean(_get(evals, m, gs, "task", "success_rate")))
-            ax.scatter([x], [y], marker="s" if m in ("scripted_pd", "zheng", "oracle") else "D", s=50,
-                       color=COLORS.get(m, "k"), edgecolor="k", zorder=5, label=NAMES[m].split(" (")[0])
-        ax.axvline(1 / n_agents, color="k", ls=":", lw=1, label=f"chance (1/{n_agents})")
-        ax.set_xlim(0, 1.02)
-        ax.set_ylim(0, 1.02)
-        ax.set_xlabel("fresh-observer accuracy (the better observer, last step)")
-        ax.set_ylabel("success rate")
-        ax.set_title(f"Hiding–task frontier ({GOAL_SETS[gs]})")
-        ax.grid(alpha=0.3)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    uniq = dict(zip(labels, handles, strict=True))
+            if obs:
+                fixed.append((m, float(np.mean([_best_observer(o) for o in obs])),
+                              float(np.mean(_get(evals, m, gs, "task", "success_rate")))))
+        learned = [p for pts in by_method.values() for p in pts]
+        for row, ax in enumerate((axes[0][col], axes[1][col])):
+            for method, pts in by_method.items():
+                pts.sort()
+                ax.errorbar([p[0] for p in pts], [p[1] for p in pts], xerr=[p[2] for p in pts],
+                            yerr=[p[3] for p in pts], marker="o", capsize=3, color=COLORS[method], label=NAMES[method],
+                            ls="none" if row else "-")
+                if row:
+                    for k, p in enumerate(pts):
+                        ax.annotate(p[4].replace("hiding_weight=", "λ=").replace("observer_steps=", "steps="),
+                                    (p[0], p[1]), fontsize=7, xytext=(4, 4 - 9 * (k % 2)), textcoords="offset points")
+            for m, x, y in fixed:
+                ax.scatter([x], [y], marker="s", s=50, color=COLORS.get(m, "k"), edgecolor="k", zorder=5,
+                           label=NAMES[m].split(" (")[0])
+            ax.axvline(1 / n_agents, color="k", ls=":", lw=1, label=f"chance (1/{n_agents})")
+            ax.set_xlabel("fresh-observer accuracy (the better observer, last step)")
+            ax.set_ylabel("success rate")
+            ax.grid(alpha=0.3)
+        axes[0][col].set_xlim(0, 1.02)
+        axes[0][col].set_ylim(0, 1.02)
+        axes[0][col].set_title(f"Hiding–task frontier ({GOAL_SETS[gs]})")
+        if learned:  # the lower panel: the learned methods' range (the fixed points inside it show)
+            xs = [p[0] - p[2] for p in learned] + [p[0] + p[2] for p in learned]
+            ys = [p[1] - p[3] for p in learned] + [p[1] + p[3] for p in learned]
+            pad_x, pad_y = max(0.01, 0.1 * (max(xs) - min(xs))), max(0.01, 0.1 * (max(ys) - min(ys)))
+            axes[1][col].set_xlim(max(0.0, min(xs) - pad_x), min(1.02, max(xs) + pad_x))
+            axes[1][col].set_ylim(max(0.0, min(ys) - pad_y), min(1.02, max(ys) + pad_y))
+        axes[1][col].set_title(f"the learned methods close up ({GOAL_SETS[gs]})")
+    uniq: dict[str, Any] = {}
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            uniq.setdefault(label, handle)
     fig.legend(uniq.values(), uniq.keys(), loc="lower center", ncol=min(5, len(uniq)), fontsize=8)
-    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -491,8 +515,9 @@ def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
     hours = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in done) / 3600
     head = (f"Sweep `{spec.get('name')}` (`training/sweeps/frontier.toml`, budget `{spec.get('budget')}`): "
             f"{len(done)} points finished, {hours:.2f} CPU-hours of training and measuring (one torch thread "
-            f"per point); with them the bundled `train all` run's learned methods (seed {metrics['seed']}) where the "
-            f"sweep has no point of the same settings and seed, and its other methods as fixed points.")
+            f"per point); with them the bundled `train all` run's learned methods (seed {metrics['seed']}; where the "
+            f"sweep has a point of the same settings and seed, the sweep's figures for the goal sets it measured) "
+            f"and its other methods as fixed points.")
     made = front.get("made_by")
     if made:
         head += (f" Bundled by `{made.get('command', '?')}` at commit `{made.get('commit', '?')[:12]}`; figure: "

@@ -171,7 +171,11 @@ def test_bundle_frontier_from_bundled_metrics(tmp_path):
     assert out["frontier"]["made_by"]["command"] and json.loads((dest / "metrics.json").read_text())["frontier"]
     block = BLOCK.search(readme.read_text()).group("body")
     robust = [line for line in block.splitlines() if line.startswith("| Robust")]
-    assert len(robust) == 1 and "| goal at top | 0 | 0.900 |" in robust[0]  # the sweep's point, not the run's 0.11
+    # Goal at top: the sweep's point, not the run's 0.11; the paper's region, which the sweep did
+    # not measure: the run's.
+    assert len(robust) == 2 and "| goal at top | 0 | 0.900 |" in robust[1]
+    region = metrics["evaluation"]["robust"]["region"]["task"]["success_rate"]
+    assert f"| paper's region | 0 | {region:.3f} |" in robust[0]
     assert any(line.startswith("| Oracle") for line in block.splitlines())
     with pytest.raises(ValueError, match="not a `leaderid sweep` folder"):
         bundle_frontier(tmp_path / "nowhere", dest, (readme,))
