@@ -48,6 +48,37 @@ def _wrong(leader: int) -> int:
     return 1 if leader != 1 else 2
 
 
+def complete_session(env, choose) -> None:  # noqa: ANN001
+    """One new participant through a whole session; ``choose(leader, role, n)`` is the answer to the
+    n-th trial (0-based) given its true leader and stimulus role."""
+    person = Person(env.client.app)
+    person.begin()
+    leaders = _leaders(env)
+    n = 0
+    while (trial := person.trial().json()["trial"]) is not None:
+        leader, role = leaders[trial["token"]]
+        assert person.stop(trial["token"]).status_code == 200
+        assert person.answer(trial["token"], choose(leader, role, n)).status_code == 200
+        n += 1
+    assert person.questionnaire().status_code == 303
+
+
+def export_command(env, monkeypatch: pytest.MonkeyPatch, out: Path) -> None:  # noqa: ANN001
+    """`leaderid export --study test-study --out OUT --no-ai` against the env's database; disposes it."""
+    from app.cli import main
+    from app.settings import get_settings
+
+    monkeypatch.setenv("LEADERID_DATA_DIR", str(env.settings.data_dir))
+    monkeypatch.setenv("DATABASE_URL", env.db.url)
+    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
+    get_settings.cache_clear()
+    try:
+        assert main(["export", "--study", "test-study", "--out", str(out), "--no-ai"]) == 0
+    finally:
+        get_settings.cache_clear()
+        env.db.dispose()
+
+
 def test_catch_trials_are_mixed_in_scored_reported_apart_and_exclude(tmp_path: Path, db_url: str,
                                                                      catch_set: Path) -> None:
     env = build_env(tmp_path, db_url, catch_set, trials="3", catch_trials="2",
@@ -205,30 +236,12 @@ def test_sync_refuses_a_set_without_enough_catch_stimuli(tmp_path: Path, sqlite_
 
 def test_export_command_prints_both_summaries(tmp_path: Path, sqlite_url: str, catch_set: Path,
                                               monkeypatch: pytest.MonkeyPatch, capsys) -> None:  # noqa: ANN001
-    from app.cli import main
-    from app.settings import get_settings
-
     env = build_env(tmp_path, sqlite_url, catch_set, trials="3", catch_trials="2")
     with env.client:
         for fail in (False, True):
-            person = Person(env.client.app)
-            person.begin()
-            leaders = _leaders(env)
-            while (trial := person.trial().json()["trial"]) is not None:
-                leader, role = leaders[trial["token"]]
-                assert person.stop(trial["token"]).status_code == 200
-                choice = _wrong(leader) if fail and role == "catch" else leader
-                assert person.answer(trial["token"], choice).status_code == 200
-            assert person.questionnaire().status_code == 303
-    monkeypatch.setenv("LEADERID_DATA_DIR", str(env.settings.data_dir))
-    monkeypatch.setenv("DATABASE_URL", env.db.url)
-    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
-    get_settings.cache_clear()
-    try:
-        assert main(["export", "--study", "test-study", "--out", str(tmp_path / "out"), "--no-ai"]) == 0
-    finally:
-        get_settings.cache_clear()
-        env.db.dispose()
+            complete_session(env, lambda leader, role, n, fail=fail: _wrong(leader)
+                             if fail and role == "catch" else leader)
+    export_command(env, monkeypatch, tmp_path / "out")
     printed = capsys.readouterr().out
     assert "without exclusions:" in printed and "with exclusions (exclude_if_catch_failed = 1):" in printed
     assert "catch trials: 2 of 4 right; 1 completed participants excluded (catch.csv)" in printed

@@ -317,23 +317,13 @@ def test_power_plan_and_figure_apply_the_exclusion_rule_with_all_participants_be
     from app.export_plots import human_study_png
     from app.exports import collect
     from app.power_planning import accuracies_by_condition, monitor_power
-    from tests.app.test_catch import _leaders, _wrong
+    from tests.app.test_catch import _wrong, complete_session
 
     env = build_env(tmp_path, sqlite_url, within_catch_set, trials="2", catch_trials="2")
     with env.client:
         for i in range(6):  # 3 per condition; participant 0 and 1 fail a catch trial
-            person = Person(env.client.app)
-            person.begin()
-            leaders = _leaders(env)
-            n = 0
-            while (state := person.trial().json())["trial"] is not None:
-                token = state["trial"]["token"]
-                leader, role = leaders[token]
-                wrong = (role == "catch" and i < 2) or (role == "trial" and (i + n) % 3 == 0)
-                assert person.stop(token).status_code == 200
-                assert person.answer(token, _wrong(leader) if wrong else leader).status_code == 200
-                n += 1
-            assert person.questionnaire().status_code == 303
+            complete_session(env, lambda leader, role, n, i=i: _wrong(leader) if (
+                (role == "catch" and i < 2) or (role == "trial" and (i + n) % 3 == 0)) else leader)
         with env.db.read() as session:
             export = collect(session, env.study, "secret", _now())
     assert sum(r["excluded"] for r in export.participants.dicts()) == 2
@@ -412,32 +402,15 @@ def test_catch_places_cover_every_block_and_keep_the_scored_order(
 def test_export_command_prints_the_model_without_and_with_exclusions(
         tmp_path: Path, sqlite_url: str, within_catch_set: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture) -> None:
-    from app.cli import main
-    from app.settings import get_settings
-    from tests.app.test_catch import _leaders, _wrong
+    from tests.app.test_catch import _wrong, complete_session, export_command
 
     env = build_env(tmp_path, sqlite_url, within_catch_set, design='"within"', trials=None,
                     trials_per_block="1", catch_trials="2")
     with env.client:
         for i in range(3):
-            person = Person(env.client.app)
-            person.begin()
-            leaders = _leaders(env)
-            while (trial := person.trial().json()["trial"]) is not None:
-                leader, role = leaders[trial["token"]]
-                assert person.stop(trial["token"]).status_code == 200
-                choice = _wrong(leader) if (role == "catch") == (i == 0) else leader
-                assert person.answer(trial["token"], choice).status_code == 200
-            assert person.questionnaire().status_code == 303
-    monkeypatch.setenv("LEADERID_DATA_DIR", str(env.settings.data_dir))
-    monkeypatch.setenv("DATABASE_URL", env.db.url)
-    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
-    get_settings.cache_clear()
-    try:
-        assert main(["export", "--study", "test-study", "--out", str(tmp_path / "out"), "--no-ai"]) == 0
-    finally:
-        get_settings.cache_clear()
-        env.db.dispose()
+            complete_session(env, lambda leader, role, n, i=i: _wrong(leader)
+                             if (role == "catch") == (i == 0) else leader)
+    export_command(env, monkeypatch, tmp_path / "out")
     printed = capsys.readouterr().out
     assert "GEE naive vs scripted_pd (exclusions none)" in printed
     assert "GEE naive vs scripted_pd (exclusions catch)" in printed
