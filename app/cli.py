@@ -17,9 +17,9 @@ COMMAND_MODULES = (
     "training.cli_adversary",
     "training.observe",
     "training.sweep",
-    "training.cli_render",
+    "training.render.commands",
     "app.commands",
-    "app.commands_research",
+    "app.researcher.commands",
 )
 
 

@@ -20,8 +20,8 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _migrate(args: argparse.Namespace) -> int:
-    from app.migrate import upgrade
     from app.settings import get_settings
+    from app.storage.migrate import upgrade
 
     url = get_settings().resolved_database_url()
     upgrade(url, args.revision)

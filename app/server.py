@@ -12,13 +12,13 @@ import sys
 from pathlib import Path
 from urllib.parse import urlencode
 
-from app.db import Database
-from app.migrate import upgrade
-from app.services.studies import StudyContext, sync_study
 from app.settings import Settings
-from app.stimulus_set import StimulusSet, load_stimulus_set
-from app.study_def import StudyDefinition, load_study_definition
-from app.study_seeds import study_seed
+from app.storage.db import Database
+from app.storage.migrate import upgrade
+from app.study.definition import StudyDefinition, load_study_definition
+from app.study.seeds import study_seed
+from app.study.stimulus_set import StimulusSet, load_stimulus_set
+from app.study.store import StudyContext, sync_study
 
 __all__ = ["check_exposure", "is_loopback", "links", "prepare", "serve"]
 
@@ -42,13 +42,13 @@ def default_algorithms() -> list[str]:
 
 
 def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bool = True) -> StimulusSet:
-    """The study's stimulus set, built with ``training.stimuli.build_stimulus_set`` if missing."""
+    """The study's stimulus set, built with ``training.render.stimuli.build_stimulus_set`` if missing."""
     root = definition.stimuli_dir(settings.stimuli_dir())
     if not (root / "manifest.json").is_file():
         algorithms = (default_algorithms() if definition.conditions == "auto"
                       else list(definition.conditions))
         try:
-            from training.stimuli import build_stimulus_set
+            from training.render.stimuli import build_stimulus_set
         except ModuleNotFoundError as exc:
             raise ValueError(f"the stimulus set of study {definition.name!r} is missing at {root} "
                              f"and this installation cannot build it ({exc})") from exc
@@ -93,7 +93,11 @@ def prepare(settings: Settings, study_files: list[Path] | None = None,
 
 def _prepare_illustration(settings: Settings, db: Database, study: StudyContext) -> None:
     """Make the instructions' picture now, so that the first participant does not wait for it."""
-    from app.illustration import illustration_file, illustration_source, make_illustration
+    from app.participant.illustration import (
+        illustration_file,
+        illustration_source,
+        make_illustration,
+    )
 
     with db.read() as session:
         found = illustration_source(session, study)

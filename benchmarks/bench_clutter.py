@@ -44,10 +44,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
-    from sim.render import QUESTION, REVIEW, VideoSpec, write_video
     from sim.rollout import rollout
     from sim.scenario import LeaderFollowerConfig
     from training.controllers import load_controller
+    from training.render.draw import QUESTION, REVIEW, VideoSpec, write_video
 
     torch.set_num_threads(1)
     formats = [f.strip() for f in args.formats.split(",") if f.strip()]

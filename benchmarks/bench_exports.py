@@ -23,14 +23,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fastapi.testclient import TestClient  # noqa: E402
 from sqlalchemy import select  # noqa: E402
 
-from app.db import Database  # noqa: E402
-from app.exports import collect, write_export  # noqa: E402
-from app.migrate import upgrade  # noqa: E402
-from app.models import Answer, Participant, Stimulus, Trial, utcnow  # noqa: E402
+from app.researcher.exports import collect, write_export  # noqa: E402
 from app.security import hash_token, new_public_id, new_token  # noqa: E402
-from app.services.studies import StudyContext, sync_study  # noqa: E402
-from app.stimulus_set import load_stimulus_set  # noqa: E402
-from app.study_def import load_study_definition  # noqa: E402
+from app.storage.db import Database  # noqa: E402
+from app.storage.migrate import upgrade  # noqa: E402
+from app.storage.models import Answer, Participant, Stimulus, Trial, utcnow  # noqa: E402
+from app.study.definition import load_study_definition  # noqa: E402
+from app.study.stimulus_set import load_stimulus_set  # noqa: E402
+from app.study.store import StudyContext, sync_study  # noqa: E402
 from app.web.main import create_app  # noqa: E402
 from tests.app.conftest import make_settings, write_study_file  # noqa: E402
 from tests.app.fakeset import write_fake_stimulus_set  # noqa: E402

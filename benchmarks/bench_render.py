@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
     from app.paths import DEFAULT_STUDY_FILE
-    from app.study_def import load_study_definition
+    from app.study.definition import load_study_definition
 
     video = load_study_definition(DEFAULT_STUDY_FILE).video
     parser.add_argument("--size", type=int, default=video.size,
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from training.controllers import available_controllers
-    from training.stimuli import build_stimulus_set, load_manifest
+    from training.render.stimuli import build_stimulus_set, load_manifest
 
     available = [a for a in PAPER if a in available_controllers()]
     missing = [a for a in PAPER if a not in available]

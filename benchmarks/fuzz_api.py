@@ -305,7 +305,7 @@ def fuzz_app(app: Any, slug: str, researcher_token: str, cases: int, seed: int =
 
 def fuzz_fresh_site(folder: Path, cases: int, seed: int = 0) -> FuzzReport:
     """A throw-away SQLite site with the tiny test stimulus set, fuzzed with ``cases`` requests."""
-    from app.migrate import upgrade
+    from app.storage.migrate import upgrade
     from tests.app.fakeset import write_fake_stimulus_set
     from tests.app.research_env import build_roomy_env
 

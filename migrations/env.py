@@ -1,12 +1,12 @@
-"""Alembic environment: the URL comes from the caller (app.migrate) or else from the settings."""
+"""Alembic environment: the URL comes from the caller (app.storage.migrate) or else from the settings."""
 
 from __future__ import annotations
 
 from alembic import context
 from sqlalchemy import create_engine, pool
 
-from app.migrate import ensure_sqlite_folder
-from app.models import Base
+from app.storage.migrate import ensure_sqlite_folder
+from app.storage.models import Base
 
 config = context.config
 target_metadata = Base.metadata

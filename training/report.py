@@ -239,9 +239,9 @@ def _bar_figure(evals: list[dict], gs: str, path: Path) -> None:
 
 def _snapshots(run: Path, out: Path, seed: int) -> list[str]:
     """Zheng et al., Ours and Robust for the same goal; Ours and Robust for three goals (goal at top)."""
-    from sim.render import snapshot_strip
     from training.adversary_data import rollout_episodes
     from training.pipeline import method_controller
+    from training.render.draw import snapshot_strip
 
     written = []
     for method in ("zheng", "ours", "robust"):

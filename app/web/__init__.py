@@ -1,1 +1,2 @@
-"""The FastAPI application: participant pages, the participant JSON API, media, researcher pages."""
+"""The FastAPI application that serves both sides: ``create_app()``, the site's shared state,
+error responses and the limits that keep a bot from hurting a running study."""

@@ -12,7 +12,7 @@ from sqlalchemy.exc import DBAPIError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 
-from app.services.errors import ServiceError
+from app.errors import ServiceError
 
 log = logging.getLogger("leaderid.web")
 

@@ -33,7 +33,7 @@ from urllib.parse import urlsplit
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.services.errors import ServiceError
+from app.errors import ServiceError
 
 __all__ = ["BodySizeLimit", "RateLimiter", "SameOriginWrites", "SharedRateLimiter", "TooLarge",
            "TooManyEntries", "address_key", "make_limiter", "same_origin"]
@@ -314,7 +314,7 @@ class SameOriginWrites:
             return
         import logging
 
-        from app.services.errors import Msg
+        from app.errors import Msg
         from app.web.errors import respond
 
         logging.getLogger("leaderid.web").warning("refused a cross-site %s %s (%s)",

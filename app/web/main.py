@@ -14,11 +14,14 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.db import Database
+from app.participant import api, media, pages
+from app.participant.entry import DEV_SUBMIT_HOSTS, submit_hosts
 from app.paths import STATIC_DIR, require_dir
-from app.services.entry import DEV_SUBMIT_HOSTS, submit_hosts
+from app.researcher import landing as researcher
+from app.researcher import study_pages as research
 from app.settings import Settings, get_settings
-from app.web import api, errors, media, pages, research, researcher
+from app.storage.db import Database
+from app.web import errors
 from app.web.limits import BodySizeLimit, SameOriginWrites
 from app.web.site import Site
 

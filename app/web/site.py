@@ -17,12 +17,12 @@ from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
-from app.db import Database
-from app.models import utcnow
+from app.errors import Msg, NotFound
 from app.paths import STATIC_DIR, TEMPLATES_DIR
-from app.services.errors import Msg, NotFound
-from app.services.studies import StudyContext, StudyRegistry
 from app.settings import Settings
+from app.storage.db import Database
+from app.storage.models import utcnow
+from app.study.store import StudyContext, StudyRegistry
 from app.web.limits import RateLimiter, SharedRateLimiter, make_limiter
 
 __all__ = ["COOKIE_NAME", "Site", "get_site"]

@@ -15,13 +15,13 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
-from app.db import Database
-from app.migrate import upgrade
-from app.models import Base
-from app.services.studies import StudyContext, sync_study
 from app.settings import Settings
-from app.stimulus_set import load_stimulus_set
-from app.study_def import StudyDefinition, load_study_definition
+from app.storage.db import Database
+from app.storage.migrate import upgrade
+from app.storage.models import Base
+from app.study.definition import StudyDefinition, load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from app.web.main import create_app
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.needs import PG_SERVER, missing, pg_admin_url, pg_database_url

@@ -48,7 +48,7 @@ def write_fake_stimulus_set(out_dir: Path, algorithms: tuple[str, ...] = ("scrip
 
     With ``share_media`` every stimulus reuses one pair of encoded videos (copied under its own
     tokens), which keeps large sets for the benchmark quick to write. ``catch`` adds that many
-    attention-check stimuli (role ``catch``, algorithm ``leader_only``, as ``training.stimuli``).
+    attention-check stimuli (role ``catch``, algorithm ``leader_only``, as ``training.render.stimuli``).
     """
     rng = np.random.default_rng(seed)
     media = out_dir / "media"

@@ -12,11 +12,11 @@ from pathlib import Path
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select, update
 
-from app.db import Database
-from app.models import Participant, utcnow
-from app.services.studies import StudyContext, sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.storage.db import Database
+from app.storage.models import Participant, utcnow
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from app.web.main import create_app
 from tests.app.conftest import Env, make_settings, write_study_file
 from tests.app.flow import Person

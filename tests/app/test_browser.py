@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
+from app.storage.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
 from tests.app.conftest import Env, build_env
 from tests.app.needs import CHROMIUM, missing
 

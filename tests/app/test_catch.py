@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.db import Database
-from app.exports import collect, write_export
-from app.models import Stimulus, Trial, utcnow
-from app.services.studies import sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.researcher.exports import collect, write_export
+from app.storage.db import Database
+from app.storage.models import Stimulus, Trial, utcnow
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import sync_study
 from tests.app.conftest import build_env, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person

@@ -1,6 +1,6 @@
 """Catch trials and clutter end to end in real Chromium (Playwright): a participant goes through a
 study with 2 catch trials and ``clutter = "high"``, over a stimulus set really rendered by
-``training.stimuli`` (distractors in the videos, catch episodes of the leader-only team), fails one
+``training.render.stimuli`` (distractors in the videos, catch episodes of the leader-only team), fails one
 catch trial, and the exports show the catch results and the exclusion."""
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.db import Database
-from app.models import Answer, Participant, ParticipantStatus, Trial
-from app.services.studies import StudyContext, sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.storage.db import Database
+from app.storage.models import Answer, Participant, ParticipantStatus, Trial
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from app.web.main import create_app
 from tests.app.conftest import Env, make_settings
 from tests.app.test_browser import _launch, _playwright
@@ -31,7 +31,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def real_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from training.stimuli import build_stimulus_set
+    from training.render.stimuli import build_stimulus_set
 
     root = tmp_path_factory.mktemp("catch-browser") / "set"
     build_stimulus_set(root, ["scripted_pd", "random"], demos=1, trials=2, n_agents=6, seed=11,

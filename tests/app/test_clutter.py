@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from app.db import Database
 from app.server import ensure_stimuli
-from app.services.studies import sync_study
-from app.stimulus_set import ManifestError, load_stimulus_set
-from app.study_def import load_study_definition
+from app.storage.db import Database
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import ManifestError, load_stimulus_set
+from app.study.store import sync_study
 from tests.app.conftest import make_settings, write_study_file
 
 

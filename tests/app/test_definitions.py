@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from app.paths import DEFAULT_STUDY_FILE
-from app.stimulus_set import ManifestError, load_stimulus_set
-from app.study_def import load_study_definition
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import ManifestError, load_stimulus_set
 from tests.app.conftest import write_study_file
 
 

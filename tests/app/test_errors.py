@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from sqlalchemy.exc import OperationalError
 
-from app.services import trials as T
+from app.participant import trials as T
 from app.web import errors
 from tests.app.conftest import Env
 from tests.app.flow import Person
@@ -21,7 +21,7 @@ def test_unexpected_error_gives_a_friendly_page_and_json(sqlite_env: Env, monkey
     monkeypatch.setattr(T, "current_trial", broken)
     api = person.trial()
     assert api.status_code == 500 and api.json() == {"detail": errors.INTERNAL}
-    monkeypatch.setattr("app.services.participants.stage", broken)
+    monkeypatch.setattr("app.participant.journey.stage", broken)
     page = person.get("/task")
     assert page.status_code == 500 and "Something went wrong on our side" in page.text
     assert "Traceback" not in page.text and "boom" not in page.text

@@ -12,10 +12,10 @@ import pytest
 from scipy import stats
 from sqlalchemy import select
 
-from app.export_stats import holm, t_interval, wilson
-from app.exports import Column, Table, collect, neutralise, table_csv, write_export
-from app.models import Answer, Participant, WorkerIdentity, utcnow
+from app.researcher.exports import Column, Table, collect, neutralise, table_csv, write_export
+from app.researcher.stats import holm, t_interval, wilson
 from app.security import pseudonym
+from app.storage.models import Answer, Participant, WorkerIdentity, utcnow
 from tests.app.conftest import Env
 from tests.app.research_env import FORMULA, WORKER, roomy, simulate
 

@@ -15,10 +15,10 @@ import imageio.v3 as iio
 import pytest
 from sqlalchemy import select
 
-from app.models import Trial
-from app.services.studies import StudyContext, sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.storage.models import Trial
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from tests.app.conftest import build_env, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
@@ -97,7 +97,7 @@ def test_the_default_study_file_documents_factors() -> None:
 
 @pytest.fixture(scope="module")
 def factor_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from training.stimuli import build_stimulus_set
+    from training.render.stimuli import build_stimulus_set
 
     root = tmp_path_factory.mktemp("factors") / "set"
     study = tmp_path_factory.mktemp("factors-study")
@@ -144,7 +144,7 @@ def test_episodes_of_a_12_agent_condition_have_12_agents(factor_set: Path) -> No
 
 
 def test_training_loader_checks_a_set_with_factors(factor_set: Path, tmp_path: Path) -> None:
-    from training.stimuli import ManifestError, load_manifest
+    from training.render.stimuli import ManifestError, load_manifest
 
     assert len(load_manifest(factor_set, check_files=True)["conditions"]) == 4
     broken = json.loads((factor_set / "manifest.json").read_text())
@@ -156,7 +156,7 @@ def test_training_loader_checks_a_set_with_factors(factor_set: Path, tmp_path: P
 
 def test_sync_refuses_a_set_built_without_the_factors(tmp_path: Path, sqlite_url: str,
                                                       fake_set: Path) -> None:
-    from app.db import Database
+    from app.storage.db import Database
 
     definition = load_study_definition(factor_file(tmp_path / "s.toml", fake_set))
     db = Database(sqlite_url)
@@ -169,7 +169,7 @@ def test_sync_refuses_a_set_built_without_the_factors(tmp_path: Path, sqlite_url
 
 def test_sync_refuses_a_condition_rendered_otherwise(tmp_path: Path, sqlite_url: str,
                                                      factor_set: Path) -> None:
-    from app.db import Database
+    from app.storage.db import Database
 
     definition = load_study_definition(factor_file(
         tmp_path / "s.toml", factor_set, factors="\n[factors]\nn_agents = [6, 12]\nseconds = [1.0, 3.0]\n"))
@@ -191,7 +191,7 @@ def test_scores_count_down_over_each_conditions_own_length(tmp_path: Path, sqlit
                                                            factor_set: Path) -> None:
     from fastapi.testclient import TestClient
 
-    from app.db import Database
+    from app.storage.db import Database
     from app.web.main import create_app
     from tests.app.conftest import make_settings
 
@@ -234,7 +234,7 @@ def test_scores_count_down_over_each_conditions_own_length(tmp_path: Path, sqlit
             seen[trial["seconds"], trial["n_agents"]] = answer.json()["score"]
     # With the study-wide 1-s length a 2-s video's 1.2 s would be past the end; with 5 s, 80.
     assert seen == {(1.0, 6): 100, (2.0, 6): 50, (1.0, 12): 100, (2.0, 12): 50}
-    from app.exports import collect
+    from app.researcher.exports import collect
 
     with db.read() as session:
         export = collect(session, study, "secret", _now())
@@ -245,7 +245,7 @@ def test_scores_count_down_over_each_conditions_own_length(tmp_path: Path, sqlit
     assert {(r["condition"], r["seconds"]) for r in export.trials.dicts()} == {
         (c.name, c.seconds) for c in study.specs}
     # The AI comparison re-rolls each condition's algorithm with the condition's team size.
-    from app.human_vs_ai import human_vs_ai_table
+    from app.researcher.human_vs_ai import human_vs_ai_table
 
     with db.read() as session:
         ai = human_vs_ai_table(session, study, "secret").dicts()
@@ -314,9 +314,9 @@ def test_catch_trials_are_mixed_across_the_blocks_and_reported_apart(
 
 def test_power_plan_and_figure_apply_the_exclusion_rule_with_all_participants_beside(
         tmp_path: Path, sqlite_url: str, within_catch_set: Path) -> None:
-    from app.export_plots import human_study_png
-    from app.exports import collect
-    from app.power_planning import accuracies_by_condition, monitor_power
+    from app.researcher.exports import collect
+    from app.researcher.plots import human_study_png
+    from app.researcher.power_planning import accuracies_by_condition, monitor_power
     from tests.app.test_catch import _wrong, complete_session
 
     env = build_env(tmp_path, sqlite_url, within_catch_set, trials="2", catch_trials="2")
@@ -378,7 +378,7 @@ def test_catch_places_cover_every_block_and_keep_the_scored_order(
         monkeypatch: pytest.MonkeyPatch, has_factors: bool) -> None:
     import secrets
 
-    from app.services import assignment
+    from app.participant import assignment
 
     pools = {10: [101, 102], 20: [201, 202]} if has_factors else {None: [901, 902]}
     monkeypatch.setattr(assignment, "_catch_stimuli", lambda session, study: pools)

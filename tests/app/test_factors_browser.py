@@ -1,6 +1,6 @@
 """Issue 18's target in real Chromium (Playwright): a study of two algorithms x two clutter levels
 ("none", "high") within subjects, with 2 catch trials, over a stimulus set really rendered per
-condition by ``training.stimuli``. Eight participants go through it end to end in the browser
+condition by ``training.render.stimuli``. Eight participants go through it end to end in the browser
 (three of them miss a catch trial, and some scored answers are wrong); then the block orders are
 balanced over the eight (every condition in every block position equally often), the catch
 results and the exclusions are in the exports, and the repeated-measures model's rows are there,
@@ -20,11 +20,11 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.db import Database
-from app.models import Answer, Participant, ParticipantStatus, Trial
-from app.services.studies import StudyContext, sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.storage.db import Database
+from app.storage.models import Answer, Participant, ParticipantStatus, Trial
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from app.web.main import create_app
 from tests.app.conftest import Env, make_settings, write_study_file
 from tests.app.test_browser import _launch, _playwright
@@ -51,7 +51,7 @@ def _study_file(path: Path, stimuli: Path) -> Path:
 @pytest.fixture(scope="module")
 def factor_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Rendered once for the module: 4 conditions x (1 demo + 4 trials + 2 catch)."""
-    from training.stimuli import build_stimulus_set
+    from training.render.stimuli import build_stimulus_set
 
     root = tmp_path_factory.mktemp("factors-browser") / "set"
     definition = load_study_definition(_study_file(tmp_path_factory.mktemp("f") / "s.toml", root))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import select
 
-from app.models import Answer, Participant
-from app.services.errors import Msg
+from app.errors import Msg
+from app.storage.models import Answer, Participant
 from tests.app.conftest import Env
 from tests.app.flow import Person
 
@@ -84,7 +84,7 @@ def test_unknown_trial_and_another_participants_trial(ready) -> None:  # noqa: A
 def test_trial_not_yet_issued(ready) -> None:  # noqa: ANN001
     env, person, _ = ready
     with env.db.read() as s:
-        from app.models import Trial
+        from app.storage.models import Trial
 
         participant = s.scalars(select(Participant).order_by(Participant.id)).first()
         later = s.scalar(select(Trial.token).where(Trial.participant_id == participant.id,

@@ -6,7 +6,14 @@ from urllib.parse import parse_qs, urlsplit
 
 from sqlalchemy import func, select
 
-from app.models import Answer, Participant, ParticipantStatus, Stimulus, Trial, WorkerIdentity
+from app.storage.models import (
+    Answer,
+    Participant,
+    ParticipantStatus,
+    Stimulus,
+    Trial,
+    WorkerIdentity,
+)
 from tests.app.conftest import Env
 from tests.app.flow import Person, media_file
 

@@ -14,17 +14,17 @@ import pytest
 import torch
 from sqlalchemy import update
 
-from app.artifacts import reroll_episode
 from app.cli import main
-from app.human_vs_ai import human_vs_ai_table
-from app.models import Stimulus
+from app.researcher.human_vs_ai import human_vs_ai_table
 from app.settings import get_settings
+from app.storage.models import Stimulus
+from app.study.artifacts import reroll_episode
 from tests.app.conftest import Env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy
 from training.adversaries import load_adversary
-from training.stimuli import display_labels
+from training.render.stimuli import display_labels
 
 ALGORITHM = "scripted_pd"
 
@@ -148,7 +148,7 @@ def test_export_command(ai_env: Env, monkeypatch: pytest.MonkeyPatch, tmp_path: 
 def true_set_manifest(env: Env) -> Path:
     from sqlalchemy import select
 
-    from app.models import Study
+    from app.storage.models import Study
 
     with env.db.read() as session:
         return Path(session.scalar(select(Study.manifest_path)))
@@ -157,7 +157,7 @@ def true_set_manifest(env: Env) -> Path:
 @pytest.mark.slow
 def test_a_built_set_rerolls_exactly(tmp_path: Path, sqlite_url: str) -> None:
     """With the real stimulus builder, every stimulus re-rolls into its manifest entry."""
-    from training.stimuli import build_stimulus_set
+    from training.render.stimuli import build_stimulus_set
 
     root = tmp_path / "built"
     build_stimulus_set(root, ["scripted_pd", "zheng"], demos=1, trials=2, size=64, seconds=2.0,

@@ -6,8 +6,8 @@ import re
 
 from sqlalchemy import select
 
-from app.models import Participant, Stimulus
-from app.services.errors import Msg
+from app.errors import Msg
+from app.storage.models import Participant, Stimulus
 from tests.app.conftest import Env
 from tests.app.flow import Person, media_file
 

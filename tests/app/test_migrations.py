@@ -6,7 +6,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine, inspect
 
-from app.models import Base
+from app.storage.models import Base
 
 
 def test_upgrade_head_matches_models(db_url: str) -> None:

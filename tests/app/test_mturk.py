@@ -15,10 +15,10 @@ import pytest
 from botocore.stub import ANY, Stubber
 from sqlalchemy import select
 
-from app import mturk
 from app.cli import main
-from app.models import Participant, WorkerIdentity
+from app.researcher import mturk
 from app.settings import get_settings
+from app.storage.models import Participant, WorkerIdentity
 from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy

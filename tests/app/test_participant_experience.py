@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
-from app.illustration import pick_frame_index
-from app.models import Answer, Trial
-from app.services.errors import Msg
+from app.errors import Msg
+from app.participant.illustration import pick_frame_index
+from app.storage.models import Answer, Trial
 from tests.app.conftest import Env, build_env
 from tests.app.flow import Person
 
@@ -114,11 +114,11 @@ def test_by_default_an_untouched_slider_is_accepted_and_recorded(env: Env) -> No
 def test_questionnaire_says_optional_once(tmp_path: Path, sqlite_url: str, fake_set: Path) -> None:
     from fastapi.testclient import TestClient
 
-    from app.db import Database
     from app.paths import DEFAULT_STUDY_FILE
-    from app.services.studies import sync_study
-    from app.stimulus_set import load_stimulus_set
-    from app.study_def import load_study_definition
+    from app.storage.db import Database
+    from app.study.definition import load_study_definition
+    from app.study.stimulus_set import load_stimulus_set
+    from app.study.store import sync_study
     from app.web.main import create_app
     from tests.app.conftest import make_settings, write_study_file
 

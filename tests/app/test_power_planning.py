@@ -16,8 +16,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select, update
 from statsmodels.stats.power import TTestIndPower
 
-from app.models import Answer, Condition, Participant
-from app.power_planning import (
+from app.researcher.power_planning import (
     MAX_PER_GROUP,
     Msg,
     NotEnoughData,
@@ -27,6 +26,7 @@ from app.power_planning import (
     plan,
     power_of,
 )
+from app.storage.models import Answer, Condition, Participant
 from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import roomy

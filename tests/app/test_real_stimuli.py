@@ -1,4 +1,4 @@
-"""With the real stimulus builder (``training.stimuli``, when installed): a set it writes loads in
+"""With the real stimulus builder (``training.render.stimuli``, when installed): a set it writes loads in
 the site and a participant goes through it. The other tests use their own small sets."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.models import Answer
+from app.storage.models import Answer
 from tests.app.conftest import build_env
 from tests.app.flow import Person
 
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_a_built_set_runs_in_the_site(tmp_path: Path, sqlite_url: str) -> None:
-    stimuli = pytest.importorskip("training.stimuli")
+    stimuli = pytest.importorskip("training.render.stimuli")
     root = tmp_path / "set"
     stimuli.build_stimulus_set(root, ["scripted_pd"], demos=1, trials=2, size=64, seconds=2.0,
                                fps=10, workers=1, progress=False)

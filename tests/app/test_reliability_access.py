@@ -12,8 +12,8 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
-from app.models import Answer, Participant
-from app.services.errors import Msg
+from app.errors import Msg
+from app.storage.models import Answer, Participant
 from app.web.limits import RateLimiter, address_key
 from tests.app.conftest import Env
 from tests.app.flow import Person
@@ -87,7 +87,7 @@ def test_every_non_public_route_needs_the_researcher_sign_in(sqlite_env: Env) ->
     exports = [p for _, p in checked if "export" in p]
     assert exports and ("GET", "/researcher") in checked and len(checked) >= 4
     # Every export file, not only the one the route table walk used.
-    from app.web.research import FILES
+    from app.researcher.study_pages import FILES
 
     for name in FILES:
         if name.startswith("human-vs-ai"):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import select
 
-from app.models import Answer, Participant, ParticipantStatus
+from app.storage.models import Answer, Participant, ParticipantStatus
 from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.test_browser import _play_and_answer, live, page  # noqa: F401 - fixtures

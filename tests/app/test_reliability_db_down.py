@@ -21,7 +21,7 @@ import pytest
 from sqlalchemy import func, select
 from sqlalchemy.engine import make_url
 
-from app.models import Answer, Participant, ParticipantStatus
+from app.storage.models import Answer, Participant, ParticipantStatus
 from app.web.errors import DB_DOWN
 from tests.app.conftest import _empty_pg, build_env
 from tests.app.flow import Person

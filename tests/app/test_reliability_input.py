@@ -8,8 +8,8 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
-from app.models import Answer, Participant, WorkerIdentity
-from app.services.errors import Msg
+from app.errors import Msg
+from app.storage.models import Answer, Participant, WorkerIdentity
 from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.test_researcher import sign_in

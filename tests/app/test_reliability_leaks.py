@@ -23,8 +23,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.models import Answer, Stimulus, Trial
-from app.services.errors import Msg
+from app.errors import Msg
+from app.storage.models import Answer, Stimulus, Trial
 from tests.app.conftest import Env, build_env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person, media_file

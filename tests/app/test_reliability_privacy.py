@@ -10,9 +10,9 @@ import zipfile
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
-from app.models import Answer, Base, Participant, ParticipantStatus, Trial, WorkerIdentity
+from app.researcher.study_pages import FILES
 from app.security import pseudonym
-from app.web.research import FILES
+from app.storage.models import Answer, Base, Participant, ParticipantStatus, Trial, WorkerIdentity
 from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.test_researcher import sign_in

@@ -13,14 +13,14 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.db import Database
-from app.models import Stimulus
 from app.paths import DEFAULT_STUDY_FILE
 from app.server import ensure_stimuli
-from app.services.studies import sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
-from app.study_seeds import SECRETS_FILE, study_seed
+from app.storage.db import Database
+from app.storage.models import Stimulus
+from app.study.definition import load_study_definition
+from app.study.seeds import SECRETS_FILE, study_seed
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import sync_study
 from tests.app.conftest import make_settings, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 
@@ -53,7 +53,7 @@ def test_building_without_a_seed_uses_the_secret_one(tmp_path: Path, monkeypatch
         return write_fake_stimulus_set(Path(out_dir), tuple(algorithms), demos=kw["demos"],
                                        trials=kw["trials"], seconds=kw["seconds"])
 
-    monkeypatch.setitem(sys.modules, "training.stimuli",
+    monkeypatch.setitem(sys.modules, "training.render.stimuli",
                         types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
     study_file = write_study_file(tmp_path / "s.toml", tmp_path)
     study_file.write_text(study_file.read_text().replace(f'stimuli = "{tmp_path}"\n', ""))

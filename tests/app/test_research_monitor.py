@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from app.export_stats import t_interval, wilson
+from app.researcher.stats import t_interval, wilson
 from tests.app.conftest import Env
 from tests.app.research_env import roomy, simulate
 from tests.app.test_researcher import sign_in

@@ -15,8 +15,8 @@ from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from starlette.routing import Mount, Route
 
-from app.db import Database
 from app.settings import Settings
+from app.storage.db import Database
 from app.web.main import create_app
 from tests.app.conftest import Env
 from tests.app.flow import Person

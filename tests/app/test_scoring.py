@@ -4,8 +4,8 @@ from datetime import UTC, datetime, timedelta
 
 import pytest
 
-from app.services.scoring import score_answer
-from app.study_def import ScoreRule
+from app.participant.scoring import score_answer
+from app.study.definition import ScoreRule
 
 T0 = datetime(2024, 1, 1, tzinfo=UTC)
 

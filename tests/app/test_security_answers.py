@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.exports import binomial_tail, collect, data_dictionary
-from app.models import Participant, Stimulus, Trial, utcnow
-from app.study_def import load_study_definition
+from app.researcher.exports import binomial_tail, collect, data_dictionary
+from app.storage.models import Participant, Stimulus, Trial, utcnow
+from app.study.definition import load_study_definition
 from tests.app.conftest import Env, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
@@ -84,10 +84,10 @@ def test_each_participant_gets_trials_from_the_pool(pool_env: Env) -> None:
 def test_pool_must_hold_the_trials(tmp_path: Path, big_set: Path) -> None:
     with pytest.raises(ValueError, match="pool = 3 is smaller than trials = 4"):
         load_study_definition(write_study_file(tmp_path / "a.toml", big_set, trials="4", pool="3"))
-    from app.db import Database
-    from app.migrate import upgrade
-    from app.services.studies import sync_study
-    from app.stimulus_set import load_stimulus_set
+    from app.storage.db import Database
+    from app.storage.migrate import upgrade
+    from app.study.stimulus_set import load_stimulus_set
+    from app.study.store import sync_study
 
     url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
     upgrade(url)
@@ -110,7 +110,7 @@ def test_serve_builds_the_whole_pool(tmp_path: Path, monkeypatch) -> None:  # no
         return write_fake_stimulus_set(Path(out_dir), tuple(algorithms), demos=kw["demos"],
                                        trials=kw["trials"], seconds=kw["seconds"])
 
-    monkeypatch.setitem(sys.modules, "training.stimuli",
+    monkeypatch.setitem(sys.modules, "training.render.stimuli",
                         types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
     study_file = write_study_file(tmp_path / "s.toml", tmp_path, trials="2", pool="5")
     study_file.write_text(study_file.read_text().replace(f'stimuli = "{tmp_path}"\n', "")
@@ -148,7 +148,7 @@ def _play(env: Env, person: Person, *, correct: bool, video_time: float | None) 
 
 
 def _participants_csv(env: Env) -> dict[str, dict[str, str]]:
-    from app.exports import table_csv
+    from app.researcher.exports import table_csv
 
     with env.db.read() as session:
         export = collect(session, env.study, env.settings.secret(), utcnow())

@@ -12,10 +12,16 @@ from fastapi.testclient import TestClient
 from pydantic import SecretStr
 from sqlalchemy import func, select
 
-from app.models import Answer, Participant, ParticipantStatus, ResearcherSession, WorkerIdentity
-from app.services.entry import parse_entry
-from app.services.errors import Invalid, Msg
+from app.errors import Invalid, Msg
+from app.participant.entry import parse_entry
 from app.settings import Settings
+from app.storage.models import (
+    Answer,
+    Participant,
+    ParticipantStatus,
+    ResearcherSession,
+    WorkerIdentity,
+)
 from app.web.main import content_security_policy
 from tests.app.conftest import Env
 from tests.app.flow import START, Person
@@ -279,7 +285,7 @@ def test_wrong_researcher_tokens_are_limited_per_address(sqlite_env: Env) -> Non
 
 
 def test_short_secrets_are_refused_in_production(tmp_path: Path, sqlite_url: str) -> None:
-    from app.db import Database
+    from app.storage.db import Database
     from app.web.main import create_app
 
     good = "r" * 32
@@ -419,7 +425,7 @@ def test_serve_with_dev_on_a_public_host_warns_loudly(tmp_path: Path, fake_set: 
 
 
 def test_production_serves_no_api_schema(tmp_path: Path, sqlite_url: str) -> None:
-    from app.db import Database
+    from app.storage.db import Database
     from app.web.main import create_app
 
     db = Database(sqlite_url)

@@ -10,7 +10,7 @@ import httpx
 import pytest
 from sqlalchemy import func, select
 
-from app.models import Participant, ParticipantStatus, WorkerIdentity, utcnow
+from app.storage.models import Participant, ParticipantStatus, WorkerIdentity, utcnow
 from tests.app.flow import START
 from tests.app.test_browser import _launch, _playwright, live  # noqa: F401 - fixture
 

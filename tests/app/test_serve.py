@@ -16,8 +16,8 @@ import httpx
 import pytest
 from sqlalchemy import select
 
-from app.models import Condition, Stimulus, Study
 from app.server import links, prepare
+from app.storage.models import Condition, Stimulus, Study
 from tests.app.conftest import make_settings, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 
@@ -33,7 +33,7 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
                                        trials=kw["trials"], seconds=kw["seconds"],
                                        formats=kw["formats"])
 
-    monkeypatch.setitem(sys.modules, "training.stimuli",
+    monkeypatch.setitem(sys.modules, "training.render.stimuli",
                         types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
     import training.controllers
 
@@ -69,13 +69,13 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
 
 
 def test_changed_design_after_participants_is_refused(tmp_path: Path, fake_set: Path) -> None:
-    from app.db import Database
-    from app.migrate import upgrade
-    from app.models import utcnow
-    from app.services.participants import start_direct
-    from app.services.studies import StudyContext, sync_study
-    from app.stimulus_set import load_stimulus_set
-    from app.study_def import load_study_definition
+    from app.participant.journey import start_direct
+    from app.storage.db import Database
+    from app.storage.migrate import upgrade
+    from app.storage.models import utcnow
+    from app.study.definition import load_study_definition
+    from app.study.stimulus_set import load_stimulus_set
+    from app.study.store import StudyContext, sync_study
 
     url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
     upgrade(url)
@@ -143,7 +143,7 @@ def test_formats_follow_the_study(tmp_path: Path, monkeypatch) -> None:  # noqa:
     """The default study builds MP4 only (the first start renders half the files); a study that
     asks for WebM gets both, and participants are sent what was built."""
     from app.paths import DEFAULT_STUDY_FILE
-    from app.study_def import load_study_definition
+    from app.study.definition import load_study_definition
 
     assert load_study_definition(DEFAULT_STUDY_FILE).video.formats == ("mp4",)
     built = []
@@ -154,7 +154,7 @@ def test_formats_follow_the_study(tmp_path: Path, monkeypatch) -> None:  # noqa:
                                        trials=kw["trials"], seconds=kw["seconds"],
                                        formats=kw["formats"])
 
-    monkeypatch.setitem(sys.modules, "training.stimuli",
+    monkeypatch.setitem(sys.modules, "training.render.stimuli",
                         types.SimpleNamespace(build_stimulus_set=build_stimulus_set))
     study_file = write_study_file(tmp_path / "s.toml", tmp_path, conditions='["scripted_pd"]')
     text = study_file.read_text().replace(f'stimuli = "{tmp_path}"\n', "")

@@ -9,17 +9,17 @@ from pathlib import Path
 import pytest
 from sqlalchemy import func, select
 
-from app.db import Database
-from app.models import Answer, Participant, ParticipantStatus, Trial, utcnow
-from app.schemas import AnswerIn
-from app.services import participants as P
-from app.services import trials as T
-from app.services.assignment import condition_fill
-from app.services.entry import EntryParams
-from app.services.errors import Conflict, Invalid, Msg, NotFound, StudyFull
-from app.services.studies import StudyContext, sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.errors import Conflict, Invalid, Msg, NotFound, StudyFull
+from app.participant import journey as P
+from app.participant import trials as T
+from app.participant.assignment import condition_fill
+from app.participant.entry import EntryParams
+from app.participant.schemas import AnswerIn
+from app.storage.db import Database
+from app.storage.models import Answer, Participant, ParticipantStatus, Trial, utcnow
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from tests.app.conftest import write_study_file
 
 

@@ -19,11 +19,11 @@ import pytest
 from sqlalchemy import func, select
 
 from app.cli import main
-from app.exports import collect, table_csv
-from app.models import Condition, Stimulus, Trial, utcnow
 from app.paths import PROJECT_DIR
+from app.researcher.exports import collect, table_csv
 from app.settings import get_settings
-from app.stimulus_set import load_stimulus_set
+from app.storage.models import Condition, Stimulus, Trial, utcnow
+from app.study.stimulus_set import load_stimulus_set
 from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import roomy

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.models import Answer, Trial
+from app.storage.models import Answer, Trial
 from tests.app.conftest import Env, build_env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.test_browser import _current_leader, _launch, _playwright

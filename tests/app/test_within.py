@@ -14,17 +14,17 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.db import Database
-from app.export_gee import gee_contrasts
-from app.exports import collect
-from app.models import Participant, Stimulus, Trial, utcnow
-from app.services import participants as P
-from app.services.assignment import order_fill, order_of
-from app.services.blocks import order_rows
-from app.services.errors import StudyFull
-from app.services.studies import StudyContext, sync_study
-from app.stimulus_set import load_stimulus_set
-from app.study_def import load_study_definition
+from app.errors import StudyFull
+from app.participant import journey as P
+from app.participant.assignment import order_fill, order_of
+from app.participant.blocks import order_rows
+from app.researcher.exports import collect
+from app.researcher.gee import gee_contrasts
+from app.storage.db import Database
+from app.storage.models import Participant, Stimulus, Trial, utcnow
+from app.study.definition import load_study_definition
+from app.study.stimulus_set import load_stimulus_set
+from app.study.store import StudyContext, sync_study
 from tests.app.conftest import build_env, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
@@ -362,7 +362,7 @@ def test_sync_refuses_a_set_too_small_for_the_blocks(tmp_path: Path, sqlite_url:
 
 
 def test_landing_counts_put_every_participant_in_every_condition(within) -> None:  # noqa: ANN001
-    from app.services.monitor import study_counts
+    from app.researcher.counts import study_counts
 
     db, study = within(FOUR[:2])
     for _ in range(3):

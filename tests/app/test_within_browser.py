@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.models import Participant, ParticipantStatus
+from app.storage.models import Participant, ParticipantStatus
 from tests.app.conftest import Env, build_env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.test_browser import _current_leader, _launch, _playwright

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from sim import render
 from sim.episodes import Episodes
 from sim.physics import PhysicsParams
 from sim.scenario import LeaderFollowerConfig
+from training.render import draw as render
 
 SIZE = 160
 

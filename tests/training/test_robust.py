@@ -150,10 +150,10 @@ def test_bundled_robust_is_a_controller_everywhere(tmp_path, capsys):
     import json as _json
 
     from app.cli import main
-    from app.study_def import load_study_definition
+    from app.study.definition import load_study_definition
     from sim.episodes import load_episodes
     from training.controllers import available_controllers, load_controller
-    from training.stimuli import build_stimulus_set
+    from training.render.stimuli import build_stimulus_set
 
     assert "robust" in available_controllers()
     assert load_controller("robust").name == "robust"

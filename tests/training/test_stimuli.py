@@ -12,11 +12,11 @@ import pytest
 import torch
 
 from app.cli import main as cli
-from sim.render import probe_metadata
 from sim.rollout import rollout
 from sim.scenario import LeaderFollowerConfig
 from training.controllers import available_controllers, load_controller
-from training.stimuli import (
+from training.render.draw import probe_metadata
+from training.render.stimuli import (
     ManifestError,
     build_stimulus_set,
     display_labels,
@@ -334,7 +334,7 @@ def test_a_manifest_from_before_clutter_still_loads(built, tmp_path):
 
 
 def test_catch_stimuli_show_only_the_leader_moving_and_look_like_the_others(built, tmp_path, one_thread):
-    from training.stimuli import CATCH_CONTROLLER
+    from training.render.stimuli import CATCH_CONTROLLER
 
     old = load_manifest(built)
     assert old["catch"] == 0

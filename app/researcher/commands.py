@@ -1,0 +1,354 @@
+"""``leaderid export`` and ``leaderid mturk …``: the researcher's commands; registered by app/cli.py.
+
+Both read the study database of the settings (``LEADERID_DATA_DIR``, ``DATABASE_URL``) and the same
+secret as the site, so the pseudonyms in the files equal those on the researcher pages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+BATCH = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+
+
+@contextmanager
+def _study(slug: str) -> Iterator[tuple[Any, Any, Any]]:
+    """(settings, session, study context) of ``slug``, in a read transaction."""
+    from sqlalchemy import inspect, select
+
+    from app.settings import get_settings
+    from app.storage.db import Database
+    from app.storage.models import Study
+    from app.study.store import StudyContext
+
+    settings = get_settings()
+    url = settings.resolved_database_url()
+    db = Database(url, pool_size=2, max_overflow=0)
+    try:
+        if not inspect(db.engine).has_table("studies"):
+            raise ValueError(f"the database at {url.split('@')[-1]} holds no study yet; start the site "
+                             f"with `leaderid serve` (or run `leaderid migrate`) and check "
+                             f"LEADERID_DATA_DIR / DATABASE_URL")
+        with db.read() as session:
+            row = session.scalar(select(Study).where(Study.slug == slug))
+            if row is None:
+                names = session.scalars(select(Study.slug).order_by(Study.slug)).all()
+                raise ValueError(f"no study {slug!r} in the database at {url.split('@')[-1]}; it has: "
+                                 f"{', '.join(names) or 'none'}")
+            yield settings, session, StudyContext.from_row(row)
+    finally:
+        db.dispose()
+
+
+def _export(args: argparse.Namespace) -> int:
+    from app.researcher.exports import collect, write_export
+    from app.storage.models import utcnow
+
+    if args.out is None and args.bundle is None:
+        raise ValueError("say where to write: --out DIR (the files), --bundle ARCHIVE (one .zip, "
+                         ".tar.gz or .tgz archive), or both")
+    bundle = None
+    if args.bundle is not None:
+        from app.researcher.bundle import archive_kind
+
+        bundle = Path(args.bundle)
+        archive_kind(bundle)  # a wrong name fails before the database is read
+        if bundle.is_dir():
+            raise ValueError(f"--bundle {args.bundle!r} is a folder; give the archive's file name, "
+                             f"e.g. {bundle / (args.study + '-bundle.zip')}")
+    elif args.study_file:
+        raise ValueError("--study-file goes with --bundle (it names the study file to put in it)")
+    study_files = [Path(p) for p in args.study_file]
+    for path in study_files:
+        from app.study.definition import load_study_definition
+
+        if load_study_definition(path).name != args.study:
+            raise ValueError(f"--study-file {str(path)!r} defines the study "
+                             f"{load_study_definition(path).name!r}, not {args.study!r}")
+    with _study(args.study) as (settings, session, study):
+        export = collect(session, study, settings.secret(), utcnow())
+        ai_table = None
+        ai_error = None
+        if not args.no_ai:
+            from app.researcher.human_vs_ai import human_vs_ai_table
+
+            try:
+                ai_table = human_vs_ai_table(session, study, settings.secret(), progress=True)
+            except ValueError as exc:
+                ai_error = exc
+        if bundle is not None:
+            from app.researcher.bundle import manifest_path_of, read_stimulus_files
+
+            stimulus_files = read_stimulus_files(session, study)
+            manifest = manifest_path_of(session, study)
+    extra = [ai_table] if ai_table else []
+    figures: dict[str, bytes] = {}
+    if not args.no_plots:
+        from app.researcher.plots import human_study_png
+
+        figures["human-study.png"] = human_study_png(export)
+        if ai_table is not None:
+            from app.researcher.human_vs_ai import human_vs_ai_png
+
+            figures["human-vs-ai.png"] = human_vs_ai_png(ai_table, [a for _, a in study.conditions])
+    written = []
+    if args.out is not None:
+        out = Path(args.out)
+        written = write_export(export, out, extra=extra, plots=False)
+        for name, data in figures.items():
+            (out / name).write_bytes(data)
+            written.append(out / name)
+    if bundle is not None:
+        from app.researcher.bundle import write_bundle
+
+        made = write_bundle(bundle, export, stimulus_files, manifest_path=manifest,
+                            study_files=[*study_files, *settings.study_files], extra=extra,
+                            figures=figures)
+        written.append(made.path)
+    print(f"study {study.slug!r}: {len(export.participants.rows)} participants, "
+          f"{len(export.trials.rows)} answers")
+    variants = ("none", "catch") if export.has_exclusions else ("none",)
+    for exclusions in variants:
+        if len(variants) > 1:
+            print("  without exclusions:" if exclusions == "none" else
+                  f"  with exclusions (exclude_if_catch_failed = {study.definition.catch_rule}):")
+        for s in export.summary_for("completed", exclusions):
+            acc = "–" if s.accuracy.value is None else (
+                f"{100 * s.accuracy.value:.1f}% [{100 * s.accuracy.low:.1f}, {100 * s.accuracy.high:.1f}]")
+            score = "–" if s.score.value is None else f"{s.score.value:.1f}"
+            print(f"  {s.condition:>14}: {s.participants} completed, {s.answers} scored answers, "
+                  f"accuracy {acc}, mean score {score}")
+    for c in export.contrasts or []:  # within subjects: the repeated-measures model
+        fit = ("–" if c.odds_ratio is None else
+               f"OR {c.odds_ratio:.3g} [{c.or_low or float('nan'):.3g}, {c.or_high or float('nan'):.3g}], "
+               f"p {c.p_value if c.p_value is not None else float('nan'):.3g}")
+        print(f"  GEE {c.comparison} (exclusions {c.exclusions}): {fit}"
+              f"{'; ' + c.note if c.note else ''}")
+    if export.catch is not None:
+        overall = next(r for r in export.catch.dicts() if r["sample"] == "completed" and r["condition"] == "all")
+        print(f"  catch trials: {overall['catch_correct']} of {overall['catch_answers']} right; "
+              f"{overall['excluded']} completed participants excluded (catch.csv)")
+    for path in written:
+        print(f"wrote {path}")
+    if ai_error is not None:
+        raise ValueError(f"{ai_error}\nThe other files are written; human-vs-ai.csv is not. Pass "
+                         f"--no-ai to export without the AI comparison.")
+    return 0
+
+
+# ---------------------------------------------------------------------------------- mturk
+
+def _client(args: argparse.Namespace) -> Any:
+    from app.researcher.mturk import make_client
+
+    return make_client(args.sandbox, args.profile)
+
+
+def _where(args: argparse.Namespace) -> str:
+    return "the MTurk SANDBOX" if args.sandbox else "LIVE MTurk (real money)"
+
+
+def _batch(value: str) -> str:
+    if not BATCH.match(value):
+        raise argparse.ArgumentTypeError("a batch label is 1-64 letters, digits, '.', '_' or '-'")
+    return value
+
+
+def _create_hit(args: argparse.Namespace) -> int:
+    from app.researcher.mturk import HitSpec, create_hit, estimated_cost, parse_money
+
+    spec = HitSpec(
+        url=args.url, reward=parse_money(args.reward, "--reward"), assignments=args.assignments,
+        title=args.title, description=args.description, keywords=args.keywords,
+        lifetime_s=int(args.lifetime_hours * 3600), duration_s=int(args.duration_minutes * 60),
+        auto_approve_s=int(args.auto_approve_hours * 3600), frame_height=args.frame_height,
+        min_approval=args.min_approval, country=None if args.country.lower() == "any" else args.country,
+        batch=args.batch)
+    with _study(args.study) as (_, _, study):
+        spec = replace(spec, title=spec.title or study.title,
+                       description=spec.description or study.definition.description)
+        hit = create_hit(_client(args), study, spec, args.sandbox, args.exclude_study)
+    print(f"created HIT {hit['HITId']} on {_where(args)}: {spec.assignments} assignments at "
+          f"${spec.reward} (about ${estimated_cost(spec)} with MTurk's fee)")
+    print(f"  request token : {hit['UniqueRequestToken']} (batch {spec.batch!r})")
+    print(f"  worker link   : {hit['WorkerLink']}")
+    print(f"  study URL     : {spec.url}")
+    return 0
+
+
+def _views(args: argparse.Namespace, session: Any, study: Any) -> tuple[Any, list]:
+    from app.researcher.mturk import list_assignments
+
+    client = _client(args)
+    return client, list_assignments(client, session, study)
+
+
+def _list(args: argparse.Namespace) -> int:
+    from app.researcher.mturk import list_assignments, study_hits
+
+    with _study(args.study) as (_, session, study):
+        client = _client(args)
+        hits = study_hits(client, study.slug)
+        views = list_assignments(client, session, study, hits)
+    print(f"{len(hits)} HIT(s) of study {study.slug!r} on {_where(args)}")
+    for h in hits:
+        print(f"  HIT {h['HITId']} [{h.get('HITStatus')}] {h.get('RequesterAnnotation')}: "
+              f"{h.get('MaxAssignments')} assignments, {h.get('NumberOfAssignmentsAvailable')} "
+              f"available, {h.get('NumberOfAssignmentsPending')} in progress, "
+              f"{h.get('NumberOfAssignmentsCompleted')} submitted")
+    for v in views:
+        check = "verified" if v.verified else (
+            "NOT IN DATABASE" if v.db_status is None else f"database: {v.db_status}, code "
+            f"{'matches' if v.submitted_code == v.db_code else 'DIFFERS'}")
+        print(f"    {v.assignment_id} worker {v.worker_id} {v.status:<9} score {v.score} ({check})")
+    return 0
+
+
+def _approve(args: argparse.Namespace) -> int:
+    from app.researcher.mturk import approve
+
+    with _study(args.study) as (_, session, study):
+        client, views = _views(args, session, study)
+        done, skipped = approve(client, views, args.assignment, args.feedback, args.dry_run)
+    verb = "would approve" if args.dry_run else "approved"
+    print(f"{verb} {len(done)} assignment(s) on {_where(args)}")
+    for a in done:
+        print(f"  {verb} {a}")
+    for line in skipped:
+        print(f"  skipped {line}")
+    return 0
+
+
+def _bonus(args: argparse.Namespace) -> int:
+    from app.researcher.mturk import parse_money, send_bonuses
+
+    amount = parse_money(args.amount, "--amount") if args.amount else None
+    per_point = None
+    if args.per_point:
+        from decimal import Decimal, InvalidOperation
+
+        try:
+            per_point = Decimal(args.per_point)
+        except InvalidOperation:
+            raise ValueError(f"--per-point {args.per_point!r} is not a number of dollars") from None
+        if per_point <= 0:
+            raise ValueError("--per-point must be more than 0")
+    with _study(args.study) as (_, session, study):
+        client, views = _views(args, session, study)
+        paid, skipped = send_bonuses(client, study, views, reason=args.reason, amount=amount,
+                                     per_point=per_point, only=args.assignment, batch=args.batch,
+                                     dry_run=args.dry_run)
+    verb = "would pay" if args.dry_run else "paid"
+    total = sum((v for _, v in paid), start=0)
+    print(f"{verb} {len(paid)} bonus(es), ${total} in all, on {_where(args)} (batch {args.batch!r})")
+    for a, v in paid:
+        print(f"  {verb} ${v} to {a}")
+    for line in skipped:
+        print(f"  skipped {line}")
+    return 0
+
+
+def _block_repeat(args: argparse.Namespace) -> int:
+    from app.researcher.mturk import block_repeat
+
+    with _study(args.study) as (_, session, study):
+        qid, workers = block_repeat(_client(args), session, study, args.sandbox)
+    print(f"qualification {qid} granted to {len(workers)} worker(s) of study {study.slug!r} on "
+          f"{_where(args)}; HITs of this study require it not to exist, so they cannot take part again")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    export = subparsers.add_parser(
+        "export", help="write a study's CSV files, data dictionary and plots (or a bundle of them)",
+        description="Write trials.csv, participants.csv, summary.csv, condition-tests.csv, "
+                    "repeated-measures.csv (within-subjects studies), data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
+                    "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL). "
+                    "--bundle ARCHIVE writes them into one archive with the study's definition, "
+                    "the stimulus manifest, the SHA-256 of every video and poster served, the "
+                    "code version and the bundled artifacts' metrics.json.")
+    export.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
+    export.add_argument("--out", metavar="DIR", help="folder to write (created)")
+    export.add_argument("--bundle", metavar="ARCHIVE",
+                        help="also (or instead) write a reproducible study bundle: a file ending "
+                             "in .zip, .tar.gz or .tgz (replaced if it exists)")
+    export.add_argument("--study-file", action="append", default=[], metavar="FILE",
+                        help="the study file to put in the bundle, when the site was started with "
+                             "`serve --study FILE` (default: the one of LEADERID_STUDY_FILES that "
+                             "defines the study)")
+    export.add_argument("--no-ai", action="store_true",
+                        help="skip the human-vs-AI comparison (it re-rolls every stimulus)")
+    export.add_argument("--no-plots", action="store_true", help="CSV files only")
+    export.set_defaults(func=_export)
+
+    mturk = subparsers.add_parser(
+        "mturk", help="MTurk HITs of a study: create-hit, list, approve, bonus, block-repeat",
+        description="Requester commands through boto3. Credentials come from the standard AWS "
+                    "configuration (AWS_ACCESS_KEY_ID/AWS_SECRET_ACCESS_KEY, ~/.aws, AWS_PROFILE).")
+    sub = mturk.add_subparsers(dest="mturk_command", metavar="ACTION")
+    sub.required = True
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
+    common.add_argument("--sandbox", action="store_true",
+                        help="use the requester sandbox (https://mturk-requester-sandbox.us-east-1.amazonaws.com)")
+    common.add_argument("--profile", help="AWS profile (default: the standard configuration)")
+
+    create = sub.add_parser("create-hit", parents=[common], help="post an ExternalQuestion HIT")
+    create.add_argument("--url", required=True,
+                        help="the study's public participant link, https://HOST/study/NAME")
+    create.add_argument("--reward", required=True, help="dollars per assignment, e.g. 5.00")
+    create.add_argument("--assignments", required=True, type=int, help="number of workers")
+    create.add_argument("--title", default="", help="default: the study's title")
+    create.add_argument("--description", default="", help="default: the study's description")
+    create.add_argument("--keywords", default="research, study, robots, video")
+    create.add_argument("--lifetime-hours", type=float, default=72.0, help="how long it is listed (72)")
+    create.add_argument("--duration-minutes", type=float, default=60.0,
+                        help="time a worker has for it (60)")
+    create.add_argument("--auto-approve-hours", type=float, default=72.0,
+                        help="submitted work is approved automatically after this (72)")
+    create.add_argument("--frame-height", type=int, default=0, help="pixels; 0 fills the window")
+    create.add_argument("--min-approval", type=int, default=95,
+                        help="required approval rate in %% (95; 0 for none)")
+    create.add_argument("--country", default="US", help="required locale (US; 'any' for none)")
+    create.add_argument("--exclude-study", action="append", default=[], metavar="NAME",
+                        help="also keep out workers of this study (after its block-repeat)")
+    create.add_argument("--batch", type=_batch, default="1",
+                        help="label of this HIT; the same command with the same batch never posts "
+                             "a second HIT (default 1)")
+    create.set_defaults(func=_create_hit)
+
+    listing = sub.add_parser("list", parents=[common], help="the study's HITs and assignments, "
+                             "checked against the database")
+    listing.set_defaults(func=_list)
+
+    approve = sub.add_parser("approve", parents=[common],
+                             help="approve submitted assignments the database confirms")
+    approve.add_argument("--assignment", action="append", default=[], metavar="ID",
+                         help="approve exactly these (repeat); default: every verified completion")
+    approve.add_argument("--feedback", help="message to the workers")
+    approve.add_argument("--dry-run", action="store_true", help="show what would be approved")
+    approve.set_defaults(func=_approve)
+
+    bonus = sub.add_parser("bonus", parents=[common], help="pay bonuses (a retry never pays twice)")
+    how = bonus.add_mutually_exclusive_group(required=True)
+    how.add_argument("--amount", help="dollars per assignment")
+    how.add_argument("--per-point", help="dollars per point of the worker's score, e.g. 0.001")
+    bonus.add_argument("--reason", required=True, help="shown to the worker")
+    bonus.add_argument("--assignment", action="append", default=[], metavar="ID",
+                       help="pay exactly these (repeat); default: every verified completion")
+    bonus.add_argument("--batch", type=_batch, default="1",
+                       help="label of this round of bonuses; an assignment is paid once per label")
+    bonus.add_argument("--dry-run", action="store_true", help="show what would be paid")
+    bonus.set_defaults(func=_bonus)
+
+    block = sub.add_parser("block-repeat", parents=[common],
+                           help="grant the study's took-part qualification to all its workers")
+    block.set_defaults(func=_block_repeat)

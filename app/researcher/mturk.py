@@ -1,0 +1,425 @@
+"""Amazon Mechanical Turk requester side of a study, with boto3: HITs, approvals, bonuses, blocks.
+
+- ``create_hit``: an ExternalQuestion HIT that opens the study's participant link in MTurk's frame,
+  with qualification requirements (approval rate, locale, and ``DoesNotExist`` on the study's
+  "took part" qualification so repeat workers never see it) and a ``UniqueRequestToken`` derived
+  from the study, URL and ``batch`` label, so running the same command twice creates one HIT.
+- ``list_assignments``: the study's HITs (found by their ``RequesterAnnotation``) and their
+  assignments, each checked against the database: did that worker complete, with that code?
+- ``approve``: approves submitted assignments whose completion the database confirms.
+- ``send_bonuses``: ``send_bonus`` with a ``UniqueRequestToken`` per (study, assignment, batch), so
+  a retry never pays twice; an assignment that already holds a bonus is skipped unless a new batch
+  label is given.
+- ``block_repeat``: grants the study's qualification to every MTurk worker in the database for it.
+
+Credentials come from the standard AWS configuration (environment variables, ``~/.aws``,
+``AWS_PROFILE`` or ``profile``). MTurk lives in us-east-1; ``sandbox`` uses the requester sandbox.
+Worker ids are read from ``worker_identities`` only here, never from the research tables.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
+from typing import Any
+from urllib.parse import urlsplit
+from xml.sax.saxutils import escape
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.storage.models import Answer, Participant, ParticipantStatus, WorkerIdentity
+from app.study.store import StudyContext
+
+__all__ = [
+    "APPROVAL_RATE_QUALIFICATION",
+    "EXTERNAL_QUESTION_SCHEMA",
+    "LOCALE_QUALIFICATION",
+    "SANDBOX_ENDPOINT",
+    "AssignmentView",
+    "HitSpec",
+    "approve",
+    "block_repeat",
+    "create_hit",
+    "external_question",
+    "list_assignments",
+    "make_client",
+    "parse_money",
+    "request_token",
+    "send_bonuses",
+    "worker_link",
+]
+
+SANDBOX_ENDPOINT = "https://mturk-requester-sandbox.us-east-1.amazonaws.com"
+LIVE_ENDPOINT = "https://mturk-requester.us-east-1.amazonaws.com"
+REGION = "us-east-1"
+WORKER_SITES = {True: "https://workersandbox.mturk.com", False: "https://worker.mturk.com"}
+APPROVAL_RATE_QUALIFICATION = "000000000000000000L0"   # PercentAssignmentsApproved
+LOCALE_QUALIFICATION = "00000000000000000071"
+EXTERNAL_QUESTION_SCHEMA = ("http://mechanicalturk.amazonaws.com/AWSMechanicalTurkDataSchemas/"
+                            "2006-07-14/ExternalQuestion.xsd")
+CODE_FIELD = "completion_code"  # the field the done page posts to /mturk/externalSubmit
+
+
+class MTurkError(ValueError):
+    """A request MTurk refused, or an MTurk setup problem; the message says what to do."""
+
+
+def make_client(sandbox: bool, profile: str | None = None) -> Any:
+    """A boto3 MTurk client (us-east-1; the requester sandbox when ``sandbox``)."""
+    import boto3
+    from botocore.exceptions import ProfileNotFound
+
+    try:
+        session = boto3.Session(profile_name=profile) if profile else boto3.Session()
+    except ProfileNotFound as exc:
+        raise MTurkError(f"{exc}; list your profiles with `aws configure list-profiles`") from None
+    return session.client("mturk", region_name=REGION,
+                          endpoint_url=SANDBOX_ENDPOINT if sandbox else LIVE_ENDPOINT)
+
+
+def _call(client: Any, operation: str, **params: Any) -> dict[str, Any]:
+    """One API call; credential and service errors become ``MTurkError`` with a clear message."""
+    from botocore.exceptions import ClientError, NoCredentialsError, PartialCredentialsError
+
+    try:
+        return getattr(client, operation)(**params)
+    except (NoCredentialsError, PartialCredentialsError) as exc:
+        raise MTurkError(f"{exc}: set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, run `aws configure`, "
+                         f"or choose a profile (AWS_PROFILE / --profile)") from None
+    except ClientError as exc:
+        error = exc.response.get("Error", {})
+        raise MTurkError(f"MTurk refused {operation}: {error.get('Code', '?')}: "
+                         f"{error.get('Message', exc)}") from exc
+
+
+def _pages(client: Any, operation: str, key: str, **params: Any) -> Iterator[dict[str, Any]]:
+    token = None
+    while True:
+        page = _call(client, operation, **params, **({"NextToken": token} if token else {}))
+        yield from page.get(key, [])
+        token = page.get("NextToken")
+        if not token or not page.get(key):
+            return
+
+
+def request_token(*parts: str) -> str:
+    """A ``UniqueRequestToken`` (at most 64 characters) that is the same for the same parts."""
+    return "leaderid-" + hashlib.sha256("\x1f".join(parts).encode()).hexdigest()[:40]
+
+
+def parse_money(text: str | float, what: str = "amount") -> Decimal:
+    """Dollars as MTurk wants them: positive, at most two decimals."""
+    try:
+        value = Decimal(str(text))
+    except InvalidOperation:
+        raise ValueError(f"{what} {text!r} is not a number of dollars (e.g. 1.50)") from None
+    if not value.is_finite() or value <= 0:
+        raise ValueError(f"{what} must be more than 0 dollars, got {text!r}")
+    if value != value.quantize(Decimal("0.01")):
+        raise ValueError(f"{what} {text!r} has more than two decimals; MTurk pays whole cents")
+    return value.quantize(Decimal("0.01"))
+
+
+def external_question(url: str, frame_height: int = 0) -> str:
+    """The ExternalQuestion XML that opens ``url`` in MTurk's frame (0 = fill the window)."""
+    parts = urlsplit(url)
+    if parts.scheme != "https" or not parts.hostname:
+        raise ValueError(f"the HIT URL must be https://… (MTurk opens only HTTPS pages in its "
+                         f"frame), got {url!r}; serve the site behind HTTPS")
+    if not 0 <= frame_height <= 10_000:
+        raise ValueError(f"frame height must be 0 (fill the window) to 10000 pixels, got {frame_height}")
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<ExternalQuestion xmlns="{EXTERNAL_QUESTION_SCHEMA}">'
+            f"<ExternalURL>{escape(url)}</ExternalURL>"
+            f"<FrameHeight>{frame_height}</FrameHeight></ExternalQuestion>")
+
+
+def worker_link(hit_group_id: str, sandbox: bool) -> str:
+    return f"{WORKER_SITES[sandbox]}/projects/{hit_group_id}/tasks"
+
+
+def annotation(slug: str, batch: str) -> str:
+    """The HIT's RequesterAnnotation (seen only by the requester): study and batch."""
+    return f"leaderid:{slug}:{batch}"
+
+
+def repeat_qualification_name(slug: str) -> str:
+    return f"leaderid {slug}: took part"
+
+
+def repeat_qualification(client: Any, slug: str, create: bool = True) -> str | None:
+    """Id of the study's "took part" qualification type (created on first use)."""
+    name = repeat_qualification_name(slug)
+    for qual in _pages(client, "list_qualification_types", "QualificationTypes", Query=name,
+                       MustBeRequestable=False, MustBeOwnedByCaller=True, MaxResults=100):
+        if qual.get("Name") == name:
+            return qual["QualificationTypeId"]
+    if not create:
+        return None
+    created = _call(client, "create_qualification_type", Name=name, Keywords="leaderid",
+                    Description=f"Took part in the leaderid study {slug}; such workers may not "
+                                f"take it again.", QualificationTypeStatus="Active")
+    return created["QualificationType"]["QualificationTypeId"]
+
+
+@dataclass(frozen=True)
+class HitSpec:
+    url: str
+    reward: Decimal
+    assignments: int
+    title: str
+    description: str
+    keywords: str = "research, study, robots, video"
+    lifetime_s: int = 3 * 24 * 3600
+    duration_s: int = 60 * 60
+    auto_approve_s: int = 3 * 24 * 3600
+    frame_height: int = 0
+    min_approval: int = 95          # 0: no approval-rate requirement
+    country: str | None = "US"      # None: any locale
+    batch: str = "1"
+
+
+def create_hit(client: Any, study: StudyContext, spec: HitSpec, sandbox: bool,
+               exclude_studies: Iterable[str] = ()) -> dict[str, Any]:
+    """Create the HIT; returns MTurk's ``HIT`` plus ``WorkerLink`` and ``UniqueRequestToken``."""
+    if spec.assignments < 1:
+        raise ValueError(f"--assignments must be at least 1, got {spec.assignments}")
+    if not urlsplit(spec.url).path.rstrip("/").endswith(f"/study/{study.slug}"):
+        raise ValueError(f"the HIT URL {spec.url!r} is not the participant link of study "
+                         f"{study.slug!r} (…/study/{study.slug})")
+    question = external_question(spec.url, spec.frame_height)
+    requirements: list[dict[str, Any]] = []
+    if spec.min_approval:
+        if not 0 < spec.min_approval <= 100:
+            raise ValueError(f"--min-approval is a percentage (1-100, 0 for none), got {spec.min_approval}")
+        requirements.append({"QualificationTypeId": APPROVAL_RATE_QUALIFICATION,
+                             "Comparator": "GreaterThanOrEqualTo", "IntegerValues": [spec.min_approval],
+                             "ActionsGuarded": "Accept"})
+    if spec.country:
+        if len(spec.country) != 2 or not spec.country.isalpha():
+            raise ValueError(f"--country is an ISO 3166 two-letter code such as US, got {spec.country!r}")
+        requirements.append({"QualificationTypeId": LOCALE_QUALIFICATION, "Comparator": "EqualTo",
+                             "LocaleValues": [{"Country": spec.country.upper()}],
+                             "ActionsGuarded": "Accept"})
+    token = request_token(study.slug, "hit", spec.url, "sandbox" if sandbox else "live", spec.batch)
+    label = annotation(study.slug, spec.batch)
+    # The request token protects a retry for 24 hours; the annotation protects one after that.
+    earlier = [h for h in study_hits(client, study.slug) if h.get("RequesterAnnotation") == label]
+    if earlier:
+        raise MTurkError(f"study {study.slug!r} already has HIT {earlier[0]['HITId']} of batch "
+                         f"{spec.batch!r}; see it with `leaderid mturk list`, or give a new --batch "
+                         f"label to post another HIT")
+    for slug in dict.fromkeys([study.slug, *exclude_studies]):
+        qid = repeat_qualification(client, slug)
+        requirements.append({"QualificationTypeId": qid, "Comparator": "DoesNotExist",
+                             "ActionsGuarded": "DiscoverPreviewAndAccept"})
+    try:
+        response = _call(
+            client, "create_hit",
+            MaxAssignments=spec.assignments, AutoApprovalDelayInSeconds=spec.auto_approve_s,
+            LifetimeInSeconds=spec.lifetime_s, AssignmentDurationInSeconds=spec.duration_s,
+            Reward=str(spec.reward), Title=spec.title, Keywords=spec.keywords,
+            Description=spec.description, Question=question, RequesterAnnotation=label,
+            QualificationRequirements=requirements, UniqueRequestToken=token)
+    except MTurkError as exc:
+        if "HitAlreadyExists" in str(exc) or "already exists" in str(exc):
+            raise MTurkError(f"MTurk already has the HIT of this command (same request token: "
+                             f"study, URL and batch {spec.batch!r}): {exc}. See it with `leaderid "
+                             f"mturk list`; to post another HIT give a new --batch label") from None
+        raise
+    hit = dict(response["HIT"])
+    hit["WorkerLink"] = worker_link(hit["HITGroupId"], sandbox)
+    hit["UniqueRequestToken"] = token
+    return hit
+
+
+def estimated_cost(spec: HitSpec) -> Decimal:
+    """Reward × assignments plus MTurk's fee (20 %, 40 % for HITs of 10 or more assignments)."""
+    fee = Decimal("0.40") if spec.assignments >= 10 else Decimal("0.20")
+    return (spec.reward * spec.assignments * (1 + fee)).quantize(Decimal("0.01"), ROUND_HALF_UP)
+
+
+# ------------------------------------------------------------------------------ assignments
+
+@dataclass(frozen=True)
+class AssignmentView:
+    hit_id: str
+    assignment_id: str
+    worker_id: str
+    status: str                 # Submitted | Approved | Rejected
+    submitted_code: str | None  # what the worker's form sent
+    db_status: str | None       # the participant's status in the database (None: not found)
+    db_code: str | None
+    score: int | None
+
+    @property
+    def verified(self) -> bool:
+        """The database holds a completed session for this assignment with the submitted code."""
+        return (self.db_status == ParticipantStatus.COMPLETED and self.db_code is not None
+                and self.submitted_code == self.db_code)
+
+
+def submitted_fields(answer_xml: str | None) -> dict[str, str]:
+    """The fields of a QuestionFormAnswers document (what the HIT's form posted)."""
+    if not answer_xml:
+        return {}
+    try:
+        root = ET.fromstring(answer_xml)
+    except ET.ParseError:
+        return {}
+    fields = {}
+    for answer in root.iter():
+        if answer.tag.rsplit("}", 1)[-1] != "Answer":
+            continue
+        key = value = None
+        for child in answer:
+            tag = child.tag.rsplit("}", 1)[-1]
+            if tag == "QuestionIdentifier":
+                key = (child.text or "").strip()
+            elif tag == "FreeText":
+                value = (child.text or "").strip()
+        if key:
+            fields[key] = value or ""
+    return fields
+
+
+def study_hits(client: Any, slug: str) -> list[dict[str, Any]]:
+    """The requester's HITs that belong to the study (by their annotation)."""
+    prefix = annotation(slug, "")
+    return [h for h in _pages(client, "list_hits", "HITs", MaxResults=100)
+            if str(h.get("RequesterAnnotation", "")).startswith(prefix)]
+
+
+def _participants_by_assignment(session: Session, study: StudyContext) -> dict[str, tuple]:
+    rows = session.execute(
+        select(WorkerIdentity.assignment_id, WorkerIdentity.worker_id, Participant)
+        .join(Participant, Participant.id == WorkerIdentity.participant_id)
+        .where(WorkerIdentity.study_id == study.id, WorkerIdentity.platform == "mturk")).all()
+    return {a: (w, p) for a, w, p in rows if a}
+
+
+def _score(session: Session, participant: Participant) -> int:
+    scores = session.scalars(select(Answer.score).where(
+        Answer.participant_id == participant.id, Answer.is_demo.is_(False))).all()
+    return int(sum(scores))
+
+
+def list_assignments(client: Any, session: Session, study: StudyContext,
+                     hits: list[dict[str, Any]] | None = None) -> list[AssignmentView]:
+    """Every submitted, approved or rejected assignment of the study's HITs, checked in the DB."""
+    known = _participants_by_assignment(session, study)
+    views = []
+    for hit in hits if hits is not None else study_hits(client, study.slug):
+        for a in _pages(client, "list_assignments_for_hit", "Assignments", HITId=hit["HITId"],
+                        AssignmentStatuses=["Submitted", "Approved", "Rejected"], MaxResults=100):
+            found = known.get(a["AssignmentId"])
+            participant = found[1] if found and found[0] == a["WorkerId"] else None
+            views.append(AssignmentView(
+                hit_id=hit["HITId"], assignment_id=a["AssignmentId"], worker_id=a["WorkerId"],
+                status=a["AssignmentStatus"],
+                submitted_code=submitted_fields(a.get("Answer")).get(CODE_FIELD),
+                db_status=participant.status if participant else None,
+                db_code=participant.completion_code if participant else None,
+                score=_score(session, participant) if participant else None))
+    return views
+
+
+def approve(client: Any, views: Iterable[AssignmentView], only: Iterable[str] = (),
+            feedback: str | None = None, dry_run: bool = False) -> tuple[list[str], list[str]]:
+    """Approve submitted assignments: the verified ones, or exactly ``only`` when given.
+
+    Returns (approved, skipped-with-reason).
+    """
+    chosen = set(only)
+    approved, skipped = [], []
+    for v in views:
+        if chosen and v.assignment_id not in chosen:
+            continue
+        if v.status != "Submitted":
+            skipped.append(f"{v.assignment_id}: already {v.status.lower()}")
+            continue
+        if not chosen and not v.verified:
+            why = ("no completed session in the database" if v.db_status != ParticipantStatus.COMPLETED
+                   else f"submitted code {v.submitted_code!r} is not the session's")
+            skipped.append(f"{v.assignment_id}: {why} (approve it by name with --assignment if right)")
+            continue
+        if not dry_run:
+            params: dict[str, Any] = {"AssignmentId": v.assignment_id}
+            if feedback:
+                params["RequesterFeedback"] = feedback
+            _call(client, "approve_assignment", **params)
+        approved.append(v.assignment_id)
+    missing = chosen - {v.assignment_id for v in views}
+    skipped += [f"{a}: not an assignment of this study's HITs" for a in sorted(missing)]
+    return approved, skipped
+
+
+def bonus_amount(view: AssignmentView, amount: Decimal | None, per_point: Decimal | None) -> Decimal:
+    if amount is not None:
+        return amount
+    assert per_point is not None
+    return (per_point * (view.score or 0)).quantize(Decimal("0.01"), ROUND_HALF_UP)
+
+
+def send_bonuses(client: Any, study: StudyContext, views: Iterable[AssignmentView], *, reason: str,
+                 amount: Decimal | None = None, per_point: Decimal | None = None,
+                 only: Iterable[str] = (), batch: str = "1",
+                 dry_run: bool = False) -> tuple[list[tuple[str, Decimal]], list[str]]:
+    """Pay bonuses to completed (verified or named) assignments; returns (paid, skipped)."""
+    if (amount is None) == (per_point is None):
+        raise ValueError("give exactly one of --amount (dollars each) or --per-point (dollars per point)")
+    if not reason.strip():
+        raise ValueError("--reason is required: MTurk shows it to the worker with the bonus")
+    chosen = set(only)
+    paid, skipped = [], []
+    for v in views:
+        if chosen and v.assignment_id not in chosen:
+            continue
+        if not chosen and not v.verified:
+            skipped.append(f"{v.assignment_id}: not a verified completion")
+            continue
+        if v.status == "Rejected":
+            skipped.append(f"{v.assignment_id}: rejected")
+            continue
+        value = bonus_amount(v, amount, per_point)
+        if value <= 0:
+            skipped.append(f"{v.assignment_id}: bonus would be {value}")
+            continue
+        if batch == "1":
+            earlier = list(_pages(client, "list_bonus_payments", "BonusPayments",
+                                  AssignmentId=v.assignment_id, MaxResults=100))
+            if earlier:
+                skipped.append(f"{v.assignment_id}: already has a bonus of "
+                               f"${earlier[0].get('BonusAmount')} (give --batch NAME to pay another)")
+                continue
+        if not dry_run:
+            _call(client, "send_bonus", WorkerId=v.worker_id, BonusAmount=str(value),
+                  AssignmentId=v.assignment_id, Reason=reason,
+                  UniqueRequestToken=request_token(study.slug, "bonus", v.assignment_id, batch))
+        paid.append((v.assignment_id, value))
+    return paid, skipped
+
+
+def study_workers(session: Session, study: StudyContext, sandbox: bool) -> list[str]:
+    """Distinct MTurk worker ids of the study in the database (sandbox or live sessions)."""
+    mode = "sandbox" if sandbox else "live"
+    rows = session.scalars(
+        select(WorkerIdentity.worker_id).join(Participant, Participant.id == WorkerIdentity.participant_id)
+        .where(WorkerIdentity.study_id == study.id, WorkerIdentity.platform == "mturk",
+               Participant.mode == mode)
+        .distinct().order_by(WorkerIdentity.worker_id)).all()
+    return list(rows)
+
+
+def block_repeat(client: Any, session: Session, study: StudyContext, sandbox: bool) -> tuple[str, list[str]]:
+    """Grant the study's "took part" qualification to each of its workers; returns (type id, workers)."""
+    qid = repeat_qualification(client, study.slug)
+    workers = study_workers(session, study, sandbox)
+    for worker in workers:
+        _call(client, "associate_qualification_with_worker", QualificationTypeId=qid, WorkerId=worker,
+              IntegerValue=1, SendNotification=False)
+    return qid, workers

@@ -1,1 +1,0 @@
-"""The study site's logic; routes call these with an open database session."""

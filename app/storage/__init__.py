@@ -1,0 +1,1 @@
+"""The study database: engine and transactions, tables, and migrations."""
