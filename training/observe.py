@@ -9,8 +9,6 @@ Observers: the paper's Scalable-LSTM and the stronger ``SetObserver`` (``trainin
 
 from __future__ import annotations
 
-import argparse
-import json
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -83,50 +81,3 @@ def observe(controller, cfg: ObserveConfig, observers: tuple[str, ...] = OBSERVE
     return {"controller": controller if isinstance(controller, str) else getattr(controller, "name", "?"),
             **asdict(cfg), "chance": 1.0 / cfg.n_agents,
             "observers": observe_episodes(data.train, data.test, observers, cfg, progress)}
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("observe", help="fresh-observer test: train observers from scratch on a team's episodes, "
-                                       "report how often they find its leader")
-    p.add_argument("--controller", required=True, help="bundled name or checkpoint/genome path")
-    p.add_argument("--n-agents", type=int, default=6)
-    p.add_argument("--goal-at-top", action="store_true", help="goals as in the study's videos (y = 0.9)")
-    p.add_argument("--train-episodes", type=int, default=ObserveConfig.train_episodes)
-    p.add_argument("--test-episodes", type=int, default=ObserveConfig.test_episodes)
-    p.add_argument("--observer", default="all", choices=[*OBSERVERS, "all"])
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-epochs", type=int, default=ObserveConfig.max_epochs,
-                   help=f"at most this many epochs per observer; early stopping usually ends sooner "
-                        f"(default {ObserveConfig.max_epochs})")
-    p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_observe)
-
-
-def _observe(args: argparse.Namespace) -> int:
-    if args.max_epochs < 1:
-        raise ValueError(f"--max-epochs must be >= 1, got {args.max_epochs}")
-    if args.train_episodes < 10 or args.test_episodes < 1:
-        raise ValueError(f"need --train-episodes >= 10 and --test-episodes >= 1, got {args.train_episodes} and "
-                         f"{args.test_episodes}")
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
-    cfg = ObserveConfig(train_episodes=args.train_episodes, test_episodes=args.test_episodes, n_agents=args.n_agents,
-                        goal_at_top=args.goal_at_top, seed=args.seed, max_epochs=args.max_epochs)
-    observers = OBSERVERS if args.observer == "all" else (args.observer,)
-    result = observe(args.controller, cfg, observers, progress=not args.json)
-    if args.json:
-        print(json.dumps(result))
-        return 0
-    goals = "goal at top" if cfg.goal_at_top else "paper's region"
-    print(f"{args.controller}: n = {cfg.n_agents}, {goals}, "
-          f"observers trained on {cfg.train_episodes} episodes, tested on {cfg.test_episodes} (chance {1 / cfg.n_agents:.3f})")
-    for name, r in result["observers"].items():
-        lo, hi = r["ci95"]
-        lo20, hi20 = r[f"ci95_step{cfg.early_step}"]
-        print(f"  {name:14s} final step {r['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]   step {cfg.early_step} "
-              f"{r[f'accuracy_step{cfg.early_step}']:.3f} [{lo20:.3f}, {hi20:.3f}]   ({r['params']:,} params, "
-              f"{r['epochs_run']} epochs)")
-    return 0

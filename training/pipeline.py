@@ -117,7 +117,7 @@ def _ppo_config(budget: Budget, seed: int, threads: int):
 
 
 def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
-    from training.ppo_cli import run_ppo_stage
+    from training.ppo_stage import run_ppo_stage
 
     _, metrics = run_ppo_stage("naive", _ppo_config(budget, seed, threads), str(run / "naive"), budget.eval_episodes)
     return {"checkpoint": "naive/checkpoint.pt", "metrics": metrics}
@@ -160,7 +160,7 @@ def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 def stage_ours(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
     from training.adversaries import load_adversary
     from training.identity import IdentityHidingReward
-    from training.ppo_cli import run_ppo_stage
+    from training.ppo_stage import run_ppo_stage
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
     _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
@@ -171,7 +171,7 @@ def stage_ours(run: Path, budget: Budget, seed: int, threads: int, lam: float = 
 def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
     from training.adversaries import load_adversary, save_adversary
     from training.identity import AdversaryCoTrainer, IdentityHidingReward
-    from training.ppo_cli import run_ppo_stage
+    from training.ppo_stage import run_ppo_stage
 
     adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
     cotrainer = AdversaryCoTrainer(adversary, seed=seed)
@@ -184,7 +184,7 @@ def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int, lam: flo
 
 
 def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dict[str, Any] | None = None) -> dict[str, Any]:
-    from training.ppo_cli import initial_policy, run_ppo_stage
+    from training.ppo_stage import initial_policy, run_ppo_stage
     from training.robust import ObserverPopulation, RobustConfig
 
     cfg = RobustConfig.from_dict({**budget.robust, **(robust or {}), "seed": seed})

@@ -32,7 +32,6 @@ a local Ray by default) with one CPU and one torch thread each.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import os
@@ -327,19 +326,3 @@ def training_observers(stage: Path, last: int = 10) -> dict[str, float] | None:
                 arch = key.split("/")[0].split("_", 1)[1]
                 out.setdefault(arch, []).append(float(value))
     return {arch: sum(v) / len(v) for arch, v in out.items()} or None
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sweep", help="run a sweep file's training runs through Ray (resumable), one run folder each")
-    p.add_argument("sweep_file", metavar="SWEEP.toml")
-    p.add_argument("--out", default=None, help="sweep folder (default runs/sweeps/NAME)")
-    p.add_argument("--ray-address", default=None, help="a running Ray cluster (default: a local Ray on this machine)")
-    p.add_argument("--num-cpus", type=int, default=None, help="local Ray: points run at once (default: every core)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads per point (default 1)")
-    p.set_defaults(func=_sweep)
-
-
-def _sweep(args: argparse.Namespace) -> int:
-    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads)
-    print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {out}")
-    return 0

@@ -1,4 +1,4 @@
-"""``leaderid export`` and ``leaderid mturk …``: the researcher's commands; registered by app/cli.py.
+"""``leaderid export`` and ``leaderid mturk …``: the researcher's commands (arguments and handlers).
 
 Both read the study database of the settings (``LEADERID_DATA_DIR``, ``DATABASE_URL``) and the same
 secret as the site, so the pseudonyms in the files equal those on the researcher pages.
@@ -13,8 +13,6 @@ from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
-
-__all__ = ["register"]
 
 BATCH = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -48,7 +46,7 @@ def _study(slug: str) -> Iterator[tuple[Any, Any, Any]]:
         db.dispose()
 
 
-def _export(args: argparse.Namespace) -> int:
+def export(args: argparse.Namespace) -> int:
     from app.researcher.exports import collect, write_export
     from app.storage.models import utcnow
 
@@ -162,7 +160,7 @@ def _batch(value: str) -> str:
     return value
 
 
-def _create_hit(args: argparse.Namespace) -> int:
+def mturk_create_hit(args: argparse.Namespace) -> int:
     from app.researcher.mturk import HitSpec, create_hit, estimated_cost, parse_money
 
     spec = HitSpec(
@@ -191,7 +189,7 @@ def _views(args: argparse.Namespace, session: Any, study: Any) -> tuple[Any, lis
     return client, list_assignments(client, session, study)
 
 
-def _list(args: argparse.Namespace) -> int:
+def mturk_list(args: argparse.Namespace) -> int:
     from app.researcher.mturk import list_assignments, study_hits
 
     with _study(args.study) as (_, session, study):
@@ -212,7 +210,7 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _approve(args: argparse.Namespace) -> int:
+def mturk_approve(args: argparse.Namespace) -> int:
     from app.researcher.mturk import approve
 
     with _study(args.study) as (_, session, study):
@@ -227,7 +225,7 @@ def _approve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bonus(args: argparse.Namespace) -> int:
+def mturk_bonus(args: argparse.Namespace) -> int:
     from app.researcher.mturk import parse_money, send_bonuses
 
     amount = parse_money(args.amount, "--amount") if args.amount else None
@@ -256,7 +254,7 @@ def _bonus(args: argparse.Namespace) -> int:
     return 0
 
 
-def _block_repeat(args: argparse.Namespace) -> int:
+def mturk_block_repeat(args: argparse.Namespace) -> int:
     from app.researcher.mturk import block_repeat
 
     with _study(args.study) as (_, session, study):
@@ -266,89 +264,81 @@ def _block_repeat(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    export = subparsers.add_parser(
-        "export", help="write a study's CSV files, data dictionary and plots (or a bundle of them)",
-        description="Write trials.csv, participants.csv, summary.csv, condition-tests.csv, "
-                    "repeated-measures.csv (within-subjects studies), data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
-                    "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL). "
-                    "--bundle ARCHIVE writes them into one archive with the study's definition, "
-                    "the stimulus manifest, the SHA-256 of every video and poster served, the "
-                    "code version and the bundled artifacts' metrics.json.")
-    export.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
-    export.add_argument("--out", metavar="DIR", help="folder to write (created)")
-    export.add_argument("--bundle", metavar="ARCHIVE",
-                        help="also (or instead) write a reproducible study bundle: a file ending "
-                             "in .zip, .tar.gz or .tgz (replaced if it exists)")
-    export.add_argument("--study-file", action="append", default=[], metavar="FILE",
-                        help="the study file to put in the bundle, when the site was started with "
-                             "`serve --study FILE` (default: the one of LEADERID_STUDY_FILES that "
-                             "defines the study)")
-    export.add_argument("--no-ai", action="store_true",
-                        help="skip the human-vs-AI comparison (it re-rolls every stimulus)")
-    export.add_argument("--no-plots", action="store_true", help="CSV files only")
-    export.set_defaults(func=_export)
+def export_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Write trials.csv, participants.csv, summary.csv, condition-tests.csv, "
+                     "repeated-measures.csv (within-subjects studies), data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
+                     "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL). "
+                     "--bundle ARCHIVE writes them into one archive with the study's definition, "
+                     "the stimulus manifest, the SHA-256 of every video and poster served, the "
+                     "code version and the bundled artifacts' metrics.json.")
+    p.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
+    p.add_argument("--out", metavar="DIR", help="folder to write (created)")
+    p.add_argument("--bundle", metavar="ARCHIVE",
+                   help="also (or instead) write a reproducible study bundle: a file ending "
+                        "in .zip, .tar.gz or .tgz (replaced if it exists)")
+    p.add_argument("--study-file", action="append", default=[], metavar="FILE",
+                   help="the study file to put in the bundle, when the site was started with "
+                        "`serve --study FILE` (default: the one of LEADERID_STUDY_FILES that "
+                        "defines the study)")
+    p.add_argument("--no-ai", action="store_true",
+                   help="skip the human-vs-AI comparison (it re-rolls every stimulus)")
+    p.add_argument("--no-plots", action="store_true", help="CSV files only")
 
-    mturk = subparsers.add_parser(
-        "mturk", help="MTurk HITs of a study: create-hit, list, approve, bonus, block-repeat",
-        description="Requester commands through boto3. Credentials come from the standard AWS "
-                    "configuration (AWS_ACCESS_KEY_ID/AWS_SECRET_ACCESS_KEY, ~/.aws, AWS_PROFILE).")
-    sub = mturk.add_subparsers(dest="mturk_command", metavar="ACTION")
-    sub.required = True
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
-    common.add_argument("--sandbox", action="store_true",
-                        help="use the requester sandbox (https://mturk-requester-sandbox.us-east-1.amazonaws.com)")
-    common.add_argument("--profile", help="AWS profile (default: the standard configuration)")
 
-    create = sub.add_parser("create-hit", parents=[common], help="post an ExternalQuestion HIT")
-    create.add_argument("--url", required=True,
-                        help="the study's public participant link, https://HOST/study/NAME")
-    create.add_argument("--reward", required=True, help="dollars per assignment, e.g. 5.00")
-    create.add_argument("--assignments", required=True, type=int, help="number of workers")
-    create.add_argument("--title", default="", help="default: the study's title")
-    create.add_argument("--description", default="", help="default: the study's description")
-    create.add_argument("--keywords", default="research, study, robots, video")
-    create.add_argument("--lifetime-hours", type=float, default=72.0, help="how long it is listed (72)")
-    create.add_argument("--duration-minutes", type=float, default=60.0,
-                        help="time a worker has for it (60)")
-    create.add_argument("--auto-approve-hours", type=float, default=72.0,
-                        help="submitted work is approved automatically after this (72)")
-    create.add_argument("--frame-height", type=int, default=0, help="pixels; 0 fills the window")
-    create.add_argument("--min-approval", type=int, default=95,
-                        help="required approval rate in %% (95; 0 for none)")
-    create.add_argument("--country", default="US", help="required locale (US; 'any' for none)")
-    create.add_argument("--exclude-study", action="append", default=[], metavar="NAME",
-                        help="also keep out workers of this study (after its block-repeat)")
-    create.add_argument("--batch", type=_batch, default="1",
-                        help="label of this HIT; the same command with the same batch never posts "
-                             "a second HIT (default 1)")
-    create.set_defaults(func=_create_hit)
+def mturk_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Requester commands through boto3. Credentials come from the standard AWS "
+                     "configuration (AWS_ACCESS_KEY_ID/AWS_SECRET_ACCESS_KEY, ~/.aws, AWS_PROFILE).")
 
-    listing = sub.add_parser("list", parents=[common], help="the study's HITs and assignments, "
-                             "checked against the database")
-    listing.set_defaults(func=_list)
 
-    approve = sub.add_parser("approve", parents=[common],
-                             help="approve submitted assignments the database confirms")
-    approve.add_argument("--assignment", action="append", default=[], metavar="ID",
-                         help="approve exactly these (repeat); default: every verified completion")
-    approve.add_argument("--feedback", help="message to the workers")
-    approve.add_argument("--dry-run", action="store_true", help="show what would be approved")
-    approve.set_defaults(func=_approve)
+def mturk_study_arguments(p: argparse.ArgumentParser) -> None:
+    """What every ``mturk`` action takes: the study and the MTurk endpoint."""
+    p.add_argument("--study", required=True, metavar="NAME", help="the study's name (URL slug)")
+    p.add_argument("--sandbox", action="store_true",
+                   help="use the requester sandbox (https://mturk-requester-sandbox.us-east-1.amazonaws.com)")
+    p.add_argument("--profile", help="AWS profile (default: the standard configuration)")
 
-    bonus = sub.add_parser("bonus", parents=[common], help="pay bonuses (a retry never pays twice)")
-    how = bonus.add_mutually_exclusive_group(required=True)
+
+def mturk_create_hit_arguments(p: argparse.ArgumentParser) -> None:
+    mturk_study_arguments(p)
+    p.add_argument("--url", required=True,
+                   help="the study's public participant link, https://HOST/study/NAME")
+    p.add_argument("--reward", required=True, help="dollars per assignment, e.g. 5.00")
+    p.add_argument("--assignments", required=True, type=int, help="number of workers")
+    p.add_argument("--title", default="", help="default: the study's title")
+    p.add_argument("--description", default="", help="default: the study's description")
+    p.add_argument("--keywords", default="research, study, robots, video")
+    p.add_argument("--lifetime-hours", type=float, default=72.0, help="how long it is listed (72)")
+    p.add_argument("--duration-minutes", type=float, default=60.0,
+                   help="time a worker has for it (60)")
+    p.add_argument("--auto-approve-hours", type=float, default=72.0,
+                   help="submitted work is approved automatically after this (72)")
+    p.add_argument("--frame-height", type=int, default=0, help="pixels; 0 fills the window")
+    p.add_argument("--min-approval", type=int, default=95,
+                   help="required approval rate in %% (95; 0 for none)")
+    p.add_argument("--country", default="US", help="required locale (US; 'any' for none)")
+    p.add_argument("--exclude-study", action="append", default=[], metavar="NAME",
+                   help="also keep out workers of this study (after its block-repeat)")
+    p.add_argument("--batch", type=_batch, default="1",
+                   help="label of this HIT; the same command with the same batch never posts "
+                        "a second HIT (default 1)")
+
+
+def mturk_approve_arguments(p: argparse.ArgumentParser) -> None:
+    mturk_study_arguments(p)
+    p.add_argument("--assignment", action="append", default=[], metavar="ID",
+                   help="approve exactly these (repeat); default: every verified completion")
+    p.add_argument("--feedback", help="message to the workers")
+    p.add_argument("--dry-run", action="store_true", help="show what would be approved")
+
+
+def mturk_bonus_arguments(p: argparse.ArgumentParser) -> None:
+    mturk_study_arguments(p)
+    how = p.add_mutually_exclusive_group(required=True)
     how.add_argument("--amount", help="dollars per assignment")
     how.add_argument("--per-point", help="dollars per point of the worker's score, e.g. 0.001")
-    bonus.add_argument("--reason", required=True, help="shown to the worker")
-    bonus.add_argument("--assignment", action="append", default=[], metavar="ID",
-                       help="pay exactly these (repeat); default: every verified completion")
-    bonus.add_argument("--batch", type=_batch, default="1",
-                       help="label of this round of bonuses; an assignment is paid once per label")
-    bonus.add_argument("--dry-run", action="store_true", help="show what would be paid")
-    bonus.set_defaults(func=_bonus)
-
-    block = sub.add_parser("block-repeat", parents=[common],
-                           help="grant the study's took-part qualification to all its workers")
-    block.set_defaults(func=_block_repeat)
+    p.add_argument("--reason", required=True, help="shown to the worker")
+    p.add_argument("--assignment", action="append", default=[], metavar="ID",
+                   help="pay exactly these (repeat); default: every verified completion")
+    p.add_argument("--batch", type=_batch, default="1",
+                   help="label of this round of bonuses; an assignment is paid once per label")
+    p.add_argument("--dry-run", action="store_true", help="show what would be paid")

@@ -8,49 +8,43 @@ import time
 PAPER_ALGORITHMS = "scripted_pd,zheng,naive,ours"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    st = sub.add_parser("stimuli", help="stimulus sets (videos + manifest) for a human study")
-    st_sub = st.add_subparsers(dest="stimuli_command", metavar="STIMULI_COMMAND")
-    st_sub.required = True
-
-    build = st_sub.add_parser("build", help="roll out each algorithm on test goals, render question and review videos, write DIR/manifest.json")
-    build.add_argument("--algorithms", default=PAPER_ALGORITHMS,
-                       help=f"comma-separated controller names (default {PAPER_ALGORITHMS})")
-    build.add_argument("--demos", type=int, default=3, help="demo stimuli per algorithm (default 3)")
-    build.add_argument("--trials", type=int, default=50, help="scored trial stimuli per algorithm (default 50)")
-    build.add_argument("--n-agents", type=int, default=6, help="team size, leader included (default 6)")
-    build.add_argument("--seed", type=int, default=None,
-                       help="seed of episodes, ids and file names (default 0; use a secret random one for a real study)")
-    build.add_argument("--out", required=True, help="output folder (resumable: files already there are kept)")
-    build.add_argument("--size", type=int, default=480, help="video width and height in pixels (default 480)")
-    build.add_argument("--seconds", type=float, default=5.0, help="video length (default 5)")
-    build.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
-    build.add_argument("--formats", default="mp4",
-                       help="video formats (default mp4, which every current browser plays; webm,mp4 adds VP9)")
-    build.add_argument("--catch", type=int, default=0,
-                       help="attention-check stimuli (only the leader moves; default 0)")
-    build.add_argument("--clutter", default="none",
-                       help="distractor shapes in the videos: none (default), medium or high")
-    build.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
-    build.add_argument("--no-progress", action="store_true", help="no progress bar")
-    build.set_defaults(func=_build)
-
-    check = st_sub.add_parser("check", help="validate a stimulus set (manifest and media files) and summarise it")
-    check.add_argument("dir", help="folder holding manifest.json (or the manifest itself)")
-    check.set_defaults(func=_check)
-
-    render = sub.add_parser("render", help="render one episode of an episode file: both videos, poster, path plot, snapshot strip")
-    render.add_argument("episodes", help="episode file (.npz) from `leaderid episodes`")
-    render.add_argument("--index", type=int, default=0, help="episode to render (default 0)")
-    render.add_argument("--out", required=True, help="output folder")
-    render.add_argument("--size", type=int, default=480, help="video width and height in pixels (default 480)")
-    render.add_argument("--seconds", type=float, default=5.0, help="video length (default 5)")
-    render.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
-    render.add_argument("--formats", default="webm,mp4", help="video formats (default webm,mp4)")
-    render.set_defaults(func=_render)
+def _video_arguments(p: argparse.ArgumentParser, formats: str, formats_help: str) -> None:
+    p.add_argument("--size", type=int, default=480, help="video width and height in pixels (default 480)")
+    p.add_argument("--seconds", type=float, default=5.0, help="video length (default 5)")
+    p.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
+    p.add_argument("--formats", default=formats, help=formats_help)
 
 
-def _build(args: argparse.Namespace) -> int:
+def build_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--algorithms", default=PAPER_ALGORITHMS,
+                   help=f"comma-separated controller names (default {PAPER_ALGORITHMS})")
+    p.add_argument("--demos", type=int, default=3, help="demo stimuli per algorithm (default 3)")
+    p.add_argument("--trials", type=int, default=50, help="scored trial stimuli per algorithm (default 50)")
+    p.add_argument("--n-agents", type=int, default=6, help="team size, leader included (default 6)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of episodes, ids and file names (default 0; use a secret random one for a real study)")
+    p.add_argument("--out", required=True, help="output folder (resumable: files already there are kept)")
+    _video_arguments(p, "mp4", "video formats (default mp4, which every current browser plays; webm,mp4 adds VP9)")
+    p.add_argument("--catch", type=int, default=0,
+                   help="attention-check stimuli (only the leader moves; default 0)")
+    p.add_argument("--clutter", default="none",
+                   help="distractor shapes in the videos: none (default), medium or high")
+    p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def check_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", help="folder holding manifest.json (or the manifest itself)")
+
+
+def render_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("episodes", help="episode file (.npz) from `leaderid episodes`")
+    p.add_argument("--index", type=int, default=0, help="episode to render (default 0)")
+    p.add_argument("--out", required=True, help="output folder")
+    _video_arguments(p, "webm,mp4", "video formats (default webm,mp4)")
+
+
+def build(args: argparse.Namespace) -> int:
     from training.render.stimuli import build_stimulus_set, load_manifest
 
     if args.seed is None:
@@ -72,7 +66,7 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check(args: argparse.Namespace) -> int:
+def check(args: argparse.Namespace) -> int:
     from training.render.stimuli import load_manifest
 
     manifest = load_manifest(args.dir, check_files=True)
@@ -87,7 +81,7 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _render(args: argparse.Namespace) -> int:
+def render(args: argparse.Namespace) -> int:
     from sim.episodes import load_episodes
     from training.render.draw import VideoSpec, render_episode
 

@@ -1,0 +1,1 @@
+"""The training room's ``leaderid`` commands, one module per job; app/cli.py declares the tree."""

@@ -1,0 +1,215 @@
+"""``leaderid train naive|ours|cotrained|robust|zheng|all`` and ``leaderid sweep``: the training stages."""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from training.ppo import PPOConfig
+
+
+def _ppo_arguments(p: argparse.ArgumentParser) -> None:
+    from training.ppo import PPOConfig
+
+    d = PPOConfig()
+    p.add_argument("--frames", type=int, default=d.frames, help=f"environment frames (default {d.frames:,}; the paper used 1e6)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run folder (default runs/{task}__{algo}__{seed}__{time})")
+    p.add_argument("--n-envs", type=int, default=d.n_envs, help="parallel environments")
+    p.add_argument("--init", default=None, help="start from the weights of this policy checkpoint (fine-tuning)")
+    p.add_argument("--lr", type=float, default=d.lr, help="Adam learning rate")
+    p.add_argument("--ent-coef", type=float, default=d.ent_coef, help="entropy bonus weight")
+    p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=False,
+                   help="bfloat16 autocast for the network (default off: fp32 results do not depend on the CPU)")
+    p.add_argument("--top-goal-share", type=float, default=d.top_goal_share,
+                   help="share of training episodes with the goal at the top, the rest in the paper's region "
+                        f"(default {d.top_goal_share}: every method's training distribution, training/goals.py)")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
+    p.add_argument("--eval-episodes", type=int, default=1000,
+                   help="test episodes at the end (n = 6 and 12, both goal sets)")
+
+
+def naive_arguments(p: argparse.ArgumentParser) -> None:
+    _ppo_arguments(p)
+
+
+def _identity_arguments(p: argparse.ArgumentParser, algo: str) -> None:
+    _ppo_arguments(p)
+    p.add_argument("--adversary", default="scalable_lstm",
+                   help="adversary name or checkpoint (default: the bundled Scalable-LSTM trained on Naive MARL)")
+    p.add_argument("--lambda-mu", type=float, default=1.0, help="weight λ_μ of the identity-hiding reward")
+    p.set_defaults(algo=algo)
+
+
+def ours_arguments(p: argparse.ArgumentParser) -> None:
+    _identity_arguments(p, "ours")
+
+
+def cotrained_arguments(p: argparse.ArgumentParser) -> None:
+    _identity_arguments(p, "cotrained")
+
+
+def robust_arguments(p: argparse.ArgumentParser) -> None:
+    from training.robust import AGGREGATES, REWARDS, RobustConfig
+
+    d = RobustConfig()
+    _ppo_arguments(p)
+    p.add_argument("--hiding-weight", type=float, default=d.hiding_weight, help=f"λ, the most a step can cost (default {d.hiding_weight})")
+    p.add_argument("--hiding-reward", choices=REWARDS, default=d.reward, help=f"per-step penalty (default {d.reward})")
+    p.add_argument("--aggregate", choices=AGGREGATES, default=d.aggregate, help=f"over the population (default {d.aggregate})")
+    p.add_argument("--observers", default=",".join(d.observers), help=f"architectures of the population (default {','.join(d.observers)})")
+    p.add_argument("--observer-steps", type=int, default=d.observer_steps, help=f"observer steps per team update (default {d.observer_steps})")
+    p.add_argument("--replay", type=int, default=d.replay, help=f"rollouts kept for the observers (default {d.replay})")
+    p.add_argument("--reset-every", type=int, default=d.reset_every, help=f"updates between re-initialisations (default {d.reset_every}; 0: never)")
+
+
+def zheng_arguments(p: argparse.ArgumentParser) -> None:
+    from training.zheng_ga import GAConfig
+
+    d = GAConfig()
+    p.add_argument("--generations", type=int, default=d.generations, help=f"GA generations (default {d.generations})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the GA, the CNN and the episodes (default 0)")
+    p.add_argument("--out", default=None, help="run folder (default runs/leader_follower__zheng__SEED__TIME)")
+    p.add_argument("--population", type=int, default=d.population, help=f"genomes per generation (default {d.population})")
+    p.add_argument("--episodes", type=int, default=d.episodes,
+                   help=f"episodes per genome and generation (default {d.episodes}); the population runs as one batch")
+    p.add_argument("--crossover", type=float, default=d.crossover, help=f"crossover probability (default {d.crossover})")
+    p.add_argument("--mutation", type=float, default=d.mutation, help=f"per-gene mutation probability (default {d.mutation})")
+    p.add_argument("--beta", type=float, default=d.beta, help=f"task weight once the task is good (default {d.beta})")
+    p.add_argument("--task-poor", type=float, default=d.task_poor,
+                   help=f"the task objective above which only the task counts (default {d.task_poor})")
+    p.add_argument("--initial", default=None, help="genome JSON to seed the first population with (e.g. training/bundled/zheng.json)")
+    p.add_argument("--top-goal-share", type=float, default=d.top_goal_share,
+                   help=f"share of episodes with the goal at the top, the rest in the paper's region (default "
+                        f"{d.top_goal_share}: every method's training distribution, training/goals.py)")
+    p.add_argument("--training-goals", action="store_true", help="the paper's region only (same as --top-goal-share 0)")
+    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help=f"test episodes of the best genome (default {d.eval_episodes})")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice; 1 when sharing the CPU)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def all_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--budget", default="default", choices=["default", "paper", "smoke"],
+                   help="default: the README's; paper: 1e6 PPO frames and 200 adversary epochs; smoke: a couple of minutes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run folder (default runs/goal__all__{seed}__{budget})")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
+    p.add_argument("--skip-zheng", action="store_true", help="leave out the Zheng et al. GA baseline")
+    p.add_argument("--stop-after", default=None, metavar="STAGE",
+                   help="stop once this stage is done (naive, adversary, ours, cotrained, robust, zheng, table, evaluation); "
+                        "the same command without it resumes")
+
+
+def sweep_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sweep_file", metavar="SWEEP.toml")
+    p.add_argument("--out", default=None, help="sweep folder (default runs/sweeps/NAME)")
+    p.add_argument("--ray-address", default=None, help="a running Ray cluster (default: a local Ray on this machine)")
+    p.add_argument("--num-cpus", type=int, default=None, help="local Ray: points run at once (default: every core)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per point (default 1)")
+
+
+def _ppo_config(args: argparse.Namespace) -> PPOConfig:
+    from training.ppo import PPOConfig
+
+    return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
+                     ent_coef=args.ent_coef, bf16=args.bf16, top_goal_share=args.top_goal_share)
+
+
+def _print_stage(run_dir, m: dict, trained: str) -> None:
+    print(f"run folder: {run_dir}")
+    print(trained)
+    for key, e in m["eval"].items():
+        print(f"  {key}: success {e['success_rate']:.3f}, task reward {e['task_reward']:.1f}")
+
+
+def train_naive(args: argparse.Namespace) -> int:
+    from training.ppo_stage import initial_policy, run_ppo_stage
+
+    if args.frames < 1:
+        raise ValueError(f"--frames must be positive, got {args.frames}")
+    run_dir, m = run_ppo_stage("naive", _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init))
+    _print_stage(run_dir, m, f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s "
+                             f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
+    return 0
+
+
+def train_robust(args: argparse.Namespace) -> int:
+    from training.ppo_stage import initial_policy, run_ppo_stage
+    from training.robust import ObserverPopulation, RobustConfig
+
+    rc = RobustConfig(hiding_weight=args.hiding_weight, reward=args.hiding_reward, aggregate=args.aggregate,
+                      observers=tuple(o.strip() for o in args.observers.split(",") if o.strip()),
+                      observer_steps=args.observer_steps, replay=args.replay, reset_every=args.reset_every,
+                      seed=args.seed)
+    population = ObserverPopulation(rc)
+    run_dir, m = run_ppo_stage("robust", _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init),
+                               extra_reward=population, on_update=population.on_update)
+    population.save(run_dir / "observers")
+    _print_stage(run_dir, m, f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s; observers on the last rollouts: "
+                 + ", ".join(f"{k} {v:.3f}" for k, v in population.summary()["last10"].items() if k.endswith("final_accuracy")))
+    print(f"next: leaderid observe --controller {run_dir / 'checkpoint.pt'} --goal-at-top")
+    return 0
+
+
+def train_identity(args: argparse.Namespace) -> int:
+    import copy
+
+    from training.adversaries import load_adversary, save_adversary
+    from training.identity import AdversaryCoTrainer, IdentityHidingReward
+    from training.ppo_stage import initial_policy, run_ppo_stage
+
+    adversary = copy.deepcopy(load_adversary(args.adversary))
+    cotrainer = AdversaryCoTrainer(adversary, seed=args.seed) if args.algo == "cotrained" else None
+    run_dir, m = run_ppo_stage(args.algo, _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init),
+                               extra_reward=IdentityHidingReward(adversary, lam=args.lambda_mu), on_update=cotrainer)
+    if cotrainer is not None:
+        save_adversary(run_dir / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
+    _print_stage(run_dir, m, f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s")
+    return 0
+
+
+def train_zheng(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from training.runs import make_run_dir
+    from training.zheng import genes_to_dict, load_genome_controller
+    from training.zheng_ga import GAConfig
+    from training.zheng_ga import train_zheng as run_ga
+
+    initial = None
+    if args.initial is not None:
+        initial = genes_to_dict(load_genome_controller(Path(args.initial)).genes[0])
+    cfg = GAConfig(generations=args.generations, seed=args.seed, population=args.population, episodes=args.episodes,
+                   crossover=args.crossover, mutation=args.mutation, beta=args.beta, task_poor=args.task_poor,
+                   top_goal_share=0.0 if args.training_goals else args.top_goal_share, eval_episodes=args.eval_episodes, threads=args.threads,
+                   initial=initial)
+    cfg.validate()
+    run_dir = make_run_dir("leader_follower", "zheng", args.seed, args.out)
+    result = run_ga(cfg, run_dir, progress=not args.no_progress)
+    m = result.metrics
+    print(f"wrote {run_dir}/genome.json (use it as --controller {run_dir}/genome.json) and {run_dir}/cnn.pt")
+    for goal_set in ("region", "top"):
+        r = m[goal_set]
+        print(f"  {goal_set}: success {r['success_rate']:.3f} on {m['eval_episodes']} test episodes (n={m['n_agents']}); "
+              f"co-trained CNN accuracy {r.get('cnn_accuracy', float('nan')):.3f}")
+    print(f"  trained in {m.get('train_seconds', float('nan'))} s")
+    return 0
+
+
+def train_all(args: argparse.Namespace) -> int:
+    from training.pipeline import run_pipeline
+
+    out = args.out or f"runs/goal__all__{args.seed}__{args.budget}"
+    run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng,
+                       stop_after=args.stop_after)
+    print(f"pipeline done: {run}\nnext: leaderid report {run}")
+    return 0
+
+
+def sweep(args: argparse.Namespace) -> int:
+    from training.sweep import run_sweep
+
+    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads)
+    print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {out}")
+    return 0

@@ -1,0 +1,81 @@
+"""One PPO training stage into a run folder: train, test at n = 6 and 12, save checkpoint, metrics and learning curve."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from training.ppo import PPOConfig
+
+
+def evaluate_policy(controller, episodes: int, seed: int = 0) -> dict:
+    """Task metrics at n = 6 and zero-shot n = 12 on both goal sets: keys ``n6_region``, ``n6_top``, ..."""
+    from sim.rollout import episode_metrics, rollout
+    from training.goals import EVAL_GOAL_SETS, eval_scenario
+
+    return {f"n{n}_{gs}": episode_metrics(rollout(controller, eval_scenario(n, gs), episodes, seed))
+            for n in (6, 12) for gs in EVAL_GOAL_SETS}
+
+
+def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frames = [h["frames"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(frames, [h["charts/task_return"] for h in history], label="task return")
+    if any(h.get("charts/extra_return") for h in history):
+        ax[0].plot(frames, [h["charts/extra_return"] for h in history], label="identity-hiding return")
+    ax[0].set_xlabel("environment frames")
+    ax[0].set_ylabel("per-agent return (training rollouts)")
+    ax[0].legend()
+    ax[1].plot(frames, [h["charts/success_rate"] for h in history], label="team success (stochastic policy)")
+    # The robust stage logs each observer's accuracy on every rollout before it trains on it.
+    for key in sorted({k for h in history for k in h if k.endswith("/final_accuracy")}):
+        ax[1].plot(frames, [h.get(key, float("nan")) for h in history], lw=1,
+                   label=key.split("/")[0].split("_", 1)[1] + " accuracy (before training on the rollout)")
+    ax[1].set_ylim(-0.02, 1.02)
+    ax[1].set_xlabel("environment frames")
+    ax[1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int, extra_reward=None,
+                  on_update=None, policy=None) -> tuple[Path, dict]:
+    """Train, save the checkpoint, curve and metrics into the run folder; return (folder, metrics)."""
+    from training.policy import PolicyController
+    from training.ppo import save_policy, train_ppo
+    from training.runs import ScalarLogger, make_run_dir, run_logger, write_config
+
+    run_dir = make_run_dir("goal", algo, cfg.seed, out)
+    write_config(run_dir, cfg)
+    log = run_logger(run_dir)
+    log.info("training %s: %s", algo, cfg)
+    scalars = ScalarLogger(run_dir)
+    result = train_ppo(cfg, extra_reward=extra_reward, logger=scalars, desc=f"train {algo}", on_update=on_update,
+                       policy=policy)
+    scalars.close()
+    metrics = {"train_seconds": round(result.seconds, 1), "frames": cfg.updates * cfg.frames_per_update,
+               "rollout_frames_per_s": round(result.rollout_frames_per_s), "update_frames_per_s": round(result.update_frames_per_s),
+               "params": result.policy.num_params()}
+    metrics["eval"] = evaluate_policy(PolicyController(result.policy, name=algo), eval_episodes)
+    save_policy(run_dir / "checkpoint.pt", result.policy, cfg, algo, metrics)
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    plot_learning_curve(result.history, run_dir / "learning_curve.png", f"{algo}: PPO, {metrics['frames']:,} frames")
+    log.info("done: %s", json.dumps(metrics))
+    return run_dir, metrics
+
+
+def initial_policy(path: str | None):
+    """The trainable policy of a checkpoint to start from (fine-tuning), or None to start fresh."""
+    if path is None:
+        return None
+    from training.policy import PolicyController
+
+    return PolicyController.from_checkpoint(path).policy.train()
