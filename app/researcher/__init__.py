@@ -1,2 +1,4 @@
-"""The researcher's side of the study site: exports and their statistics and figures, the live
-monitor with power planning, human vs AI, the study bundle, MTurk, and the researcher's pages."""
+"""The researcher's side of the study site: exports, their statistics and figures, and the pages.
+
+It also holds the live monitor with power planning, human vs AI, the study bundle and MTurk.
+"""

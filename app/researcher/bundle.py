@@ -1,5 +1,6 @@
-"""``leaderid export --bundle ARCHIVE``: one archive (.zip, .tar.gz or .tgz) that lets a reader check
-what each participant saw and what the analysis used.
+"""The study bundle: one archive that lets a reader check what each participant saw and the analysis used.
+
+``leaderid export --bundle ARCHIVE`` writes it as a .zip, .tar.gz or .tgz.
 
 Members, under one folder ``<study>-bundle/``:
 
@@ -40,43 +41,39 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.paths import PROJECT_DIR
-from app.researcher.exports import Column, StudyExport, Table, data_dictionary, table_csv
-from app.storage.models import Condition, Stimulus, Study, Trial
+from app.researcher.results import StudyExport
+from app.researcher.tables import Column, Table, csv_files
+from app.storage.models import Condition, Stimulus, Trial
 from app.study.definition import load_study_definition
 from app.study.store import StudyContext
 
 __all__ = ["ARCHIVE_SUFFIXES", "BUNDLE_INDEX", "Bundle", "StimulusFile", "archive_kind",
-           "code_version", "file_sha256", "manifest_path_of", "read_stimulus_files",
+           "code_version", "file_sha256", "read_stimulus_files",
            "stimulus_files_table", "write_bundle"]
 
 ARCHIVE_SUFFIXES = {".zip": "zip", ".tar.gz": "tar.gz", ".tgz": "tar.gz"}
 BUNDLE_INDEX = "bundle.json"
 LIBRARIES = ("numpy", "scipy", "statsmodels", "torch", "sqlalchemy", "fastapi", "imageio")
 
-
-def _c(name: str, type_: str, unit: str, description: str) -> Column:
-    return Column(name, type_, unit, description)
-
-
 STIMULUS_FILE_COLUMNS = [
-    _c("condition", "string", "", "The algorithm whose video it is."),
-    _c("stimulus_id", "string", "", "Id of the stimulus in the stimulus set's manifest "
-       "(trials.csv's stimulus_id)."),
-    _c("role", "string", "", "'demo' (practice) or 'trial' (scored)."),
-    _c("index", "integer", "", "Number of the stimulus within its condition and role (0-based, "
-       "the manifest's index)."),
-    _c("stimulus_seed", "integer", "", "Seed of the stimulus's episode (trials.csv's stimulus_seed)."),
-    _c("kind", "string", "", "question (the video participants answered, one colour, numbered), "
-       "review (shown after the answer: the leader coloured, the goal) or poster (the still shown "
-       "before the question video plays)."),
-    _c("format", "string", "", "mp4, webm or png."),
-    _c("file", "string", "", "The file's name in the stimulus set's media folder (participants' "
-       "browsers saw it under an alias of their own; the bytes are the same)."),
-    _c("bytes", "integer", "bytes", "Size of the file."),
-    _c("sha256", "string", "", "SHA-256 of the file's bytes (hex): compare with "
-       "`sha256sum FILE` of a copy of the video."),
-    _c("participants_issued", "integer", "participants", "Participants the stimulus was issued to "
-       "(their trial was shown; withdrawn participants' trials are deleted)."),
+    Column("condition", "string", "", "The algorithm whose video it is."),
+    Column("stimulus_id", "string", "", "Id of the stimulus in the stimulus set's manifest "
+           "(trials.csv's stimulus_id)."),
+    Column("role", "string", "", "'demo' (practice) or 'trial' (scored)."),
+    Column("index", "integer", "", "Number of the stimulus within its condition and role (0-based, "
+           "the manifest's index)."),
+    Column("stimulus_seed", "integer", "", "Seed of the stimulus's episode (trials.csv's stimulus_seed)."),
+    Column("kind", "string", "", "question (the video participants answered, one colour, numbered), "
+           "review (shown after the answer: the leader coloured, the goal) or poster (the still shown "
+           "before the question video plays)."),
+    Column("format", "string", "", "mp4, webm or png."),
+    Column("file", "string", "", "The file's name in the stimulus set's media folder (participants' "
+           "browsers saw it under an alias of their own; the bytes are the same)."),
+    Column("bytes", "integer", "bytes", "Size of the file."),
+    Column("sha256", "string", "", "SHA-256 of the file's bytes (hex): compare with "
+           "`sha256sum FILE` of a copy of the video."),
+    Column("participants_issued", "integer", "participants", "Participants the stimulus was issued to "
+           "(their trial was shown; withdrawn participants' trials are deleted)."),
 ]
 
 
@@ -254,8 +251,8 @@ def write_bundle(archive: str | Path, export: StudyExport, files: Sequence[Stimu
     study_file, study_file_note = _study_file(study, study_files)
     metrics = _bundled_metrics()
     members: dict[str, bytes] = {}
-    for table in [*tables, data_dictionary(tables)]:
-        members[table.name] = table_csv(table).encode("utf-8")
+    for name, text in csv_files(tables).items():
+        members[name] = text.encode("utf-8")
     for name, data in (figures or {}).items():
         members[name] = data
     members["stimulus-manifest.json"] = manifest_path.read_bytes()
@@ -323,8 +320,3 @@ def _write_archive(path: Path, kind: str, root: str, members: dict[str, bytes],
             info.mtime = int(when.timestamp())
             info.mode = 0o644
             out.addfile(info, io.BytesIO(data))
-
-
-def manifest_path_of(session: Session, study: StudyContext) -> Path:
-    """The stimulus manifest the study was synced from (as the database stored it)."""
-    return Path(session.scalar(select(Study.manifest_path).where(Study.id == study.id)))

@@ -85,7 +85,8 @@ def _export(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 ai_error = exc
         if bundle is not None:
-            from app.researcher.bundle import manifest_path_of, read_stimulus_files
+            from app.researcher.bundle import read_stimulus_files
+            from app.researcher.records import manifest_path_of
 
             stimulus_files = read_stimulus_files(session, study)
             manifest = manifest_path_of(session, study)
@@ -163,7 +164,8 @@ def _batch(value: str) -> str:
 
 
 def _create_hit(args: argparse.Namespace) -> int:
-    from app.researcher.mturk import HitSpec, create_hit, estimated_cost, parse_money
+    from app.researcher.mturk import create_hit
+    from app.researcher.mturk_hit import HitSpec, estimated_cost, parse_money
 
     spec = HitSpec(
         url=args.url, reward=parse_money(args.reward, "--reward"), assignments=args.assignments,
@@ -228,7 +230,8 @@ def _approve(args: argparse.Namespace) -> int:
 
 
 def _bonus(args: argparse.Namespace) -> int:
-    from app.researcher.mturk import parse_money, send_bonuses
+    from app.researcher.mturk import send_bonuses
+    from app.researcher.mturk_hit import parse_money
 
     amount = parse_money(args.amount, "--amount") if args.amount else None
     per_point = None

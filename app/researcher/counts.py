@@ -5,6 +5,7 @@ count under the condition of their video."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 
@@ -55,10 +56,15 @@ def study_counts(session: Session, study: StudyContext, now: datetime) -> StudyC
         select(Participant.condition_id, func.count(Answer.id))
         .join(Answer, Answer.participant_id == Participant.id)
         .where(Participant.study_id == study.id).group_by(Participant.condition_id))
+    _add_answers(by_id, answers)
+    return counts
+
+
+def _add_answers(by_id: dict[int, ConditionCounts], answers: Iterable[tuple[int, int]]) -> None:
+    """Each condition's answers held, from (condition id, count) rows."""
     for condition_id, n in answers:
         if condition_id in by_id:
             by_id[condition_id].answers = int(n)
-    return counts
 
 
 def _count(counts: StudyCounts, target: ConditionCounts | None, status: str, active: bool,
@@ -89,7 +95,5 @@ def _within_counts(session: Session, study: StudyContext, counts: StudyCounts,
         select(Stimulus.condition_id, func.count(Answer.id))
         .join(Trial, Trial.stimulus_id == Stimulus.id).join(Answer, Answer.trial_id == Trial.id)
         .where(Stimulus.study_id == study.id).group_by(Stimulus.condition_id))
-    for condition_id, n in answers:
-        if condition_id in by_id:
-            by_id[condition_id].answers = int(n)
+    _add_answers(by_id, answers)
     return counts

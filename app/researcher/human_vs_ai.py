@@ -27,53 +27,47 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.researcher.exports import (
-    S_NOTE,
-    TRIAL_COLUMNS,
-    Column,
-    Table,
+from app.researcher.columns import TRIAL_COLUMNS
+from app.researcher.records import (
+    CATCH_ALGORITHM,
     answer_rows,
     condition_of,
-    is_catch,
+    manifest_path_of,
+    phase_of,
 )
 from app.researcher.stats import Estimate, wilson
+from app.researcher.tables import Column, Table, seconds_column
 from app.security import pseudonym
-from app.storage.models import Stimulus, Study
+from app.storage.models import Stimulus
 from app.study.store import StudyContext
 
 __all__ = ["COLUMNS", "AIPrediction", "human_vs_ai_png", "human_vs_ai_table", "predict_stimuli"]
 
-CATCH_CONTROLLER = "leader_only"  # training.render.stimuli.CATCH_CONTROLLER (app/ reads no training internals)
 GOAL_TOLERANCE = 1e-4
-
-
-def _c(name: str, type_: str, unit: str, description: str) -> Column:
-    return Column(name, type_, unit, description)
-
 
 _TRIAL = {c.name: c for c in TRIAL_COLUMNS}
 COLUMNS = [
     _TRIAL["participant_id"], _TRIAL["condition"], _TRIAL["stimulus_id"], _TRIAL["stimulus_seed"],
     _TRIAL["trial_index"], _TRIAL["phase"], _TRIAL["true_leader"],
-    _c("human_choice", "integer", "agent number", "The participant's choice (trials.csv choice)."),
-    _c("human_correct", "0/1", "", "1 if the participant was right."),
-    _c("human_confidence", "integer", "slider 0-100", "The participant's confidence."),
-    _c("human_score", "integer", "points", "The participant's points."),
-    Column("watched_s", "float", "s", "Video time the participant had seen at the space press "
-           "(video length minus time_left_scored_s)." + S_NOTE, digits=3),
-    _c("ai_frames_at_stop", "integer", "frames", "Simulation frames (10 Hz, of 51) the participant "
-       "had seen at the space press; the AI guess at stop uses exactly these."),
-    _c("ai_choice_at_stop", "integer", "agent number", "The bundled Scalable-LSTM's guess from the "
-       "frames the participant had seen."),
-    _c("ai_correct_at_stop", "0/1", "", "1 if ai_choice_at_stop is the leader."),
-    _c("ai_confidence_at_stop", "float", "0-100", "100 x the model's probability of its own guess "
-       "(chance level is 100 / n_agents)."),
-    _c("ai_p_leader_at_stop", "float", "probability 0-1", "The model's probability of the true leader."),
-    _c("ai_choice_full", "integer", "agent number", "The model's guess from the whole video."),
-    _c("ai_correct_full", "0/1", "", "1 if ai_choice_full is the leader."),
-    _c("ai_confidence_full", "float", "0-100", "100 x the model's probability of its guess, whole video."),
-    _c("ai_p_leader_full", "float", "probability 0-1", "Probability of the true leader, whole video."),
-    _c("agree_at_stop", "0/1", "", "1 if the participant and the model (at stop) chose the same agent."),
+    Column("human_choice", "integer", "agent number", "The participant's choice (trials.csv choice)."),
+    Column("human_correct", "0/1", "", "1 if the participant was right."),
+    Column("human_confidence", "integer", "slider 0-100", "The participant's confidence."),
+    Column("human_score", "integer", "points", "The participant's points."),
+    seconds_column("watched_s", "Video time the participant had seen at the space press "
+                   "(video length minus time_left_scored_s)."),
+    Column("ai_frames_at_stop", "integer", "frames", "Simulation frames (10 Hz, of 51) the participant "
+           "had seen at the space press; the AI guess at stop uses exactly these."),
+    Column("ai_choice_at_stop", "integer", "agent number", "The bundled Scalable-LSTM's guess from the "
+           "frames the participant had seen."),
+    Column("ai_correct_at_stop", "0/1", "", "1 if ai_choice_at_stop is the leader."),
+    Column("ai_confidence_at_stop", "float", "0-100", "100 x the model's probability of its own guess "
+           "(chance level is 100 / n_agents)."),
+    Column("ai_p_leader_at_stop", "float", "probability 0-1", "The model's probability of the true leader."),
+    Column("ai_choice_full", "integer", "agent number", "The model's guess from the whole video."),
+    Column("ai_correct_full", "0/1", "", "1 if ai_choice_full is the leader."),
+    Column("ai_confidence_full", "float", "0-100", "100 x the model's probability of its guess, whole video."),
+    Column("ai_p_leader_full", "float", "probability 0-1", "Probability of the true leader, whole video."),
+    Column("agree_at_stop", "0/1", "", "1 if the participant and the model (at stop) chose the same agent."),
 ]
 
 
@@ -98,7 +92,7 @@ class AIPrediction:
         return self.labels[slot], 100.0 * float(row[slot]), float(row[leader_slot])
 
 
-def _manifest_entries(path: str | None) -> dict[str, dict[str, Any]] | None:
+def _manifest_entries(path: str | Path | None) -> dict[str, dict[str, Any]] | None:
     if not path or not Path(path).is_file():
         return None
     raw = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -116,7 +110,7 @@ def _rolled(algorithm: str, n_agents: int, seed: int) -> tuple[Any, np.ndarray]:
 
 
 def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
-                    manifest_path: str | None = None, progress: bool = False) -> dict[str, AIPrediction]:
+                    manifest_path: str | Path | None = None, progress: bool = False) -> dict[str, AIPrediction]:
     """Re-roll, check and predict every stimulus; ``ValueError`` lists the ones that do not match."""
     stimuli = list(stimuli)
     manifest = _manifest_entries(manifest_path)
@@ -129,7 +123,7 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
         iterator = tqdm(stimuli, desc="re-rolling stimuli for the AI", unit="stimulus")
     for s in iterator:
         # A catch stimulus is an episode of the catch team, whichever condition its row hangs on.
-        algorithm = CATCH_CONTROLLER if s.role == "catch" else algorithm_of[s.condition_id]
+        algorithm = CATCH_ALGORITHM if s.role == "catch" else algorithm_of[s.condition_id]
         where = f"stimulus {s.stimulus_key} ({algorithm} {s.role} {s.index}, seed {s.seed})"
         if s.seed is None:
             problems.append(f"{where}: the manifest has no seed, it cannot be rolled out again")
@@ -176,7 +170,7 @@ def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
     rows = answer_rows(session, study)
     ids = sorted({a.stimulus_id for a in rows})
     stimuli = session.scalars(select(Stimulus).where(Stimulus.id.in_(ids))).all() if ids else []
-    manifest_path = session.scalar(select(Study.manifest_path).where(Study.id == study.id))
+    manifest_path = manifest_path_of(session, study)
     # A condition's controller is its algorithm (with [factors] the name says more than that).
     algorithm_of = {cid: spec.algorithm for (cid, _), spec in zip(study.conditions, study.specs,
                                                                   strict=True)}
@@ -192,7 +186,7 @@ def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
         full_choice, full_conf, full_p = ai.at(ai.steps)
         table.rows.append([
             pseudonym(secret, a.public_id), condition_of(study, a), a.stimulus_key, a.stimulus_seed,
-            a.trial_position + 1, "demo" if a.is_demo else ("catch" if is_catch(a) else "scored"),
+            a.trial_position + 1, phase_of(a),
             a.leader_label,
             a.choice_label, a.correct, a.confidence, a.score, watched, frame + 1,
             stop_choice, stop_choice == a.leader_label, stop_conf, stop_p,

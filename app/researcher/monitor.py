@@ -15,11 +15,14 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
 from sqlalchemy.orm import Session
 
 from app.participant.assignment import condition_fill, order_fill, order_of
-from app.researcher.exports import ABANDONED, ConditionSummary, StudyExport, collect
+from app.researcher.exports import collect
+from app.researcher.records import ABANDONED
+from app.researcher.results import ConditionSummary, StudyExport
 from app.storage.models import ParticipantStatus
 from app.study.store import StudyContext
 
@@ -36,10 +39,6 @@ class ConditionStatus:
     fill: int                 # what assignment balances on: completed + active in the window
     target: int | None
     assigned: int             # every participant ever assigned here
-
-    @property
-    def share_of_target(self) -> float | None:
-        return self.fill / self.target if self.target else None
 
 
 @dataclass(frozen=True)
@@ -101,10 +100,7 @@ def study_monitor(session: Session, study: StudyContext, secret: str, now: datet
         return _monitor(study, now, export, rows, conditions, not_consented)
     fill = condition_fill(session, study, now)
     by_condition = {algorithm: Counter() for _, algorithm in study.conditions}
-    not_consented: Counter = Counter()
-    for row in rows:
-        target = by_condition.get(row["condition"]) if row["condition"] else None
-        (target if target is not None else not_consented)[row["status"]] += 1
+    not_consented = _tally(rows, by_condition, "condition")
     cap = study.definition.assignment.participants_per_condition
     conditions = [
         ConditionStatus(algorithm, {s: by_condition[algorithm][s] for s in STATUSES}, fill.get(cid, 0),
@@ -113,15 +109,22 @@ def study_monitor(session: Session, study: StudyContext, secret: str, now: datet
     return _monitor(study, now, export, rows, conditions, not_consented)
 
 
+def _tally(rows: list[dict], counters: dict[Any, Counter], key: str) -> Counter:
+    """Count the participant rows by status into the counter of their ``key``; returns the counts
+    of those without one (not consented)."""
+    not_consented: Counter = Counter()
+    for row in rows:
+        target = counters.get(row[key])
+        (target if target is not None else not_consented)[row["status"]] += 1
+    return not_consented
+
+
 def _order_balance(session: Session, study: StudyContext, rows: list[dict], now: datetime
                    ) -> tuple[list[ConditionStatus], Counter]:
     """Within subjects: one line per order row of the counterbalancing square."""
     fill = order_fill(session, study, now)
     by_row: dict[int, Counter] = {row: Counter() for row in fill}
-    not_consented: Counter = Counter()
-    for r in rows:
-        target = by_row.get(r["order_row"]) if r["order_row"] is not None else None
-        (target if target is not None else not_consented)[r["status"]] += 1
+    not_consented = _tally(rows, by_row, "order_row")
     lines = [ConditionStatus(f"order {row + 1}: " + " > ".join(a for _, a in order_of(study, row)),
                              {s: by_row[row][s] for s in STATUSES}, fill[row], None,
                              sum(by_row[row].values()))

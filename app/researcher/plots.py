@@ -1,5 +1,7 @@
-"""PNG figures of the exports: the human-study figure (score, accuracy and confidence per algorithm,
-as in the paper's human-study figure) and the human-vs-AI comparison.
+"""PNG figures of the exports: the human-study figure and the human-vs-AI comparison.
+
+The human-study figure shows score, accuracy and confidence per algorithm, as in the paper's
+human-study figure.
 
 Drawn with matplotlib's Agg canvas on a ``Figure`` of its own (no pyplot state), so the site can
 render them from several threads.
@@ -14,7 +16,7 @@ from typing import TYPE_CHECKING
 from app.researcher.stats import Estimate
 
 if TYPE_CHECKING:
-    from app.researcher.exports import StudyExport
+    from app.researcher.results import StudyExport
 
 __all__ = ["bar_panel_png", "human_study_png"]
 

@@ -1,5 +1,7 @@
-"""Power planning for the researcher's monitor: participants per condition needed to detect an
-accuracy difference between two conditions at 80 % power and alpha = 0.05.
+"""Power planning for the researcher's monitor: participants per condition to detect a difference.
+
+The plan is the number of participants per condition needed to detect an accuracy difference
+between two conditions at 80 % power and alpha = 0.05.
 
 The unit is the participant. The design is between-subjects and each participant answers many
 videos, so a person's answers are not independent of each other: a two-proportion test on pooled
@@ -30,7 +32,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from app.researcher.exports import StudyExport
+from app.researcher.results import StudyExport
 from app.storage.models import ParticipantStatus
 
 __all__ = ["ALPHA", "POWER", "NotEnoughData", "PowerInputError", "PowerPlan", "PowerRequest",

@@ -1,5 +1,6 @@
-"""Researcher pages of one study: the live monitor, its power planning (also as JSON under
-``/researcher/api``) and the export downloads.
+"""Researcher pages of one study: the live monitor, its power planning and the export downloads.
+
+The power planning is also served as JSON under ``/researcher/api``.
 
 Every route here is under ``/researcher`` and the router itself depends on the researcher sign-in
 (``require_researcher``), so a route added later cannot forget it; a request without the sign-in
@@ -19,11 +20,12 @@ from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
 from app.errors import Conflict, NotFound, Unauthenticated
-from app.researcher.exports import Table, collect, data_dictionary, table_csv
+from app.researcher.exports import collect
 from app.researcher.human_vs_ai import COLUMNS as AI_COLUMNS
 from app.researcher.landing import signed_in
 from app.researcher.monitor import STATUSES, study_monitor
 from app.researcher.power_planning import ALPHA, POWER, monitor_power
+from app.researcher.tables import Table, csv_files, data_dictionary, table_csv
 from app.web.site import Site, get_site
 
 __all__ = ["require_researcher", "router"]
@@ -134,8 +136,8 @@ def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
         return png, "image/png"
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as archive:
-        for table in [*tables, data_dictionary(tables)]:
-            archive.writestr(f"{slug}/{table.name}", table_csv(table))
+        for table_name, text in csv_files(tables).items():
+            archive.writestr(f"{slug}/{table_name}", text)
         archive.writestr(f"{slug}/human-study.png", png)
     return buf.getvalue(), "application/zip"
 

@@ -12,8 +12,9 @@ import pytest
 from scipy import stats
 from sqlalchemy import select
 
-from app.researcher.exports import Column, Table, collect, neutralise, table_csv, write_export
+from app.researcher.exports import collect, write_export
 from app.researcher.stats import holm, t_interval, wilson
+from app.researcher.tables import Column, Table, neutralise, table_csv
 from app.security import pseudonym
 from app.storage.models import Answer, Participant, WorkerIdentity, utcnow
 from tests.app.conftest import Env

@@ -16,7 +16,7 @@ from botocore.stub import ANY, Stubber
 from sqlalchemy import select
 
 from app.cli import main
-from app.researcher import mturk
+from app.researcher import mturk, mturk_hit
 from app.settings import get_settings
 from app.storage.models import Participant, WorkerIdentity
 from tests.app.conftest import Env
@@ -24,7 +24,7 @@ from tests.app.flow import Person
 from tests.app.research_env import play, roomy
 
 URL = "https://study.example.org/study/test-study"
-NS = "{" + mturk.EXTERNAL_QUESTION_SCHEMA + "}"
+NS = "{" + mturk_hit.EXTERNAL_QUESTION_SCHEMA + "}"
 NOW = datetime(2024, 5, 1, 12, 0, tzinfo=UTC)
 
 
@@ -47,10 +47,10 @@ def captured(c: Any, operation: str) -> list[dict]:
     return seen
 
 
-def spec(**kw: Any) -> mturk.HitSpec:
+def spec(**kw: Any) -> mturk_hit.HitSpec:
     base = dict(url=URL, reward=Decimal("5.00"), assignments=9, title="Who leads?",
                 description="Watch videos, guess the leader.")
-    return mturk.HitSpec(**{**base, **kw})
+    return mturk_hit.HitSpec(**{**base, **kw})
 
 
 def hit(annotation: str = "leaderid:test-study:1", hit_id: str = "HIT0000000000000000000001") -> dict:
@@ -60,7 +60,7 @@ def hit(annotation: str = "leaderid:test-study:1", hit_id: str = "HIT00000000000
 
 
 def stub_qualification(stub: Stubber, slug: str = "test-study", exists: bool = False) -> str:
-    name = mturk.repeat_qualification_name(slug)
+    name = mturk_hit.repeat_qualification_name(slug)
     qid = "QUAL" + slug.upper().replace("-", "")[:20]
     stub.add_response("list_qualification_types",
                       {"NumResults": 1 if exists else 0,
@@ -100,8 +100,8 @@ def test_create_hit_request(sqlite_env: Env) -> None:
     # A token that makes a retry safe, the same for the same command.
     token = params["UniqueRequestToken"]
     assert token.startswith("leaderid-") and len(token) <= 64 and token == made["UniqueRequestToken"]
-    assert token == mturk.request_token("test-study", "hit", URL + "?from=mturk&x=1", "sandbox", "1")
-    assert token != mturk.request_token("test-study", "hit", URL + "?from=mturk&x=1", "sandbox", "2")
+    assert token == mturk_hit.request_token("test-study", "hit", URL + "?from=mturk&x=1", "sandbox", "1")
+    assert token != mturk_hit.request_token("test-study", "hit", URL + "?from=mturk&x=1", "sandbox", "2")
     reqs = {r["QualificationTypeId"]: r for r in params["QualificationRequirements"]}
     assert reqs["000000000000000000L0"]["Comparator"] == "GreaterThanOrEqualTo"
     assert reqs["000000000000000000L0"]["IntegerValues"] == [95]
@@ -139,10 +139,10 @@ def test_create_hit_bad_input(sqlite_env: Env, bad: dict, message: str) -> None:
 
 
 def test_money() -> None:
-    assert mturk.parse_money("1.5") == Decimal("1.50")
+    assert mturk_hit.parse_money("1.5") == Decimal("1.50")
     for bad in ("0", "-1", "1.005", "abc", "nan"):
         with pytest.raises(ValueError):
-            mturk.parse_money(bad)
+            mturk_hit.parse_money(bad)
 
 
 def complete_on_mturk(env: Env, worker: str, assignment: str) -> str:
@@ -214,7 +214,7 @@ def test_list_approve_and_bonus(roomy_env: Env) -> None:
         sent.append(calls[0])
     assert sent[0]["BonusAmount"] == "1.25"
     assert sent[0]["UniqueRequestToken"] == sent[1]["UniqueRequestToken"]
-    assert sent[0]["UniqueRequestToken"] == mturk.request_token("test-study", "bonus", "AGOOD", "1")
+    assert sent[0]["UniqueRequestToken"] == mturk_hit.request_token("test-study", "bonus", "AGOOD", "1")
     # An assignment that already holds a bonus is skipped (no send_bonus call is stubbed).
     c = client()
     with Stubber(c) as stub:

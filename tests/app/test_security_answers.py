@@ -17,7 +17,9 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.researcher.exports import binomial_tail, collect, data_dictionary
+from app.researcher.exports import collect
+from app.researcher.records import binomial_tail
+from app.researcher.tables import data_dictionary
 from app.storage.models import Participant, Stimulus, Trial, utcnow
 from app.study.definition import load_study_definition
 from tests.app.conftest import Env, write_study_file
@@ -148,7 +150,7 @@ def _play(env: Env, person: Person, *, correct: bool, video_time: float | None) 
 
 
 def _participants_csv(env: Env) -> dict[str, dict[str, str]]:
-    from app.researcher.exports import table_csv
+    from app.researcher.tables import table_csv
 
     with env.db.read() as session:
         export = collect(session, env.study, env.settings.secret(), utcnow())

@@ -20,7 +20,8 @@ from sqlalchemy import func, select
 
 from app.cli import main
 from app.paths import PROJECT_DIR
-from app.researcher.exports import collect, table_csv
+from app.researcher.exports import collect
+from app.researcher.tables import table_csv
 from app.settings import get_settings
 from app.storage.models import Condition, Stimulus, Trial, utcnow
 from app.study.stimulus_set import load_stimulus_set
