@@ -16,19 +16,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.cpu_time import cpu_seconds  # noqa: E402
+
 LEVELS = ("none", "high")
 TARGET = 1.2
-
-
-def cpu_seconds() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     from sim.rollout import rollout
     from sim.scenario import LeaderFollowerConfig
     from training.controllers import load_controller
-    from training.render.draw import QUESTION, REVIEW, VideoSpec, write_video
+    from training.render.clip import QUESTION, REVIEW, VideoSpec
+    from training.render.video import write_video
 
     torch.set_num_threads(1)
     formats = [f.strip() for f in args.formats.split(",") if f.strip()]

@@ -21,22 +21,19 @@ import argparse
 import json
 import math
 import os
-import resource
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.cpu_time import cpu_seconds  # noqa: E402
+
 PAPER = ["scripted_pd", "zheng", "naive", "ours"]
 DEMOS, TRIALS = 3, 50
 GOAL_SECONDS = 90.0  # the first `leaderid serve` (this build and the rest of the start)
-
-
-def cpu_seconds() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from training.controllers import available_controllers
-    from training.render.stimuli import build_stimulus_set, load_manifest
+    from training.render.manifest import load_manifest
+    from training.render.stimuli import build_stimulus_set
 
     available = [a for a in PAPER if a in available_controllers()]
     missing = [a for a in PAPER if a not in available]

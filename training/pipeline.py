@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from training.processes import pid_alive
+
 __all__ = ["Budget", "BUDGETS", "run_pipeline", "METHODS"]
 
 METHODS = ("scripted_pd", "zheng", "naive", "ours", "cotrained", "robust")
@@ -302,16 +304,6 @@ def _needs(stage: str, names: list[str], budget: Budget) -> tuple[str, ...]:
     return needs.get(stage, ())
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _claimed_by_other(stage_dir: Path) -> bool:
     """Another live process on this machine is running this stage (its ``.claim`` names it)."""
     claim = stage_dir / ".claim"
@@ -319,7 +311,7 @@ def _claimed_by_other(stage_dir: Path) -> bool:
         info = json.loads(claim.read_text())
     except (FileNotFoundError, ValueError):
         return False
-    return info.get("host") == socket.gethostname() and info.get("pid") != os.getpid() and _alive(int(info["pid"]))
+    return info.get("host") == socket.gethostname() and info.get("pid") != os.getpid() and pid_alive(int(info["pid"]))
 
 
 @contextlib.contextmanager

@@ -241,7 +241,7 @@ def _snapshots(run: Path, out: Path, seed: int) -> list[str]:
     """Zheng et al., Ours and Robust for the same goal; Ours and Robust for three goals (goal at top)."""
     from training.adversary_data import rollout_episodes
     from training.pipeline import method_controller
-    from training.render.draw import snapshot_strip
+    from training.render.figures import snapshot_strip
 
     written = []
     for method in ("zheng", "ours", "robust"):

@@ -1,8 +1,9 @@
 """The one loader through which the site reads a stimulus set (``DIR/manifest.json`` + ``DIR/media``).
 
-The manifest format is written by ``training.render.stimuli``; this module only checks what the site relies
-on (format, schema version, every stimulus entry and every media file it names) so that a broken
-set fails at start-up with a message, not in front of a participant.
+The manifest format is defined in ``training.render.manifest`` (written by ``training.render.stimuli``);
+this module checks what the site relies on (format, schema version, every stimulus entry and every
+media file it names) so that a broken set fails at start-up with a message, not in front of a
+participant.
 
 A set built for a study with ``[factors]`` lists its conditions (name, algorithm, n_agents,
 clutter, seconds) and names each stimulus's condition; a plain set has one condition per
@@ -12,20 +13,23 @@ algorithm, named by it, with the set-wide n_agents, clutter and seconds (``Stimu
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MANIFEST_FORMAT", "ManifestError", "StimulusEntry", "StimulusSet", "load_stimulus_set"]
+from training.render.clip import CLUTTER_LEVELS, FORMATS, QUESTION, REVIEW, VERSIONS
+from training.render.manifest import (
+    CONDITION_FIELDS,
+    MANIFEST_FORMAT,
+    MANIFEST_NAME,
+    MEDIA_DIR,
+    ROLES,
+    SCHEMA_VERSION,
+    ManifestError,
+    is_media_name,
+)
 
-MANIFEST_FORMAT = "leaderid-stimuli"
-SCHEMA_VERSION = 1
-TOKEN_FILE = re.compile(r"^([0-9a-f]{16})\.(webm|mp4|png)$")
-
-
-class ManifestError(ValueError):
-    """A stimulus set the site cannot use; the message says what is wrong."""
+__all__ = ["StimulusEntry", "StimulusSet", "load_stimulus_set"]
 
 
 @dataclass(frozen=True)
@@ -59,7 +63,7 @@ class StimulusSet:
 
     @property
     def media_dir(self) -> Path:
-        return self.root / "media"
+        return self.root / MEDIA_DIR
 
     @property
     def algorithms(self) -> tuple[str, ...]:
@@ -118,13 +122,18 @@ def _require(cond: bool, where: Path, message: str) -> None:
         raise ManifestError(f"{where}: {message}")
 
 
+def _listed(names: tuple[str, ...], last: str) -> str:
+    """``a, b or c`` (``last`` = "or"): a message's list of the names the format allows."""
+    return f"{', '.join(names[:-1])} {last} {names[-1]}"
+
+
 def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Path,
            conditions: dict[str, Any] | None) -> StimulusEntry:
     sid = raw.get("id", "?")
     here = f"stimulus {sid}"
     for key in ("id", "algorithm", "role", "index", "leader_label", "labels", "files"):
         _require(key in raw, where, f"{here} has no {key!r}")
-    _require(raw["role"] in ("demo", "trial", "catch"), where, f"{here}: role must be demo, trial or catch")
+    _require(raw["role"] in ROLES, where, f"{here}: role must be {_listed(ROLES, 'or')}")
     labels = tuple(int(x) for x in raw["labels"])
     n = int(raw.get("n_agents", len(labels)))
     _require(len(labels) == n and len(set(labels)) == n, where, f"{here}: labels must be {n} distinct numbers")
@@ -139,7 +148,7 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
     files = raw["files"]
     names: list[str] = []
     parts: dict[str, dict[str, str]] = {}
-    for part in ("question", "review"):
+    for part in VERSIONS:
         _require(isinstance(files.get(part), dict), where, f"{here}: files.{part} missing")
         for fmt in formats:
             _require(fmt in files[part], where, f"{here}: files.{part} has no {fmt}")
@@ -148,10 +157,10 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
     _require(isinstance(files.get("poster"), str), where, f"{here}: files.poster missing")
     names.append(files["poster"])
     for name in names:
-        _require(bool(TOKEN_FILE.match(name)), where, f"{here}: media file name {name!r} is not <16 hex>.<ext>")
+        _require(is_media_name(name), where, f"{here}: media file name {name!r} is not <16 hex>.<ext>")
         _require((media / name).is_file(), where, f"{here}: media file {media / name} is missing")
-    q_tok = {StimulusEntry.token(v) for v in parts["question"].values()}
-    r_tok = {StimulusEntry.token(v) for v in parts["review"].values()}
+    q_tok = {StimulusEntry.token(v) for v in parts[QUESTION].values()}
+    r_tok = {StimulusEntry.token(v) for v in parts[REVIEW].values()}
     p_tok = StimulusEntry.token(files["poster"])
     _require(len(q_tok) == 1 and len(r_tok) == 1, where,
              f"{here}: the question files (and the review files) must share one token")
@@ -160,17 +169,17 @@ def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Pa
     return StimulusEntry(
         key=str(raw["id"]), algorithm=str(raw["algorithm"]), role=str(raw["role"]),
         index=int(raw["index"]), leader_label=int(raw["leader_label"]), labels=labels, n_agents=n,
-        seed=raw.get("seed"), success=raw.get("success"), question=parts["question"],
-        review=parts["review"], poster=str(files["poster"]), condition=condition)
+        seed=raw.get("seed"), success=raw.get("success"), question=parts[QUESTION],
+        review=parts[REVIEW], poster=str(files["poster"]), condition=condition)
 
 
 def load_stimulus_set(root: str | Path) -> StimulusSet:
     """Read and check ``root/manifest.json`` (``root`` may also be the manifest itself)."""
     root = Path(root)
-    path = root if root.name == "manifest.json" else root / "manifest.json"
+    path = root if root.name == MANIFEST_NAME else root / MANIFEST_NAME
     root = path.parent
     if not path.is_file():
-        raise FileNotFoundError(f"no stimulus set at {root} (manifest.json is missing)")
+        raise FileNotFoundError(f"no stimulus set at {root} ({MANIFEST_NAME} is missing)")
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
@@ -182,22 +191,21 @@ def load_stimulus_set(root: str | Path) -> StimulusSet:
     for key in ("algorithms", "video", "stimuli", "demos", "trials"):
         _require(key in manifest, path, f"no {key!r}")
     formats = tuple(manifest["video"].get("formats", ()))
-    _require(bool(formats) and set(formats) <= {"webm", "mp4"}, path, "video.formats must list webm and/or mp4")
-    _require(manifest["video"].get("clutter", "none") in ("none", "medium", "high"), path,
-             "video.clutter must be none, medium or high")
+    _require(bool(formats) and set(formats) <= set(FORMATS), path, f"video.formats must list {' and/or '.join(FORMATS)}")
+    _require(manifest["video"].get("clutter", "none") in CLUTTER_LEVELS, path,
+             f"video.clutter must be {_listed(CLUTTER_LEVELS, 'or')}")
     conditions = None
     if "conditions" in manifest:
         raw_conditions = manifest["conditions"]
         _require(isinstance(raw_conditions, list) and bool(raw_conditions)
-                 and all(isinstance(c, dict) and {"name", "algorithm", "n_agents", "clutter", "seconds"} <= set(c)
-                         for c in raw_conditions), path,
-                 "conditions must list objects with name, algorithm, n_agents, clutter and seconds")
+                 and all(isinstance(c, dict) and set(CONDITION_FIELDS) <= set(c) for c in raw_conditions), path,
+                 f"conditions must list objects with {_listed(CONDITION_FIELDS, 'and')}")
         conditions = {str(c["name"]): c for c in raw_conditions}
         _require(len(conditions) == len(raw_conditions), path, "two conditions share a name")
         for c in raw_conditions:
-            _require(c["algorithm"] in manifest["algorithms"] and c["clutter"] in ("none", "medium", "high")
+            _require(c["algorithm"] in manifest["algorithms"] and c["clutter"] in CLUTTER_LEVELS
                      and float(c["seconds"]) > 0, path, f"condition {c['name']}: bad algorithm, clutter or seconds")
-    entries = tuple(_entry(raw, path, formats, root / "media", conditions) for raw in manifest["stimuli"])
+    entries = tuple(_entry(raw, path, formats, root / MEDIA_DIR, conditions) for raw in manifest["stimuli"])
     keys = [e.key for e in entries]
     _require(len(set(keys)) == len(keys), path, "two stimuli share an id")
     catch = manifest.get("catch", 0)

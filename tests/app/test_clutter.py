@@ -12,9 +12,10 @@ import pytest
 from app.server import ensure_stimuli
 from app.storage.db import Database
 from app.study.definition import load_study_definition
-from app.study.stimulus_set import ManifestError, load_stimulus_set
+from app.study.stimulus_set import load_stimulus_set
 from app.study.store import sync_study
 from tests.app.conftest import make_settings, write_study_file
+from training.render.manifest import ManifestError
 
 
 def clutter_file(path: Path, stimuli: Path, clutter: str, **overrides: object) -> Path:

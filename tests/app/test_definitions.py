@@ -10,8 +10,9 @@ import pytest
 
 from app.paths import DEFAULT_STUDY_FILE
 from app.study.definition import load_study_definition
-from app.study.stimulus_set import ManifestError, load_stimulus_set
+from app.study.stimulus_set import load_stimulus_set
 from tests.app.conftest import write_study_file
+from training.render.manifest import ManifestError
 
 
 def test_default_study_is_the_authors_protocol() -> None:

@@ -144,7 +144,7 @@ def test_episodes_of_a_12_agent_condition_have_12_agents(factor_set: Path) -> No
 
 
 def test_training_loader_checks_a_set_with_factors(factor_set: Path, tmp_path: Path) -> None:
-    from training.render.stimuli import ManifestError, load_manifest
+    from training.render.manifest import ManifestError, load_manifest
 
     assert len(load_manifest(factor_set, check_files=True)["conditions"]) == 4
     broken = json.loads((factor_set / "manifest.json").read_text())

@@ -24,7 +24,7 @@ from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy
 from training.adversaries import load_adversary
-from training.render.stimuli import display_labels
+from training.render.stimulus_task import display_labels
 
 ALGORITHM = "scripted_pd"
 

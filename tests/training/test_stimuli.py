@@ -15,14 +15,10 @@ from app.cli import main as cli
 from sim.rollout import rollout
 from sim.scenario import LeaderFollowerConfig
 from training.controllers import available_controllers, load_controller
-from training.render.draw import probe_metadata
-from training.render.stimuli import (
-    ManifestError,
-    build_stimulus_set,
-    display_labels,
-    load_manifest,
-    media_dir,
-)
+from training.render.manifest import ManifestError, load_manifest, media_dir
+from training.render.stimuli import build_stimulus_set
+from training.render.stimulus_task import display_labels
+from training.render.video import probe_metadata
 
 ALGORITHMS = ["scripted_pd", "random"]
 SMALL = {"demos": 1, "trials": 2, "n_agents": 4, "seed": 7, "size": 64, "seconds": 1.0, "fps": 10,
@@ -334,7 +330,7 @@ def test_a_manifest_from_before_clutter_still_loads(built, tmp_path):
 
 
 def test_catch_stimuli_show_only_the_leader_moving_and_look_like_the_others(built, tmp_path, one_thread):
-    from training.render.stimuli import CATCH_CONTROLLER
+    from training.render.manifest import CATCH_CONTROLLER
 
     old = load_manifest(built)
     assert old["catch"] == 0

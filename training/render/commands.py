@@ -51,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from training.render.stimuli import build_stimulus_set, load_manifest
+    from training.render.manifest import load_manifest
+    from training.render.stimuli import build_stimulus_set
 
     if args.seed is None:
         args.seed = 0
@@ -73,7 +74,7 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from training.render.stimuli import load_manifest
+    from training.render.manifest import load_manifest
 
     manifest = load_manifest(args.dir, check_files=True)
     video = manifest["video"]
@@ -89,7 +90,8 @@ def _check(args: argparse.Namespace) -> int:
 
 def _render(args: argparse.Namespace) -> int:
     from sim.episodes import load_episodes
-    from training.render.draw import VideoSpec, render_episode
+    from training.render.clip import VideoSpec
+    from training.render.episode import render_episode
 
     formats = [f.strip() for f in args.formats.split(",") if f.strip()]
     episodes = load_episodes(args.episodes)

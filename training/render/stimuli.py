@@ -43,7 +43,7 @@ stand still, rolled out on the same test goals and rendered exactly like the oth
 numbers, clutter, hidden goal in the question video, opaque file names). They belong to no
 algorithm: a study mixes the same K into every condition's scored trials.
 
-Clutter. ``clutter="medium"`` or ``"high"`` draws distractor shapes (``training.render.draw``) into both
+Clutter. ``clutter="medium"`` or ``"high"`` draws distractor shapes (``training.render.clutter``) into both
 videos of every stimulus, the same in each, laid out from (seed, role, index) -- never from the
 leader -- so trial i of every algorithm has the same distractors, like its start. The manifest's
 ``video.clutter`` records the level (a manifest without it is ``"none"``), and the level is part of
@@ -63,172 +63,38 @@ for byte.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import multiprocessing
 import os
-import re
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["MANIFEST_FORMAT", "SCHEMA_VERSION", "MANIFEST_NAME", "MEDIA_DIR", "ROLES", "ManifestError",
-           "build_stimulus_set", "display_labels", "load_manifest", "media_dir"]
+from training.processes import pid_alive
+from training.render.clip import CLUTTER_LEVELS, FORMATS, VideoSpec
+from training.render.manifest import (
+    CATCH_CONTROLLER,
+    MANIFEST_FORMAT,
+    MANIFEST_NAME,
+    MEDIA_DIR,
+    ROLES,
+    SCHEMA_VERSION,
+)
+from training.render.stimulus_task import (
+    ID_DOMAIN,
+    StimulusTask,
+    episode_seed_of,
+    init_worker,
+    name_key,
+    run_task,
+    seeded_token,
+)
 
-MANIFEST_FORMAT = "leaderid-stimuli"
-SCHEMA_VERSION = 1
-MANIFEST_NAME = "manifest.json"
-MEDIA_DIR = "media"
-ROLES = ("demo", "trial", "catch")
-CATCH_CONTROLLER = "leader_only"
-_VIDEO_FORMATS = ("webm", "mp4")
-
-# Domain tags keep the different streams drawn from one seed apart.
-_EPISODE, _ID, _QUESTION, _REVIEW, _POSTER, _LABELS, _CLUTTER, _CONDITION = 1, 2, 3, 4, 5, 6, 7, 8
-CLUTTER_LEVELS = ("none", "medium", "high")
-_HEX16 = re.compile(r"^[0-9a-f]{16}$")
-
-
-class ManifestError(ValueError):
-    """A stimulus manifest is missing, corrupt, of another format or inconsistent."""
-
-
-def media_dir(manifest_path: str | Path) -> Path:
-    """The folder holding a manifest's media files (``DIR/media`` for ``DIR`` or ``DIR/manifest.json``)."""
-    path = Path(manifest_path)
-    return (path if path.is_dir() else path.parent) / MEDIA_DIR
-
-
-# ------------------------------------------------------------------------------------ randomness
-
-def _key(text: str) -> int:
-    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "big")
-
-
-def _token(seed: int, *key: int) -> str:
-    """16 hex digits from a generator seeded by ``seed`` and the place ``key``."""
-    rng = np.random.default_rng(np.random.SeedSequence(entropy=seed, spawn_key=key))
-    return rng.bytes(8).hex()
-
-
-def _episode_seed(seed: int, role: str, index: int) -> int:
-    ss = np.random.SeedSequence(entropy=seed, spawn_key=(_EPISODE, ROLES.index(role), index))
-    return int(ss.generate_state(1, dtype=np.uint32)[0])
-
-
-def _clutter_seed(seed: int, role: str, index: int) -> int:
-    ss = np.random.SeedSequence(entropy=seed, spawn_key=(_CLUTTER, ROLES.index(role), index))
-    return int(ss.generate_state(1, dtype=np.uint32)[0])
-
-
-def display_labels(seed: int, algorithm: str, role: str, index: int, n_agents: int) -> np.ndarray:
-    """The numbers drawn on the display slots of one stimulus: a permutation of 1..n of its own."""
-    rng = np.random.default_rng(np.random.SeedSequence(
-        entropy=seed, spawn_key=(_LABELS, _key(algorithm), ROLES.index(role), index)))
-    return (rng.permutation(n_agents) + 1).astype(np.int64)
-
-
-def _digest(ep) -> int:
-    h = hashlib.sha256()
-    for array in (ep.positions.astype(np.float32), ep.goal.astype(np.float32), ep.leader.astype(np.int64),
-                  ep.labels.astype(np.int64)):
-        h.update(np.ascontiguousarray(array).tobytes())
-    return int.from_bytes(h.digest()[:16], "big")
-
-
-# ----------------------------------------------------------------------------------------- tasks
-
-@dataclass(frozen=True)
-class _Task:
-    algorithm: str
-    role: str
-    index: int
-    seed: int
-    episode_seed: int
-    n_agents: int
-    size: int
-    fps: int
-    seconds: float
-    formats: tuple[str, ...]
-    media: str
-    clutter: str = "none"
-    condition: str | None = None  # the condition's name in a set with factors; None: plain set
-
-    @property
-    def place_name(self) -> str:
-        """What ids and display numbers are keyed by: the condition, else the algorithm."""
-        return self.condition if self.condition is not None else self.algorithm
-
-
-_CONTROLLERS: dict[str, Any] = {}
-
-
-def _init_worker() -> None:
-    import torch
-
-    torch.set_num_threads(1)  # the pool already uses every core; ffmpeg has its own threads
-
-
-def _run_task(task: _Task) -> dict[str, Any]:
-    """Roll out one episode, render the files it lacks, return its manifest entry (less the id)."""
-    from sim.rollout import rollout
-    from sim.scenario import LeaderFollowerConfig
-    from training.controllers import load_controller
-    from training.render.draw import (
-        QUESTION,
-        RENDER_VERSION,
-        REVIEW,
-        VideoSpec,
-        write_poster,
-        write_video,
-    )
-
-    if task.algorithm not in _CONTROLLERS:
-        _CONTROLLERS[task.algorithm] = load_controller(task.algorithm)
-    cfg = LeaderFollowerConfig(n_agents=task.n_agents, goal_at_top=True)
-    ep = rollout(_CONTROLLERS[task.algorithm], cfg, 1, task.episode_seed)
-    ep.labels = display_labels(task.seed, task.place_name, task.role, task.index, task.n_agents)[None]
-    spec = VideoSpec(task.size, task.fps, task.seconds, clutter=task.clutter,
-                     clutter_seed=_clutter_seed(task.seed, task.role, task.index))
-    place = (_key(task.algorithm), ROLES.index(task.role), task.index, task.size, task.fps,
-             int(round(task.seconds * 1000)), RENDER_VERSION, task.n_agents, _digest(ep))
-    if task.clutter != "none":  # sets without clutter keep the names they always had
-        place += (_CLUTTER, CLUTTER_LEVELS.index(task.clutter))
-    if task.condition is not None:  # two conditions never share a file
-        place += (_CONDITION, _key(task.condition))
-    media = Path(task.media)
-    files: dict[str, Any] = {}
-    written = kept = 0
-    for version, tag in ((QUESTION, _QUESTION), (REVIEW, _REVIEW)):
-        token = _token(task.seed, tag, *place)
-        names = {fmt: f"{token}.{fmt}" for fmt in task.formats}
-        missing = {fmt: media / name for fmt, name in names.items() if not (media / name).is_file()}
-        if missing:
-            write_video(ep, 0, version, missing, spec)
-        written += len(missing)
-        kept += len(names) - len(missing)
-        files[version] = names
-    poster = f"{_token(task.seed, _POSTER, *place)}.png"
-    if (media / poster).is_file():
-        kept += 1
-    else:
-        write_poster(ep, 0, media / poster, spec)
-        written += 1
-    files["poster"] = poster
-    return {
-        "leader_label": int(ep.leader_label()[0]),
-        "labels": [int(v) for v in ep.labels[0]],
-        "goal": [round(float(v), 6) for v in ep.goal[0]],
-        "success": bool(ep.success()[0]),
-        "files": files,
-        "written": written,
-        "kept": kept,
-    }
+__all__ = ["build_stimulus_set"]
 
 
 # -------------------------------------------------------------------------------------- checking
@@ -294,9 +160,9 @@ def _check_formats(formats: str | Sequence[str]) -> tuple[str, ...]:
     if isinstance(formats, str):
         formats = [f.strip() for f in formats.split(",") if f.strip()]
     formats = tuple(formats)
-    bad = [f for f in formats if f not in _VIDEO_FORMATS]
+    bad = [f for f in formats if f not in FORMATS]
     if not formats or bad or len(set(formats)) != len(formats):
-        raise ValueError(f"formats must be distinct names among {', '.join(_VIDEO_FORMATS)}, got {list(formats)!r}")
+        raise ValueError(f"formats must be distinct names among {', '.join(FORMATS)}, got {list(formats)!r}")
     return formats
 
 
@@ -315,7 +181,7 @@ class _BuildLock:
                     pid = int(self.path.read_text().strip() or 0)
                 except (OSError, ValueError):
                     pid = 0
-                if pid and _alive(pid):
+                if pid and pid_alive(pid):
                     raise ValueError(f"another build (pid {pid}) is writing to {self.path.parent}; wait for it "
                                      f"or remove {self.path} if that process is gone") from None
                 self.path.unlink(missing_ok=True)  # left by a build that died
@@ -327,16 +193,6 @@ class _BuildLock:
 
     def __exit__(self, *exc) -> None:
         self.path.unlink(missing_ok=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 # ---------------------------------------------------------------------------------------- build
@@ -354,7 +210,6 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     Raises ValueError for bad arguments, naming the available controllers when one is not there.
     """
     from training.controllers import load_controller
-    from training.render.draw import VideoSpec
 
     algorithms = _check_algorithms(algorithms)
     demos, trials = _check_count("demos", demos, 0), _check_count("trials", trials, 0)
@@ -378,17 +233,17 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     media = out / MEDIA_DIR
     media.mkdir(parents=True, exist_ok=True)
     if specs is None:
-        tasks = [_Task(algorithm, role, i, seed, _episode_seed(seed, role, i), n_agents, size, fps, float(seconds),
+        tasks = [StimulusTask(algorithm, role, i, seed, episode_seed_of(seed, role, i), n_agents, size, fps, float(seconds),
                        formats, str(media), clutter)
                  for algorithm in algorithms for role, count in (("demo", demos), ("trial", trials))
                  for i in range(count)]
-        tasks += [_Task(CATCH_CONTROLLER, "catch", i, seed, _episode_seed(seed, "catch", i), n_agents, size, fps,
+        tasks += [StimulusTask(CATCH_CONTROLLER, "catch", i, seed, episode_seed_of(seed, "catch", i), n_agents, size, fps,
                         float(seconds), formats, str(media), clutter) for i in range(catch)]
     else:
-        tasks = [_Task(c["algorithm"], role, i, seed, _episode_seed(seed, role, i), c["n_agents"], size, fps,
+        tasks = [StimulusTask(c["algorithm"], role, i, seed, episode_seed_of(seed, role, i), c["n_agents"], size, fps,
                        c["seconds"], formats, str(media), c["clutter"], c["name"])
                  for c in specs for role, count in (("demo", demos), ("trial", trials)) for i in range(count)]
-        tasks += [_Task(CATCH_CONTROLLER, "catch", i, seed, _episode_seed(seed, "catch", i), c["n_agents"], size,
+        tasks += [StimulusTask(CATCH_CONTROLLER, "catch", i, seed, episode_seed_of(seed, "catch", i), c["n_agents"], size,
                         fps, c["seconds"], formats, str(media), c["clutter"], c["name"])
                   for c in specs for i in range(catch)]
     with _BuildLock(out), open(out / "build.log", "a", encoding="utf-8") as log:
@@ -403,7 +258,7 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
         stimuli = []
         for task, res in zip(tasks, results, strict=True):
             entry = {
-                "id": _token(seed, _ID, _key(task.place_name), ROLES.index(task.role), task.index),
+                "id": seeded_token(seed, ID_DOMAIN, name_key(task.place_name), ROLES.index(task.role), task.index),
                 "algorithm": task.algorithm, "role": task.role, "index": task.index,
                 "leader_label": res["leader_label"], "labels": res["labels"], "n_agents": task.n_agents,
                 "seed": task.episode_seed, "goal": res["goal"], "success": res["success"], "files": res["files"],
@@ -432,7 +287,7 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
     return path
 
 
-def _execute(tasks: list[_Task], workers: int, progress: bool, log) -> list[dict[str, Any]]:
+def _execute(tasks: list[StimulusTask], workers: int, progress: bool, log) -> list[dict[str, Any]]:
     from tqdm import tqdm
 
     results: list[dict[str, Any] | None] = [None] * len(tasks)
@@ -452,13 +307,13 @@ def _execute(tasks: list[_Task], workers: int, progress: bool, log) -> list[dict
             torch.set_num_threads(1)  # batch-1 rollouts: extra threads only add waiting (10x slower here)
             try:
                 for i, task in enumerate(tasks):
-                    done(i, _run_task(task))
+                    done(i, run_task(task))
             finally:
                 torch.set_num_threads(threads)
         else:
             context = multiprocessing.get_context("spawn")  # torch and fork do not mix well
-            with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context, initializer=_init_worker) as pool:
-                futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
+            with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context, initializer=init_worker) as pool:
+                futures = {pool.submit(run_task, task): i for i, task in enumerate(tasks)}
                 try:
                     for future in as_completed(futures):
                         done(futures[future], future.result())
@@ -479,160 +334,3 @@ def _created_by() -> str:
         return f"leaderid {version('leaderid')}"
     except PackageNotFoundError:
         return "leaderid"
-
-
-# ------------------------------------------------------------------------------------------ load
-
-def load_manifest(path: str | Path, *, check_files: bool = False) -> dict[str, Any]:
-    """Read and validate a stimulus manifest (``DIR`` or ``DIR/manifest.json``).
-
-    Raises ManifestError (a ValueError) saying what is wrong. With ``check_files`` every media file
-    it names must exist in ``DIR/media``.
-    """
-    path = Path(path)
-    if path.is_dir():
-        path = path / MANIFEST_NAME
-    if not path.is_file():
-        raise ManifestError(f"{path}: no stimulus manifest there; build one with `leaderid stimuli build --out DIR`")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ManifestError(f"{path}: not a readable manifest (truncated or corrupt?): {exc}") from exc
-    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-        got = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise ManifestError(f"{path}: format {got!r}, expected {MANIFEST_FORMAT!r}")
-    if data.get("schema_version") != SCHEMA_VERSION:
-        raise ManifestError(f"{path}: schema version {data.get('schema_version')!r}; this leaderid reads version {SCHEMA_VERSION}")
-    try:
-        _validate(data)
-    except ManifestError as exc:
-        raise ManifestError(f"{path}: {exc}") from None
-    if check_files:
-        media = path.parent / MEDIA_DIR
-        names = [name for s in data["stimuli"] for name in _file_names(s)]
-        missing = [name for name in names if not (media / name).is_file()]
-        if missing:
-            raise ManifestError(f"{path}: {len(missing)} of {len(names)} media files missing from {media} "
-                                f"(e.g. {', '.join(missing[:3])}); rebuild with the same settings to restore them")
-    return data
-
-
-def _file_names(stimulus: dict[str, Any]) -> list[str]:
-    files = stimulus["files"]
-    return [*files["question"].values(), *files["review"].values(), files["poster"]]
-
-
-def _need(cond: bool, message: str) -> None:
-    if not cond:
-        raise ManifestError(message)
-
-
-def _is_int(value: Any, low: int = 0) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= low
-
-
-def _validate_conditions(data: dict[str, Any], algorithms: list[str]) -> dict[str, dict[str, Any]] | None:
-    """The manifest's conditions by name (a set with factors), or None (a plain set)."""
-    if "conditions" not in data:
-        return None
-    raw = data["conditions"]
-    _need(isinstance(raw, list) and raw, "'conditions' must be a non-empty list")
-    found: dict[str, dict[str, Any]] = {}
-    for c in raw:
-        _need(isinstance(c, dict) and isinstance(c.get("name"), str) and c["name"], f"condition {c!r} needs a name")
-        _need(c["name"] not in found, f"condition {c['name']!r} appears twice")
-        _need(c.get("algorithm") in algorithms, f"condition {c['name']}: algorithm {c.get('algorithm')!r} is not among {algorithms}")
-        _need(_is_int(c.get("n_agents"), 2), f"condition {c['name']}: n_agents must be an integer >= 2")
-        _need(c.get("clutter") in CLUTTER_LEVELS, f"condition {c['name']}: clutter must be one of {list(CLUTTER_LEVELS)}")
-        _need(isinstance(c.get("seconds"), int | float) and not isinstance(c.get("seconds"), bool) and c["seconds"] > 0,
-              f"condition {c['name']}: seconds must be positive")
-        found[c["name"]] = c
-    return found
-
-
-def _validate(data: dict[str, Any]) -> None:
-    for key in ("seed", "demos", "trials"):
-        _need(_is_int(data.get(key)), f"{key!r} must be an integer >= 0, got {data.get(key)!r}")
-    _need(_is_int(data.get("catch", 0)), f"'catch' must be an integer >= 0, got {data.get('catch')!r}")
-    _need(_is_int(data.get("n_agents"), 2), f"'n_agents' must be an integer >= 2, got {data.get('n_agents')!r}")
-    algorithms = data.get("algorithms")
-    _need(isinstance(algorithms, list) and algorithms and all(isinstance(a, str) and a for a in algorithms)
-          and len(set(algorithms)) == len(algorithms), f"'algorithms' must be a list of distinct names, got {algorithms!r}")
-    video = data.get("video")
-    _need(isinstance(video, dict), "'video' must be an object with fps, seconds, size, formats")
-    _need(_is_int(video.get("fps"), 1) and _is_int(video.get("size"), 1)
-          and isinstance(video.get("seconds"), int | float) and video["seconds"] > 0,
-          f"'video' needs integer fps and size and positive seconds, got {video!r}")
-    formats = video.get("formats")
-    _need(isinstance(formats, list) and formats and set(formats) <= set(_VIDEO_FORMATS) and len(set(formats)) == len(formats),
-          f"'video.formats' must be distinct names among {list(_VIDEO_FORMATS)}, got {formats!r}")
-    _need(video.get("clutter", "none") in CLUTTER_LEVELS,
-          f"'video.clutter' must be one of {list(CLUTTER_LEVELS)}, got {video.get('clutter')!r}")
-    stimuli = data.get("stimuli")
-    _need(isinstance(stimuli, list), "'stimuli' must be a list")
-    conditions = _validate_conditions(data, algorithms)
-    seen_ids: set[str] = set()
-    seen_files: set[str] = set()
-    places: dict[tuple[str, str], list[int]] = {}
-    for k, s in enumerate(stimuli):
-        where = f"stimulus {k}"
-        _need(isinstance(s, dict), f"{where} must be an object")
-        _need(isinstance(s.get("id"), str) and bool(_HEX16.match(s["id"])), f"{where}: id must be 16 hex digits, got {s.get('id')!r}")
-        _need(s["id"] not in seen_ids, f"{where}: id {s['id']} appears twice")
-        seen_ids.add(s["id"])
-        where = f"stimulus {s['id']}"
-        _need(s.get("role") in ROLES, f"{where}: role must be one of {list(ROLES)}, got {s.get('role')!r}")
-        if s["role"] == "catch":
-            _need(s.get("algorithm") == CATCH_CONTROLLER,
-                  f"{where}: a catch stimulus has algorithm {CATCH_CONTROLLER!r}, got {s.get('algorithm')!r}")
-        else:
-            _need(s.get("algorithm") in algorithms, f"{where}: algorithm {s.get('algorithm')!r} is not among {algorithms}")
-        _need(_is_int(s.get("index")), f"{where}: index must be an integer >= 0")
-        n_agents = data["n_agents"]
-        if conditions is not None:
-            condition = conditions.get(s.get("condition"))
-            _need(condition is not None, f"{where}: condition {s.get('condition')!r} is not among {list(conditions)}")
-            _need(s["role"] == "catch" or condition["algorithm"] == s["algorithm"],
-                  f"{where}: algorithm {s['algorithm']!r} is not its condition's {condition['algorithm']!r}")
-            n_agents = condition["n_agents"]
-        else:
-            _need("condition" not in s, f"{where}: names a condition, but the manifest lists none")
-        _need(s.get("n_agents") == n_agents, f"{where}: n_agents {s.get('n_agents')!r} differs from the {n_agents} expected")
-        labels = s.get("labels")
-        _need(isinstance(labels, list) and len(labels) == n_agents and all(_is_int(v, 1) for v in labels)
-              and len(set(labels)) == len(labels), f"{where}: labels must be {n_agents} distinct integers >= 1")
-        _need(s.get("leader_label") in labels, f"{where}: leader_label {s.get('leader_label')!r} is not one of the labels")
-        _need(_is_int(s.get("seed")), f"{where}: seed must be an integer >= 0")
-        goal = s.get("goal")
-        _need(isinstance(goal, list) and len(goal) == 2 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in goal),
-              f"{where}: goal must be [x, y]")
-        _need(isinstance(s.get("success"), bool), f"{where}: success must be true or false")
-        files = s.get("files")
-        _need(isinstance(files, dict), f"{where}: files must be an object")
-        for version in ("question", "review"):
-            entry = files.get(version)
-            _need(isinstance(entry, dict) and set(entry) == set(formats),
-                  f"{where}: files.{version} must name one file for each of {formats}")
-            for fmt, name in entry.items():
-                _need(isinstance(name, str) and bool(re.fullmatch(r"[0-9a-f]{16}\." + fmt, name)),
-                      f"{where}: files.{version}.{fmt} must be <16 hex>.{fmt}, got {name!r}")
-        poster = files.get("poster")
-        _need(isinstance(poster, str) and bool(re.fullmatch(r"[0-9a-f]{16}\.png", poster)),
-              f"{where}: files.poster must be <16 hex>.png, got {poster!r}")
-        for name in _file_names(s):
-            _need(name not in seen_files, f"{where}: file {name} is named twice in the manifest")
-            seen_files.add(name)
-        places.setdefault((s.get("condition", s["algorithm"]), s["role"]), []).append(s["index"])
-    if conditions is not None:
-        for name in conditions:
-            for role, count in (("demo", data["demos"]), ("trial", data["trials"]), ("catch", data.get("catch", 0))):
-                got = sorted(places.get((name, role), []))
-                _need(got == list(range(count)), f"{name} {role}s: indices {got} where 0..{count - 1} were expected")
-        return
-    for algorithm in algorithms:
-        for role, count in (("demo", data["demos"]), ("trial", data["trials"])):
-            got = sorted(places.get((algorithm, role), []))
-            _need(got == list(range(count)), f"{algorithm} {role}s: indices {got} where 0..{count - 1} were expected")
-    got = sorted(places.get((CATCH_CONTROLLER, "catch"), []))
-    count = data.get("catch", 0)
-    _need(got == list(range(count)), f"catch stimuli: indices {got} where 0..{count - 1} were expected")
