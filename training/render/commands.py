@@ -45,7 +45,8 @@ def render_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build(args: argparse.Namespace) -> int:
-    from training.render.stimuli import build_stimulus_set, load_manifest
+    from training.render.manifest import load_manifest
+    from training.render.stimuli import build_stimulus_set
 
     if args.seed is None:
         args.seed = 0
@@ -67,7 +68,7 @@ def build(args: argparse.Namespace) -> int:
 
 
 def check(args: argparse.Namespace) -> int:
-    from training.render.stimuli import load_manifest
+    from training.render.manifest import load_manifest
 
     manifest = load_manifest(args.dir, check_files=True)
     video = manifest["video"]
@@ -83,7 +84,8 @@ def check(args: argparse.Namespace) -> int:
 
 def render(args: argparse.Namespace) -> int:
     from sim.episodes import load_episodes
-    from training.render.draw import VideoSpec, render_episode
+    from training.render.clip import VideoSpec
+    from training.render.episode import render_episode
 
     formats = [f.strip() for f in args.formats.split(",") if f.strip()]
     episodes = load_episodes(args.episodes)
