@@ -1,9 +1,9 @@
-"""The one loader through which the site reads a stimulus set (``DIR/manifest.json`` + ``DIR/media``).
+"""The site's typed view of a stimulus set (``DIR/manifest.json`` + ``DIR/media``), read through one loader.
 
-The manifest format is defined in ``training.render.manifest`` (written by ``training.render.stimuli``);
-this module checks what the site relies on (format, schema version, every stimulus entry and every
-media file it names) so that a broken set fails at start-up with a message, not in front of a
-participant.
+The manifest's format and its validation live in ``training.render.manifest`` (shared with the
+builder, ``training.render.stimuli``); ``load_stimulus_set`` has it check the manifest and every
+media file it names, so that a broken set fails at start-up with a message, not in front of a
+participant, then builds ``StimulusSet`` and its ``StimulusEntry``s from the validated manifest.
 
 A set built for a study with ``[factors]`` lists its conditions (name, algorithm, n_agents,
 clutter, seconds) and names each stimulus's condition; a plain set has one condition per
@@ -12,22 +12,12 @@ algorithm, named by it, with the set-wide n_agents, clutter and seconds (``Stimu
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from training.render.clip import CLUTTER_LEVELS, FORMATS, QUESTION, REVIEW, VERSIONS
-from training.render.manifest import (
-    CONDITION_FIELDS,
-    MANIFEST_FORMAT,
-    MANIFEST_NAME,
-    MEDIA_DIR,
-    ROLES,
-    SCHEMA_VERSION,
-    ManifestError,
-    is_media_name,
-)
+from training.render.clip import QUESTION, REVIEW
+from training.render.manifest import MEDIA_DIR, load_manifest, manifest_file, media_token
 
 __all__ = ["StimulusEntry", "StimulusSet", "load_stimulus_set"]
 
@@ -41,8 +31,8 @@ class StimulusEntry:
     leader_label: int
     labels: tuple[int, ...]
     n_agents: int
-    seed: int | None
-    success: bool | None
+    seed: int
+    success: bool
     question: dict[str, str]   # format -> file name
     review: dict[str, str]
     poster: str
@@ -52,7 +42,7 @@ class StimulusEntry:
 
     @staticmethod
     def token(file_name: str) -> str:
-        return file_name.split(".", 1)[0]
+        return media_token(file_name)
 
 
 @dataclass(frozen=True)
@@ -95,12 +85,8 @@ class StimulusSet:
                                      "n_agents": int(c["n_agents"]), "clutter": str(c["clutter"]),
                                      "seconds": float(c["seconds"])}
                     for c in self.manifest["conditions"]}
-        return {a: {"name": a, "algorithm": a, "n_agents": int(self.manifest.get("n_agents", 0) or
-                                                               self._agents_of(a)),
+        return {a: {"name": a, "algorithm": a, "n_agents": int(self.manifest["n_agents"]),
                     "clutter": self.clutter, "seconds": self.seconds} for a in self.algorithms}
-
-    def _agents_of(self, algorithm: str) -> int:
-        return next((e.n_agents for e in self.entries if e.algorithm == algorithm), 0)
 
     @property
     def catch(self) -> list[StimulusEntry]:
@@ -117,106 +103,31 @@ class StimulusSet:
                       key=lambda e: e.index)
 
 
-def _require(cond: bool, where: Path, message: str) -> None:
-    if not cond:
-        raise ManifestError(f"{where}: {message}")
-
-
-def _listed(names: tuple[str, ...], last: str) -> str:
-    """``a, b or c`` (``last`` = "or"): a message's list of the names the format allows."""
-    return f"{', '.join(names[:-1])} {last} {names[-1]}"
-
-
-def _entry(raw: dict[str, Any], where: Path, formats: tuple[str, ...], media: Path,
-           conditions: dict[str, Any] | None) -> StimulusEntry:
-    sid = raw.get("id", "?")
-    here = f"stimulus {sid}"
-    for key in ("id", "algorithm", "role", "index", "leader_label", "labels", "files"):
-        _require(key in raw, where, f"{here} has no {key!r}")
-    _require(raw["role"] in ROLES, where, f"{here}: role must be {_listed(ROLES, 'or')}")
-    labels = tuple(int(x) for x in raw["labels"])
-    n = int(raw.get("n_agents", len(labels)))
-    _require(len(labels) == n and len(set(labels)) == n, where, f"{here}: labels must be {n} distinct numbers")
-    _require(int(raw["leader_label"]) in labels, where, f"{here}: leader_label is not one of its labels")
-    if conditions is None:
-        condition = None if raw["role"] == "catch" else str(raw["algorithm"])
+def _entry(raw: dict[str, Any], formats: tuple[str, ...], has_factors: bool) -> StimulusEntry:
+    """The typed view of one validated manifest entry."""
+    if has_factors:
+        condition = str(raw["condition"])
     else:
-        condition = raw.get("condition")
-        _require(condition in conditions, where, f"{here}: condition {condition!r} is not in the manifest's conditions")
-        _require(int(conditions[condition]["n_agents"]) == n, where,
-                 f"{here}: {n} agents, its condition {condition} has {conditions[condition]['n_agents']}")
+        condition = None if raw["role"] == "catch" else str(raw["algorithm"])
     files = raw["files"]
-    names: list[str] = []
-    parts: dict[str, dict[str, str]] = {}
-    for part in VERSIONS:
-        _require(isinstance(files.get(part), dict), where, f"{here}: files.{part} missing")
-        for fmt in formats:
-            _require(fmt in files[part], where, f"{here}: files.{part} has no {fmt}")
-        parts[part] = {fmt: str(files[part][fmt]) for fmt in formats}
-        names += parts[part].values()
-    _require(isinstance(files.get("poster"), str), where, f"{here}: files.poster missing")
-    names.append(files["poster"])
-    for name in names:
-        _require(is_media_name(name), where, f"{here}: media file name {name!r} is not <16 hex>.<ext>")
-        _require((media / name).is_file(), where, f"{here}: media file {media / name} is missing")
-    q_tok = {StimulusEntry.token(v) for v in parts[QUESTION].values()}
-    r_tok = {StimulusEntry.token(v) for v in parts[REVIEW].values()}
-    p_tok = StimulusEntry.token(files["poster"])
-    _require(len(q_tok) == 1 and len(r_tok) == 1, where,
-             f"{here}: the question files (and the review files) must share one token")
-    _require(len(q_tok | r_tok | {p_tok}) == 3, where,
-             f"{here}: question, review and poster need three different tokens")
     return StimulusEntry(
         key=str(raw["id"]), algorithm=str(raw["algorithm"]), role=str(raw["role"]),
-        index=int(raw["index"]), leader_label=int(raw["leader_label"]), labels=labels, n_agents=n,
-        seed=raw.get("seed"), success=raw.get("success"), question=parts[QUESTION],
-        review=parts[REVIEW], poster=str(files["poster"]), condition=condition)
+        index=int(raw["index"]), leader_label=int(raw["leader_label"]),
+        labels=tuple(int(x) for x in raw["labels"]), n_agents=int(raw["n_agents"]),
+        seed=int(raw["seed"]), success=bool(raw["success"]),
+        question={fmt: str(files[QUESTION][fmt]) for fmt in formats},
+        review={fmt: str(files[REVIEW][fmt]) for fmt in formats},
+        poster=str(files["poster"]), condition=condition)
 
 
 def load_stimulus_set(root: str | Path) -> StimulusSet:
-    """Read and check ``root/manifest.json`` (``root`` may also be the manifest itself)."""
-    root = Path(root)
-    path = root if root.name == MANIFEST_NAME else root / MANIFEST_NAME
-    root = path.parent
-    if not path.is_file():
-        raise FileNotFoundError(f"no stimulus set at {root} ({MANIFEST_NAME} is missing)")
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ManifestError(f"{path}: not valid JSON ({exc})") from exc
-    _require(isinstance(manifest, dict) and manifest.get("format") == MANIFEST_FORMAT, path,
-             f"not a {MANIFEST_FORMAT} manifest")
-    _require(manifest.get("schema_version") == SCHEMA_VERSION, path,
-             f"schema_version {manifest.get('schema_version')!r}; this site reads version {SCHEMA_VERSION}")
-    for key in ("algorithms", "video", "stimuli", "demos", "trials"):
-        _require(key in manifest, path, f"no {key!r}")
-    formats = tuple(manifest["video"].get("formats", ()))
-    _require(bool(formats) and set(formats) <= set(FORMATS), path, f"video.formats must list {' and/or '.join(FORMATS)}")
-    _require(manifest["video"].get("clutter", "none") in CLUTTER_LEVELS, path,
-             f"video.clutter must be {_listed(CLUTTER_LEVELS, 'or')}")
-    conditions = None
-    if "conditions" in manifest:
-        raw_conditions = manifest["conditions"]
-        _require(isinstance(raw_conditions, list) and bool(raw_conditions)
-                 and all(isinstance(c, dict) and set(CONDITION_FIELDS) <= set(c) for c in raw_conditions), path,
-                 f"conditions must list objects with {_listed(CONDITION_FIELDS, 'and')}")
-        conditions = {str(c["name"]): c for c in raw_conditions}
-        _require(len(conditions) == len(raw_conditions), path, "two conditions share a name")
-        for c in raw_conditions:
-            _require(c["algorithm"] in manifest["algorithms"] and c["clutter"] in CLUTTER_LEVELS
-                     and float(c["seconds"]) > 0, path, f"condition {c['name']}: bad algorithm, clutter or seconds")
-    entries = tuple(_entry(raw, path, formats, root / MEDIA_DIR, conditions) for raw in manifest["stimuli"])
-    keys = [e.key for e in entries]
-    _require(len(set(keys)) == len(keys), path, "two stimuli share an id")
-    catch = manifest.get("catch", 0)
-    for name in conditions or manifest["algorithms"]:
-        counts = [("demo", manifest["demos"]), ("trial", manifest["trials"])]
-        if conditions is not None:
-            counts.append(("catch", catch))  # a set with factors: catch stimuli per condition
-        for role, count in counts:
-            have = sum(1 for e in entries if e.condition == name and e.role == role)
-            _require(have == count, path, f"{name}: {have} {role} stimuli, manifest says {count}")
-    if conditions is None:
-        have = sum(1 for e in entries if e.role == "catch")
-        _require(have == catch, path, f"{have} catch stimuli, manifest says {catch}")
-    return StimulusSet(root=root, manifest=manifest, entries=entries)
+    """Read and check ``root/manifest.json`` and its media files (``root`` may also be the manifest itself).
+
+    Raises ManifestError (a ValueError) naming the file and what is wrong.
+    """
+    path = manifest_file(root)
+    manifest = load_manifest(path, check_files=True)
+    formats = tuple(manifest["video"]["formats"])
+    has_factors = "conditions" in manifest
+    entries = tuple(_entry(raw, formats, has_factors) for raw in manifest["stimuli"])
+    return StimulusSet(root=path.parent, manifest=manifest, entries=entries)

@@ -75,7 +75,10 @@ def test_stimulus_set_loads(fake_set: Path) -> None:
     (lambda d: d.update(format="other"), "not a leaderid-stimuli manifest"),
     (lambda d: d.update(schema_version=7), "schema_version 7"),
     (lambda d: d["stimuli"][0].update(leader_label=99), "leader_label is not one of its labels"),
-    (lambda d: d["stimuli"][0]["files"]["question"].update(webm="0123456789abcdef.webm"), "is missing"),
+    (lambda d: d["stimuli"][0]["files"].update(question={"webm": "0123456789abcdef.webm",
+                                                          "mp4": "0123456789abcdef.mp4"}),
+     "2 of 30 media files missing"),
+    (lambda d: d["stimuli"][0]["files"]["question"].update(webm="0123456789abcdef.webm"), "share one token"),
     (lambda d: d["stimuli"][0]["files"].update(poster="../x.png"), "is not <16 hex>"),
     (lambda d: d["stimuli"].pop(), "manifest says"),
 ])
@@ -86,6 +89,12 @@ def test_broken_stimulus_sets_are_refused(fake_set: Path, tmp_path: Path, change
         load_stimulus_set(root)
 
 
+def test_a_manifest_from_before_catch_stimuli_still_loads(fake_set: Path, tmp_path: Path) -> None:
+    root = _copy(fake_set, tmp_path)
+    _edit(root, lambda d: d.pop("catch"))
+    assert load_stimulus_set(root).catch == [] and len(load_stimulus_set(root).entries) == 6
+
+
 def test_missing_manifest(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="manifest.json is missing"):
+    with pytest.raises(ManifestError, match="manifest.json: no stimulus manifest there"):
         load_stimulus_set(tmp_path)

@@ -248,13 +248,16 @@ def edit(path, tmp_path, change):
 
 @pytest.mark.parametrize("change, match", [
     (lambda d: d.update(format="something-else"), "format"),
-    (lambda d: d.update(schema_version=2), "schema version 2"),
+    (lambda d: d.update(schema_version=2), "schema_version 2"),
     (lambda d: d["stimuli"][0]["files"]["review"].update(mp4="../../etc/passwd"), "files.review.mp4"),
     (lambda d: d["stimuli"][0].update(leader_label=9), "leader_label"),
     (lambda d: d["stimuli"][1].update(id=d["stimuli"][0]["id"]), "twice"),
     (lambda d: d["stimuli"].pop(), "indices"),
     (lambda d: d["stimuli"][0].update(role="practice"), "role"),
     (lambda d: d["video"].update(clutter="lots"), "video.clutter"),
+    (lambda d: d["stimuli"][0]["files"]["question"].update(mp4="0123456789abcdef.mp4"), "share one token"),
+    (lambda d: d["stimuli"][0]["files"].update(poster=d["stimuli"][0]["files"]["review"]["mp4"][:16] + ".png"),
+     "three different tokens"),
 ])
 def test_load_manifest_rejects_bad_manifests(built, tmp_path, change, match):
     with pytest.raises(ManifestError, match=match):
