@@ -12,6 +12,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from sim.display import leader_slots, to_display
 from sim.env import LeaderFollowerEnv
 from sim.episodes import Episodes
 from sim.physics import N_ACTIONS
@@ -56,14 +57,13 @@ def rollout(controller: Controller, config: LeaderFollowerConfig, n_episodes: in
         vel.append(env.vel)
     perm = env.display_order.cpu()  # (E, n): slot j shows internal agent perm[:, j]
 
-    def to_display(x: torch.Tensor) -> np.ndarray:  # x: (E, T, n, ...) internal order
-        idx = perm.view(perm.shape[0], 1, perm.shape[1], *([1] * (x.dim() - 3)))
-        return torch.gather(x.cpu(), 2, idx.expand_as(x.cpu())).numpy()
+    def shown(frames: list[torch.Tensor]) -> np.ndarray:
+        return to_display(torch.stack(frames).cpu(), perm).numpy()
 
-    positions = to_display(torch.stack(pos, 1)).astype(np.float32)
-    velocities = to_display(torch.stack(vel, 1)).astype(np.float32)
-    actions = to_display(torch.stack(acts, 1)).astype(np.int8)
-    leader = torch.argmin(perm, dim=1).numpy().astype(np.int64)  # the slot showing internal agent 0
+    positions = shown(pos).astype(np.float32)
+    velocities = shown(vel).astype(np.float32)
+    actions = shown(acts).astype(np.int8)
+    leader = leader_slots(perm).numpy().astype(np.int64)
     labels = np.tile(np.arange(1, config.n_agents + 1, dtype=np.int64), (n_episodes, 1))
     return Episodes(positions, velocities, actions, env.goal.cpu().numpy().astype(np.float32), leader, labels,
                     getattr(controller, "name", type(controller).__name__), int(seed), config.to_json())

@@ -58,9 +58,6 @@ class Adversary(nn.Module):
     any_team_size: bool = True
     """Takes any number of agents without retraining."""
 
-    def __init__(self) -> None:
-        super().__init__()
-
     def config(self) -> dict[str, Any]:
         """Constructor keyword arguments; with ``name`` it rebuilds the model (checkpoints)."""
         return {}

@@ -83,7 +83,7 @@ def bundle_frontier(sweep: str | Path, dest: str | Path = BUNDLED, readmes: tupl
     ``figures/report/report.md`` (in place of an earlier one), records the sweep and this command's
     provenance in ``metrics.json`` and renders the READMEs' blocks again."""
     from training.provenance import provenance
-    from training.report import frontier_section
+    from training.report_frontier import frontier_section
     from training.sweep import load_sweep, sweep_results
 
     made_by = provenance()
@@ -126,7 +126,7 @@ def splice_section(text: str, section: str) -> str:
 
 def render_readme(text: str, metrics: dict[str, Any]) -> str:
     """``text`` with every generated block replaced by the one rendered from ``metrics``."""
-    from training.report import readme_blocks
+    from training.readme_blocks import readme_blocks
 
     blocks = readme_blocks(metrics)
 

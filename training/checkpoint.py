@@ -14,8 +14,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "load_state_strict",
-           "load_controller_checkpoint", "package_version"]
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "load_state_strict", "package_version"]
 
 
 class CheckpointError(ValueError):
@@ -74,10 +73,3 @@ def load_state_strict(module: torch.nn.Module, state_dict: dict[str, Any], path:
         raise CheckpointError(f"{path}: weights do not fit this model; missing {missing[:5]}, unexpected {unexpected[:5]}, "
                               f"wrong shape {wrong[:5]}")
     module.load_state_dict(state_dict)
-
-
-def load_controller_checkpoint(path: str | Path, name: str | None = None):
-    """A team controller (a trained GNN policy) from a checkpoint of kind 'policy'."""
-    from training.policy import PolicyController
-
-    return PolicyController.from_checkpoint(path, name=name)

@@ -167,7 +167,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _table(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from training.adversary_train import TableConfig, write_table
+    from training.adversary_table import TableConfig, write_table
 
     _threads(args.threads)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
@@ -178,7 +178,7 @@ def _table(args: argparse.Namespace) -> int:
     missing = [c for c in controllers if c not in available_controllers() and not c.endswith((".pt", ".json"))]
     if missing:
         raise ValueError(f"controllers not available: {', '.join(missing)}; available: {', '.join(available_controllers())}")
-    from training.adversary_train import TABLE_SETTINGS
+    from training.adversary_table import TABLE_SETTINGS
 
     settings = tuple(x.strip() for x in args.settings.split(",") if x.strip())
     unknown = [x for x in settings if x not in TABLE_SETTINGS]

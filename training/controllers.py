@@ -76,9 +76,9 @@ def available_controllers() -> list[str]:
 
 
 def load_checkpoint_controller(path: Path, name: str | None = None) -> Controller:
-    from training.checkpoint import load_controller_checkpoint
+    from training.policy import PolicyController
 
-    return load_controller_checkpoint(path, name=name)
+    return PolicyController.from_checkpoint(path, name=name)
 
 
 def load_controller(name_or_path: str) -> Controller:

@@ -12,21 +12,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from sim.display import leader_slots, to_display
+from training.adversary_train import adversary_loss
 from training.ppo import Rollout
 
-__all__ = ["to_display", "leader_slots", "identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
-
-
-def to_display(positions: torch.Tensor, display_order: torch.Tensor) -> torch.Tensor:
-    """(T+1, B, n, 2) internal order → (B, T+1, n, 2) display order (slot j = internal display_order[:, j])."""
-    pos = positions.transpose(0, 1)
-    idx = display_order.view(display_order.shape[0], 1, -1, 1).expand_as(pos)
-    return torch.gather(pos, 2, idx)
-
-
-def leader_slots(display_order: torch.Tensor) -> torch.Tensor:
-    """(B,) the display slot that shows internal agent 0, the leader."""
-    return torch.argmin(display_order, dim=1)
+__all__ = ["identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
 
 
 @torch.no_grad()
@@ -77,9 +67,7 @@ class AdversaryCoTrainer:
         for _ in range(self.steps):
             mb = torch.randperm(pos.shape[0], generator=self.gen)[: self.batch]
             logits = self.adversary(pos[mb])  # (b, T+1, n): cross-entropy at every step
-            t_len = logits.shape[1]
-            target = label[mb].unsqueeze(1).expand(-1, t_len)
-            loss = nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1))
+            loss = adversary_loss(logits, label[mb])
             self.optim.zero_grad(set_to_none=True)
             loss.backward()
             self.optim.step()

@@ -9,7 +9,7 @@
     RUN/zheng/        the Zheng et al. GA baseline, co-optimised against its CNN
     RUN/table/        Table I: every adversary on Naive MARL and Scripted PD, team-size and temporal figures
     RUN/evaluation/   task metrics and the adversaries' accuracy on every method and the oracle, on both
-                      goal sets (the paper's region and the goal at the top)
+                      goal sets (the paper's region and the goal at the top; ``training.evaluation``)
 
 Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A stage that
 finished wrote ``RUN/<stage>/stage.json`` (with the command, commit and package versions that made
@@ -31,14 +31,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 __all__ = ["Budget", "BUDGETS", "run_pipeline", "METHODS"]
 
 METHODS = ("scripted_pd", "zheng", "naive", "ours", "cotrained", "robust")
-REFERENCE = "oracle"
-"""Evaluated beside the methods: every agent told the goal (``training.oracle``), the physical reference."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +146,7 @@ def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
     """Table I (paper and improved settings) and the team-size / temporal figures, on this run's Naive
     MARL (the paper's Table I team; ``leaderid adversary table --controllers`` adds others)."""
-    from training.adversary_train import TableConfig, write_table
+    from training.adversary_table import TableConfig, write_table
 
     cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"),), test_episodes=budget.adversary_test,
                       seed=seed, epochs=budget.table_epochs, scale=budget.table_scale)
@@ -200,21 +197,11 @@ def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dic
 
 
 def stage_zheng(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
-    from training.zheng_ga import run_zheng_stage
+    from training.zheng_stage import run_zheng_stage
 
     small = {"final_episodes": budget.eval_episodes, "eval_episodes": budget.eval_episodes}
     return run_zheng_stage(run / "zheng", generations=budget.zheng_generations, seed=seed,
                            episodes=budget.zheng_episodes, **small)
-
-
-def method_controller(run: Path, method: str):
-    from training.controllers import load_controller
-
-    if method in ("scripted_pd", REFERENCE):
-        return load_controller(method)
-    if method == "zheng":
-        return load_controller(str(run / "zheng" / "genome.json"))
-    return load_controller(str(run / method / "checkpoint.pt"))
 
 
 def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, ...]) -> dict[str, Any] | None:
@@ -225,11 +212,17 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     per-method claim: several ``train all`` processes on one folder share the methods between them,
     and an interrupted evaluation keeps the methods it finished. Returns None while methods that
     other processes hold are unfinished."""
+    from training.evaluation import (
+        REFERENCE,
+        evaluate_goal_set,
+        load_frozen_adversary,
+        method_controller,
+    )
     from training.goals import EVAL_GOAL_SETS
 
     folder = run / "evaluation" / "methods"
     folder.mkdir(parents=True, exist_ok=True)
-    frozen = _load_frozen(run)
+    frozen = load_frozen_adversary(run)
     everything = (*methods, REFERENCE)
     for method in everything:
         done = folder / f"{method}.json"
@@ -240,7 +233,7 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
             if not mine or done.is_file():
                 continue
             ctrl = method_controller(run, method)
-            rows = {gs: _evaluate_goal_set(ctrl, frozen, budget, seed, top) for gs, top in EVAL_GOAL_SETS.items()}
+            rows = {gs: evaluate_goal_set(ctrl, frozen, budget, seed, top) for gs, top in EVAL_GOAL_SETS.items()}
             tmp = done.with_suffix(".tmp")
             tmp.write_text(json.dumps(rows, default=float))
             tmp.replace(done)
@@ -249,52 +242,12 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     return {m: json.loads((folder / f"{m}.json").read_text()) for m in everything}
 
 
-def _load_frozen(run: Path):
-    from training.adversaries import load_adversary
-
-    return load_adversary(run / "adversary" / "checkpoint.pt")
-
-
-def _evaluate_goal_set(ctrl, frozen, budget: Budget, seed: int, goal_at_top: bool) -> dict[str, Any]:
-    from sim.rollout import episode_metrics
-    from training.adversary_data import as_tensors, rollout_episodes
-    from training.adversary_train import evaluate_adversary
-    from training.observe import ObserveConfig, observe
-    from training.observers import observer_accuracies
-
-    offset = 1 if goal_at_top else 0  # a different test set per goal set, the same for every method
-    test = rollout_episodes(ctrl, budget.eval_episodes, goal_at_top=goal_at_top, seed=seed + 7000 + offset)
-    pos, leader = as_tensors(test)
-    caught = (frozen(pos).argmax(-1)[:, 1:] == leader[:, None]).float()  # (E, T) after each step
-    row: dict[str, Any] = {
-        "task": episode_metrics(test),
-        # Normalised to 0–1 (see report): share of the start distance covered; share of steps hidden.
-        "task_reward_normalized": float(_progress_share(test).mean()),
-        "identity_hiding_reward": float(-caught.sum(1).mean()),
-        "identity_hiding_normalized": float(1.0 - caught.mean()),
-        "frozen_adversary_accuracy": evaluate_adversary(frozen, test)["accuracy"],
-        "observers": observer_accuracies(test.positions, test.leader),
-    }
-    # The fresh-observer test: both observers trained from scratch on the team's own episodes.
-    cfg = ObserveConfig(train_episodes=budget.observe_train, test_episodes=budget.observe_test,
-                        goal_at_top=goal_at_top, seed=seed + 9000 + offset, max_epochs=budget.observe_epochs)
-    row["observe"] = observe(ctrl, cfg, progress=True)["observers"]
-    big = rollout_episodes(ctrl, budget.eval_episodes, n_agents=12, goal_at_top=goal_at_top, seed=seed + 7100 + offset)
-    row["zero_shot_n12"] = {**episode_metrics(big), "frozen_adversary_accuracy": evaluate_adversary(frozen, big)["accuracy"]}
-    return row
-
-
-def _progress_share(ep) -> np.ndarray:
-    d = np.linalg.norm(ep.positions - ep.goal[:, None, None, :], axis=-1)  # (E, T+1, n)
-    return np.clip((d[:, 0] - d[:, -1]) / np.maximum(d[:, 0], 1e-9), 0.0, 1.0).mean(axis=1)
-
-
 STAGES = ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")
 POLL_S = 5.0
 """Seconds between looks at stages another process is running."""
 
 
-def _needs(stage: str, names: list[str], budget: Budget) -> tuple[str, ...]:
+def _needs(stage: str, budget: Budget) -> tuple[str, ...]:
     """Stages that must be finished before ``stage`` starts (the evaluation waits per method)."""
     needs = {"adversary": ("naive",), "ours": ("adversary",), "cotrained": ("adversary",), "table": ("naive",)}
     if stage == "robust" and (budget.robust or {}).get("init") == "naive":
@@ -398,7 +351,7 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
         if not pending or (stop_after is not None and _done(run / stop_after) is not None):
             break
         runnable = [n for n in pending if n == "evaluation" or not _claimed_by_other(run / n)]
-        runnable = [n for n in runnable if all(_done(run / d) is not None for d in _needs(n, names, budget))]
+        runnable = [n for n in runnable if all(_done(run / d) is not None for d in _needs(n, budget))]
         if not runnable:  # everything left waits on stages another process is running
             time.sleep(POLL_S)
             continue

@@ -33,9 +33,9 @@ from typing import Any
 import torch
 from torch import nn
 
+from sim.display import leader_slots, to_display
 from training.adversaries import Adversary, build_adversary
 from training.adversary_train import adversary_loss
-from training.identity import leader_slots, to_display
 from training.ppo import Rollout
 
 __all__ = ["RobustConfig", "ObserverPopulation", "hiding_penalty", "REWARDS", "AGGREGATES", "OBSERVER_LR"]

@@ -38,7 +38,7 @@ def _train_zheng(args: argparse.Namespace) -> int:
 
     from training.runs import make_run_dir
     from training.zheng import genes_to_dict, load_genome_controller
-    from training.zheng_ga import train_zheng
+    from training.zheng_stage import train_zheng
 
     initial = None
     if args.initial is not None:

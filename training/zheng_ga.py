@@ -21,6 +21,9 @@ The GA (our own short implementation; see :class:`GAConfig`): truncation selecti
 ``truncation·P`` genomes are the parents, the best one is kept unchanged), blend crossover with
 probability ``crossover`` per child, and per-gene mutation with probability ``mutation`` (a fresh
 uniform draw inside the search bounds). Genes stay inside the bounds by clipping.
+
+The population's batched rollout: ``training.zheng_rollout``; the CNN: ``training.zheng_observer``;
+the stage into a run folder (``leaderid train zheng``): ``training.zheng_stage``.
 """
 
 from __future__ import annotations
@@ -29,16 +32,14 @@ import csv
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 import torch
-from torch import nn
 
-from sim.env import LeaderFollowerEnv
-from sim.scenario import LeaderFollowerConfig, team_success
+from sim.scenario import LeaderFollowerConfig
 from training.goals import EVAL_GOAL_SETS, TRAIN_TOP_GOAL_SHARE, eval_scenario
 from training.zheng import (
     ARRIVAL_GAIN,
@@ -49,12 +50,11 @@ from training.zheng import (
     POSITION_GAIN,
     ZhengFlocking,
     check_genes,
-    save_genome,
 )
+from training.zheng_rollout import PopulationRollout, rollout_population
 
 __all__ = ["GAConfig", "TASK_DISTANCE", "task_objective", "privacy_term", "fitness", "next_generation",
-           "initial_population", "PopulationRollout", "rollout_population", "Observer", "CNNObserver",
-           "run_ga", "run_zheng_stage", "GAResult"]
+           "initial_population", "Observer", "score_population", "run_ga", "evaluate_genome", "GAResult"]
 
 TASK_DISTANCE = 1.0
 """M is divided by this (the arena's half-width) so that the distance part of the task lies in [0, 1]."""
@@ -119,6 +119,10 @@ class GAConfig:
     """Controller constant (not a gene): velocity-error improvement below which an agent does not thrust."""
     threads: int = 0
     """torch CPU threads (0: leave torch's default)."""
+
+    def scenario(self) -> LeaderFollowerConfig:
+        """The training scenario the GA rolls its population out on."""
+        return LeaderFollowerConfig(n_agents=self.n_agents, top_goal_share=self.top_goal_share)
 
     def validate(self) -> None:
         checks = [
@@ -207,50 +211,7 @@ def next_generation(pop: torch.Tensor, fit: torch.Tensor, cfg: GAConfig, gen: to
     return torch.cat([pop[order[:cfg.elite]], children])
 
 
-# ----------------------------------------------------------------------------------------- rollout
-
-@dataclass
-class PopulationRollout:
-    """One batch of P·B episodes; environment e belongs to genome e // B."""
-
-    positions: torch.Tensor
-    """(P·B, T+1, n, 2) display order (what an observer sees)."""
-    leader: torch.Tensor
-    """(P·B,) the display slot of the leader."""
-    success: torch.Tensor
-    """(P, B) team success at the last step."""
-    worst_distance: torch.Tensor
-    """(P, B) the largest agent–goal distance at the last step."""
-
-
-@torch.no_grad()
-def rollout_population(genes: torch.Tensor, episodes: int, config: LeaderFollowerConfig, seed: int,
-                       position_gain: float = POSITION_GAIN, arrival_gain: float = ARRIVAL_GAIN,
-                       deadband: float = DEADBAND) -> PopulationRollout:
-    """Roll out every genome of ``genes (P, 13)`` on ``episodes`` environments each, as one batch."""
-    from training.identity import leader_slots, to_display
-
-    genes = check_genes(genes)
-    p = genes.shape[0]
-    controller = ZhengFlocking(genes, physics=config.physics, position_gain=position_gain, arrival_gain=arrival_gain,
-                               deadband=deadband)
-    env = LeaderFollowerEnv(config, p * episodes)
-    obs = env.reset(seed)
-    frames = [env.pos]
-    for _ in range(config.steps):
-        obs = env.step(controller.act(obs)).obs
-        frames.append(env.pos)
-    dist = (env.pos - env.goal.unsqueeze(1)).norm(dim=-1)  # (P·B, n)
-    success = team_success(env.pos, env.goal, config)
-    return PopulationRollout(
-        positions=to_display(torch.stack(frames), env.display_order).float(),
-        leader=leader_slots(env.display_order),
-        success=success.view(p, episodes),
-        worst_distance=dist.max(dim=-1).values.view(p, episodes),
-    )
-
-
-# ---------------------------------------------------------------------------------------- observer
+# ------------------------------------------------------------------------------- observer interface
 
 class Observer(Protocol):
     """What the GA needs of an adversary: per-episode cross-entropy and an online update."""
@@ -264,44 +225,6 @@ class Observer(Protocol):
         ...
 
 
-class CNNObserver:
-    """An adversary module (e.g. ``ZhengCNN``) with its optimiser: the co-optimised observer."""
-
-    def __init__(self, model: nn.Module, lr: float = 1e-3, steps: int = 10, batch: int = 64, seed: int = 0) -> None:
-        self.model = model
-        self.optim = torch.optim.Adam(model.parameters(), lr=lr)
-        self.steps, self.batch = steps, batch
-        self.gen = torch.Generator().manual_seed(seed)
-        self.updates = 0
-
-    @torch.no_grad()
-    def cross_entropy(self, positions: torch.Tensor, leader: torch.Tensor) -> torch.Tensor:
-        self.model.eval()
-        logits = torch.cat([self.model(positions[i:i + 2048])[:, -1] for i in range(0, positions.shape[0], 2048)])
-        return nn.functional.cross_entropy(logits.double(), leader, reduction="none")
-
-    @torch.no_grad()
-    def accuracy(self, positions: torch.Tensor, leader: torch.Tensor) -> float:
-        self.model.eval()
-        logits = torch.cat([self.model(positions[i:i + 2048])[:, -1] for i in range(0, positions.shape[0], 2048)])
-        return float((logits.argmax(-1) == leader).float().mean())
-
-    def update(self, positions: torch.Tensor, leader: torch.Tensor) -> float:
-        from training.adversary_train import adversary_loss
-
-        self.model.train()
-        loss = torch.tensor(float("nan"))
-        for _ in range(self.steps):
-            mb = torch.randint(positions.shape[0], (min(self.batch, positions.shape[0]),), generator=self.gen)
-            loss = adversary_loss(self.model(positions[mb]), leader[mb])
-            self.optim.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optim.step()
-        self.model.eval()
-        self.updates += 1
-        return float(loss.detach())
-
-
 # --------------------------------------------------------------------------------------------- GA
 
 @dataclass
@@ -312,14 +235,10 @@ class GAResult:
     run_dir: Path | None = None
 
 
-def _scenario(cfg: GAConfig) -> LeaderFollowerConfig:
-    return LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share)
-
-
 def score_population(pop: torch.Tensor, cfg: GAConfig, observer: Observer, episodes: int, seed: int
                      ) -> tuple[PopulationRollout, dict[str, torch.Tensor]]:
     """Roll the population out as one batch and compute task, CE, privacy and fitness per genome."""
-    ro = rollout_population(pop, episodes, _scenario(cfg), seed, cfg.position_gain, cfg.arrival_gain, cfg.deadband)
+    ro = rollout_population(pop, episodes, cfg.scenario(), seed, cfg.position_gain, cfg.arrival_gain, cfg.deadband)
     task = task_objective(ro.success, ro.worst_distance)
     ce = observer.cross_entropy(ro.positions, ro.leader).view(pop.shape[0], episodes).mean(-1)
     fit = fitness(task, ce, cfg.beta, cfg.task_poor)
@@ -329,7 +248,7 @@ def score_population(pop: torch.Tensor, cfg: GAConfig, observer: Observer, episo
 
 def run_ga(cfg: GAConfig, observer: Observer, *, run_dir: Path | None = None, progress: bool = True,
            log=None) -> GAResult:
-    """The co-optimisation loop; writes fitness.csv (and the plot) into ``run_dir`` as it goes."""
+    """The co-optimisation loop; writes fitness.csv into ``run_dir`` as it goes."""
     cfg.validate()
     gen = torch.Generator().manual_seed(cfg.seed)
     pop = initial_population(cfg, gen)
@@ -373,7 +292,7 @@ def evaluate_genome(genome: torch.Tensor, cfg: GAConfig, observer: Observer | No
     """Task metrics of one genome on fresh test seeds and, given one, the observer's accuracy and CE."""
     from sim.rollout import episode_metrics, rollout
 
-    controller = ZhengFlocking(genome, physics=_scenario(cfg).physics, position_gain=cfg.position_gain,
+    controller = ZhengFlocking(genome, physics=cfg.scenario().physics, position_gain=cfg.position_gain,
                                arrival_gain=cfg.arrival_gain, deadband=cfg.deadband)
     out: dict[str, Any] = {"eval_episodes": cfg.eval_episodes, "eval_seed": cfg.seed + 5_000_000,
                            "top_goal_share": cfg.top_goal_share, "n_agents": cfg.n_agents}
@@ -411,74 +330,3 @@ def write_history(run_dir: Path, history: list[dict[str, float]]) -> Path:
         w.writeheader()
         w.writerows(history)
     return path
-
-
-def plot_history(history: list[dict[str, float]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    g = [r["generation"] for r in history]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
-    ax1.plot(g, [r["best_fitness"] for r in history], label="best fitness")
-    ax1.plot(g, [r["mean_fitness"] for r in history], label="mean fitness", alpha=0.7)
-    ax1.axhline(1.0, color="grey", lw=0.6, ls=":")
-    ax1.set_xlabel("generation")
-    ax1.set_ylabel("fitness (lower is better; > 1: task poor)")
-    ax1.legend()
-    ax2.plot(g, [r["best_success"] for r in history], label="team success (best genome)")
-    ax2.plot(g, [r["best_privacy"] for r in history], label="privacy 1/(CE+1) (best genome)")
-    ax2.plot(g, [r["best_task"] for r in history], label="task objective (best genome)")
-    ax2.set_xlabel("generation")
-    ax2.set_ylim(0, 1.05)
-    ax2.legend(fontsize=8, loc="center right")
-    fig.suptitle("Zheng et al. GA: fitness per generation")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def make_observer(cfg: GAConfig) -> CNNObserver:
-    from training.adversaries import ZhengCNN
-
-    torch.manual_seed(cfg.seed)
-    model = ZhengCNN(n_agents=cfg.n_agents, steps=_scenario(cfg).steps + 1)
-    return CNNObserver(model, lr=cfg.cnn_lr, steps=cfg.cnn_steps, batch=cfg.cnn_batch, seed=cfg.seed)
-
-
-def train_zheng(cfg: GAConfig, run_dir: Path, *, progress: bool = True) -> GAResult:
-    """The whole stage into ``run_dir``: config.json, fitness.csv/png, genome.json, cnn.pt, train.log."""
-    from training.adversaries import save_adversary
-    from training.provenance import provenance
-    from training.runs import run_logger, write_config
-
-    cfg.validate()
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_config(run_dir, cfg)
-    log = run_logger(run_dir)
-    log.info("zheng GA start: %s", json.dumps(asdict(cfg)))
-    observer = make_observer(cfg)
-    result = run_ga(cfg, observer, run_dir=run_dir, progress=progress, log=log)
-    if result.history:
-        plot_history(result.history, run_dir / "fitness.png")
-    save_adversary(run_dir / "cnn.pt", observer.model, metrics={"co_optimised_with": "zheng", **result.metrics},
-                   train_config={"lr": cfg.cnn_lr, "steps_per_generation": cfg.cnn_steps, "batch": cfg.cnn_batch,
-                                 "generations": cfg.generations})
-    save_genome(run_dir / "genome.json", result.best_genome, position_gain=cfg.position_gain,
-                arrival_gain=cfg.arrival_gain, deadband=cfg.deadband, metrics=result.metrics, ga=asdict(cfg), provenance=provenance())
-    log.info("zheng GA done: %s", json.dumps(result.metrics))
-    return result
-
-
-def run_zheng_stage(out_dir: str | Path, generations: int | None = None, seed: int = 0, **overrides: Any) -> dict[str, Any]:
-    """The pipeline's entry point: the default configuration, optionally fewer generations."""
-    if generations is not None:
-        overrides["generations"] = generations
-    cfg = GAConfig(seed=seed, **overrides)
-    result = train_zheng(cfg, Path(out_dir), progress=True)
-    return {"genome": "genome.json", "cnn": "cnn.pt", "metrics": result.metrics}
-

@@ -61,21 +61,17 @@ def wilson(k: int, n: int) -> Estimate:
 
 
 def t_interval(values: Sequence[float]) -> Estimate:
-    """Mean with its t interval (scipy's ``t.interval`` around the standard error); the bounds
-    need at least two values."""
+    """Mean with its t interval (``training.intervals.mean_t_interval``); the bounds need at least
+    two values."""
     n = len(values)
     if n == 0:
         return Estimate(None, None, None, 0)
-    mean = math.fsum(values) / n
     if n == 1:
-        return Estimate(mean, None, None, 1)
-    from scipy import stats
+        return Estimate(math.fsum(values), None, None, 1)
+    from training.intervals import mean_t_interval
 
-    sd = float(stats.tstd(values))
-    if sd == 0.0:
-        return Estimate(mean, mean, mean, n, 0.0)
-    low, high = stats.t.interval(LEVEL, n - 1, loc=mean, scale=sd / math.sqrt(n))
-    return Estimate(mean, float(low), float(high), n, sd)
+    mean, sd, half = mean_t_interval(values, LEVEL)
+    return Estimate(mean, mean - half, mean + half, n, sd)
 
 
 def holm(p_values: Sequence[float]) -> list[float]:

@@ -3,7 +3,8 @@
 import torch
 from torch import nn
 
-from training.identity import identity_hiding_reward, leader_slots, to_display
+from sim.display import leader_slots, to_display
+from training.identity import identity_hiding_reward
 
 
 class ScriptedAdversary(nn.Module):

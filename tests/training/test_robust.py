@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
+from sim.display import leader_slots, to_display
 from sim.env import LeaderFollowerEnv
 from sim.scenario import LeaderFollowerConfig
-from training.identity import leader_slots, to_display
 from training.policy import TeamPolicy
 from training.ppo import PPOConfig, collect, train_ppo
 from training.robust import ObserverPopulation, RobustConfig, hiding_penalty

@@ -100,7 +100,7 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
 
 
 def test_frontier_table_and_figure_from_results(tmp_path):
-    from training.report import frontier_figure, frontier_table
+    from training.report_frontier import frontier_figure, frontier_table
 
     def point(method, weight, seed, success, acc):
         obs = {"scalable_lstm": {"accuracy": acc, "accuracy_step20": acc / 2},

@@ -18,15 +18,9 @@ from training.zheng import (
     load_genome_controller,
     save_genome,
 )
-from training.zheng_ga import (
-    GAConfig,
-    fitness,
-    next_generation,
-    privacy_term,
-    rollout_population,
-    task_objective,
-    train_zheng,
-)
+from training.zheng_ga import GAConfig, fitness, next_generation, privacy_term, task_objective
+from training.zheng_rollout import rollout_population
+from training.zheng_stage import train_zheng
 
 LOW = torch.tensor([b[0] for b in GENE_BOUNDS], dtype=torch.float64)
 HIGH = torch.tensor([b[1] for b in GENE_BOUNDS], dtype=torch.float64)

@@ -1,0 +1,67 @@
+"""The READMEs' generated blocks, rendered from the committed ``training/bundled/metrics.json``.
+
+No number in the READMEs' prose is typed by hand: ``leaderid bundle`` (``training.bundle``) puts
+these blocks between their markers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from training.report_frontier import frontier_table, merge_points
+from training.report_tables import (
+    comparison_table,
+    findings,
+    table_one,
+    table_one_findings,
+    timings,
+)
+
+__all__ = ["readme_blocks"]
+
+
+def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
+    import tomllib
+
+    front = metrics["frontier"]
+    spec = tomllib.loads(front["sweep_file"])
+    done = front["results"]
+    hours = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in done) / 3600
+    head = (f"Sweep `{spec.get('name')}` (`training/sweeps/frontier.toml`, budget `{spec.get('budget')}`): "
+            f"{len(done)} points finished, {hours:.2f} CPU-hours of training and measuring (one torch thread "
+            f"per point); with them the bundled `train all` run's learned methods (seed {metrics['seed']}; where the "
+            f"sweep has a point of the same settings and seed, the sweep's figures for the goal sets it measured) "
+            f"and its other methods as fixed points.")
+    made = front.get("made_by")
+    if made:
+        head += (f" Bundled by `{made.get('command', '?')}` at commit `{made.get('commit', '?')[:12]}`; figure: "
+                 "`training/bundled/figures/report/frontier.png`.")
+    table = frontier_table(merge_points(done, [{**run, "budget": metrics["budget"]}]), [run["evaluation"]])
+    return head + "\n\n" + "\n".join(table)
+
+
+def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
+    """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.bundle``)."""
+    run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
+           "seed": metrics["seed"]}
+    stage_of = {"naive.pt": "naive", "ours.pt": "ours", "cotrained.pt": "cotrained", "robust.pt": "robust",
+                "scalable_lstm.pt": "adversary",
+                "zheng.json": "zheng"}
+    artifacts = ["| file | stage | seconds | commit | sha256 |", "|---|---|---|---|---|"]
+    for name, digest in metrics.get("artifacts", {}).items():
+        stage = metrics["stages"].get(stage_of.get(name, ""), {})
+        commit = (stage.get("provenance") or {}).get("commit", "unknown")
+        artifacts.append(f"| `{name}` | {stage_of.get(name, '—')} | {stage.get('seconds', float('nan')):,.0f} | "
+                         f"`{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}` | `{digest[:12]}` |")
+    made = metrics.get("made_by", {})
+    return {
+        "artifacts": "\n".join(artifacts) + f"\n\nBundled by `{made.get('command', '?')}` at commit "
+                                           f"`{made.get('commit', '?')[:12]}` from `leaderid train all` in `{metrics.get('run', '?')}` "
+                                           f"(budget `{metrics.get('budget_name', '?')}`, seed {metrics.get('seed', '?')}); "
+                                           f"torch {made.get('packages', {}).get('torch', '?')}.",
+        "comparison": "\n".join(comparison_table([run["evaluation"]])),
+        "findings": "\n".join(findings([run["evaluation"]])),
+        "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
+        "timings": "\n".join(timings([run])),
+        "frontier": _frontier_block(metrics, run) if metrics.get("frontier") else "(no sweep bundled)",
+    }

@@ -1,0 +1,188 @@
+"""The report's hiding–task frontier: a sweep's points and the `train all` runs as a table and a figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.figures import pyplot, save_figure
+from training.report_tables import GOAL_SETS, NAMES, cell, ci95, methods_in, values_at
+
+__all__ = ["SWEPT", "COLORS", "pipeline_points", "merge_points", "frontier_groups", "frontier_table",
+           "frontier_figure", "frontier_section"]
+
+COLORS = {"naive": "tab:blue", "ours": "tab:orange", "cotrained": "tab:green", "robust": "tab:red",
+          "scripted_pd": "tab:gray", "zheng": "tab:purple", "oracle": "black"}
+
+SWEPT = ("naive", "ours", "cotrained", "robust")
+"""Methods a sweep trains: their `train all` runs join the sweep's points of the same settings."""
+
+
+def _best_observer(observe: dict[str, Any]) -> float:
+    """The fresh-observer figure of one team: the more accurate of its observers (final step)."""
+    return max(v["accuracy"] for v in observe.values())
+
+
+def pipeline_points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The learned methods of `train all` runs as frontier points (settings as the sweep names them)."""
+    out = []
+    for r in runs:
+        for m in SWEPT:
+            by_gs = r["evaluation"].get(m)
+            if not by_gs:
+                continue
+            settings = ({} if m == "naive" else {"hiding_weight": 1.0} if m in ("ours", "cotrained")
+                        else dict(r["budget"].get("robust") or {}))
+            goal_sets = {gs: {"task": row["task"], "observe": {"observers": row["observe"]}}
+                         for gs, row in by_gs.items() if "observe" in row}
+            if goal_sets:
+                out.append({"method": m, "settings": settings, "seed": r["seed"], "source": "train all",
+                            "label": f"train all: {m}, seed {r['seed']}", "goal_sets": goal_sets})
+    return out
+
+
+def _settings_key(settings: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={float(v) if k == 'hiding_weight' else v}" for k, v in sorted(settings.items())) or "—"
+
+
+def merge_points(swept: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A sweep's points and the `train all` runs' learned methods; where both hold the same method,
+    settings and seed, the sweep's point (measured by the sweep's own observe settings) is kept for
+    the goal sets it measured and the run's for the others."""
+    have = {(r["method"], _settings_key(r["settings"]), r["seed"]): set(r["goal_sets"]) for r in swept}
+    out = list(swept)
+    for p in pipeline_points(runs):
+        taken = have.get((p["method"], _settings_key(p["settings"]), p["seed"]), set())
+        rest = {gs: v for gs, v in p["goal_sets"].items() if gs not in taken}
+        if rest:
+            out.append({**p, "goal_sets": rest})
+    return out
+
+
+def frontier_groups(results: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """Sweep points grouped by method and settings (one entry per seed)."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in results:
+        groups.setdefault((r["method"], _settings_key(r["settings"])), []).append(r)
+    return dict(sorted(groups.items(), key=lambda kv: (list(COLORS).index(kv[0][0]), kv[0][1])))
+
+
+def _observer_cells(obs: list[dict[str, Any]]) -> list[str]:
+    """Fresh Scalable-LSTM, fresh SetObserver, the better of them, SetObserver at step 20."""
+    return [cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
+            cell([o.get("set_observer", {}).get("accuracy") for o in obs]),
+            cell([_best_observer(o) for o in obs]),
+            cell([o.get("set_observer", {}).get("accuracy_step20") for o in obs])]
+
+
+def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str]:
+    """Success against fresh-observer accuracy: every group of points (a sweep's and the `train all`
+    runs' learned methods; mean ± 95 % t-interval over seeds) and the runs' other methods (Scripted PD,
+    Zheng et al., the oracle), per goal set."""
+    lines = ["| method | settings | goal set | seeds | success | fresh Scalable-LSTM | fresh SetObserver | best observer "
+             "| SetObserver at step 20 | its own SetObserver at the end of training |", "|---|---|---|---|---|---|---|---|---|---|"]
+    goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results)]
+    for (method, settings), rows in frontier_groups(results).items():
+        for gs in goal_sets:
+            here = [r for r in rows if gs in r["goal_sets"]]
+            got = [r["goal_sets"][gs] for r in here]
+            if not got:
+                continue
+            lines.append("| " + " | ".join([
+                NAMES[method], settings, GOAL_SETS[gs], ", ".join(str(r["seed"]) for r in here),
+                cell([g["task"]["success_rate"] for g in got]),
+                *_observer_cells([g["observe"]["observers"] for g in got]),
+                cell([(r.get("training_observers") or {}).get("set_observer") for r in here])]) + " |")
+    for m in (m for m in methods_in(evals) if m not in SWEPT):
+        for gs in goal_sets:
+            obs = values_at(evals, m, gs, "observe")
+            if not obs:
+                continue
+            lines.append("| " + " | ".join([
+                NAMES[m], "`train all` run", GOAL_SETS[gs], ", ".join(str(i) for i in range(len(obs))),
+                cell(values_at(evals, m, gs, "task", "success_rate")), *_observer_cells(obs), "—"]) + " |")
+    return lines
+
+
+def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path, n_agents: int = 6) -> None:
+    """Success (new test) against the best fresh observer's accuracy: one panel per goal set (the
+    whole range, chance as a line) and below it the same points over the range they occupy, with
+    each point's settings written beside it."""
+    plt = pyplot()
+    goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results) or
+                 any(values_at(evals, m, gs, "observe") for m in methods_in(evals))]
+    fig, axes = plt.subplots(2, len(goal_sets), figsize=(6.5 * len(goal_sets), 9.5), squeeze=False)
+    for col, gs in enumerate(goal_sets):
+        by_method: dict[str, list[tuple[float, float, float, float, str]]] = {}
+        for (method, settings), rows in frontier_groups(results).items():
+            got = [r["goal_sets"][gs] for r in rows if gs in r["goal_sets"]]
+            if not got:
+                continue
+            x = ci95([_best_observer(g["observe"]["observers"]) for g in got])
+            y = ci95([g["task"]["success_rate"] for g in got])
+            by_method.setdefault(method, []).append((x[0], y[0], x[1], y[1], settings))
+        fixed = []
+        for m in (m for m in methods_in(evals) if m not in SWEPT):
+            obs = values_at(evals, m, gs, "observe")
+            if obs:
+                fixed.append((m, float(np.mean([_best_observer(o) for o in obs])),
+                              float(np.mean(values_at(evals, m, gs, "task", "success_rate")))))
+        learned = [p for pts in by_method.values() for p in pts]
+        for row, ax in enumerate((axes[0][col], axes[1][col])):
+            for method, pts in by_method.items():
+                pts.sort()
+                ax.errorbar([p[0] for p in pts], [p[1] for p in pts], xerr=[p[2] for p in pts],
+                            yerr=[p[3] for p in pts], marker="o", capsize=3, color=COLORS[method], label=NAMES[method],
+                            ls="none" if row else "-")
+                if row:
+                    for k, p in enumerate(pts):
+                        ax.annotate(p[4].replace("hiding_weight=", "λ=").replace("observer_steps=", "steps="),
+                                    (p[0], p[1]), fontsize=7, xytext=(4, 4 - 9 * (k % 2)), textcoords="offset points")
+            for m, x, y in fixed:
+                ax.scatter([x], [y], marker="s", s=50, color=COLORS.get(m, "k"), edgecolor="k", zorder=5,
+                           label=NAMES[m].split(" (")[0])
+            ax.axvline(1 / n_agents, color="k", ls=":", lw=1, label=f"chance (1/{n_agents})")
+            ax.set_xlabel("fresh-observer accuracy (the better observer, last step)")
+            ax.set_ylabel("success rate")
+            ax.grid(alpha=0.3)
+        axes[0][col].set_xlim(0, 1.02)
+        axes[0][col].set_ylim(0, 1.02)
+        axes[0][col].set_title(f"Hiding–task frontier ({GOAL_SETS[gs]})")
+        if learned:  # the lower panel: the learned methods' range (the fixed points inside it show)
+            xs = [p[0] - p[2] for p in learned] + [p[0] + p[2] for p in learned]
+            ys = [p[1] - p[3] for p in learned] + [p[1] + p[3] for p in learned]
+            pad_x, pad_y = max(0.01, 0.1 * (max(xs) - min(xs))), max(0.01, 0.1 * (max(ys) - min(ys)))
+            axes[1][col].set_xlim(max(0.0, min(xs) - pad_x), min(1.02, max(xs) + pad_x))
+            axes[1][col].set_ylim(max(0.0, min(ys) - pad_y), min(1.02, max(ys) + pad_y))
+        axes[1][col].set_title(f"the learned methods close up ({GOAL_SETS[gs]})")
+    uniq: dict[str, Any] = {}
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            uniq.setdefault(label, handle)
+    fig.legend(uniq.values(), uniq.keys(), loc="lower center", ncol=min(5, len(uniq)), fontsize=8)
+    save_figure(fig, path, 120, rect=(0, 0.07, 1, 1))
+
+
+def frontier_section(sweep: Path, runs: list[dict[str, Any]], out_dir: Path) -> list[str]:
+    """The report's frontier section (and ``frontier.png`` in ``out_dir``) from a sweep folder."""
+    from training.sweep import load_sweep, sweep_results
+
+    swept = sweep_results(sweep)
+    if not swept:
+        return ["## Hiding–task frontier", "", f"(no finished points in {sweep} yet)", ""]
+    spec = load_sweep(sweep / "sweep.toml")
+    seconds = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in swept)
+    results = merge_points(swept, runs)
+    evals = [r["evaluation"] for r in runs]
+    frontier_figure(results, evals, out_dir / "frontier.png")
+    obs = spec.observe
+    return ["## Hiding–task frontier", "",
+            f"Sweep `{spec.name}` (`leaderid sweep {sweep / 'sweep.toml'}`): budget `{spec.budget}`, seeds "
+            f"{list(spec.seeds)}, {len(swept)} finished points of {len(spec.points)}, {seconds / 3600:.2f} "
+            f"CPU-hours of training and measuring; the learned methods of the `train all` run(s) join the points "
+            f"of the same settings. Fresh observers trained on {obs.get('train_episodes', 1000)} of each team's "
+            f"episodes and tested on {obs.get('test_episodes', 500)}; success on {obs.get('episodes', 1000)} test "
+            "episodes (the evaluation's seeds).", "",
+            "![frontier](frontier.png)", "", *frontier_table(results, evals), ""]

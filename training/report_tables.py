@@ -1,0 +1,172 @@
+"""The report's markdown tables and findings from evaluation dicts (cells: mean ± 95 % t-interval)."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from training.intervals import mean_t_interval
+
+__all__ = ["NAMES", "GOAL_SETS", "ci95", "cell", "methods_in", "values_at", "best_rule", "comparison_table",
+           "table_one", "table_one_findings", "findings", "timings", "rules_table"]
+
+NAMES = {"oracle": "Oracle (all agents told the goal)", "scripted_pd": "Scripted PD", "zheng": "Zheng et al.",
+         "naive": "Naive MARL", "ours": "Ours", "cotrained": "Co-trained", "robust": "Robust"}
+GOAL_SETS = {"region": "paper's region", "top": "goal at top"}
+
+
+def ci95(values: list[float]) -> tuple[float, float]:
+    """Mean and half-width of a 95 % t-interval (0 for one value)."""
+    if len(values) < 2:
+        return float(np.mean(values)), 0.0
+    with warnings.catch_warnings():  # seeds often agree exactly: scipy's precision-loss note is noise here
+        warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
+        mean, _, half = mean_t_interval(values)
+    return mean, half
+
+
+def cell(values: list[float], digits: int = 3) -> str:
+    """A table cell: the mean of the values given (None left out), ± the half-width for several."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return "—"
+    mean, half = ci95(values)
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if len(values) > 1 else "")
+
+
+def methods_in(evals: list[dict]) -> list[str]:
+    """The methods any of the evaluations holds, in the report's order."""
+    return [m for m in NAMES if any(m in e for e in evals)]
+
+
+def values_at(evals: list[dict], method: str, gs: str, *path: str) -> list[float]:
+    """``evaluation[method][gs][path...]`` of every evaluation that has it."""
+    out = []
+    for e in evals:
+        node: Any = e.get(method, {}).get(gs)
+        for key in path:
+            node = None if node is None else node.get(key)
+        if node is not None:
+            out.append(node)
+    return out
+
+
+def best_rule(row: dict[str, Any]) -> tuple[str, float]:
+    """The hand-made observer that finds this team's leader most often (name, accuracy)."""
+    name = max(row["observers"], key=row["observers"].get)
+    return name, row["observers"][name]
+
+
+def comparison_table(evals: list[dict]) -> list[str]:
+    """The headline table: success and hiding, both goal sets, one row per method and the oracle."""
+    lines = ["| method | goal set | success | strict success | leader at goal | task reward | success n = 12 (zero-shot) "
+             "| frozen adversary | fresh Scalable-LSTM | fresh SetObserver | best hand-made rule |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m in methods_in(evals):
+        for gs, gs_name in GOAL_SETS.items():
+            rules = [best_rule(e[m][gs]) for e in evals if m in e]
+            rule = cell([acc for _, acc in rules]) + (f" ({rules[0][0]})" if rules else "")
+            lines.append("| " + " | ".join([
+                NAMES[m], gs_name, cell(values_at(evals, m, gs, "task", "success_rate")),
+                cell(values_at(evals, m, gs, "task", "strict_success_rate")),
+                cell(values_at(evals, m, gs, "task", "leader_at_goal_rate")),
+                cell(values_at(evals, m, gs, "task", "task_reward"), 1),
+                cell(values_at(evals, m, gs, "zero_shot_n12", "success_rate")),
+                cell(values_at(evals, m, gs, "frozen_adversary_accuracy")),
+                cell(values_at(evals, m, gs, "observe", "scalable_lstm", "accuracy")),
+                cell(values_at(evals, m, gs, "observe", "set_observer", "accuracy")), rule]) + " |")
+    return lines
+
+
+def table_one(rows: list[dict[str, Any]], controller_prefix: str | None = None) -> list[str]:
+    """Table I for the first team in the rows (Naive MARL): each architecture in each setting."""
+    if not rows:
+        return ["(no Table I in this run)"]
+    first = rows[0]["controller"] if controller_prefix is None else controller_prefix
+    own = [r for r in rows if r["controller"] == first]
+    lines = ["| architecture | setting | accuracy (region) | accuracy (goal at top) | train accuracy | epochs (best) "
+             "| params | paper accuracy | within 0.05 of the paper |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in own:
+        train = "—" if r["train_accuracy"] is None else f"{r['train_accuracy']:.3f}"
+        epochs = "—" if not r["epochs_run"] else f"{r['epochs_run']} ({r['best_epoch']})"
+        close = "yes" if abs(r["accuracy"] - r["paper_accuracy"]) <= 0.05 else "no"
+        lines.append(f"| {r['architecture']} | {r['setting']} | {r['accuracy']:.3f} | {r['accuracy_goal_at_top']:.3f} | "
+                     f"{train} | {epochs} | {r['params']:,} | {r['paper_accuracy']:.2f} | {close} |")
+    return lines
+
+
+def table_one_findings(rows: list[dict[str, Any]]) -> list[str]:
+    """For each architecture in the paper's setting: how far from the paper, and what the capacity
+    check (accuracy on its own training split) says about why."""
+    if not rows:
+        return []
+    first = rows[0]["controller"]
+    out = []
+    for r in (r for r in rows if r["controller"] == first and r["setting"] == "paper"):
+        gap = r["accuracy"] - r["paper_accuracy"]
+        if abs(gap) <= 0.05:
+            out.append(f"- {r['architecture']}, paper's setting: {r['accuracy']:.3f}, within 0.05 of the paper's "
+                       f"{r['paper_accuracy']:.2f}.")
+            continue
+        improved = [x for x in rows if x["controller"] == first and x["model"] == r["model"] and x["setting"] == "improved"]
+        underfits = r["train_accuracy"] is not None and r["train_accuracy"] < r["paper_accuracy"] - 0.05
+        why = (f"it does not fit its own training split either ({r['train_accuracy']:.3f}): it underfits in this "
+               "setting rather than overfits" if underfits
+               else f"it fits its training split ({r['train_accuracy']:.3f}) better than the test set: it overfits")
+        more = (f"; in the improved setting (4× the episodes, mirroring, slot shuffling for fixed-slot models) "
+                f"{improved[0]['accuracy']:.3f}" if improved else "")
+        out.append(f"- {r['architecture']}, paper's setting: {r['accuracy']:.3f} against the paper's "
+                   f"{r['paper_accuracy']:.2f} ({gap:+.3f}); {why}{more}. Learning curves: "
+                   f"`table_curves/*__paper__{r['model']}.png` beside the report.")
+    return out
+
+
+def timings(runs: list[dict]) -> list[str]:
+    """Seconds per stage, one column per run, and each run's total in minutes."""
+    stages = list(dict.fromkeys(s for r in runs for s in r["stages"]))
+    lines = ["| stage | " + " | ".join(f"seed {r['seed']}" for r in runs) + " |", "|---" * (1 + len(runs)) + "|"]
+    for s in stages:
+        lines.append(f"| {s} | " + " | ".join(f"{r['stages'].get(s, {}).get('seconds', float('nan')):,.0f} s" for r in runs) + " |")
+    lines.append("| **total** | " + " | ".join(f"{sum(v['seconds'] for v in r['stages'].values()) / 60:.1f} min"
+                                             for r in runs) + " |")
+    return lines
+
+
+def findings(evals: list[dict]) -> list[str]:
+    """Plain statements computed from the numbers, favourable or not."""
+    methods = methods_in(evals)
+    out = []
+
+    def mean(m: str, gs: str, *path: str) -> float:
+        return float(np.mean(values_at(evals, m, gs, *path)))
+
+    for gs, gs_name in GOAL_SETS.items():
+        if "ours" in methods and "naive" in methods:
+            out.append(f"- {gs_name}: the frozen adversary finds the leader of Naive MARL "
+                       f"{mean('naive', gs, 'frozen_adversary_accuracy'):.3f} of the time and of Ours "
+                       f"{mean('ours', gs, 'frozen_adversary_accuracy'):.3f}.")
+        fresh = [m for m in methods if values_at(evals, m, gs, "observe", "set_observer", "accuracy")]
+        if fresh:
+            out.append(f"- {gs_name}: observers trained afresh on each team's own episodes (Scalable-LSTM / "
+                       f"SetObserver) find the leader of " + "; ".join(
+                           f"{NAMES[m]} {mean(m, gs, 'observe', 'scalable_lstm', 'accuracy'):.3f} / "
+                           f"{mean(m, gs, 'observe', 'set_observer', 'accuracy'):.3f}" for m in fresh)
+                       + f" (chance {1 / 6:.3f}).")
+        if "oracle" in methods:
+            learned = [m for m in ("naive", "ours", "cotrained") if m in methods]
+            gaps = ", ".join(f"{NAMES[m]} {mean(m, gs, 'task', 'success_rate'):.3f}" for m in learned)
+            out.append(f"- {gs_name}: success of the oracle {mean('oracle', gs, 'task', 'success_rate'):.3f}; {gaps}.")
+    return out
+
+
+def rules_table(evals: list[dict]) -> list[str]:
+    """Every hand-made rule's accuracy on every method and goal set."""
+    rules = sorted({o for e in evals for m in e for gs in e[m] for o in e[m][gs]["observers"]})
+    lines = ["| method | goal set | " + " | ".join(rules) + " |", "|---" * (2 + len(rules)) + "|"]
+    for m in methods_in(evals):
+        for gs, gs_name in GOAL_SETS.items():
+            lines.append(f"| {NAMES[m]} | {gs_name} | " + " | ".join(
+                cell(values_at(evals, m, gs, "observers", o)) for o in rules) + " |")
+    return lines
