@@ -175,7 +175,7 @@ def train_zheng(args: argparse.Namespace) -> int:
     from training.runs import make_run_dir
     from training.zheng import genes_to_dict, load_genome_controller
     from training.zheng_ga import GAConfig
-    from training.zheng_ga import train_zheng as run_ga
+    from training.zheng_stage import train_zheng as run_ga
 
     initial = None
     if args.initial is not None:
