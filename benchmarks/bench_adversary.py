@@ -14,9 +14,9 @@ import time
 
 import torch
 
-from training.adversaries import ScalableLSTM
-from training.adversary_data import synthetic_episodes
-from training.adversary_train import TrainConfig, train_adversary
+from training.adversary.data import synthetic_episodes
+from training.adversary.networks import ScalableLSTM
+from training.adversary.train import TrainConfig, train_adversary
 
 
 def per_agent_loop(model: ScalableLSTM, positions: torch.Tensor) -> torch.Tensor:

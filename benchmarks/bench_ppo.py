@@ -13,7 +13,7 @@ import json
 
 import torch
 
-from training.ppo import PPOConfig, cpu_has_fast_bf16, train_ppo
+from training.team.ppo import PPOConfig, cpu_has_fast_bf16, train_ppo
 
 
 def main() -> None:

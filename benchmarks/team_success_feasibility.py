@@ -16,7 +16,7 @@ import numpy as np
 
 from sim.rollout import episode_metrics, rollout
 from training.goals import EVAL_GOAL_SETS, eval_scenario
-from training.oracle import GAINS, GoalOracle, tune_oracle
+from training.scripted.oracle import GAINS, GoalOracle, tune_oracle
 
 
 def main() -> None:

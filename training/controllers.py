@@ -23,13 +23,13 @@ def register_controller(name: str, loader: Callable[[], Controller]) -> None:
 
 
 def _scripted_pd() -> Controller:
-    from training.scripted_pd import ScriptedPD
+    from training.scripted.scripted_pd import ScriptedPD
 
     return ScriptedPD()
 
 
 def _leader_only() -> Controller:
-    from training.catch import LeaderOnly
+    from training.scripted.catch import LeaderOnly
 
     return LeaderOnly()
 
@@ -42,13 +42,13 @@ def _bundled_checkpoint(name: str) -> Callable[[], Controller]:
 
 
 def _bundled_zheng() -> Controller:
-    from training.zheng import load_genome_controller
+    from training.zheng.flocking import load_genome_controller
 
     return load_genome_controller(BUNDLED_DIR / "zheng.json")
 
 
 def _oracle() -> Controller:
-    from training.oracle import load_oracle
+    from training.scripted.oracle import load_oracle
 
     return load_oracle()
 
@@ -56,7 +56,7 @@ def _oracle() -> Controller:
 register_controller("random", RandomController)
 register_controller("scripted_pd", _scripted_pd)
 register_controller("oracle", _oracle)
-register_controller("leader_only", _leader_only)  # the catch trials' team (training.catch)
+register_controller("leader_only", _leader_only)  # the catch trials' team (training.scripted.catch)
 for _name in ("naive", "ours", "cotrained", "robust"):
     register_controller(_name, _bundled_checkpoint(_name))
 register_controller("zheng", _bundled_zheng)
@@ -76,7 +76,7 @@ def available_controllers() -> list[str]:
 
 
 def load_checkpoint_controller(path: Path, name: str | None = None) -> Controller:
-    from training.policy import PolicyController
+    from training.team.policy import PolicyController
 
     return PolicyController.from_checkpoint(path, name=name)
 
@@ -94,7 +94,7 @@ def load_controller(name_or_path: str) -> Controller:
         if not path.is_file():
             raise ValueError(f"no checkpoint at {path}; give a bundled controller name ({', '.join(available_controllers())}) or the path of a checkpoint file")
         if path.suffix == ".json":
-            from training.zheng import load_genome_controller
+            from training.zheng.flocking import load_genome_controller
 
             return load_genome_controller(path)
         return load_checkpoint_controller(path)

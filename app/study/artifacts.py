@@ -54,7 +54,7 @@ def _controller(algorithm: str) -> Any:
 
 @lru_cache(maxsize=1)
 def _adversary() -> Any:
-    from training.adversaries import load_adversary
+    from training.adversary.networks import load_adversary
 
     return load_adversary(ADVERSARY)
 
@@ -99,6 +99,6 @@ def scalable_lstm_probabilities(positions: np.ndarray) -> np.ndarray:
 
 def bundled_metrics_file() -> Path:
     """``training/bundled/metrics.json``: the evaluation and provenance of the bundled artifacts."""
-    from training.bundle import BUNDLED  # the standard library only, no torch
+    from training.pipeline.bundle import BUNDLED  # the standard library only, no torch
 
     return BUNDLED / "metrics.json"

@@ -23,7 +23,7 @@ from tests.app.conftest import Env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy
-from training.adversaries import load_adversary
+from training.adversary.networks import load_adversary
 from training.render.stimulus_task import display_labels
 
 ALGORITHM = "scripted_pd"

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from app.cli import main as cli_main
-from training.adversaries import (
+from training.adversary.data import make_datasets, split_indices, synthetic_episodes
+from training.adversary.networks import (
     LSTMAdversary,
     RandomGuess,
     ScalableLSTM,
@@ -18,8 +19,7 @@ from training.adversaries import (
     load_adversary,
     save_adversary,
 )
-from training.adversary_data import make_datasets, split_indices, synthetic_episodes
-from training.adversary_train import (
+from training.adversary.train import (
     TrainConfig,
     adversary_loss,
     evaluate_adversary,
@@ -123,7 +123,7 @@ def test_linear_step_weights_count_late_steps_more():
 
 
 def test_slot_shuffle_moves_the_label_with_the_leader():
-    from training.adversary_train import shuffle_slots
+    from training.adversary.train import shuffle_slots
 
     x = positions(8, 5, 6)
     leader = torch.arange(8) % 6
@@ -215,7 +215,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
 
 
 def test_bundled_scalable_lstm_loads_by_name():
-    from training.adversaries import BUNDLED_ADVERSARY
+    from training.adversary.networks import BUNDLED_ADVERSARY
 
     if not BUNDLED_ADVERSARY.is_file():
         pytest.skip("no bundled Scalable-LSTM in this checkout")

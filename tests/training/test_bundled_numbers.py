@@ -3,7 +3,7 @@ committed ``training/bundled/metrics.json``, and the bundled files are the ones 
 
 import pytest
 
-from training.bundle import (
+from training.pipeline.bundle import (
     ARTIFACTS,
     BLOCK,
     BUNDLED,

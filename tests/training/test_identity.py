@@ -4,7 +4,7 @@ import torch
 from torch import nn
 
 from sim.display import leader_slots, to_display
-from training.identity import identity_hiding_reward
+from training.team.hiding import identity_hiding_reward
 
 
 class ScriptedAdversary(nn.Module):

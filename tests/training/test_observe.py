@@ -5,8 +5,8 @@ import json
 import pytest
 import torch
 
-from training.observe import ObserveConfig, observe, wilson
-from training.scripted_pd import discretize
+from training.adversary.fresh import ObserveConfig, observe, wilson
+from training.scripted.scripted_pd import discretize
 
 
 class LeaderMovesFirst:
@@ -54,7 +54,7 @@ def test_observe_stays_near_chance_when_the_label_is_arbitrary():
 
 
 def test_set_observer_is_equivariant_and_causal():
-    from training.adversaries import build_adversary
+    from training.adversary.networks import build_adversary
 
     torch.manual_seed(0)
     model = build_adversary("set_observer")

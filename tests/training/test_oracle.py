@@ -6,7 +6,7 @@ import json
 from sim.rollout import episode_metrics, rollout
 from training.controllers import load_controller
 from training.goals import eval_scenario
-from training.oracle import GAINS, tune_oracle
+from training.scripted.oracle import GAINS, tune_oracle
 
 
 def test_oracle_gains_are_the_best_of_the_grid():

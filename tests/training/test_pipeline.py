@@ -4,14 +4,14 @@ import json
 
 import pytest
 
-from training.pipeline import METHODS, run_pipeline
-from training.report import write_report
-from training.report_tables import NAMES
+from training.pipeline.train_all import METHODS, run_pipeline
+from training.report.markdown import write_report
+from training.report.tables import NAMES
 
 
 def _zheng_available() -> bool:
     try:
-        import training.zheng_stage  # noqa: F401
+        import training.zheng.stage  # noqa: F401
     except ModuleNotFoundError:
         return False
     return True
@@ -22,9 +22,9 @@ def test_smoke_pipeline_and_report(tmp_path):
     from sim.rollout import episode_metrics, rollout
     from training.checkpoint import load_checkpoint
     from training.controllers import load_controller
-    from training.evaluation import REFERENCE
     from training.goals import EVAL_GOAL_SETS, TRAIN_TOP_GOAL_SHARE, eval_scenario
-    from training.pipeline import BUDGETS
+    from training.pipeline.evaluation import REFERENCE
+    from training.pipeline.train_all import BUDGETS
 
     skip_zheng = not _zheng_available()
     run = run_pipeline(tmp_path / "run", "smoke", seed=0, threads=1, skip_zheng=skip_zheng)

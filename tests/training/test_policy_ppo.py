@@ -6,8 +6,8 @@ import torch
 from sim import LeaderFollowerConfig, LeaderFollowerEnv, rollout
 from sim.rollout import episode_metrics
 from training.checkpoint import CheckpointError, save_checkpoint
-from training.policy import PolicyController, TeamPolicy
-from training.ppo import PPOConfig, compute_gae, save_policy, train_ppo
+from training.team.policy import PolicyController, TeamPolicy
+from training.team.ppo import PPOConfig, compute_gae, save_policy, train_ppo
 
 
 def test_gae_by_hand_with_and_without_time_limit_bootstrap():

@@ -8,9 +8,9 @@ import torch
 from sim.display import leader_slots, to_display
 from sim.env import LeaderFollowerEnv
 from sim.scenario import LeaderFollowerConfig
-from training.policy import TeamPolicy
-from training.ppo import PPOConfig, collect, train_ppo
-from training.robust import ObserverPopulation, RobustConfig, hiding_penalty
+from training.team.policy import TeamPolicy
+from training.team.ppo import PPOConfig, collect, train_ppo
+from training.team.robust import ObserverPopulation, RobustConfig, hiding_penalty
 
 
 def _rollout(n_envs: int = 64, seed: int = 0):

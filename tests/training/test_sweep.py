@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from training.sweep import load_sweep, run_sweep, sweep_results
+from training.pipeline.sweep import load_sweep, run_sweep, sweep_results
 
 SMOKE = """
 name = "smoke"
@@ -100,7 +100,7 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
 
 
 def test_frontier_table_and_figure_from_results(tmp_path):
-    from training.report_frontier import frontier_figure, frontier_table
+    from training.report.frontier import frontier_figure, frontier_table
 
     def point(method, weight, seed, success, acc):
         obs = {"scalable_lstm": {"accuracy": acc, "accuracy_step20": acc / 2},
@@ -122,7 +122,7 @@ def test_frontier_table_and_figure_from_results(tmp_path):
 def test_the_committed_frontier_sweep_is_valid():
     from pathlib import Path
 
-    from training.pipeline import BUDGETS
+    from training.pipeline.train_all import BUDGETS
 
     spec = load_sweep(Path(__file__).resolve().parents[2] / "training" / "sweeps" / "frontier.toml")
     assert spec.budget == "default" and {p.method for p in spec.points} == {"robust", "ours"}
@@ -138,7 +138,7 @@ def test_bundle_frontier_from_bundled_metrics(tmp_path):
     report's section instead of adding one."""
     from pathlib import Path
 
-    from training.bundle import BLOCK, bundle_frontier
+    from training.pipeline.bundle import BLOCK, bundle_frontier
 
     def obs(acc):
         return {"scalable_lstm": {"accuracy": acc, "accuracy_step20": acc / 2},

@@ -5,7 +5,7 @@ import csv
 import pytest
 
 from sim.episodes import load_episodes
-from training.adversary_table import TableConfig, setting_config, write_table
+from training.adversary.table import TableConfig, setting_config, write_table
 
 
 def test_settings_are_the_papers_and_ours():

@@ -7,7 +7,7 @@ import torch
 
 from sim.env import LeaderFollowerEnv
 from sim.scenario import LeaderFollowerConfig
-from training.zheng import (
+from training.zheng.flocking import (
     GENE_BOUNDS,
     GENE_NAMES,
     N_GENES,
@@ -18,9 +18,9 @@ from training.zheng import (
     load_genome_controller,
     save_genome,
 )
-from training.zheng_ga import GAConfig, fitness, next_generation, privacy_term, task_objective
-from training.zheng_rollout import rollout_population
-from training.zheng_stage import train_zheng
+from training.zheng.ga import GAConfig, fitness, next_generation, privacy_term, task_objective
+from training.zheng.rollout import rollout_population
+from training.zheng.stage import train_zheng
 
 LOW = torch.tensor([b[0] for b in GENE_BOUNDS], dtype=torch.float64)
 HIGH = torch.tensor([b[1] for b in GENE_BOUNDS], dtype=torch.float64)
@@ -219,7 +219,7 @@ class ConstantObserver:
 
 
 def test_run_ga_with_a_stand_in_observer():
-    from training.zheng_ga import run_ga
+    from training.zheng.ga import run_ga
 
     cfg = GAConfig(generations=2, population=4, episodes=3, final_episodes=3, eval_episodes=5, task_poor=1.0)
     obs = ConstantObserver()
@@ -231,7 +231,7 @@ def test_run_ga_with_a_stand_in_observer():
 
 
 def test_train_zheng_writes_a_usable_run_folder(tmp_path):
-    from training.adversaries import load_adversary
+    from training.adversary.networks import load_adversary
     from training.controllers import load_controller
 
     cfg = GAConfig(generations=2, population=4, episodes=4, final_episodes=4, eval_episodes=8, cnn_steps=1,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from training.observe import OBSERVERS, ObserveConfig
+from training.adversary.fresh import OBSERVERS, ObserveConfig
 
 MODEL_CHOICES = ("scalable_lstm", "lstm", "cnn")
 EVAL_SEED = 1_000_000  # = TEST_SEED_OFFSET: the held-out test seed of a seed-0 training run
@@ -76,8 +76,8 @@ def _threads(n: int) -> None:
 
 
 def train(args: argparse.Namespace) -> int:
-    from training.adversary_data import load_datasets, make_datasets
-    from training.adversary_train import TrainConfig, run_training
+    from training.adversary.data import load_datasets, make_datasets
+    from training.adversary.train import TrainConfig, run_training
     from training.runs import make_run_dir
 
     _threads(args.threads)
@@ -110,7 +110,7 @@ def train(args: argparse.Namespace) -> int:
 
 def _extra_tests(args: argparse.Namespace) -> dict:
     """Held-out episodes named in --extra-tests: goal_at_top and nA-B (team sizes A..B)."""
-    from training.adversary_data import TEST_SEED_OFFSET, rollout_episodes
+    from training.adversary.data import TEST_SEED_OFFSET, rollout_episodes
 
     seed = args.seed + TEST_SEED_OFFSET
     tests = {}
@@ -135,9 +135,9 @@ def evaluate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from sim.episodes import load_episodes
-    from training.adversaries import load_adversary
-    from training.adversary_data import rollout_episodes
-    from training.adversary_train import evaluate_adversary
+    from training.adversary.data import rollout_episodes
+    from training.adversary.networks import load_adversary
+    from training.adversary.train import evaluate_adversary
 
     _threads(args.threads)
     model = load_adversary(args.model)
@@ -168,7 +168,7 @@ def evaluate(args: argparse.Namespace) -> int:
 def table(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from training.adversary_table import TableConfig, write_table
+    from training.adversary.table import TableConfig, write_table
 
     _threads(args.threads)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
@@ -179,7 +179,7 @@ def table(args: argparse.Namespace) -> int:
     missing = [c for c in controllers if c not in available_controllers() and not c.endswith((".pt", ".json"))]
     if missing:
         raise ValueError(f"controllers not available: {', '.join(missing)}; available: {', '.join(available_controllers())}")
-    from training.adversary_table import TABLE_SETTINGS
+    from training.adversary.table import TABLE_SETTINGS
 
     settings = tuple(x.strip() for x in args.settings.split(",") if x.strip())
     unknown = [x for x in settings if x not in TABLE_SETTINGS]
@@ -211,7 +211,7 @@ def observe_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def observe(args: argparse.Namespace) -> int:
-    from training.observe import observe as fresh_observe
+    from training.adversary.fresh import observe as fresh_observe
 
     if args.max_epochs < 1:
         raise ValueError(f"--max-epochs must be >= 1, got {args.max_epochs}")

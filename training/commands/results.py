@@ -21,7 +21,7 @@ def bundle_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def report(args: argparse.Namespace) -> int:
-    from training.report import write_report
+    from training.report.markdown import write_report
 
     path = write_report([*args.run_dirs], args.out, sweep=args.sweep)
     print(f"wrote {path}")
@@ -29,7 +29,7 @@ def report(args: argparse.Namespace) -> int:
 
 
 def bundle(args: argparse.Namespace) -> int:
-    from training.bundle import BUNDLED, bundle_frontier, bundle_run, rerender_readmes
+    from training.pipeline.bundle import BUNDLED, bundle_frontier, bundle_run, rerender_readmes
 
     if args.readmes_only:
         for path in rerender_readmes():

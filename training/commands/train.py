@@ -6,11 +6,11 @@ import argparse
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from training.ppo import PPOConfig
+    from training.team.ppo import PPOConfig
 
 
 def _ppo_arguments(p: argparse.ArgumentParser) -> None:
-    from training.ppo import PPOConfig
+    from training.team.ppo import PPOConfig
 
     d = PPOConfig()
     p.add_argument("--frames", type=int, default=d.frames, help=f"environment frames (default {d.frames:,}; the paper used 1e6)")
@@ -51,7 +51,7 @@ def cotrained_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def robust_arguments(p: argparse.ArgumentParser) -> None:
-    from training.robust import AGGREGATES, REWARDS, RobustConfig
+    from training.team.robust import AGGREGATES, REWARDS, RobustConfig
 
     d = RobustConfig()
     _ppo_arguments(p)
@@ -65,7 +65,7 @@ def robust_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def zheng_arguments(p: argparse.ArgumentParser) -> None:
-    from training.zheng_ga import GAConfig
+    from training.zheng.ga import GAConfig
 
     d = GAConfig()
     p.add_argument("--generations", type=int, default=d.generations, help=f"GA generations (default {d.generations})")
@@ -110,7 +110,7 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _ppo_config(args: argparse.Namespace) -> PPOConfig:
-    from training.ppo import PPOConfig
+    from training.team.ppo import PPOConfig
 
     return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
                      ent_coef=args.ent_coef, bf16=args.bf16, top_goal_share=args.top_goal_share)
@@ -124,7 +124,7 @@ def _print_stage(run_dir, m: dict, trained: str) -> None:
 
 
 def train_naive(args: argparse.Namespace) -> int:
-    from training.ppo_stage import initial_policy, run_ppo_stage
+    from training.team.stage import initial_policy, run_ppo_stage
 
     if args.frames < 1:
         raise ValueError(f"--frames must be positive, got {args.frames}")
@@ -135,8 +135,8 @@ def train_naive(args: argparse.Namespace) -> int:
 
 
 def train_robust(args: argparse.Namespace) -> int:
-    from training.ppo_stage import initial_policy, run_ppo_stage
-    from training.robust import ObserverPopulation, RobustConfig
+    from training.team.robust import ObserverPopulation, RobustConfig
+    from training.team.stage import initial_policy, run_ppo_stage
 
     rc = RobustConfig(hiding_weight=args.hiding_weight, reward=args.hiding_reward, aggregate=args.aggregate,
                       observers=tuple(o.strip() for o in args.observers.split(",") if o.strip()),
@@ -155,9 +155,9 @@ def train_robust(args: argparse.Namespace) -> int:
 def train_identity(args: argparse.Namespace) -> int:
     import copy
 
-    from training.adversaries import load_adversary, save_adversary
-    from training.identity import AdversaryCoTrainer, IdentityHidingReward
-    from training.ppo_stage import initial_policy, run_ppo_stage
+    from training.adversary.networks import load_adversary, save_adversary
+    from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
+    from training.team.stage import initial_policy, run_ppo_stage
 
     adversary = copy.deepcopy(load_adversary(args.adversary))
     cotrainer = AdversaryCoTrainer(adversary, seed=args.seed) if args.algo == "cotrained" else None
@@ -173,9 +173,9 @@ def train_zheng(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from training.runs import make_run_dir
-    from training.zheng import genes_to_dict, load_genome_controller
-    from training.zheng_ga import GAConfig
-    from training.zheng_stage import train_zheng as run_ga
+    from training.zheng.flocking import genes_to_dict, load_genome_controller
+    from training.zheng.ga import GAConfig
+    from training.zheng.stage import train_zheng as run_ga
 
     initial = None
     if args.initial is not None:
@@ -198,7 +198,7 @@ def train_zheng(args: argparse.Namespace) -> int:
 
 
 def train_all(args: argparse.Namespace) -> int:
-    from training.pipeline import run_pipeline
+    from training.pipeline.train_all import run_pipeline
 
     out = args.out or f"runs/goal__all__{args.seed}__{args.budget}"
     run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng,
@@ -208,7 +208,7 @@ def train_all(args: argparse.Namespace) -> int:
 
 
 def sweep(args: argparse.Namespace) -> int:
-    from training.sweep import run_sweep
+    from training.pipeline.sweep import run_sweep
 
     out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads)
     print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {out}")

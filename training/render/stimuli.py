@@ -38,7 +38,7 @@ a build with more trials or algorithms renders only what is new.
 
 Catch trials. ``catch=K`` adds K attention-check stimuli (``role: "catch"``, ``algorithm:
 "leader_only"``, the manifest's ``catch: K``; a manifest without it has none): episodes of
-``training.catch.LeaderOnly``, in which only the leader moves toward the goal and the followers
+``training.scripted.catch.LeaderOnly``, in which only the leader moves toward the goal and the followers
 stand still, rolled out on the same test goals and rendered exactly like the others (same size,
 numbers, clutter, hidden goal in the question video, opaque file names). They belong to no
 algorithm: a study mixes the same K into every condition's scored trials.

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from training.scripted_pd import discretize
+from training.scripted.scripted_pd import discretize
 
 __all__ = ["LeaderOnly"]
 

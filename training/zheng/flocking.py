@@ -105,7 +105,7 @@ def check_genes(genes: torch.Tensor | list | tuple) -> torch.Tensor:
     if bool(bad.any()):
         p, k = (int(i) for i in bad.nonzero()[0])
         raise ValueError(f"gene {GENE_NAMES[k]} of genome {p} is {g[p, k].item():.6g}, outside its bounds "
-                         f"[{GENE_BOUNDS[k][0]}, {GENE_BOUNDS[k][1]}]; use training.zheng.clip_genes to clip")
+                         f"[{GENE_BOUNDS[k][0]}, {GENE_BOUNDS[k][1]}]; use training.zheng.flocking.clip_genes to clip")
     return g
 
 

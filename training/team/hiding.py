@@ -13,8 +13,8 @@ import torch
 from torch import nn
 
 from sim.display import leader_slots, to_display
-from training.adversary_train import adversary_loss
-from training.ppo import Rollout
+from training.adversary.train import adversary_loss
+from training.team.ppo import Rollout
 
 __all__ = ["identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
 

@@ -10,7 +10,7 @@ import numpy as np
 __all__ = ["REFERENCE", "method_controller", "load_frozen_adversary", "evaluate_goal_set", "progress_share"]
 
 REFERENCE = "oracle"
-"""Evaluated beside the methods: every agent told the goal (``training.oracle``), the physical reference."""
+"""Evaluated beside the methods: every agent told the goal (``training.scripted.oracle``), the physical reference."""
 
 
 def method_controller(run: Path, method: str):
@@ -26,7 +26,7 @@ def method_controller(run: Path, method: str):
 
 def load_frozen_adversary(run: Path):
     """The stage-2 Scalable-LSTM of a ``train all`` folder, frozen for every method's evaluation."""
-    from training.adversaries import load_adversary
+    from training.adversary.networks import load_adversary
 
     return load_adversary(run / "adversary" / "checkpoint.pt")
 
@@ -35,10 +35,10 @@ def evaluate_goal_set(ctrl, frozen, budget, seed: int, goal_at_top: bool) -> dic
     """Task metrics, the frozen adversary's and hand-made rules' accuracy, the fresh-observer test
     and zero-shot n = 12 of one controller on one goal set (``budget``: the pipeline's Budget)."""
     from sim.rollout import episode_metrics
-    from training.adversary_data import as_tensors, rollout_episodes
-    from training.adversary_train import evaluate_adversary
-    from training.observe import ObserveConfig, observe
-    from training.observers import observer_accuracies
+    from training.adversary.data import as_tensors, rollout_episodes
+    from training.adversary.fresh import ObserveConfig, observe
+    from training.adversary.rules import observer_accuracies
+    from training.adversary.train import evaluate_adversary
 
     offset = 1 if goal_at_top else 0  # a different test set per goal set, the same for every method
     test = rollout_episodes(ctrl, budget.eval_episodes, goal_at_top=goal_at_top, seed=seed + 7000 + offset)

@@ -5,11 +5,11 @@
     RUN/ours/         stage 3: PPO on task reward + λ_μ·μ_t from the frozen adversary
     RUN/cotrained/    stage 4: the same while the adversary keeps learning (co-training)
     RUN/robust/       robust hiding: PPO against a population of observers that keep learning
-                      (``training.robust``)
+                      (``training.team.robust``)
     RUN/zheng/        the Zheng et al. GA baseline, co-optimised against its CNN
     RUN/table/        Table I: every adversary on Naive MARL and Scripted PD, team-size and temporal figures
     RUN/evaluation/   task metrics and the adversaries' accuracy on every method and the oracle, on both
-                      goal sets (the paper's region and the goal at the top; ``training.evaluation``)
+                      goal sets (the paper's region and the goal at the top; ``training.pipeline.evaluation``)
 
 Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A stage that
 finished wrote ``RUN/<stage>/stage.json`` (with the command, commit and package versions that made
@@ -69,7 +69,7 @@ class Budget:
     adversary_patience: int = 20
     """Early stopping: epochs without a lower validation loss."""
     robust: dict = field(default_factory=dict)
-    """Settings of the robust stage (``training.robust.RobustConfig``) other than its defaults."""
+    """Settings of the robust stage (``training.team.robust.RobustConfig``) other than its defaults."""
     observe_train: int = 1000
     """The evaluation's fresh-observer test (``leaderid observe``, both observers): training episodes ..."""
     observe_test: int = 500
@@ -109,29 +109,29 @@ def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
 
 
 def _ppo_config(budget: Budget, seed: int, threads: int):
-    from training.ppo import PPOConfig
+    from training.team.ppo import PPOConfig
 
     # top_goal_share, fp32 and every other setting: PPOConfig's defaults, the same for every method.
     return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads)
 
 
 def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
-    from training.ppo_stage import run_ppo_stage
+    from training.team.stage import run_ppo_stage
 
     _, metrics = run_ppo_stage("naive", _ppo_config(budget, seed, threads), str(run / "naive"), budget.eval_episodes)
     return {"checkpoint": "naive/checkpoint.pt", "metrics": metrics}
 
 
 def _adv_config(budget: Budget, seed: int):
-    from training.adversary_train import TrainConfig
+    from training.adversary.train import TrainConfig
 
     return TrainConfig(model="scalable_lstm", epochs=budget.adversary_epochs, batch_size=budget.adversary_batch,
                        patience=budget.adversary_patience, mirror=budget.adversary_mirror, seed=seed)
 
 
 def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
-    from training.adversary_data import TEST_SEED_OFFSET, make_datasets, rollout_episodes
-    from training.adversary_train import train_adversary
+    from training.adversary.data import TEST_SEED_OFFSET, make_datasets, rollout_episodes
+    from training.adversary.train import train_adversary
     from training.goals import TRAIN_TOP_GOAL_SHARE
 
     naive = str(run / "naive" / "checkpoint.pt")
@@ -148,7 +148,7 @@ def stage_adversary(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
     """Table I (paper and improved settings) and the team-size / temporal figures, on this run's Naive
     MARL (the paper's Table I team; ``leaderid adversary table --controllers`` adds others)."""
-    from training.adversary_table import TableConfig, write_table
+    from training.adversary.table import TableConfig, write_table
 
     cfg = TableConfig(controllers=(str(run / "naive" / "checkpoint.pt"),), test_episodes=budget.adversary_test,
                       seed=seed, epochs=budget.table_epochs, scale=budget.table_scale)
@@ -157,9 +157,9 @@ def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
 
 
 def stage_ours(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
-    from training.adversaries import load_adversary
-    from training.identity import IdentityHidingReward
-    from training.ppo_stage import run_ppo_stage
+    from training.adversary.networks import load_adversary
+    from training.team.hiding import IdentityHidingReward
+    from training.team.stage import run_ppo_stage
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
     _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
@@ -168,9 +168,9 @@ def stage_ours(run: Path, budget: Budget, seed: int, threads: int, lam: float = 
 
 
 def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
-    from training.adversaries import load_adversary, save_adversary
-    from training.identity import AdversaryCoTrainer, IdentityHidingReward
-    from training.ppo_stage import run_ppo_stage
+    from training.adversary.networks import load_adversary, save_adversary
+    from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
+    from training.team.stage import run_ppo_stage
 
     adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
     cotrainer = AdversaryCoTrainer(adversary, seed=seed)
@@ -183,8 +183,8 @@ def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int, lam: flo
 
 
 def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dict[str, Any] | None = None) -> dict[str, Any]:
-    from training.ppo_stage import initial_policy, run_ppo_stage
-    from training.robust import ObserverPopulation, RobustConfig
+    from training.team.robust import ObserverPopulation, RobustConfig
+    from training.team.stage import initial_policy, run_ppo_stage
 
     cfg = RobustConfig.from_dict({**budget.robust, **(robust or {}), "seed": seed})
     init = cfg.init
@@ -199,7 +199,7 @@ def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dic
 
 
 def stage_zheng(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
-    from training.zheng_stage import run_zheng_stage
+    from training.zheng.stage import run_zheng_stage
 
     small = {"final_episodes": budget.eval_episodes, "eval_episodes": budget.eval_episodes}
     return run_zheng_stage(run / "zheng", generations=budget.zheng_generations, seed=seed,
@@ -214,13 +214,13 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     per-method claim: several ``train all`` processes on one folder share the methods between them,
     and an interrupted evaluation keeps the methods it finished. Returns None while methods that
     other processes hold are unfinished."""
-    from training.evaluation import (
+    from training.goals import EVAL_GOAL_SETS
+    from training.pipeline.evaluation import (
         REFERENCE,
         evaluate_goal_set,
         load_frozen_adversary,
         method_controller,
     )
-    from training.goals import EVAL_GOAL_SETS
 
     folder = run / "evaluation" / "methods"
     folder.mkdir(parents=True, exist_ok=True)

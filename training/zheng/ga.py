@@ -22,8 +22,8 @@ The GA (our own short implementation; see :class:`GAConfig`): truncation selecti
 probability ``crossover`` per child, and per-gene mutation with probability ``mutation`` (a fresh
 uniform draw inside the search bounds). Genes stay inside the bounds by clipping.
 
-The population's batched rollout: ``training.zheng_rollout``; the CNN: ``training.zheng_observer``;
-the stage into a run folder (``leaderid train zheng``): ``training.zheng_stage``.
+The population's batched rollout: ``training.zheng.rollout``; the CNN: ``training.zheng.cnn``;
+the stage into a run folder (``leaderid train zheng``): ``training.zheng.stage``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ import torch
 
 from sim.scenario import LeaderFollowerConfig
 from training.goals import EVAL_GOAL_SETS, TRAIN_TOP_GOAL_SHARE, eval_scenario
-from training.zheng import (
+from training.zheng.flocking import (
     ARRIVAL_GAIN,
     DEADBAND,
     GENE_BOUNDS,
@@ -51,7 +51,7 @@ from training.zheng import (
     ZhengFlocking,
     check_genes,
 )
-from training.zheng_rollout import PopulationRollout, rollout_population
+from training.zheng.rollout import PopulationRollout, rollout_population
 
 __all__ = ["GAConfig", "TASK_DISTANCE", "task_objective", "privacy_term", "fitness", "next_generation",
            "initial_population", "Observer", "score_population", "run_ga", "evaluate_genome", "GAResult"]
@@ -184,7 +184,7 @@ def initial_population(cfg: GAConfig, gen: torch.Generator) -> torch.Tensor:
     lo, hi = _bounds(cfg)
     pop = lo + (hi - lo) * torch.rand((cfg.population, N_GENES), generator=gen, dtype=torch.float64)
     if cfg.initial is not None:
-        from training.zheng import genes_from_dict
+        from training.zheng.flocking import genes_from_dict
 
         pop[0] = torch.minimum(torch.maximum(genes_from_dict(cfg.initial), lo), hi)
     return pop

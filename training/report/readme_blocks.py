@@ -1,6 +1,6 @@
 """The READMEs' generated blocks, rendered from the committed ``training/bundled/metrics.json``.
 
-No number in the READMEs' prose is typed by hand: ``leaderid bundle`` (``training.bundle``) puts
+No number in the READMEs' prose is typed by hand: ``leaderid bundle`` (``training.pipeline.bundle``) puts
 these blocks between their markers.
 """
 
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from training.report_frontier import frontier_table, merge_points
-from training.report_tables import (
+from training.report.frontier import frontier_table, merge_points
+from training.report.tables import (
     comparison_table,
     findings,
     table_one,
@@ -41,7 +41,7 @@ def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
 
 
 def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
-    """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.bundle``)."""
+    """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.pipeline.bundle``)."""
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
            "seed": metrics["seed"]}
     stage_of = {"naive.pt": "naive", "ours.pt": "ours", "cotrained.pt": "cotrained", "robust.pt": "robust",

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from training.figures import pyplot, save_figure
-from training.report_tables import GOAL_SETS, NAMES, cell, ci95, methods_in, values_at
+from training.report.tables import GOAL_SETS, NAMES, cell, ci95, methods_in, values_at
 
 __all__ = ["SWEPT", "COLORS", "pipeline_points", "merge_points", "frontier_groups", "frontier_table",
            "frontier_figure", "frontier_section"]
@@ -167,7 +167,7 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
 
 def frontier_section(sweep: Path, runs: list[dict[str, Any]], out_dir: Path) -> list[str]:
     """The report's frontier section (and ``frontier.png`` in ``out_dir``) from a sweep folder."""
-    from training.sweep import load_sweep, sweep_results
+    from training.pipeline.sweep import load_sweep, sweep_results
 
     swept = sweep_results(sweep)
     if not swept:

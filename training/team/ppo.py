@@ -21,7 +21,7 @@ from sim.env import LeaderFollowerEnv
 from sim.physics import N_ACTIONS
 from sim.scenario import LeaderFollowerConfig
 from training.goals import TRAIN_TOP_GOAL_SHARE
-from training.policy import TeamPolicy
+from training.team.policy import TeamPolicy
 
 __all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "PPOResult"]
 

@@ -16,7 +16,7 @@ import itertools
 
 import torch
 
-from training.scripted_pd import discretize
+from training.scripted.scripted_pd import discretize
 
 __all__ = ["GoalOracle", "GAINS", "tune_oracle", "load_oracle"]
 

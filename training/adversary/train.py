@@ -1,4 +1,4 @@
-"""Supervised training and evaluation of the adversaries (Table I: ``training.adversary_table``).
+"""Supervised training and evaluation of the adversaries (Table I: ``training.adversary.table``).
 
 Training (``train_adversary``): cross-entropy against the leader's display slot at every step the
 model predicts (the final step only for the CNN), a seeded 20 % validation split, Adam (lr 5e-3)
@@ -26,8 +26,8 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from sim.episodes import Episodes
-from training.adversaries import Adversary, RandomGuess, build_adversary, save_adversary
-from training.adversary_data import AdversaryData, as_tensors, split_indices
+from training.adversary.data import AdversaryData, as_tensors, split_indices
+from training.adversary.networks import Adversary, RandomGuess, build_adversary, save_adversary
 from training.figures import pyplot, save_figure
 
 __all__ = ["TrainConfig", "TrainResult", "train_adversary", "evaluate_adversary", "adversary_loss", "shuffle_slots",

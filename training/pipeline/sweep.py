@@ -12,7 +12,7 @@ A sweep file names a budget, seeds and points::
     reward = "prob"               # any other key is a setting of the method (robust: RobustConfig)
     # seeds = [0]                 # this table's own seeds instead of the sweep's
 
-    [observe]                     # the fresh-observer test of every point (training.observe)
+    [observe]                     # the fresh-observer test of every point (training.adversary.fresh)
     train_episodes = 1000
     test_episodes = 500
     goal_sets = ["top", "region"]
@@ -83,7 +83,7 @@ class SweepSpec:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file; every error names the key and what it should be."""
-    from training.pipeline import BUDGETS
+    from training.pipeline.train_all import BUDGETS
 
     path = Path(path)
     if not path.is_file():
@@ -133,7 +133,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
 
 def _check_settings(path: Path, i: int, method: str, settings: dict[str, Any]) -> None:
     if method == "robust":
-        from training.robust import RobustConfig
+        from training.team.robust import RobustConfig
 
         try:
             RobustConfig.from_dict({k: v for k, v in settings.items()})
@@ -150,7 +150,7 @@ def _check_settings(path: Path, i: int, method: str, settings: dict[str, Any]) -
 # ------------------------------------------------------------------------------------------ one point
 
 def _ensure_shared(base: Path, stages: tuple[str, ...], budget_name: str, seed: int, threads: int) -> None:
-    from training import pipeline
+    from training.pipeline import train_all as pipeline
 
     budget = pipeline.BUDGETS[budget_name]
     fns = {"naive": lambda: pipeline.stage_naive(base, budget, seed, threads),
@@ -168,7 +168,7 @@ def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str
     """Train one point (its seed's shared stages first, if missing) and measure it; resumable."""
     import torch
 
-    from training import pipeline
+    from training.pipeline import train_all as pipeline
 
     out = Path(out)
     folder = out / "points" / point.label
@@ -208,7 +208,7 @@ def _point_task(out: Path, point: Point, budget_name: str, observe: dict[str, An
 
 
 def _train(folder: Path, point: Point, budget, threads: int) -> dict[str, Any]:
-    from training import pipeline
+    from training.pipeline import train_all as pipeline
 
     s = point.settings
     if point.method == "naive":
@@ -223,10 +223,10 @@ def _train(folder: Path, point: Point, budget, threads: int) -> dict[str, Any]:
 def measure_point(checkpoint: Path, observe: dict[str, Any], seed: int) -> dict[str, Any]:
     """Success (1000 test episodes, the evaluation's seeds) and the fresh-observer test per goal set."""
     from sim.rollout import episode_metrics
-    from training.adversary_data import rollout_episodes
+    from training.adversary.data import rollout_episodes
+    from training.adversary.fresh import OBSERVERS, ObserveConfig
+    from training.adversary.fresh import observe as fresh_observe
     from training.goals import EVAL_GOAL_SETS
-    from training.observe import OBSERVERS, ObserveConfig
-    from training.observe import observe as fresh_observe
 
     out: dict[str, Any] = {}
     episodes = int(observe.get("episodes", 1000))

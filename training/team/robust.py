@@ -34,9 +34,9 @@ import torch
 from torch import nn
 
 from sim.display import leader_slots, to_display
-from training.adversaries import Adversary, build_adversary
-from training.adversary_train import adversary_loss
-from training.ppo import Rollout
+from training.adversary.networks import Adversary, build_adversary
+from training.adversary.train import adversary_loss
+from training.team.ppo import Rollout
 
 __all__ = ["RobustConfig", "ObserverPopulation", "hiding_penalty", "REWARDS", "AGGREGATES", "OBSERVER_LR"]
 
@@ -128,7 +128,7 @@ class _Member:
 class ObserverPopulation:
     """The observers, their replay and their training; the PPO stage's reward hook and update hook.
 
-    Call order per team update (``training.ppo.train_ppo``): ``__call__(rollout)`` gives the hiding
+    Call order per team update (``training.team.ppo.train_ppo``): ``__call__(rollout)`` gives the hiding
     reward of the rollout (and stores it in the replay), then ``on_update(update, rollout)`` trains
     the observers on the replay and re-initialises one when it is due.
     """
@@ -218,7 +218,7 @@ class ObserverPopulation:
                 "resets": {f"observer{i}_{m.name}": m.resets for i, m in enumerate(self.members)}}
 
     def save(self, folder: Path) -> None:
-        from training.adversaries import save_adversary
+        from training.adversary.networks import save_adversary
 
         folder.mkdir(parents=True, exist_ok=True)
         for i, m in enumerate(self.members):

@@ -10,9 +10,9 @@ from typing import Any
 import torch
 
 from training.figures import pyplot, save_figure
-from training.zheng import save_genome
-from training.zheng_ga import GAConfig, GAResult, run_ga
-from training.zheng_observer import CNNObserver
+from training.zheng.cnn import CNNObserver
+from training.zheng.flocking import save_genome
+from training.zheng.ga import GAConfig, GAResult, run_ga
 
 __all__ = ["make_observer", "plot_history", "train_zheng", "run_zheng_stage"]
 
@@ -40,7 +40,7 @@ def plot_history(history: list[dict[str, float]], path: Path) -> Path:
 
 def make_observer(cfg: GAConfig) -> CNNObserver:
     """A fresh Zheng CNN (seeded by ``cfg.seed``) for the GA to co-optimise against."""
-    from training.adversaries import ZhengCNN
+    from training.adversary.networks import ZhengCNN
 
     torch.manual_seed(cfg.seed)
     model = ZhengCNN(n_agents=cfg.n_agents, steps=cfg.scenario().steps + 1)
@@ -49,7 +49,7 @@ def make_observer(cfg: GAConfig) -> CNNObserver:
 
 def train_zheng(cfg: GAConfig, run_dir: Path, *, progress: bool = True) -> GAResult:
     """The whole stage into ``run_dir``: config.json, fitness.csv/png, genome.json, cnn.pt, train.log."""
-    from training.adversaries import save_adversary
+    from training.adversary.networks import save_adversary
     from training.provenance import provenance
     from training.runs import run_logger, write_config
 

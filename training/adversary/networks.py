@@ -46,7 +46,7 @@ __all__ = ["Adversary", "ScalableLSTM", "LSTMAdversary", "ZhengCNN", "RandomGues
            "build_adversary", "load_adversary", "save_adversary", "BUNDLED_ADVERSARY",
            "available_adversaries"]
 
-BUNDLED_ADVERSARY = Path(__file__).resolve().parent / "bundled" / "scalable_lstm.pt"
+BUNDLED_ADVERSARY = Path(__file__).resolve().parents[1] / "bundled" / "scalable_lstm.pt"
 
 
 class Adversary(nn.Module):

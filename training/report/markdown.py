@@ -2,15 +2,15 @@
 
 Each RUN_DIR is one ``leaderid train all`` folder (one training seed). Every table shows both goal
 sets (the paper's region and the goal at the top) and the oracle as the physical reference row;
-with several folders, cells are the mean ± a 95 % t-interval across seeds (``training.report_tables``;
-the frontier section: ``training.report_frontier``).
+with several folders, cells are the mean ± a 95 % t-interval across seeds (``training.report.tables``;
+the frontier section: ``training.report.frontier``).
 
 Normalisation (the paper plots both rewards "normalized between 0 and 1" without saying how):
 task reward → the share of its start distance to the goal each agent covered, averaged over
 agents and episodes (1 = every agent on the goal); identity-hiding reward → the share of steps at
 which the frozen adversary did *not* name the true leader (1 = never caught).
 
-The README tables are rendered from the same tables (``training.readme_blocks``), from the committed
+The README tables are rendered from the same tables (``training.report.readme_blocks``), from the committed
 ``training/bundled/metrics.json``, so that no number in prose is typed by hand.
 """
 
@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from training.figures import pyplot, save_figure
-from training.report_frontier import frontier_section
-from training.report_tables import (
+from training.report.frontier import frontier_section
+from training.report.tables import (
     GOAL_SETS,
     NAMES,
     ci95,
@@ -48,7 +48,7 @@ def load_run(run: Path) -> dict[str, Any]:
     if not marker.is_file():
         raise ValueError(f"{run} has no finished evaluation stage; run `leaderid train all --out {run}` to finish it")
     pipeline = json.loads((run / "pipeline.json").read_text())
-    from training.pipeline import STAGES
+    from training.pipeline.train_all import STAGES
 
     stages = {}
     for name in STAGES:
@@ -64,8 +64,8 @@ def load_run(run: Path) -> dict[str, Any]:
 def success_by_goal_height(run: Path, methods: list[str], episodes: int, seed: int) -> list[str]:
     """Success in the paper's region by goal height: where the learned teams fail."""
     from sim.rollout import rollout
-    from training.evaluation import method_controller
     from training.goals import eval_scenario
+    from training.pipeline.evaluation import method_controller
 
     bins = ((0.0, 0.3), (0.3, 0.6), (0.6, 0.9))
     lines = ["| method | " + " | ".join(f"goal y in [{lo}, {hi})" for lo, hi in bins) + " |", "|---" * 4 + "|"]
@@ -97,8 +97,8 @@ def _bar_figure(evals: list[dict], gs: str, path: Path) -> None:
 
 def _snapshots(run: Path, out: Path, seed: int) -> list[str]:
     """Zheng et al., Ours and Robust for the same goal; Ours and Robust for three goals (goal at top)."""
-    from training.adversary_data import rollout_episodes
-    from training.evaluation import method_controller
+    from training.adversary.data import rollout_episodes
+    from training.pipeline.evaluation import method_controller
     from training.render.figures import snapshot_strip
 
     written = []
@@ -134,7 +134,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
              "the stage-2 Scalable-LSTM trained on Naive MARL; fresh Scalable-LSTM / SetObserver: the fresh-observer "
              f"test (`leaderid observe`), each observer trained from scratch on {budget.get('observe_train', '?')} of the "
              f"method's own episodes and tested on {budget.get('observe_test', '?')} fresh ones, accuracy at the last "
-             "step; best hand-made rule: the most accurate of the rules in `training/observers.py`. Chance is "
+             "step; best hand-made rule: the most accurate of the rules in `training/adversary/rules.py`. Chance is "
              "1/6 ≈ 0.167.", "",
              "## Comparison", "", *comparison_table(evals), "", "### What the numbers say", "", *findings(evals), ""]
     for gs in GOAL_SETS:

@@ -9,7 +9,13 @@ import torch
 from sim.display import leader_slots, to_display
 from sim.env import LeaderFollowerEnv
 from sim.scenario import LeaderFollowerConfig, team_success
-from training.zheng import ARRIVAL_GAIN, DEADBAND, POSITION_GAIN, ZhengFlocking, check_genes
+from training.zheng.flocking import (
+    ARRIVAL_GAIN,
+    DEADBAND,
+    POSITION_GAIN,
+    ZhengFlocking,
+    check_genes,
+)
 
 __all__ = ["PopulationRollout", "rollout_population"]
 

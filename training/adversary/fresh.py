@@ -4,7 +4,7 @@ An observer is trained *from scratch* on the team's own episodes (positions only
 random slot; a validation split with early stopping), then tested on fresh episodes of the same
 team. Its accuracy at the final step and at step 20, with 95 % Wilson intervals, is the hiding
 figure: a team hides its leader only if an observer that adapts to it cannot find the leader.
-Observers: the paper's Scalable-LSTM and the stronger ``SetObserver`` (``training/adversaries.py``).
+Observers: the paper's Scalable-LSTM and the stronger ``SetObserver`` (``training/adversary/networks.py``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class ObserveConfig:
 
 
 def observer_train_config(model: str, cfg: ObserveConfig):
-    from training.adversary_train import TrainConfig
+    from training.adversary.train import TrainConfig
 
     if model == "scalable_lstm":
         return TrainConfig(model=model, epochs=cfg.max_epochs, batch_size=50, lr=5e-3, lr_decay=0.99, patience=20,
@@ -55,7 +55,7 @@ def wilson(correct: int, total: int) -> tuple[float, float]:
 
 def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig, progress: bool = True) -> dict[str, Any]:
     """Train every observer on ``train`` episodes and measure it on ``test`` episodes."""
-    from training.adversary_train import evaluate_adversary, train_adversary
+    from training.adversary.train import evaluate_adversary, train_adversary
 
     out: dict[str, Any] = {}
     for name in observers:
@@ -74,7 +74,7 @@ def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig
 
 def observe(controller, cfg: ObserveConfig, observers: tuple[str, ...] = OBSERVERS, progress: bool = True) -> dict[str, Any]:
     """The fresh-observer test of one controller (name, checkpoint path or object)."""
-    from training.adversary_data import make_datasets
+    from training.adversary.data import make_datasets
 
     data = make_datasets(controller, train=cfg.train_episodes, test=cfg.test_episodes, n_agents=cfg.n_agents,
                          seed=cfg.seed, goal_at_top=cfg.goal_at_top)

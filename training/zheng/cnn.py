@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from training.adversary_train import adversary_loss
+from training.adversary.train import adversary_loss
 
 __all__ = ["CNNObserver"]
 

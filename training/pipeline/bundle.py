@@ -23,8 +23,8 @@ from typing import Any
 
 __all__ = ["bundle_run", "bundle_frontier", "render_readme", "bundled_metrics", "sha256", "README_FILES", "BLOCK", "ARTIFACTS"]
 
-ROOT = Path(__file__).resolve().parent.parent
-BUNDLED = Path(__file__).resolve().parent / "bundled"
+ROOT = Path(__file__).resolve().parents[2]
+BUNDLED = Path(__file__).resolve().parents[1] / "bundled"
 README_FILES = (ROOT / "README.md", BUNDLED / "README.md")
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) \(leaderid bundle; do not edit\) -->\n)(?P<body>.*?)"
                    r"(\n<!-- end generated: (?P=name) -->)", re.S)
@@ -35,7 +35,7 @@ ARTIFACTS = {"naive.pt": "naive/checkpoint.pt", "ours.pt": "ours/checkpoint.pt",
 def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES,
                sweep: str | Path | None = None) -> dict[str, Any]:
     from training.provenance import provenance
-    from training.report import load_run, write_report
+    from training.report.markdown import load_run, write_report
 
     made_by = provenance()  # before anything here is written, so that the commit is the one that ran
     run = Path(run)
@@ -61,7 +61,7 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     metrics = {"made_by": made_by, "run": str(run), **info,
                "artifacts": {name: sha256(dest / name) for name in ARTIFACTS}}
     if sweep is not None:
-        from training.sweep import load_sweep, sweep_results
+        from training.pipeline.sweep import load_sweep, sweep_results
 
         spec = load_sweep(Path(sweep) / "sweep.toml")
         metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": sweep_results(sweep)}
@@ -82,9 +82,9 @@ def bundle_frontier(sweep: str | Path, dest: str | Path = BUNDLED, readmes: tupl
     ``metrics.json``. Writes ``figures/report/frontier.png``, puts the frontier section into
     ``figures/report/report.md`` (in place of an earlier one), records the sweep and this command's
     provenance in ``metrics.json`` and renders the READMEs' blocks again."""
+    from training.pipeline.sweep import load_sweep, sweep_results
     from training.provenance import provenance
-    from training.report_frontier import frontier_section
-    from training.sweep import load_sweep, sweep_results
+    from training.report.frontier import frontier_section
 
     made_by = provenance()
     sweep, dest = Path(sweep), Path(dest)
@@ -126,7 +126,7 @@ def splice_section(text: str, section: str) -> str:
 
 def render_readme(text: str, metrics: dict[str, Any]) -> str:
     """``text`` with every generated block replaced by the one rendered from ``metrics``."""
-    from training.readme_blocks import readme_blocks
+    from training.report.readme_blocks import readme_blocks
 
     blocks = readme_blocks(metrics)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from training.ppo import PPOConfig
+from training.team.ppo import PPOConfig
 
 
 def evaluate_policy(controller, episodes: int, seed: int = 0) -> dict:
@@ -49,9 +49,9 @@ def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
 def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int, extra_reward=None,
                   on_update=None, policy=None) -> tuple[Path, dict]:
     """Train, save the checkpoint, curve and metrics into the run folder; return (folder, metrics)."""
-    from training.policy import PolicyController
-    from training.ppo import save_policy, train_ppo
     from training.runs import ScalarLogger, make_run_dir, run_logger, write_config
+    from training.team.policy import PolicyController
+    from training.team.ppo import save_policy, train_ppo
 
     run_dir = make_run_dir("goal", algo, cfg.seed, out)
     write_config(run_dir, cfg)
@@ -76,6 +76,6 @@ def initial_policy(path: str | None):
     """The trainable policy of a checkpoint to start from (fine-tuning), or None to start fresh."""
     if path is None:
         return None
-    from training.policy import PolicyController
+    from training.team.policy import PolicyController
 
     return PolicyController.from_checkpoint(path).policy.train()

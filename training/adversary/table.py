@@ -1,6 +1,6 @@
 """The paper's Table I: every adversary trained and tested on each team, with its figures.
 
-``write_table`` trains the adversaries (``training.adversary_train``) on Naive MARL and Scripted PD
+``write_table`` trains the adversaries (``training.adversary.train``) on Naive MARL and Scripted PD
 episodes in each setting of ``TABLE_SETTINGS`` and writes Table I (CSV + markdown), the zero-shot
 team-size figure, the temporal figures and an example episode.
 """
@@ -17,9 +17,9 @@ import numpy as np
 import torch
 
 from sim.episodes import Episodes
-from training.adversaries import Adversary, RandomGuess
-from training.adversary_data import TEST_SEED_OFFSET, AdversaryData, as_tensors, rollout_episodes
-from training.adversary_train import TrainConfig, evaluate_adversary, run_training
+from training.adversary.data import TEST_SEED_OFFSET, AdversaryData, as_tensors, rollout_episodes
+from training.adversary.networks import Adversary, RandomGuess
+from training.adversary.train import TrainConfig, evaluate_adversary, run_training
 from training.figures import pyplot, save_figure
 from training.goals import TRAIN_TOP_GOAL_SHARE
 
@@ -184,7 +184,7 @@ def table_markdown(rows: list[dict[str, Any]], team_rows: list[dict[str, Any]], 
              f"Final-step accuracy on {cfg.test_episodes} held-out episodes per goal set (n = {cfg.n_agents}; the paper's "
              "region, and the goal at the top), each adversary trained on episodes of the same team from the training "
              f"goal distribution (seed {cfg.seed}) in each setting: `paper` = the authors' settings, `improved` = this "
-             "project's (`training/adversary_table.py`, `TABLE_SETTINGS`). *Train* is the accuracy on the model's own "
+             "project's (`training/adversary/table.py`, `TABLE_SETTINGS`). *Train* is the accuracy on the model's own "
              "training split (a capacity check). Paper values for Naive MARL in the last two columns.", ""]
     for controller in cfg.controllers:
         lines += [f"## {CONTROLLER_NAMES.get(controller, _slug(controller))}", "",
