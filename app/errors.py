@@ -54,36 +54,46 @@ class Msg:
 
 
 class ServiceError(ValueError):
+    """A request that cannot be served; ``status_code`` is the HTTP status it is answered with
+    (a subclass names its own: ``class Gone(ServiceError, status=410)``)."""
+
     status_code = 400
+
+    def __init_subclass__(cls, status: int | None = None, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        if status is not None:
+            cls.status_code = status
 
     def __init__(self, message: str) -> None:
         super().__init__(message)
         self.message = message
 
 
-class Invalid(ServiceError):
-    status_code = 422
+class Invalid(ServiceError, status=422):
+    """A value the request sent is not acceptable (a form field, an answer, an entry link)."""
 
 
-class Unauthenticated(ServiceError):
-    status_code = 401
+class Unauthenticated(ServiceError, status=401):
+    """The request carries no valid session (a participant's or the researcher's)."""
 
 
-class Forbidden(ServiceError):
-    status_code = 403
+class Forbidden(ServiceError, status=403):
+    """The request is refused as it stands: an expired or cross-site form, another session's media,
+    a closed study."""
 
 
-class NotFound(ServiceError):
-    status_code = 404
+class NotFound(ServiceError, status=404):
+    """No such study, trial or file."""
 
 
-class Conflict(ServiceError):
-    status_code = 409
+class Conflict(ServiceError, status=409):
+    """The request does not fit the state it meets: a step that is not open, a trial already
+    answered or not yet shown, a consent text changed since the page was loaded."""
 
 
-class Gone(ServiceError):
-    status_code = 410
+class Gone(ServiceError, status=410):
+    """The participant withdrew."""
 
 
-class StudyFull(ServiceError):
-    status_code = 409
+class StudyFull(ServiceError, status=409):
+    """Every condition has the participants it needs."""

@@ -20,7 +20,8 @@ from app.study.seeds import study_seed
 from app.study.stimulus_set import StimulusSet, load_stimulus_set
 from app.study.store import StudyContext, sync_study
 
-__all__ = ["check_exposure", "is_loopback", "links", "prepare", "serve"]
+__all__ = ["check_exposure", "ensure_stimuli", "is_loopback", "links", "prepare", "prepare_only",
+           "serve"]
 
 # "auto" conditions: the algorithms of the authors' human study, those bundled right now, in the
 # paper's order. (random is no condition; cotrained, the follow-up's stage 4, can be listed by name.)
@@ -47,11 +48,8 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
     if not (root / "manifest.json").is_file():
         algorithms = (default_algorithms() if definition.conditions == "auto"
                       else list(definition.conditions))
-        try:
-            from training.render.stimuli import build_stimulus_set
-        except ModuleNotFoundError as exc:
-            raise ValueError(f"the stimulus set of study {definition.name!r} is missing at {root} "
-                             f"and this installation cannot build it ({exc})") from exc
+        from training.render.stimuli import build_stimulus_set
+
         print(f"Building the videos of study {definition.name!r} ({', '.join(algorithms)}) in "
               f"{root}; this happens once.", flush=True)
         seed = definition.seed
@@ -201,9 +199,7 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
         print(f"  MTurk preview    : {found['mturk_preview']}", file=out)
         print(f"  Prolific test    : {found['prolific']}", file=out)
     app = create_app(settings, db)
-    researcher = getattr(app.state, "researcher_help", None)
-    if researcher:
-        print(f"\n{researcher(base)}", file=out)
+    print(f"\n{app.state.researcher_help(base)}", file=out)
     if warning:
         logging.getLogger("leaderid.server").warning(
             "development mode on %s, reachable from other machines (--dev)", host)

@@ -6,6 +6,9 @@ Every state-changing request carries the page's CSRF token in ``X-CSRF-Token``. 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TypeVar
+
 from fastapi import APIRouter, Depends, Header, Path, Request
 from sqlalchemy.orm import Session
 
@@ -23,21 +26,14 @@ from app.participant.schemas import (
 )
 from app.participant.urls import media_url, stage_url
 from app.security import verify_csrf_for_session
+from app.storage.models import Participant
 from app.study.store import StudyContext
 from app.web.site import COOKIE_NAME, Site, get_site
 
 router = APIRouter(prefix="/study/{slug}/api")
 
+R = TypeVar("R")
 TOKEN_PATH = Path(min_length=1, max_length=64, description="the trial's opaque token")
-
-
-def _session_token(request: Request, site: Site, csrf: str | None, check_csrf: bool) -> str:
-    token = request.cookies.get(COOKIE_NAME)
-    if not token:
-        raise Unauthenticated(Msg.NO_SESSION)
-    if check_csrf and not verify_csrf_for_session(site.secret, token, csrf):
-        raise Forbidden(Msg.BAD_CSRF)
-    return token
 
 
 def _videos(site: Site, study: StudyContext, trial_token: str, kind: str, file_token: str,
@@ -74,60 +70,62 @@ def _state(site: Site, session: Session, study: StudyContext, participant, view=
                     trial=_trial_out(site, study, view, session_token) if view is not None else None)
 
 
+async def _as_participant(request: Request, site: Site, slug: str,
+                          action: Callable[[Session, StudyContext, Participant, str], R], *,
+                          check_csrf: bool = False, csrf: str | None = None) -> R:
+    """``action(session, study, participant, session_token)`` in a write transaction, for the
+    participant of the request's session cookie (marked active now); with ``check_csrf`` the
+    request's ``X-CSRF-Token`` (``csrf``) must be that session's."""
+    token = request.cookies.get(COOKIE_NAME)
+    if not token:
+        raise Unauthenticated(Msg.NO_SESSION)
+    if check_csrf and not verify_csrf_for_session(site.secret, token, csrf):
+        raise Forbidden(Msg.BAD_CSRF)
+
+    def run(session: Session) -> R:
+        study = site.study(session, slug)
+        return action(session, study, P.authenticate(session, study, token, site.now()), token)
+    return await site.write(run)
+
+
 @router.get("/state", response_model=StateOut)
 async def state(slug: str, request: Request, site: Site = Depends(get_site)) -> StateOut:
     """Where the participant is (no trial is issued)."""
-    token = _session_token(request, site, None, check_csrf=False)
-
-    def run(session: Session) -> StateOut:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
-        return _state(site, session, study, participant)
-    return await site.write(run)
+    return await _as_participant(request, site, slug, lambda session, study, participant, _: _state(
+        site, session, study, participant))
 
 
 @router.get("/trial", response_model=StateOut)
 async def current_trial(slug: str, request: Request, site: Site = Depends(get_site)) -> StateOut:
     """The next unanswered trial (issued now, or again after a reload); ``trial`` is null once all
     are answered. Never contains the leader."""
-    token = _session_token(request, site, None, check_csrf=False)
-
-    def run(session: Session) -> StateOut:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
+    def issue(session: Session, study: StudyContext, participant: Participant, token: str) -> StateOut:
         if P.stage(session, study, participant) != P.Stage.TASK:
             return _state(site, session, study, participant)
         view = T.current_trial(session, study, participant, site.now())
         return _state(site, session, study, participant, view, token)
-    return await site.write(run)
+    return await _as_participant(request, site, slug, issue)
 
 
 @router.post("/trials/{trial_token}/stop", response_model=StopOut)
 async def stop(slug: str, body: StopIn, request: Request, trial_token: str = TOKEN_PATH,
                x_csrf_token: str | None = Header(None), site: Site = Depends(get_site)) -> StopOut:
     """The space press: the server notes its own time of it (the first one counts)."""
-    token = _session_token(request, site, x_csrf_token, check_csrf=True)
-
-    def run(session: Session) -> StopOut:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
+    def press(session: Session, study: StudyContext, participant: Participant, _: str) -> StopOut:
         trial = T.record_stop(session, study, participant, trial_token, body.video_time,
                               body.client_ms, site.now())
         scored = T.stop_score(study, trial)
         return StopOut(token=trial.token, stopped=True, stop_video_time=trial.stop_video_time,
                        points_if_right=scored.score, clamped=scored.clamped)
-    return await site.write(run)
+    return await _as_participant(request, site, slug, press, check_csrf=True, csrf=x_csrf_token)
 
 
 @router.post("/trials/{trial_token}/answer", response_model=AnswerOut)
 async def answer(slug: str, body: AnswerIn, request: Request, trial_token: str = TOKEN_PATH,
                  x_csrf_token: str | None = Header(None), site: Site = Depends(get_site)) -> AnswerOut:
     """Store the answer (or recognise a retry by its idempotency key) and return the feedback."""
-    token = _session_token(request, site, x_csrf_token, check_csrf=True)
-
-    def run(session: Session) -> AnswerOut:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
+    def store(session: Session, study: StudyContext, participant: Participant,
+              token: str) -> AnswerOut:
         result = T.submit_answer(session, study, participant, trial_token, body, site.now())
         stored = result.answer
         return AnswerOut(
@@ -138,4 +136,4 @@ async def answer(slug: str, body: AnswerIn, request: Request, trial_token: str =
             review=_videos(site, study, trial_token, "review", result.stimulus.review_token,
                            result.stimulus.formats, token),
             next_stage=result.next_stage, next_url=stage_url(slug, result.next_stage))
-    return await site.write(run)
+    return await _as_participant(request, site, slug, store, check_csrf=True, csrf=x_csrf_token)

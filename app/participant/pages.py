@@ -1,4 +1,5 @@
-"""The participant's pages (server-rendered): entry, consent, instructions, task, questionnaire, end.
+"""The participant's pages (server-rendered) of a session: consent, instructions, task,
+questionnaire, end, withdrawal; the way in (entry link, Start) is ``app.participant.entry_pages``.
 
 The server keeps each participant's step; opening any page of a study redirects to the step the
 participant is at, so reloads and returns resume where they left off.
@@ -7,39 +8,32 @@ participant is at, so reloads and returns resume where they left off.
 from __future__ import annotations
 
 import logging
+from datetime import datetime
 from typing import Any
-from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import FileResponse, RedirectResponse
+from fastapi.responses import FileResponse
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
-from app.errors import Forbidden, Invalid, Msg, NotFound, StudyFull
+from app.errors import Invalid, Msg, NotFound, StudyFull
+from app.participant import entry_pages
 from app.participant import journey as P
-from app.participant.entry import MTURK_KEYS, PROLIFIC_KEYS, parse_entry
+from app.participant.entry_pages import cookie_refused, cookies_blocked
+from app.participant.forms import check_csrf, form_fields, posted_answers, redirect
 from app.participant.illustration import illustration_file, illustration_source, make_illustration
 from app.participant.journey import Stage
 from app.participant.urls import api_url, media_url, stage_url, study_url
-from app.security import (
-    csrf_for_session,
-    csrf_for_start,
-    verify_csrf_for_session,
-    verify_csrf_for_start,
-)
+from app.security import csrf_for_session
 from app.storage.models import Participant, Stimulus, Trial
 from app.study.store import StudyContext
-from app.web.limits import TooManyEntries, address_key
 from app.web.site import COOKIE_NAME, Site, get_site
 
 router = APIRouter()
+router.include_router(entry_pages.router)
 log = logging.getLogger("leaderid.web")
-
-
-def _redirect(url: str) -> RedirectResponse:
-    return RedirectResponse(url, status_code=303)
 
 
 def _base(study: StudyContext, participant: Participant | None, site: Site,
@@ -51,13 +45,21 @@ def _base(study: StudyContext, participant: Participant | None, site: Site,
     }
 
 
+def _participant(site: Site, session: Session, slug: str, token: str | None,
+                 now: datetime | None = None,
+                 allow_withdrawn: bool = False) -> tuple[StudyContext, Participant]:
+    """The study and the participant holding ``token`` (marked active at ``now`` if given)."""
+    study = site.study(session, slug)
+    return study, P.authenticate(session, study, token, now, allow_withdrawn=allow_withdrawn)
+
+
 def _page_for(site: Site, request: Request, slug: str, wanted: str, extra=None) -> Any:
     """Common path of a stage page: the participant, or a redirect to the step they are at."""
     token = request.cookies.get(COOKIE_NAME)
 
     def load(session: Session) -> Any:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now(), allow_withdrawn=True)
+        study, participant = _participant(site, session, slug, token, site.now(),
+                                          allow_withdrawn=True)
         current = P.stage(session, study, participant)
         if current != wanted:
             return stage_url(slug, current)
@@ -68,130 +70,22 @@ def _page_for(site: Site, request: Request, slug: str, wanted: str, extra=None) 
     return load
 
 
-# Added to the redirect that follows a new session cookie: a page that then arrives without the
-# cookie knows that the browser refused it (Safari before 18.4 or a "block all cookies" setting
-# inside MTurk's cross-site frame), and says so instead of "no session".
-NEW_SESSION_MARK = "new"
-_ENTRY_PARAMS = MTURK_KEYS + PROLIFIC_KEYS
-
-
-def _entry_ids(query) -> dict[str, str]:  # noqa: ANN001
-    """The platform ids of an entry link (what lets a new tab resume the same session)."""
-    return {k: v for k, v in query.items() if k in _ENTRY_PARAMS}
-
-
-def _after_new_cookie(url: str, entry_query=None) -> str:  # noqa: ANN001
-    return f"{url}?{urlencode({NEW_SESSION_MARK: '1', **_entry_ids(entry_query or {})})}"
-
-
-def _cookies_blocked(request: Request, site: Site, slug: str) -> Response:
-    kept = _entry_ids(request.query_params)
-    reopen = study_url(slug) + (f"?{urlencode(kept)}" if kept else "")
-    log.info("a new session's cookie did not come back (cookies blocked) on %s", request.url.path)
-    return site.render(request, "cookies.html", {"participant": None, "reopen_url": reopen,
-                                                 "resumes": bool(kept)}, 403)
-
-
 async def _show(request: Request, site: Site, slug: str, wanted: str, template: str,
                 extra=None) -> Response:
-    if request.cookies.get(COOKIE_NAME) is None and request.query_params.get(NEW_SESSION_MARK) == "1":
-        return _cookies_blocked(request, site, slug)
+    if cookie_refused(request):
+        return cookies_blocked(request, site, slug)
     result = await site.write(_page_for(site, request, slug, wanted, extra))
     if isinstance(result, str):
-        return _redirect(result)
+        return redirect(result)
     return site.render(request, template, result)
 
 
-async def _form(request: Request) -> dict[str, str]:
-    form = await request.form()
-    return {k: v for k, v in form.items() if isinstance(v, str)}
-
-
-def _check_csrf(site: Site, request: Request, form: dict[str, str]) -> str:
-    token = request.cookies.get(COOKIE_NAME)
-    if not token:
-        raise Forbidden(Msg.NO_SESSION)
-    if not verify_csrf_for_session(site.secret, token, form.get("csrf_token")):
-        raise Forbidden(Msg.BAD_CSRF)
-    return token
-
-
-def _limit_new_session(site: Site, request: Request) -> None:
-    key = address_key(request.client.host if request.client else None)
-    if not site.entry_limiter.allow(key):
-        minutes = max(1, round(site.entry_limiter.retry_after(key) / 60))
-        log.warning("refused a new session from %s: over %d per %.0f s", key,
-                    site.entry_limiter.limit, site.entry_limiter.window_s)
-        raise TooManyEntries(f"Too many new sessions were started from your network address; "
-                             f"please open the study link again in about {minutes} minutes.")
-
-
-@router.get("/study/{slug}", name="entry")
-async def entry(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    settings = site.settings
-    params = parse_entry(dict(request.query_params), allowed_turk_hosts=settings.turk_submit_hosts,
-                         development=settings.is_development)
-    cookie = request.cookies.get(COOKIE_NAME)
-
-    def run(session: Session) -> tuple[StudyContext, P.Entry, str | None]:
-        study = site.study(session, slug)
-        now = site.now()
-        outcome = P.enter(session, study, params, cookie, now)
-        if outcome.participant is not None and outcome.participant.created_at == now:
-            _limit_new_session(site, request)  # a newcomer: undone (rolled back) if over the limit
-        current = P.stage(session, study, outcome.participant) if outcome.participant else None
-        return study, outcome, current
-
-    study, outcome, current = await site.write(run)
-    context = {"study": study, "definition": study.definition, "participant": None}
-    if outcome.kind == "preview":
-        return site.render(request, "preview.html", context)
-    if outcome.kind == "refused":
-        return site.render(request, "message.html", {**context, "heading": "Thank you",
-                           "message": Msg.REPEAT_WORKER, "platform": params.platform}, 403)
-    if outcome.kind == "other_attempt":
-        log.warning("refused to resume a known %s worker with another %s and no session cookie",
-                    params.platform, "assignment" if params.platform == "mturk" else "session id")
-        message = (Msg.OTHER_ATTEMPT_MTURK if params.platform == "mturk"
-                   else Msg.OTHER_ATTEMPT_PROLIFIC)
-        return site.render(request, "message.html", {**context, "heading": "Session already open",
-                           "message": message, "platform": None}, 409)
-    if outcome.kind in ("full", "closed"):
-        message = Msg.STUDY_FULL if outcome.kind == "full" else Msg.STUDY_CLOSED
-        return site.render(request, "message.html", {**context, "heading": "Study not open",
-                           "message": message, "platform": params.platform}, 409)
-    if outcome.kind == "start":
-        return site.render(request, "welcome.html",
-                           {**context, "start_token": csrf_for_start(site.secret, slug),
-                            "start_url": study_url(slug, "start")})
-    if outcome.session_token:
-        response = _redirect(_after_new_cookie(stage_url(slug, current), request.query_params))
-        site.set_session_cookie(request, response, slug, outcome.session_token)
-        return response
-    return _redirect(stage_url(slug, current))
-
-
-@router.post("/study/{slug}/start", name="start")
-async def start(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    form = await _form(request)
-    if not verify_csrf_for_start(site.secret, slug, form.get("start_token")):
-        raise Forbidden(Msg.BAD_CSRF)
-    cookie = request.cookies.get(COOKIE_NAME)
-
-    def run(session: Session) -> str | None:
-        study = site.study(session, slug)
-        if P.find_participant(session, study, cookie) is not None:
-            return None  # pressed Start twice: keep the session already made
-        _limit_new_session(site, request)
-        _, token = P.start_direct(session, study, site.now())
-        return token
-
-    token = await site.write(run)
-    if not token:
-        return _redirect(study_url(slug, "consent"))
-    response = _redirect(_after_new_cookie(study_url(slug, "consent")))
-    site.set_session_cookie(request, response, slug, token)
-    return response
+def _located(site: Site, slug: str, token: str | None):  # noqa: ANN202
+    """A read of the study, the participant (withdrawn or not) and the step they are at."""
+    def run(session: Session) -> tuple[StudyContext, Participant, str]:
+        study, participant = _participant(site, session, slug, token, allow_withdrawn=True)
+        return study, participant, P.stage(session, study, participant)
+    return run
 
 
 @router.get("/study/{slug}/consent", name="consent")
@@ -201,15 +95,14 @@ async def consent_page(slug: str, request: Request, site: Site = Depends(get_sit
 
 @router.post("/study/{slug}/consent")
 async def consent_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    form = await _form(request)
-    token = _check_csrf(site, request, form)
+    form = await form_fields(request)
+    token = check_csrf(site, request, form)
     decision = form.get("decision")
     if decision not in ("agree", "decline"):
         raise Invalid("Please choose whether you agree to take part.")
 
     def run(session: Session) -> tuple[StudyContext, str, str | None]:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
+        study, participant = _participant(site, session, slug, token, site.now())
         platform = participant.platform
         if decision == "decline":
             P.decline_consent(session, study, participant)
@@ -233,7 +126,7 @@ async def consent_submit(slug: str, request: Request, site: Site = Depends(get_s
     if outcome == "full":
         return site.render(request, "message.html", {**context, "heading": "Study not open",
                            "message": Msg.STUDY_FULL}, 409)
-    return _redirect(stage_url(slug, outcome))
+    return redirect(stage_url(slug, outcome))
 
 
 def _instructions_extra(site: Site, token: str | None):  # noqa: ANN202
@@ -279,13 +172,10 @@ async def instructions_page(slug: str, request: Request, site: Site = Depends(ge
 
 @router.post("/study/{slug}/instructions")
 async def instructions_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    form = await _form(request)
-    token = _check_csrf(site, request, form)
-    answers = {k.removeprefix("q_"): v for k, v in form.items() if k.startswith("q_")}
+    token, answers = await posted_answers(site, request, "q_")
 
     def run(session: Session) -> Any:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
+        study, participant = _participant(site, session, slug, token, site.now())
         if P.stage(session, study, participant) != Stage.INSTRUCTIONS:
             return stage_url(slug, P.stage(session, study, participant))
         wrong = P.check_comprehension(session, study, participant, answers, site.now())
@@ -298,7 +188,7 @@ async def instructions_submit(slug: str, request: Request, site: Site = Depends(
 
     result = await site.write(run)
     if isinstance(result, str):
-        return _redirect(result)
+        return redirect(result)
     return site.render(request, "instructions.html", result, 422)
 
 
@@ -321,13 +211,8 @@ async def task_page(slug: str, request: Request, site: Site = Depends(get_site))
 
 @router.get("/study/{slug}/next", name="next")
 async def next_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    token = request.cookies.get(COOKIE_NAME)
-
-    def run(session: Session) -> str:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, allow_withdrawn=True)
-        return stage_url(slug, P.stage(session, study, participant))
-    return _redirect(await site.read(run))
+    _, _, current = await site.read(_located(site, slug, request.cookies.get(COOKIE_NAME)))
+    return redirect(stage_url(slug, current))
 
 
 @router.get("/study/{slug}/questionnaire", name="questionnaire")
@@ -338,13 +223,10 @@ async def questionnaire_page(slug: str, request: Request, site: Site = Depends(g
 
 @router.post("/study/{slug}/questionnaire")
 async def questionnaire_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    form = await _form(request)
-    token = _check_csrf(site, request, form)
-    answers = {k.removeprefix("a_"): v for k, v in form.items() if k.startswith("a_")}
+    token, answers = await posted_answers(site, request, "a_")
 
     def run(session: Session) -> Any:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, site.now())
+        study, participant = _participant(site, session, slug, token, site.now())
         current = P.stage(session, study, participant)
         if current != Stage.QUESTIONNAIRE:
             return stage_url(slug, current)
@@ -352,13 +234,12 @@ async def questionnaire_submit(slug: str, request: Request, site: Site = Depends
         return stage_url(slug, Stage.DONE)
 
     try:
-        return _redirect(await site.write(run))
+        return redirect(await site.write(run))
     except Invalid as exc:
         message = exc.message
 
         def again(session: Session) -> Any:
-            study = site.study(session, slug)
-            participant = P.authenticate(session, study, token)
+            study, participant = _participant(site, session, slug, token)
             return {**_base(study, participant, site, token), "given": answers,
                     "error": message}
         return site.render(request, "questionnaire.html", await site.read(again), 422)
@@ -386,36 +267,26 @@ async def done_page(slug: str, request: Request, site: Site = Depends(get_site))
 @router.get("/study/{slug}/withdraw", name="withdraw")
 async def withdraw_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
     token = request.cookies.get(COOKIE_NAME)
-
-    def run(session: Session) -> Any:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, allow_withdrawn=True)
-        if P.stage(session, study, participant) == Stage.WITHDRAWN:
-            return stage_url(slug, Stage.WITHDRAWN)
-        return _base(study, participant, site, token)
-
-    result = await site.read(run)
-    if isinstance(result, str):
-        return _redirect(result)
-    return site.render(request, "withdraw.html", result)
+    study, participant, current = await site.read(_located(site, slug, token))
+    if current == Stage.WITHDRAWN:
+        return redirect(stage_url(slug, Stage.WITHDRAWN))
+    return site.render(request, "withdraw.html", _base(study, participant, site, token))
 
 
 @router.post("/study/{slug}/withdraw")
 async def withdraw_submit(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
-    form = await _form(request)
-    token = _check_csrf(site, request, form)
+    form = await form_fields(request)
+    token = check_csrf(site, request, form)
 
     def run(session: Session) -> None:
-        study = site.study(session, slug)
-        participant = P.authenticate(session, study, token, allow_withdrawn=True)
+        study, participant = _participant(site, session, slug, token, allow_withdrawn=True)
         P.withdraw(session, study, participant, site.now())
 
     await site.write(run)
-    return _redirect(stage_url(slug, Stage.WITHDRAWN))
+    return redirect(stage_url(slug, Stage.WITHDRAWN))
 
 
 @router.get("/study/{slug}/withdrawn", name="withdrawn")
 async def withdrawn_page(slug: str, request: Request, site: Site = Depends(get_site)) -> Response:
     return await _show(request, site, slug, Stage.WITHDRAWN, "withdrawn.html",
                        lambda s, st, p: {"withdraw_url": None})
-

@@ -12,51 +12,34 @@ and ``trials`` scored videos of it. ``design = "within"`` shows every participan
 one block of ``trials_per_block`` scored videos per condition, in a counterbalanced order
 (``app.participant.blocks``); such a study sets ``trials_per_block`` instead of ``trials``.
 
-Conditions with more factors than the algorithm. A condition is a combination of an algorithm,
-a team size, a clutter level and a video length. Without a ``[factors]`` table every condition
-is one algorithm, shown with the study-wide ``n_agents``, ``[video] clutter`` and ``[video]
-seconds`` (today's studies, whose conditions are named by their algorithm alone). A ``[factors]``
-table lists two or more levels of any of ``n_agents``, ``clutter`` and ``seconds``; the
-conditions are then every combination of an algorithm of ``conditions`` with one level of each
-listed factor (a full factorial design)::
-
-    conditions = ["scripted_pd", "ours"]
-    [factors]
-    clutter = ["none", "high"]          # 2 algorithms x 2 clutter levels = 4 conditions
-
-A factor listed in ``[factors]`` is not also set study-wide (``n_agents``, ``[video] clutter``,
-``[video] seconds``); those that are not listed keep the study-wide value for every condition.
-Each condition is named by its algorithm and its levels of the listed factors, in the order
-n_agents, clutter, seconds, joined by ``/``: ``ours/12-agents``, ``ours/high-clutter``,
-``ours/no-clutter/10s`` (``condition_specs``). The name is what the database, the monitor and
-every export call the condition; the exports add its algorithm, n_agents, clutter and seconds
-in columns of their own.
+A ``[factors]`` table crosses the algorithms with team sizes, clutter levels and video lengths;
+how conditions are then made and named is ``app.study.conditions``.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
-__all__ = ["ConditionSpec", "Factors", "StudyDefinition", "ScoreRule", "condition_name",
-           "load_study_definition"]
+from app.study.conditions import (
+    FACTORS,
+    ClutterLevel,
+    ConditionSpec,
+    Factors,
+    StrictModel,
+    condition_name,
+)
 
-FACTORS = ("n_agents", "clutter", "seconds")
-ClutterLevel = Literal["none", "medium", "high"]
+__all__ = ["StudyDefinition", "ScoreRule", "load_study_definition"]
 
 SLUG_PATTERN = r"^[a-z0-9][a-z0-9-]{0,62}$"
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class VideoSpec(_Strict):
+class VideoSpec(StrictModel):
     seconds: float = Field(5.0, gt=0, le=60)
     fps: int = Field(30, ge=1, le=120)
     size: int = Field(480, ge=32, le=2048)
@@ -68,97 +51,7 @@ class VideoSpec(_Strict):
     clutter: ClutterLevel = "none"
 
 
-@dataclass(frozen=True)
-class ConditionSpec:
-    """One condition: what its videos show (see the module docstring)."""
-
-    name: str
-    algorithm: str
-    n_agents: int
-    clutter: str
-    seconds: float
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "algorithm": self.algorithm, "n_agents": self.n_agents,
-                "clutter": self.clutter, "seconds": float(self.seconds)}
-
-    @staticmethod
-    def from_dict(raw: dict[str, Any]) -> ConditionSpec:
-        return ConditionSpec(name=str(raw["name"]), algorithm=str(raw["algorithm"]),
-                             n_agents=int(raw["n_agents"]), clutter=str(raw["clutter"]),
-                             seconds=float(raw["seconds"]))
-
-
-_CLUTTER_WORD = {"none": "no-clutter", "medium": "medium-clutter", "high": "high-clutter"}
-
-
-def condition_name(algorithm: str, levels: dict[str, Any]) -> str:
-    """A condition's name: the algorithm, then each varied factor's level (``levels`` holds only
-    the factors that vary), e.g. ``ours/12-agents/high-clutter/10s``."""
-    parts = [algorithm]
-    if "n_agents" in levels:
-        parts.append(f"{int(levels['n_agents'])}-agents")
-    if "clutter" in levels:
-        parts.append(_CLUTTER_WORD[levels["clutter"]])
-    if "seconds" in levels:
-        parts.append(f"{float(levels['seconds']):g}s")
-    return "/".join(parts)
-
-
-def _distinct_levels(name: str, values: tuple[Any, ...] | None) -> tuple[Any, ...] | None:
-    if values is None:
-        return None
-    if len(values) < 2:
-        raise ValueError(f"a factor needs at least two levels (one level is a study-wide "
-                         f"setting: set {'[video] ' if name != 'n_agents' else ''}{name} instead)")
-    seen: set[Any] = set()
-    for value in values:
-        if value in seen:
-            raise ValueError(f"{value!r} is listed twice: two conditions would be identical")
-        seen.add(value)
-    return values
-
-
-class Factors(_Strict):
-    """Factors crossed with the algorithms; each lists two or more levels (None: not varied)."""
-
-    n_agents: tuple[Annotated[int, Field(ge=2, le=20)], ...] | None = None
-    clutter: tuple[ClutterLevel, ...] | None = None
-    seconds: tuple[Annotated[float, Field(gt=0, le=60)], ...] | None = None
-
-    @model_validator(mode="before")
-    @classmethod
-    def _known(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            unknown = sorted(set(data) - set(FACTORS))
-            if unknown:
-                raise ValueError(
-                    f"unknown factor {', '.join(map(repr, unknown))}; the factors a condition can "
-                    f"vary are {', '.join(FACTORS)} (the algorithms are the conditions list)")
-        return data
-
-    @field_validator("n_agents", "clutter", "seconds")
-    @classmethod
-    def _levels(cls, value: tuple[Any, ...] | None, info: Any) -> tuple[Any, ...] | None:
-        value = _distinct_levels(info.field_name, value)
-        if info.field_name == "seconds" and value is not None:
-            names = [f"{float(v):g}" for v in value]
-            if len(set(names)) != len(names):
-                raise ValueError(f"levels {list(value)} are too close: two conditions would have "
-                                 f"the same name ({', '.join(n + 's' for n in names)})")
-        return value
-
-    @property
-    def varied(self) -> dict[str, tuple[Any, ...]]:
-        """The listed factors and their levels, in the order n_agents, clutter, seconds."""
-        return {f: getattr(self, f) for f in FACTORS if getattr(self, f) is not None}
-
-    @property
-    def combinations(self) -> int:
-        return math.prod(len(v) for v in self.varied.values())
-
-
-class ScoreRule(_Strict):
+class ScoreRule(StrictModel):
     """Points for a correct answer from the time left on the countdown; a wrong answer scores 0.
 
     ``rounding="ceil"`` is the authors' countdown in whole seconds: the counter starts at
@@ -185,7 +78,7 @@ class ScoreRule(_Strict):
         return int(round(per_second * max(whole, 0)))
 
 
-class Confidence(_Strict):
+class Confidence(StrictModel):
     min: int = 0
     max: int = 100
     start: int = 50
@@ -201,17 +94,17 @@ class Confidence(_Strict):
         return self
 
 
-class Assignment(_Strict):
+class Assignment(StrictModel):
     participants_per_condition: int | None = Field(30, ge=1)
     active_minutes: float = Field(30.0, gt=0)
 
 
-class Consent(_Strict):
+class Consent(StrictModel):
     version: str = Field(min_length=1, max_length=64)
     text: str = Field(min_length=1)
 
 
-class ComprehensionQuestion(_Strict):
+class ComprehensionQuestion(StrictModel):
     key: str = Field(pattern=r"^[a-z0-9_]{1,32}$")
     question: str
     options: tuple[str, ...] = Field(min_length=2)
@@ -225,14 +118,14 @@ class ComprehensionQuestion(_Strict):
         return self
 
 
-class Question(_Strict):
+class Question(StrictModel):
     key: str = Field(pattern=r"^[a-z0-9_]{1,32}$")
     question: str
     required: bool = True
     max_length: int = Field(2000, ge=1, le=20_000)
 
 
-class Completion(_Strict):
+class Completion(StrictModel):
     """The code shown at the end: a random code per participant (MTurk, direct), and the Prolific
     study's fixed completion code for the Prolific redirect (set it from Prolific's study page)."""
 
@@ -241,7 +134,7 @@ class Completion(_Strict):
     prolific_code: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
 
 
-class StudyDefinition(_Strict):
+class StudyDefinition(StrictModel):
     name: str = Field(pattern=SLUG_PATTERN)
     title: str = Field(min_length=1, max_length=200)
     description: str = "Watch short videos of a robot team and guess which robot is the leader."
@@ -267,7 +160,7 @@ class StudyDefinition(_Strict):
     seed: int | None = Field(None, ge=0)  # None: a secret random seed (app.study.seeds)
     stimuli: Path | None = None
     video: VideoSpec = VideoSpec()
-    # Factors crossed with the algorithms (module docstring); empty: a condition is an algorithm.
+    # Factors crossed with the algorithms (app.study.conditions); empty: a condition is an algorithm.
     factors: Factors = Factors()
     score: ScoreRule = ScoreRule()
     confidence: Confidence = Confidence()
@@ -294,7 +187,7 @@ class StudyDefinition(_Strict):
     def condition_specs(self, algorithms: tuple[str, ...] | list[str]) -> tuple[ConditionSpec, ...]:
         """Every condition: algorithm by algorithm, then each factor's levels in the order the
         file lists them, the factors taken as n_agents, clutter, seconds (seconds varying
-        fastest); named as the module docstring says."""
+        fastest); named as ``app.study.conditions`` says."""
         varied = self.factors.varied
         combos: list[dict[str, Any]] = [{}]
         for factor, levels in varied.items():

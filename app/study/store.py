@@ -24,7 +24,8 @@ from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from app.storage.models import Condition, Participant, Stimulus, Study
-from app.study.definition import ConditionSpec, StudyDefinition
+from app.study.conditions import ConditionSpec
+from app.study.definition import StudyDefinition
 from app.study.stimulus_set import StimulusSet
 
 __all__ = ["StudyContext", "StudyRegistry", "resolve_conditions", "sync_study"]
