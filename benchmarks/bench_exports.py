@@ -32,9 +32,9 @@ from app.study.definition import load_study_definition  # noqa: E402
 from app.study.stimulus_set import load_stimulus_set  # noqa: E402
 from app.study.store import StudyContext, sync_study  # noqa: E402
 from app.web.main import create_app  # noqa: E402
-from tests.app.conftest import make_settings, write_study_file  # noqa: E402
 from tests.app.fakeset import write_fake_stimulus_set  # noqa: E402
-from tests.app.test_researcher import sign_in  # noqa: E402
+from tests.app.researcher_client import sign_in  # noqa: E402
+from tests.app.study_env import make_settings, write_study_file  # noqa: E402
 
 ALGORITHMS = ("scripted_pd", "zheng", "naive", "ours", "cotrained", "random")
 
@@ -93,10 +93,8 @@ def main() -> int:
     url = args.database_url or f"sqlite:///{tmp / 'db.sqlite3'}"
     upgrade(url)
     conditions = "[" + ", ".join(f'"{a}"' for a in algorithms) + "]"
-    study_file = write_study_file(tmp / "study.toml", tmp / "set", demos=3, trials=50,
-                                  conditions=conditions)
-    study_file.write_text(study_file.read_text().replace("participants_per_condition = 3",
-                                                         "participants_per_condition = 1000"))
+    study_file = write_study_file(tmp / "study.toml", tmp / "set", per_condition=1000, demos=3,
+                                  trials=50, conditions=conditions)
     db = Database(url)
     with db.write() as session:
         study = StudyContext.from_row(sync_study(session, load_study_definition(study_file),

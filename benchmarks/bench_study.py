@@ -24,13 +24,12 @@ import os
 import random
 import re
 import secrets
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 import uuid
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,7 +38,9 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.app.fakeset import free_port, write_study_file  # noqa: E402
+from tests.app.live_server import ServeProcess  # noqa: E402
+from tests.app.scratch_db import scratch_database  # noqa: E402
+from tests.app.study_env import write_bench_study  # noqa: E402
 
 PG_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
@@ -58,10 +59,6 @@ class Stats:
     completed: int = 0
     first_answer: float | None = None
     last_answer: float | None = None
-
-
-def write_study(folder: Path, demos: int, trials: int, participants: int) -> Path:
-    return write_study_file(folder, SLUG, "Benchmark study", demos, trials, participants)
 
 
 class Participant:
@@ -130,7 +127,7 @@ class Participant:
             query = (f"?assignmentId=A{secrets.token_hex(6).upper()}&hitId=BENCH&workerId="
                      f"W{secrets.token_hex(6).upper()}&turkSubmitTo=https://workersandbox.mturk.com")
             await self.page(query)
-            await self.form("/consent", {"consent_version": "1", "decision": "agree"})
+            await self.form("/consent", {"consent_version": "v1", "decision": "agree"})
             await self.page("/instructions")
             await self.form("/instructions", {"q_stop": "0"})
             await self.page("/task")
@@ -161,33 +158,18 @@ class Participant:
                 self.stats.completed += 1
 
 
-def start_server(folder: Path, study: Path, database_url: str | None, port: int,
-                 workers: int = 1) -> subprocess.Popen:
+def start_server(folder: Path, study: Path, database_url: str | None,
+                 workers: int = 1) -> ServeProcess:
+    """``leaderid serve`` of the study on a free port, once it answers."""
     env = {**os.environ, "LEADERID_DATA_DIR": str(folder / "data"), "LEADERID_ENV": "development",
            "LEADERID_SECRET_KEY": "bench", "LEADERID_RESEARCHER_TOKEN": "bench",
            "LEADERID_ENTRY_RATE_LIMIT": "0"}  # every simulated participant comes from 127.0.0.1
     env.pop("DATABASE_URL", None)
     if database_url:
         env["DATABASE_URL"] = database_url
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-                             "--study", str(study), "--workers", str(workers)], cwd=folder, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    deadline = time.time() + 120
-    output = []
-    while time.time() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            raise RuntimeError("server exited:\n" + "".join(output))
-        output.append(line)
-        if "Press Ctrl+C" in line:
-            break
-    for _ in range(100):
-        try:
-            httpx.get(f"http://127.0.0.1:{port}/static/style.css", timeout=2)
-            return proc
-        except httpx.TransportError:
-            time.sleep(0.1)
-    raise RuntimeError("server did not answer")
+    server = ServeProcess(folder, ["--study", str(study), "--workers", str(workers)], env)
+    server.start()
+    return server
 
 
 def _stat(pid: int) -> list[str]:
@@ -213,14 +195,6 @@ def cpu_seconds(pid: int) -> float:
         total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
         todo += children.get(current, [])
     return total
-
-
-def stop_server(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
 
 
 def stored_answers(url: str) -> tuple[int, int, int]:
@@ -260,36 +234,24 @@ async def drive(base: str, n: int, think: float, seed: int, ramp: float) -> tupl
 
 
 def run_backend(backend: str, args: argparse.Namespace) -> dict:
-    from sqlalchemy import create_engine, text
-
     folder = Path(tempfile.mkdtemp(prefix=f"leaderid-bench-{backend}-"))
-    study = write_study(folder, args.demos, args.trials, args.participants)
-    database_url = None
-    admin = None
-    if backend == "postgres":
-        name = f"leaderid_bench_{uuid.uuid4().hex[:8]}"
-        admin = create_engine(PG_ADMIN, isolation_level="AUTOCOMMIT")
-        with admin.connect() as conn:
-            conn.execute(text(f'CREATE DATABASE "{name}"'))
-        database_url = f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
-    port = free_port()
+    study = write_bench_study(folder, SLUG, "Benchmark study", args.demos, args.trials,
+                              args.participants)
     workers = args.workers if backend == "postgres" else 1
-    proc = start_server(folder, study, database_url, port, workers)
-    try:
-        cpu_before, client_before = cpu_seconds(proc.pid), time.process_time()
-        stats, wall = asyncio.run(drive(f"http://127.0.0.1:{port}", args.participants, args.think,
-                                        args.seed, args.ramp))
-        server_cpu = cpu_seconds(proc.pid) - cpu_before
-        client_cpu = time.process_time() - client_before
-    finally:
-        stop_server(proc)
-    url = database_url or f"sqlite:///{folder / 'data' / 'leaderid.sqlite3'}"
-    stored, distinct, completed = stored_answers(url)
-    if admin is not None:
-        with admin.connect() as conn:
-            conn.execute(text(f"SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '{name}'"))
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}"'))
-        admin.dispose()
+    database = scratch_database(PG_ADMIN, "leaderid_bench") if backend == "postgres" else nullcontext()
+    with database as database_url:
+        server = start_server(folder, study, database_url, workers)
+        try:
+            pid = server.proc.pid
+            cpu_before, client_before = cpu_seconds(pid), time.process_time()
+            stats, wall = asyncio.run(drive(server.base, args.participants, args.think,
+                                            args.seed, args.ramp))
+            server_cpu = cpu_seconds(pid) - cpu_before
+            client_cpu = time.process_time() - client_before
+        finally:
+            server.stop()
+        url = database_url or f"sqlite:///{folder / 'data' / 'leaderid.sqlite3'}"
+        stored, distinct, completed = stored_answers(url)
     if args.plot:
         plot(stats, backend, args.plot.with_name(f"{args.plot.stem}_{backend}{args.plot.suffix}"))
     span = (stats.last_answer or 0) - (stats.first_answer or 0)

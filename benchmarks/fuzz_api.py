@@ -9,12 +9,12 @@ with the study's slug (and, mostly, a valid CSRF header), or in that session aim
 participant's current trial; researcher routes also with a signed-in researcher. A participant who
 finishes, withdraws or declines is replaced by a new one.
 
-Checked for every response: status < 500; a 4xx carries a message (JSON ``{"detail": "…"}`` with
-a non-empty text for the API, media and researcher downloads; a page with a heading and text for
-people), and never a traceback.
+Checked for every response (``tests/app/response_checks.py``): status < 500; a 4xx carries a
+message (JSON ``{"detail": "…"}`` with a non-empty text for the API, media and researcher
+downloads; a page with a heading and text for people), and never a traceback.
 
     python benchmarks/fuzz_api.py                 # 5000 cases, prints the figures
-    python benchmarks/fuzz_api.py --cases 20000 --seed 3
+    python benchmarks/fuzz_api.py --cases 20000 --seed 3 --json fuzz.json
 
 ``tests/app/test_reliability_fuzz.py`` runs it in CI with fewer cases.
 """
@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import shutil
 import sys
 import tempfile
@@ -39,10 +38,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from tests.app.researcher_client import signed_in  # noqa: E402
+from tests.app.response_checks import check_response  # noqa: E402
+
 __all__ = ["FuzzReport", "fuzz_app", "fuzz_fresh_site"]
 
-JSON_PATHS = re.compile(r"/api/|/media/")  # as app.web.errors answers them; the rest are pages
-TRACEBACK = re.compile(r"Traceback|File \"/|sqlalchemy\.|psycopg\.|Internal Server Error")
 FORM_KEYS = ("csrf_token", "start_token", "form_token", "decision", "consent_version", "q_stop",
              "a_differences", "token")
 
@@ -72,31 +72,6 @@ class FuzzReport:
                 f"{self.seconds:.1f} s ({self.request_seconds:.1f} s in requests)")
 
 
-def check_response(path: str, response: Any) -> str | None:
-    """What is wrong with this response, or None."""
-    status = response.status_code
-    if status >= 500:
-        return f"{status} {response.text[:300]}"
-    if status < 400:
-        return None
-    if TRACEBACK.search(response.text[:20000]):
-        return f"traceback-like text in a {status}: {response.text[:300]}"
-    kind = response.headers.get("content-type", "")
-    if response.request.method == "HEAD":
-        return None  # no body by definition; the status says it
-    if JSON_PATHS.search(path) or kind.startswith("application/json"):
-        try:
-            detail = response.json().get("detail")
-        except (ValueError, AttributeError):
-            return f"{status} without a JSON detail: {response.text[:200]}"
-        if not isinstance(detail, str) or len(detail.strip()) < 8:
-            return f"{status} with an empty or unclear detail: {response.text[:200]}"
-        return None
-    if "text/html" not in kind or "<h1>" not in response.text or TRACEBACK.search(response.text):
-        return f"{status} page without a heading and message: {response.text[:200]}"
-    return None
-
-
 class FuzzSite:
     """The app, a signed-in researcher, and the participant whose session the cases borrow."""
 
@@ -110,12 +85,7 @@ class FuzzSite:
         self.dirty = True
         self.participants = 0
         self.raw = TestClient(app, raise_server_exceptions=False)
-        self.researcher = TestClient(app, raise_server_exceptions=False)
-        form = re.search(r'name="form_token" value="([^"]+)"',
-                         self.researcher.get("/researcher/sign-in").text).group(1)
-        signed = self.researcher.post("/researcher/sign-in", follow_redirects=False,
-                                      data={"form_token": form, "token": researcher_token})
-        assert signed.status_code == 303, signed.text
+        self.researcher = signed_in(app, researcher_token)
 
     def new_person(self) -> None:
         from tests.app.flow import Person
@@ -306,17 +276,16 @@ def fuzz_app(app: Any, slug: str, researcher_token: str, cases: int, seed: int =
 def fuzz_fresh_site(folder: Path, cases: int, seed: int = 0) -> FuzzReport:
     """A throw-away SQLite site with the tiny test stimulus set, fuzzed with ``cases`` requests."""
     from app.storage.migrate import upgrade
+    from app.web.limits import RateLimiter
     from tests.app.fakeset import write_fake_stimulus_set
-    from tests.app.research_env import build_roomy_env
+    from tests.app.study_env import build_env
 
     folder.mkdir(parents=True, exist_ok=True)
     stimuli = folder / "set"
     write_fake_stimulus_set(stimuli, ("scripted_pd", "naive"), demos=1, trials=2, seconds=2.0)
     url = f"sqlite:///{folder / 'db.sqlite3'}"
     upgrade(url)
-    env = build_roomy_env(folder, url, stimuli, per_condition=100_000)
-    from app.web.limits import RateLimiter
-
+    env = build_env(folder, url, stimuli, per_condition=100_000)
     env.client.app.state.site.entry_limiter = RateLimiter(0, 1)  # its participants share one address
     try:
         with env.client:
@@ -330,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=5000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args(argv)
     folder = Path(tempfile.mkdtemp(prefix="leaderid-fuzz-"))
     try:
@@ -341,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {n:6d}  {label}")
     for failure in report.failures[:30]:
         print("  FAILURE:", failure)
+    if args.json:
+        args.json.write_text(json.dumps({**vars(report), "failed": report.failed}, indent=2))
     return 1 if report.failures else 0
 
 

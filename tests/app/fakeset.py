@@ -1,4 +1,4 @@
-"""A small, real stimulus set for the site's tests and benchmark (manifest per API.md + tiny videos).
+"""A small, real stimulus set for the site's tests and benchmarks (manifest per API.md + tiny videos).
 
 The videos are genuine WebM/MP4 files written with imageio (a few grey dots drifting on black), so
 browsers can play and seek them; they carry no information about the leader.
@@ -96,47 +96,3 @@ def write_fake_stimulus_set(out_dir: Path, algorithms: tuple[str, ...] = ("scrip
     path.write_text(json.dumps(manifest, indent=1))
     return path
 
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now."""
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def write_study_file(folder: Path, slug: str, title: str, demos: int, trials: int, participants: int) -> Path:
-    """A fake two-condition stimulus set and a study definition over it (benchmarks and crash test)."""
-    import textwrap
-
-    stimuli = folder / "stimuli"
-    write_fake_stimulus_set(stimuli, ("scripted_pd", "naive"), demos=demos, trials=trials,
-                            seconds=2.0, share_media=True)
-    path = folder / f"{slug}.toml"
-    path.write_text(textwrap.dedent(f"""
-        name = "{slug}"
-        title = "{title}"
-        conditions = ["scripted_pd", "naive"]
-        demos = {demos}
-        trials = {trials}
-        stimuli = "{stimuli}"
-
-        [assignment]
-        participants_per_condition = {participants}
-
-        [consent]
-        version = "1"
-        text = "{title} consent."
-
-        [[comprehension]]
-        key = "stop"
-        question = "How do you stop the video?"
-        options = ["Space", "Wait"]
-        answer = 0
-
-        [[questionnaire]]
-        key = "differences"
-        question = "What differences did you observe between the leader and the others?"
-        """))
-    return path

@@ -1,9 +1,11 @@
-"""A scripted participant for the HTTP tests: one TestClient (one cookie jar) per person."""
+"""A scripted participant for the HTTP tests: one TestClient (one cookie jar) per person, and a
+whole session of one answered from the database's own leaders."""
 
 from __future__ import annotations
 
 import re
 import secrets
+from collections.abc import Callable
 from typing import Any
 
 from fastapi.testclient import TestClient
@@ -111,3 +113,35 @@ class Person:
     def questionnaire(self, text: str = "The leader moved first.") -> Response:
         csrf = self.page_csrf("/questionnaire")
         return self.post_form("/questionnaire", {"csrf_token": csrf, "a_differences": text})
+
+
+def wrong_label(leader: int) -> int:
+    """A robot that is not the leader."""
+    return 1 if leader != 1 else 2
+
+
+def leaders(env: Any) -> dict[str, tuple[int, str]]:
+    """Per trial token: (true leader, stimulus role), read from the database (the test's oracle)."""
+    from sqlalchemy import select
+
+    from app.storage.models import Stimulus, Trial
+
+    with env.db.read() as s:
+        rows = s.execute(select(Trial.token, Stimulus.leader_label, Stimulus.role)
+                         .join(Stimulus, Trial.stimulus_id == Stimulus.id)).all()
+    return {token: (leader, role) for token, leader, role in rows}
+
+
+def complete_session(env: Any, choose: Callable[[int, str, int], int]) -> None:
+    """One new participant through a whole session; ``choose(leader, role, n)`` is the answer to the
+    n-th trial (0-based) given its true leader and stimulus role."""
+    person = Person(env.client.app)
+    person.begin()
+    known = leaders(env)
+    n = 0
+    while (trial := person.trial().json()["trial"]) is not None:
+        leader, role = known[trial["token"]]
+        assert person.stop(trial["token"]).status_code == 200
+        assert person.answer(trial["token"], choose(leader, role, n)).status_code == 200
+        n += 1
+    assert person.questionnaire().status_code == 303

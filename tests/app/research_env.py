@@ -1,52 +1,28 @@
-"""Helpers of the researcher-side tests: the study of conftest.py with room for ten participants
-per condition (``roomy``), and simulated participants who play it."""
+"""Helpers of the researcher-side tests: the test study with room for ten participants per
+condition (``roomy``), and simulated participants who play it."""
 
 from __future__ import annotations
 
 import random
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from datetime import timedelta
 from pathlib import Path
 
-from fastapi.testclient import TestClient
 from sqlalchemy import func, select, update
 
-from app.storage.db import Database
 from app.storage.models import Participant, utcnow
-from app.study.definition import load_study_definition
-from app.study.stimulus_set import load_stimulus_set
-from app.study.store import StudyContext, sync_study
-from app.web.main import create_app
-from tests.app.conftest import Env, make_settings, write_study_file
 from tests.app.flow import Person
+from tests.app.study_env import Env, running_env
 
 FORMULA = "=HYPERLINK(\"http://x\",\"y\")"
 WORKER = "WORKERSECRET42"
 
 
-def build_roomy_env(tmp: Path, url: str, stimuli: Path, per_condition: int = 10,
-                    **overrides: object) -> Env:
-    path = write_study_file(tmp / "study.toml", stimuli, **overrides)
-    text = path.read_text().replace("participants_per_condition = 3",
-                                    f"participants_per_condition = {per_condition}")
-    path.write_text(text)
-    settings = make_settings(tmp, url, path)
-    db = Database(url, pool_size=5, max_overflow=5)
-    definition = load_study_definition(path)
-    with db.write() as session:
-        study = StudyContext.from_row(sync_study(session, definition, load_stimulus_set(stimuli)))
-    client = TestClient(create_app(settings, db), raise_server_exceptions=False)
-    return Env(settings, db, definition, study, client, tmp)
-
-
-@contextmanager
-def roomy(tmp: Path, url: str, stimuli: Path, **kwargs: object) -> Iterator[Env]:
-    """A running roomy study (each test module wraps this in its ``roomy_env`` fixture)."""
-    built = build_roomy_env(tmp, url, stimuli, **kwargs)
-    with built.client:
-        yield built
-    built.db.dispose()
+def roomy(tmp: Path, url: str, stimuli: Path, per_condition: int = 10,
+          **overrides: object) -> AbstractContextManager[Env]:
+    """The test study with room for ``per_condition`` participants per condition, running for the
+    block (each test module wraps this in its ``roomy_env`` fixture)."""
+    return running_env(tmp, url, stimuli, per_condition=per_condition, **overrides)
 
 
 def play(person: Person, rng: random.Random, n: int | None = None) -> int:

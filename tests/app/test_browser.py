@@ -4,111 +4,22 @@ completion code; then the database is checked."""
 
 from __future__ import annotations
 
-import os
 import re
-import socket
-import threading
-import time
-from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 from sqlalchemy import select
 
 from app.storage.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
-from tests.app.conftest import Env, build_env
-from tests.app.needs import CHROMIUM, missing
+from tests.app.chromium import (
+    current_leader,
+    enter_direct,
+    finish,
+    launch,
+    play_and_answer,
+    playwright_api,
+)
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-@pytest.fixture
-def live(tmp_path: Path, sqlite_url: str, fake_set: Path) -> Iterator[tuple[Env, str]]:
-    import uvicorn
-
-    env = build_env(tmp_path, sqlite_url, fake_set, conditions='["scripted_pd"]')
-    port = _free_port()
-    server = uvicorn.Server(uvicorn.Config(env.client.app, host="127.0.0.1", port=port,
-                                           log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.time() + 20
-    while not server.started and time.time() < deadline:
-        time.sleep(0.05)
-    assert server.started, "uvicorn did not start"
-    yield env, f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(timeout=10)
-    env.db.dispose()
-
-
-def _playwright():  # noqa: ANN202
-    if not (Path(CHROMIUM).is_file() and os.access(CHROMIUM, os.X_OK)):
-        missing(f"Chromium is not installed at {CHROMIUM} (apt-get install -y chromium, or set "
-                f"LEADERID_CHROMIUM)")
-    try:
-        import playwright.sync_api
-    except ImportError as exc:
-        missing(f"Playwright for Python is not installed ({exc}; pip install -e '.[test]')")
-    return playwright.sync_api
-
-
-def _launch(pw, *extra_args: str):  # noqa: ANN001, ANN202
-    return pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-        "--no-sandbox", "--disable-gpu", "--disable-background-networking", *extra_args])
-
-
-@pytest.fixture
-def page() -> Iterator:
-    with _playwright().sync_playwright() as pw:
-        browser = _launch(pw, "--autoplay-policy=no-user-gesture-required")
-        context = browser.new_context()
-        page = context.new_page()
-        page.set_default_timeout(15_000)
-        errors: list[str] = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
-        yield page
-        browser.close()
-        assert not errors, f"JavaScript errors: {errors}"
-
-
-def _current_leader(env: Env) -> int:
-    with env.db.read() as s:
-        trial = s.scalars(select(Trial).outerjoin(Answer, Answer.trial_id == Trial.id)
-                          .where(Trial.issued_at.is_not(None), Answer.id.is_(None))).one()
-        return trial.stimulus.leader_label
-
-
-def _play_and_answer(page, how: str, label: int, slider_steps: int) -> str:  # noqa: ANN001
-    page.wait_for_selector("#stop:not([disabled])")  # the video is playing
-    if how == "space":
-        page.wait_for_timeout(300)
-        page.keyboard.press("Space")
-    elif how == "button":
-        page.wait_for_timeout(600)
-        page.click("#stop")
-    # how == "wait": let the video run to its end
-    page.wait_for_selector("#choices button")
-    buttons = page.locator("#choices button")
-    assert buttons.count() == 6
-    page.click(f"#choices button[data-label='{label}']")
-    slider = page.locator("#confidence")
-    assert slider.input_value() == "50"
-    slider.focus()
-    for _ in range(slider_steps):
-        page.keyboard.press("ArrowRight")
-    page.click("#submit")
-    page.wait_for_selector("#feedback:not(.hidden)")
-    text = page.locator("#feedback-text").inner_text()
-    page.wait_for_function("() => !document.getElementById('video').paused || "
-                           "document.getElementById('video').ended")
-    return text
 
 
 def test_participant_in_a_real_browser(live, page) -> None:  # noqa: ANN001
@@ -129,21 +40,17 @@ def test_participant_in_a_real_browser(live, page) -> None:  # noqa: ANN001
 
     page.wait_for_selector("#task")
     page.wait_for_selector("#trial-label:has-text('Practice 1 of 1')")  # set after the page fetches its trial
-    feedback = [_play_and_answer(page, "space", 1, 10)]
+    feedback = [play_and_answer(page, "space", 1, 10)]
     page.click("#next")
     page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 1 of 2')")
-    leader = _current_leader(env)
-    feedback.append(_play_and_answer(page, "button", leader, 0))
+    leader = current_leader(env)
+    feedback.append(play_and_answer(page, "button", leader, 0))
     page.click("#next")
     page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 2 of 2')")
-    feedback.append(_play_and_answer(page, "wait", 6, 3))
+    feedback.append(play_and_answer(page, "wait", 6, 3))
     page.click("#next")
 
-    page.wait_for_selector("#questionnaire")
-    page.fill("#a_differences", "The leader moved first; the others followed it.")
-    page.click("#finish")
-    page.wait_for_selector("#completion-code")
-    code = page.locator("#completion-code").inner_text().strip()
+    code = finish(page, "The leader moved first; the others followed it.")
     form = page.locator("#mturk-submit")
     assert form.get_attribute("action") == f"{submit_to}/mturk/externalSubmit"
     assert page.locator("#mturk-submit input[name=assignmentId]").get_attribute("value") == "ASSIGNB1"
@@ -199,12 +106,8 @@ def test_page_retries_failed_requests_with_the_same_key(live, page) -> None:  # 
         route.continue_()
 
     page.route("**/api/trials/*/*", flaky)
-    page.goto(f"{base}/study/test-study")
-    page.click("#start")
-    page.click("#agree")
-    page.check("input[name=q_stop][value='0']")
-    page.click("#check-submit")
-    text = _play_and_answer(page, "space", 2, 0)
+    enter_direct(page, base)
+    text = play_and_answer(page, "space", 2, 0)
     assert "You chose 2." in text
     with env.db.read() as s:
         answers = s.scalars(select(Answer)).all()
@@ -219,7 +122,7 @@ def test_cookie_refused_inside_a_cross_site_frame_then_resumed_in_a_new_tab(live
     """MTurk shows the study in a cross-site iframe. Over plain HTTP the session cookie is
     SameSite=Lax, which Chromium refuses in a cross-site frame: the same situation as a browser that
     blocks third-party cookies. The frame must say so, and its link must resume in a new tab."""
-    sync_api = _playwright()
+    sync_api = playwright_api()
     env, base = live
     entry = (f"{base}/study/test-study?assignmentId=AFRAME&hitId=HFRAME&workerId=WFRAME"
              f"&turkSubmitTo=https://workersandbox.mturk.com")
@@ -228,7 +131,7 @@ def test_cookie_refused_inside_a_cross_site_frame_then_resumed_in_a_new_tab(live
     # deployment (a public study server) never meets: those checks are switched off here.
     hit = "https://workersandbox.mturk.com/hit"
     with sync_api.sync_playwright() as pw:
-        browser = _launch(pw, "--disable-features=LocalNetworkAccessChecks,BlockInsecurePrivateNetworkRequests")
+        browser = launch(pw, "--disable-features=LocalNetworkAccessChecks,BlockInsecurePrivateNetworkRequests")
         try:
             context = browser.new_context()
             context.route(hit, lambda route: route.fulfill(

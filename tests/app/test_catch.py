@@ -5,8 +5,6 @@ the browser cannot tell a catch trial from another before answering; bad keys ar
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 
 import pytest
@@ -14,14 +12,14 @@ from sqlalchemy import select
 
 from app.researcher.exports import collect, write_export
 from app.storage.db import Database
-from app.storage.models import Stimulus, Trial, utcnow
+from app.storage.models import Stimulus, utcnow
 from app.study.definition import load_study_definition
 from app.study.stimulus_set import load_stimulus_set
 from app.study.store import sync_study
-from tests.app.conftest import build_env, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
-from tests.app.flow import Person
-from tests.app.test_researcher import sign_in
+from tests.app.flow import Person, complete_session, leaders, wrong_label
+from tests.app.researcher_client import export_command, export_csvs, sign_in
+from tests.app.study_env import build_env, definition_error, write_study_file
 
 
 @pytest.fixture(scope="module")
@@ -30,53 +28,6 @@ def catch_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     write_fake_stimulus_set(root, ("scripted_pd", "naive"), demos=1, trials=3, seconds=2.0,
                             formats=("mp4",), catch=2)
     return root
-
-
-def _csv(text: str) -> list[dict[str, str]]:
-    return list(csv.DictReader(io.StringIO(text)))
-
-
-def _leaders(env) -> dict[str, tuple[int, str]]:  # noqa: ANN001
-    """Per trial token: (true leader, stimulus role), read from the database (the test's oracle)."""
-    with env.db.read() as s:
-        rows = s.execute(select(Trial.token, Stimulus.leader_label, Stimulus.role)
-                         .join(Stimulus, Trial.stimulus_id == Stimulus.id)).all()
-    return {token: (leader, role) for token, leader, role in rows}
-
-
-def _wrong(leader: int) -> int:
-    return 1 if leader != 1 else 2
-
-
-def complete_session(env, choose) -> None:  # noqa: ANN001
-    """One new participant through a whole session; ``choose(leader, role, n)`` is the answer to the
-    n-th trial (0-based) given its true leader and stimulus role."""
-    person = Person(env.client.app)
-    person.begin()
-    leaders = _leaders(env)
-    n = 0
-    while (trial := person.trial().json()["trial"]) is not None:
-        leader, role = leaders[trial["token"]]
-        assert person.stop(trial["token"]).status_code == 200
-        assert person.answer(trial["token"], choose(leader, role, n)).status_code == 200
-        n += 1
-    assert person.questionnaire().status_code == 303
-
-
-def export_command(env, monkeypatch: pytest.MonkeyPatch, out: Path) -> None:  # noqa: ANN001
-    """`leaderid export --study test-study --out OUT --no-ai` against the env's database; disposes it."""
-    from app.cli import main
-    from app.settings import get_settings
-
-    monkeypatch.setenv("LEADERID_DATA_DIR", str(env.settings.data_dir))
-    monkeypatch.setenv("DATABASE_URL", env.db.url)
-    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
-    get_settings.cache_clear()
-    try:
-        assert main(["export", "--study", "test-study", "--out", str(out), "--no-ai"]) == 0
-    finally:
-        get_settings.cache_clear()
-        env.db.dispose()
 
 
 def test_catch_trials_are_mixed_in_scored_reported_apart_and_exclude(tmp_path: Path, db_url: str,
@@ -89,7 +40,7 @@ def test_catch_trials_are_mixed_in_scored_reported_apart_and_exclude(tmp_path: P
         people = [Person(env.client.app) for _ in range(6)]
         for i, person in enumerate(people):
             person.begin()
-            leaders = _leaders(env)
+            known = leaders(env)
             state = person.trial().json()
             assert state["total"] == 1 + 3 + 2
             where = []
@@ -99,13 +50,13 @@ def test_catch_trials_are_mixed_in_scored_reported_apart_and_exclude(tmp_path: P
                     break
                 trial = state["trial"]
                 seen.append(trial)
-                leader, role = leaders[trial["token"]]
+                leader, role = known[trial["token"]]
                 if role == "catch":
                     where.append(trial["position"])
                 # Participant 0 fails one catch trial, participant 1 both; everyone else is right.
                 failing = role == "catch" and (i == 1 or (i == 0 and len(where) == 1))
                 assert person.stop(trial["token"]).status_code == 200
-                answer = person.answer(trial["token"], _wrong(leader) if failing else leader)
+                answer = person.answer(trial["token"], wrong_label(leader) if failing else leader)
                 assert answer.status_code == 200
                 body = answer.json()
                 assert body["correct"] is (not failing)
@@ -115,12 +66,8 @@ def test_catch_trials_are_mixed_in_scored_reported_apart_and_exclude(tmp_path: P
             assert person.questionnaire().status_code == 303
         researcher = env.client
         assert sign_in(researcher, "test-researcher-token").status_code == 303
-        export = {}
-        for name in ("trials.csv", "participants.csv", "summary.csv", "catch.csv",
-                     "condition-tests.csv", "data-dictionary.csv"):
-            response = researcher.get(f"/researcher/studies/test-study/export/{name}")
-            assert response.status_code == 200, (name, response.text[:300])
-            export[name] = _csv(response.text)
+        export = export_csvs(researcher, "trials.csv", "participants.csv", "summary.csv",
+                             "catch.csv", "condition-tests.csv", "data-dictionary.csv")
         page = researcher.get("/researcher/studies/test-study")
         assert page.status_code == 200
         assert 'id="catch"' in page.text and 'id="figures-completed-excluded"' in page.text
@@ -177,7 +124,7 @@ def test_catch_media_use_the_same_endpoints_and_aliases(tmp_path: Path, sqlite_u
     with env.client:
         person = Person(env.client.app)
         person.begin()
-        leaders = _leaders(env)
+        known = leaders(env)
         with env.db.read() as s:
             real = {t for row in s.execute(select(Stimulus.question_token, Stimulus.review_token,
                                                   Stimulus.poster_token)).all() for t in row}
@@ -191,7 +138,7 @@ def test_catch_media_use_the_same_endpoints_and_aliases(tmp_path: Path, sqlite_u
             for url in urls:
                 assert not any(token in url for token in real)  # per-participant aliases only
                 assert person.client.get(url).status_code in (200, 206)
-            kinds.add(leaders[trial["token"]][1])
+            kinds.add(known[trial["token"]][1])
             assert person.stop(trial["token"]).status_code == 200
             assert person.answer(trial["token"], 1).status_code == 200
         assert kinds == {"demo", "trial", "catch"}
@@ -215,9 +162,7 @@ def test_default_has_no_catch_trials(tmp_path: Path, catch_set: Path) -> None:
 def test_bad_catch_values_name_the_key(tmp_path: Path, catch_set: Path, overrides: dict,
                                        key: str, phrase: str) -> None:
     path = write_study_file(tmp_path / "bad.toml", catch_set, **overrides)
-    with pytest.raises(ValueError) as caught:
-        load_study_definition(path)
-    message = str(caught.value)
+    message = definition_error(path)
     assert key in message and phrase in message, message
 
 
@@ -239,7 +184,7 @@ def test_export_command_prints_both_summaries(tmp_path: Path, sqlite_url: str, c
     env = build_env(tmp_path, sqlite_url, catch_set, trials="3", catch_trials="2")
     with env.client:
         for fail in (False, True):
-            complete_session(env, lambda leader, role, n, fail=fail: _wrong(leader)
+            complete_session(env, lambda leader, role, n, fail=fail: wrong_label(leader)
                              if fail and role == "catch" else leader)
     export_command(env, monkeypatch, tmp_path / "out")
     printed = capsys.readouterr().out

@@ -5,26 +5,17 @@ catch trial, and the exports show the catch results and the exclusion."""
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.storage.db import Database
-from app.storage.models import Answer, Participant, ParticipantStatus, Trial
-from app.study.definition import load_study_definition
-from app.study.stimulus_set import load_stimulus_set
-from app.study.store import StudyContext, sync_study
-from app.web.main import create_app
-from tests.app.conftest import Env, make_settings
-from tests.app.test_browser import _launch, _playwright
-from tests.app.test_clutter import clutter_file
-from tests.app.test_researcher import sign_in
-from tests.app.test_task_browser import Watched, _enter, _serve
+from app.storage.models import Participant, ParticipantStatus
+from tests.app.chromium import enter_direct, finish, shown_trial
+from tests.app.live_server import serving
+from tests.app.researcher_client import export_csvs, sign_in
+from tests.app.study_env import Env, env_for_file, write_study_file
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -42,48 +33,22 @@ def real_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture
 def live(tmp_path: Path, sqlite_url: str, real_set: Path) -> Iterator[tuple[Env, str]]:
-    path = clutter_file(tmp_path / "study.toml", real_set, '"high"', trials="2", catch_trials="2",
-                        conditions='["scripted_pd", "random"]')
-    text = path.read_text().replace("size = 64", "size = 96")
-    path.write_text(text)
-    settings = make_settings(tmp_path, sqlite_url, path)
-    db = Database(sqlite_url)
-    definition = load_study_definition(path)
-    with db.write() as session:
-        study = StudyContext.from_row(sync_study(session, definition, load_stimulus_set(real_set)))
-    client = TestClient(create_app(settings, db), raise_server_exceptions=False)
-    env = Env(settings, db, definition, study, client, tmp_path)
-    for base in _serve(env):
-        yield env, base
-    db.dispose()
-
-
-@pytest.fixture
-def watched() -> Iterator[Watched]:
-    with _playwright().sync_playwright() as pw:
-        browser = _launch(pw, "--autoplay-policy=no-user-gesture-required")
-        page = browser.new_context(viewport={"width": 1100, "height": 900}).new_page()
-        page.set_default_timeout(20_000)
-        yield Watched(page)
-        browser.close()
-
-
-def _current(env: Env) -> tuple[int, str]:
-    with env.db.read() as s:
-        trial = s.scalars(select(Trial).outerjoin(Answer, Answer.trial_id == Trial.id)
-                          .where(Trial.issued_at.is_not(None), Answer.id.is_(None))).one()
-        return trial.stimulus.leader_label, trial.stimulus.role
+    path = write_study_file(tmp_path / "study.toml", real_set, trials="2", catch_trials="2",
+                            conditions='["scripted_pd", "random"]', extra=(
+                                '\n[video]\nseconds = 1.0\nfps = 10\nsize = 96\nclutter = "high"\n'))
+    with serving(env_for_file(tmp_path, sqlite_url, path, real_set)) as served:
+        yield served
 
 
 def test_a_participant_meets_catch_trials_in_a_cluttered_study(live, watched) -> None:  # noqa: ANN001
     env, base = live
     page = watched.page
-    _enter(page, base)
+    enter_direct(page, base)
     labels, roles, fails = [], [], 0
     for _ in range(1 + 2 + 2):
         page.wait_for_selector("#stop:not([disabled])")
         labels.append(page.locator("#trial-label").text_content())
-        leader, role = _current(env)
+        leader, role, _ = shown_trial(env)
         roles.append(role)
         page.wait_for_timeout(300)
         page.keyboard.press("Space")
@@ -97,10 +62,7 @@ def test_a_participant_meets_catch_trials_in_a_cluttered_study(live, watched) ->
         right = "Right!" in page.locator("#feedback-text").inner_text()
         assert right is (choice == leader)
         page.click("#next")
-    page.wait_for_selector("#questionnaire")
-    page.fill("#a_differences", "The leader moved first.")
-    page.click("#finish")
-    page.wait_for_selector("#completion-code")
+    finish(page)
     assert watched.problems == []
     assert sorted(roles) == ["catch", "catch", "demo", "trial", "trial"]
     # The page counts catch trials as ordinary videos: 4 scored videos, numbered 1..4.
@@ -109,11 +71,8 @@ def test_a_participant_meets_catch_trials_in_a_cluttered_study(live, watched) ->
         assert s.scalars(select(Participant)).one().status == ParticipantStatus.COMPLETED
 
     assert sign_in(env.client, "test-researcher-token").status_code == 303
-    files = {}
-    for name in ("trials.csv", "participants.csv", "summary.csv", "catch.csv", "human-vs-ai.csv"):
-        response = env.client.get(f"/researcher/studies/test-study/export/{name}")
-        assert response.status_code == 200, response.text[:300]
-        files[name] = list(csv.DictReader(io.StringIO(response.text)))
+    files = export_csvs(env.client, "trials.csv", "participants.csv", "summary.csv", "catch.csv",
+                        "human-vs-ai.csv")
     phases = [t["phase"] for t in files["trials.csv"]]
     assert sorted(phases) == ["catch", "catch", "demo", "scored", "scored"]
     (person,) = files["participants.csv"]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.app.fakeset import free_port
+from tests.app.live_server import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 NEEDING = [

@@ -14,13 +14,12 @@ from app.storage.db import Database
 from app.study.definition import load_study_definition
 from app.study.stimulus_set import ManifestError, load_stimulus_set
 from app.study.store import sync_study
-from tests.app.conftest import make_settings, write_study_file
+from tests.app.study_env import definition_error, make_settings, write_study_file
 
 
 def clutter_file(path: Path, stimuli: Path, clutter: str, **overrides: object) -> Path:
-    written = write_study_file(path, stimuli, **overrides)
-    written.write_text(written.read_text() + f'\n[video]\nseconds = 1.0\nfps = 10\nsize = 64\nclutter = {clutter}\n')
-    return written
+    return write_study_file(path, stimuli, **overrides, extra=(
+        f'\n[video]\nseconds = 1.0\nfps = 10\nsize = 64\nclutter = {clutter}\n'))
 
 
 def _set_with(fake_set: Path, tmp_path: Path, clutter: str | None) -> Path:
@@ -45,9 +44,7 @@ def test_default_is_no_clutter(tmp_path: Path, fake_set: Path) -> None:
 @pytest.mark.parametrize("value", ['"lots"', '"None"', "2", "true"])
 def test_bad_clutter_names_the_key(tmp_path: Path, fake_set: Path, value: str) -> None:
     path = clutter_file(tmp_path / "s.toml", fake_set, value)
-    with pytest.raises(ValueError) as caught:
-        load_study_definition(path)
-    message = str(caught.value)
+    message = definition_error(path)
     assert "video.clutter" in message and "'none', 'medium' or 'high'" in message, message
 
 

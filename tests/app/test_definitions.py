@@ -11,7 +11,7 @@ import pytest
 from app.paths import DEFAULT_STUDY_FILE
 from app.study.definition import load_study_definition
 from app.study.stimulus_set import ManifestError, load_stimulus_set
-from tests.app.conftest import write_study_file
+from tests.app.study_env import write_study_file
 
 
 def test_default_study_is_the_authors_protocol() -> None:

@@ -7,8 +7,8 @@ from sqlalchemy.exc import OperationalError
 
 from app.participant import trials as T
 from app.web import errors
-from tests.app.conftest import Env
 from tests.app.flow import Person
+from tests.app.study_env import Env
 
 
 def test_unexpected_error_gives_a_friendly_page_and_json(sqlite_env: Env, monkeypatch) -> None:  # noqa: ANN001

@@ -16,8 +16,8 @@ from app.researcher.exports import Column, Table, collect, neutralise, table_csv
 from app.researcher.stats import holm, t_interval, wilson
 from app.security import pseudonym
 from app.storage.models import Answer, Participant, WorkerIdentity, utcnow
-from tests.app.conftest import Env
 from tests.app.research_env import FORMULA, WORKER, roomy, simulate
+from tests.app.study_env import Env
 
 
 @pytest.fixture

@@ -9,27 +9,28 @@ fields) tells a catch trial from a scored one."""
 
 from __future__ import annotations
 
-import csv
-import io
 import re
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.storage.db import Database
-from app.storage.models import Answer, Participant, ParticipantStatus, Trial
+from app.storage.models import Participant, ParticipantStatus
 from app.study.definition import load_study_definition
-from app.study.stimulus_set import load_stimulus_set
-from app.study.store import StudyContext, sync_study
-from app.web.main import create_app
-from tests.app.conftest import Env, make_settings, write_study_file
-from tests.app.test_browser import _launch, _playwright
-from tests.app.test_researcher import sign_in
-from tests.app.test_task_browser import Watched, _enter, _serve
+from tests.app.chromium import (
+    AUTOPLAY,
+    Watched,
+    enter_direct,
+    finish,
+    launch,
+    playwright_api,
+    shown_trial,
+)
+from tests.app.live_server import serving
+from tests.app.researcher_client import export_csvs, sign_in
+from tests.app.study_env import Env, env_for_file, write_study_file
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -39,13 +40,11 @@ CONDITIONS = ("scripted_pd/no-clutter", "scripted_pd/high-clutter", "random/no-c
 
 
 def _study_file(path: Path, stimuli: Path) -> Path:
-    written = write_study_file(path, stimuli, design='"within"', trials=None, trials_per_block="1",
-                               catch_trials="2", conditions='["scripted_pd", "random"]')
-    text = written.read_text().replace("participants_per_condition = 3",
-                                       f"participants_per_condition = {PEOPLE}")
-    written.write_text(text + '\n[video]\nseconds = 2.0\nfps = 10\nsize = 96\nformats = ["mp4"]\n'
-                       '\n[factors]\nclutter = ["none", "high"]\n')
-    return written
+    return write_study_file(path, stimuli, per_condition=PEOPLE, design='"within"', trials=None,
+                            trials_per_block="1", catch_trials="2",
+                            conditions='["scripted_pd", "random"]', extra=(
+                                '\n[video]\nseconds = 2.0\nfps = 10\nsize = 96\nformats = ["mp4"]\n'
+                                '\n[factors]\nclutter = ["none", "high"]\n'))
 
 
 @pytest.fixture(scope="module")
@@ -67,23 +66,8 @@ def factor_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture
 def live(tmp_path: Path, sqlite_url: str, factor_set: Path) -> Iterator[tuple[Env, str]]:
     path = _study_file(tmp_path / "study.toml", factor_set)
-    settings = make_settings(tmp_path, sqlite_url, path)
-    db = Database(sqlite_url)
-    definition = load_study_definition(path)
-    with db.write() as session:
-        study = StudyContext.from_row(sync_study(session, definition, load_stimulus_set(factor_set)))
-    client = TestClient(create_app(settings, db), raise_server_exceptions=False)
-    env = Env(settings, db, definition, study, client, tmp_path)
-    for base in _serve(env):
-        yield env, base
-    db.dispose()
-
-
-def _current(env: Env) -> tuple[int, str, int]:
-    with env.db.read() as s:
-        trial = s.scalars(select(Trial).outerjoin(Answer, Answer.trial_id == Trial.id)
-                          .where(Trial.issued_at.is_not(None), Answer.id.is_(None))).one()
-        return trial.stimulus.leader_label, trial.stimulus.role, trial.block
+    with serving(env_for_file(tmp_path, sqlite_url, path, factor_set)) as served:
+        yield served
 
 
 MEDIA_URL = re.compile(r"^/study/test-study/media/[0-9a-f]{32}\.mp4\?e=\d+&s=[0-9a-f]+$")
@@ -91,11 +75,11 @@ MEDIA_URL = re.compile(r"^/study/test-study/media/[0-9a-f]{32}\.mp4\?e=\d+&s=[0-
 
 def _run_participant(env: Env, watched: Watched, base: str, index: int, seen: list[dict]) -> None:
     page = watched.page
-    _enter(page, base)
+    enter_direct(page, base)
     missed_catch = False
     for _ in range(1 + len(CONDITIONS) + 2):
         page.wait_for_selector("#stop:not([disabled])")
-        leader, role, block = _current(env)
+        leader, role, block = shown_trial(env)
         src = page.evaluate("() => document.getElementById('video').currentSrc")
         head = page.request.head(src)
         seen.append({"role": role, "path": src.split(base, 1)[1],
@@ -115,17 +99,14 @@ def _run_participant(env: Env, watched: Watched, base: str, index: int, seen: li
         page.click("#submit")
         page.wait_for_selector("#feedback:not(.hidden)")
         page.click("#next")
-    page.wait_for_selector("#questionnaire")
-    page.fill("#a_differences", "The leader moved first.")
-    page.click("#finish")
-    page.wait_for_selector("#completion-code")
+    finish(page)
 
 
 def test_two_algorithms_by_two_clutter_levels_within_subjects_with_catch_trials(live) -> None:  # noqa: ANN001
     env, base = live
     seen: list[dict] = []
-    with _playwright().sync_playwright() as pw:
-        browser = _launch(pw, "--autoplay-policy=no-user-gesture-required")
+    with playwright_api().sync_playwright() as pw:
+        browser = launch(pw, AUTOPLAY)
         try:
             for index in range(PEOPLE):  # a fresh context (cookies) per participant
                 context = browser.new_context(viewport={"width": 1000, "height": 800})
@@ -156,12 +137,8 @@ def test_two_algorithms_by_two_clutter_levels_within_subjects_with_catch_trials(
     for marker in ('id="figures-completed"', 'id="figures-completed-excluded"', 'id="catch"',
                    'data-exclusions="none"', 'data-exclusions="catch"', CONDITIONS[3]):
         assert marker in monitor.text, marker
-    files = {}
-    for name in ("trials.csv", "participants.csv", "summary.csv", "catch.csv",
-                 "repeated-measures.csv", "data-dictionary.csv"):
-        response = env.client.get(f"/researcher/studies/test-study/export/{name}")
-        assert response.status_code == 200, response.text[:300]
-        files[name] = list(csv.DictReader(io.StringIO(response.text)))
+    files = export_csvs(env.client, "trials.csv", "participants.csv", "summary.csv", "catch.csv",
+                        "repeated-measures.csv", "data-dictionary.csv")
 
     # Balanced block orders: the 4 rows of the Williams square twice each, so every condition
     # stands in every block position exactly twice.

@@ -7,8 +7,8 @@ from sqlalchemy import select
 
 from app.errors import Msg
 from app.storage.models import Answer, Participant
-from tests.app.conftest import Env
 from tests.app.flow import Person
+from tests.app.study_env import Env
 
 
 def snapshot(env: Env) -> list[tuple]:

@@ -14,8 +14,8 @@ from app.storage.models import (
     Trial,
     WorkerIdentity,
 )
-from tests.app.conftest import Env
 from tests.app.flow import Person, media_file
+from tests.app.study_env import Env
 
 
 def location_path(response) -> str:  # noqa: ANN001

@@ -19,10 +19,10 @@ from app.researcher.human_vs_ai import human_vs_ai_table
 from app.settings import get_settings
 from app.storage.models import Stimulus
 from app.study.artifacts import reroll_episode
-from tests.app.conftest import Env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy
+from tests.app.study_env import Env
 from training.adversaries import load_adversary
 from training.render.stimuli import display_labels
 

@@ -8,8 +8,8 @@ from sqlalchemy import select
 
 from app.errors import Msg
 from app.storage.models import Participant, Stimulus
-from tests.app.conftest import Env
 from tests.app.flow import Person, media_file
+from tests.app.study_env import Env
 
 
 def test_question_video_supports_range_requests_and_caching(sqlite_env: Env) -> None:

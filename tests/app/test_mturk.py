@@ -19,9 +19,9 @@ from app.cli import main
 from app.researcher import mturk
 from app.settings import get_settings
 from app.storage.models import Participant, WorkerIdentity
-from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy
+from tests.app.study_env import Env
 
 URL = "https://study.example.org/study/test-study"
 NS = "{" + mturk.EXTERNAL_QUESTION_SCHEMA + "}"

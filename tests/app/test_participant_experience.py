@@ -16,8 +16,8 @@ from sqlalchemy import select
 from app.errors import Msg
 from app.participant.illustration import pick_frame_index
 from app.storage.models import Answer, Trial
-from tests.app.conftest import Env, build_env
 from tests.app.flow import Person
+from tests.app.study_env import Env, build_env
 
 
 def _leader(env: Env, token: str) -> int:
@@ -120,7 +120,7 @@ def test_questionnaire_says_optional_once(tmp_path: Path, sqlite_url: str, fake_
     from app.study.stimulus_set import load_stimulus_set
     from app.study.store import sync_study
     from app.web.main import create_app
-    from tests.app.conftest import make_settings, write_study_file
+    from tests.app.study_env import make_settings, write_study_file
 
     study_file = write_study_file(tmp_path / "study.toml", fake_set)
     with study_file.open("a") as f:

@@ -27,10 +27,10 @@ from app.researcher.power_planning import (
     power_of,
 )
 from app.storage.models import Answer, Condition, Participant
-from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import roomy
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import sign_in
+from tests.app.study_env import Env
 
 CONDITIONS = ("scripted_pd", "naive")
 # Planted per-participant accuracies (2 scored videos each: 0, 0.5 or 1).

@@ -8,11 +8,9 @@ Redis limiter itself (window, retry-after, a Redis that stops answering) are bel
 
 from __future__ import annotations
 
-import os
 import re
 import secrets
-import subprocess
-import sys
+import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -20,9 +18,10 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.app.conftest import _empty_pg, write_study_file
-from tests.app.fakeset import free_port
+from tests.app.live_server import ServeProcess, free_port, serve_environ
 from tests.app.needs import REDIS_SERVER, missing, redis_url
+from tests.app.scratch_db import empty_database
+from tests.app.study_env import write_study_file
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres]
 
@@ -42,56 +41,22 @@ def _require_redis() -> str:
     return url
 
 
-class Served:
-    """``python -m app.cli serve --workers 2`` in a subprocess."""
+class Served(ServeProcess):
+    """``python -m app.cli serve --workers 2`` on PostgreSQL with the limit ``LIMIT``, started."""
 
     def __init__(self, folder: Path, study: Path, database_url: str, redis: str | None) -> None:
-        self.folder = folder
-        self.port = free_port()
-        env = {k: v for k, v in os.environ.items()
-               if not k.startswith("LEADERID_") and k != "DATABASE_URL"}
-        env.update(LEADERID_DATA_DIR=str(folder / "data"), LEADERID_SECRET_KEY="workers-test-secret",
-                   LEADERID_RESEARCHER_TOKEN="workers-test-researcher", DATABASE_URL=database_url,
-                   LEADERID_ENTRY_RATE_LIMIT=str(LIMIT), LEADERID_STUDY_FILES=f'["{study}"]',
-                   PYTHONPATH=str(ROOT))
+        env = serve_environ(folder / "data", LEADERID_SECRET_KEY="workers-test-secret",
+                            LEADERID_RESEARCHER_TOKEN="workers-test-researcher",
+                            DATABASE_URL=database_url, LEADERID_ENTRY_RATE_LIMIT=str(LIMIT),
+                            LEADERID_STUDY_FILES=f'["{study}"]', PYTHONPATH=str(ROOT))
         if redis:
             env.update(LEADERID_REDIS_URL=redis, LEADERID_REDIS_PREFIX="t" + secrets.token_hex(6))
-        self.out = (folder / "serve.out").open("w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port), "--workers", "2",
-             "--study", str(study)], cwd=folder, env=env, stdout=self.out,
-            stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            assert self.proc.poll() is None, f"serve exited:\n{self.output()}"
-            try:
-                if httpx.get(f"{self.base}/static/style.css", timeout=2).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.2)
-        raise AssertionError(f"serve did not answer within 120 s:\n{self.output()}")
-
-    @property
-    def base(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def output(self) -> str:
-        self.out.flush()
-        return (self.folder / "serve.out").read_text()
+        super().__init__(folder, ["--workers", "2", "--study", str(study)], env)
+        self.start()
 
     def refusing_pids(self) -> set[str]:
         log = self.folder / "data" / "logs" / "site.log"
         return set(REFUSED.findall(log.read_text())) if log.is_file() else set()
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        self.out.close()
 
 
 def _new_session(base: str) -> int:
@@ -126,13 +91,13 @@ def _until_both_processes_refused(served: Served) -> tuple[int, int]:
 def test_new_session_limit_across_two_workers(shared: bool, tmp_path: Path, pg_url: str,
                                               fake_set: Path) -> None:
     redis = _require_redis() if shared else None
-    _empty_pg(pg_url)
+    empty_database(pg_url)
     study = write_study_file(tmp_path / "study.toml", fake_set)
     served = Served(tmp_path, study, pg_url, redis)
     try:
         allowed, refused = _until_both_processes_refused(served)
     finally:
-        served.stop()
+        served.stop(signal.SIGTERM, timeout_s=30)
     assert len(served.refusing_pids()) == 2
     if shared:
         assert allowed == LIMIT, f"{allowed} new sessions got through two workers sharing a limit of {LIMIT}"

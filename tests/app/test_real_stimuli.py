@@ -10,8 +10,8 @@ import pytest
 from sqlalchemy import select
 
 from app.storage.models import Answer
-from tests.app.conftest import build_env
 from tests.app.flow import Person
+from tests.app.study_env import build_env
 
 pytestmark = pytest.mark.slow
 

@@ -15,9 +15,10 @@ from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 from app.errors import Msg
 from app.storage.models import Answer, Participant
 from app.web.limits import RateLimiter, address_key
-from tests.app.conftest import Env
 from tests.app.flow import Person
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import signed_in
+from tests.app.route_table import PATH_VALUES, fill, routes
+from tests.app.study_env import Env
 
 # (method, path) a person may open without the researcher's sign-in. A new route is refused by
 # the test below until it is listed here, or it asks for the sign-in.
@@ -25,36 +26,6 @@ PARTICIPANT_PREFIX = "/study/{slug}"
 PUBLIC = {("GET", "/researcher/sign-in"), ("POST", "/researcher/sign-in"),
           ("GET", "/openapi.json"), ("HEAD", "/openapi.json"),
           ("GET", "/favicon.ico")}  # the site's icon, as public as /static
-PATH_VALUES = {"slug": None, "name": "trials.csv", "trial_token": "0" * 16}
-
-
-def routes(app) -> list[tuple[str, str]]:  # noqa: ANN001
-    """(method, path) of every route, the ones of included routers too."""
-    try:
-        from fastapi.routing import iter_route_contexts
-    except ImportError:  # older FastAPI: the routes are flat
-        contexts = app.routes
-    else:
-        contexts = list(iter_route_contexts(app.routes))
-    found = []
-    for route in contexts:
-        path = getattr(route, "path", None)
-        if path is None:
-            continue
-        for method in sorted(getattr(route, "methods", None) or {"GET"}):
-            found.append((method, path))
-    return found
-
-
-def fill(path: str, slug: str) -> str:
-    def value(match: re.Match) -> str:
-        name = match.group(1)
-        assert name in PATH_VALUES, (f"route {path}: no test value for the path parameter "
-                                     f"{{{name}}}; add one to PATH_VALUES")
-        return slug if name == "slug" else PATH_VALUES[name]
-    return re.sub(r"{(\w+)(?::\w+)?}", value, path)
-
-
 def refused(response) -> bool:  # noqa: ANN001
     if response.status_code in (401, 403):
         return True
@@ -67,8 +38,7 @@ def test_every_non_public_route_needs_the_researcher_sign_in(sqlite_env: Env) ->
     slug = env.study.slug
     participant = Person(app)
     participant.begin()
-    researcher = TestClient(app, raise_server_exceptions=False)
-    assert sign_in(researcher, "test-researcher-token").status_code == 303
+    researcher = signed_in(app)
     checked = []
     for method, path in routes(app):
         if path.startswith(PARTICIPANT_PREFIX) or path == "/static" or (method, path) in PUBLIC:
@@ -123,8 +93,7 @@ def test_every_state_changing_request_needs_its_csrf_token(sqlite_env: Env) -> N
     person.begin()
     token = person.trial().json()["trial"]["token"]
     PATH_VALUES["trial_token"] = token
-    researcher = TestClient(app, raise_server_exceptions=False)
-    assert sign_in(researcher, "test-researcher-token").status_code == 303
+    researcher = signed_in(app)
     before = _counts(env)
     posts = [p for m, p in routes(app) if m in ("POST", "PUT", "PATCH", "DELETE")]
     assert len(posts) >= 9

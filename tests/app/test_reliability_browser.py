@@ -8,9 +8,9 @@ import pytest
 from sqlalchemy import select
 
 from app.storage.models import Answer, Participant, ParticipantStatus
-from tests.app.conftest import Env
+from tests.app.chromium import enter_direct, finish, play_and_answer
 from tests.app.flow import Person
-from tests.app.test_browser import _play_and_answer, live, page  # noqa: F401 - fixtures
+from tests.app.study_env import Env
 
 
 def test_completion_code_only_once_every_answer_is_held(sqlite_env: Env) -> None:
@@ -33,7 +33,7 @@ def test_completion_code_only_once_every_answer_is_held(sqlite_env: Env) -> None
 
 @pytest.mark.browser
 @pytest.mark.slow
-def test_page_keeps_an_answer_through_an_outage_and_a_reload(live, page) -> None:  # noqa: ANN001, F811
+def test_page_keeps_an_answer_through_an_outage_and_a_reload(live, page) -> None:  # noqa: ANN001
     env, base = live
     down = {"on": False, "refused": 0}
     sent: list[dict] = []
@@ -48,12 +48,8 @@ def test_page_keeps_an_answer_through_an_outage_and_a_reload(live, page) -> None
         route.continue_()
 
     page.route("**/api/trials/*/answer", answers)
-    page.goto(f"{base}/study/test-study")
-    page.click("#start")
-    page.click("#agree")
-    page.check("input[name=q_stop][value='0']")
-    page.click("#check-submit")
-    _play_and_answer(page, "space", 1, 0)                  # the demo, stored
+    enter_direct(page, base)
+    play_and_answer(page, "space", 1, 0)                  # the demo, stored
     page.click("#next")
     page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 1')")
     down["on"] = True
@@ -73,13 +69,9 @@ def test_page_keeps_an_answer_through_an_outage_and_a_reload(live, page) -> None
     down["on"] = False                                      # the database is back
     page.wait_for_function("() => document.getElementById('trial-label').textContent.startsWith('Video 2')",
                            timeout=20_000)
-    _play_and_answer(page, "space", 4, 0)
+    play_and_answer(page, "space", 4, 0)
     page.click("#next")
-    page.wait_for_selector("#questionnaire")
-    page.fill("textarea[name=a_differences]", "It waited for the server.")
-    page.click("#questionnaire button[type=submit]")
-    page.wait_for_selector("#completion-code")
-    code = page.locator("#completion-code").inner_text().strip()
+    code = finish(page, "It waited for the server.")
     with env.db.read() as s:
         stored = s.scalars(select(Answer).order_by(Answer.id)).all()
         participant = s.scalars(select(Participant)).one()

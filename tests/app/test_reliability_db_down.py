@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -23,16 +22,12 @@ from sqlalchemy.engine import make_url
 
 from app.storage.models import Answer, Participant, ParticipantStatus
 from app.web.errors import DB_DOWN
-from tests.app.conftest import _empty_pg, build_env
 from tests.app.flow import Person
+from tests.app.live_server import free_port
+from tests.app.scratch_db import empty_database
+from tests.app.study_env import build_env
 
 pytestmark = pytest.mark.postgres
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 class TcpProxy:
@@ -41,7 +36,7 @@ class TcpProxy:
 
     def __init__(self, target_port: int) -> None:
         self.target_port = target_port
-        self.port = _free_port()
+        self.port = free_port()
         self.silent = False
         self.loop = asyncio.new_event_loop()
         self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
@@ -107,7 +102,7 @@ class TcpProxy:
 
 @pytest.fixture
 def proxied_env(tmp_path: Path, pg_url: str, fake_set: Path) -> Iterator[tuple]:
-    _empty_pg(pg_url)
+    empty_database(pg_url)
     target = make_url(pg_url)
     proxy = TcpProxy(target.port or 5432)
     proxy.restore()

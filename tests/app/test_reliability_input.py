@@ -10,9 +10,9 @@ from sqlalchemy import func, select
 
 from app.errors import Msg
 from app.storage.models import Answer, Participant, WorkerIdentity
-from tests.app.conftest import Env
 from tests.app.flow import Person
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import sign_in
+from tests.app.study_env import Env
 
 SCRIPT = '<script>alert("x")</script><img src=x onerror=alert(1)>"\'&'
 

@@ -25,10 +25,10 @@ from sqlalchemy import select
 
 from app.errors import Msg
 from app.storage.models import Answer, Stimulus, Trial
-from tests.app.conftest import Env, build_env
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person, media_file
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import sign_in
+from tests.app.study_env import Env, build_env
 
 # Any "leader…" word followed closely by a number, in HTML, script or CSS.
 LEADER_NUMBER = re.compile(r"leader\w*\W{0,6}\d", re.IGNORECASE)

@@ -13,9 +13,9 @@ from sqlalchemy import func, select
 from app.researcher.study_pages import FILES
 from app.security import pseudonym
 from app.storage.models import Answer, Base, Participant, ParticipantStatus, Trial, WorkerIdentity
-from tests.app.conftest import Env
 from tests.app.flow import Person
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import sign_in
+from tests.app.study_env import Env
 
 IDENTITY_WORDS = ("worker", "assignment", "hit_id", "prolific", "turk")
 

@@ -21,8 +21,8 @@ from app.study.definition import load_study_definition
 from app.study.seeds import SECRETS_FILE, study_seed
 from app.study.stimulus_set import load_stimulus_set
 from app.study.store import sync_study
-from tests.app.conftest import make_settings, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
+from tests.app.study_env import make_settings, write_study_file
 
 
 def test_default_study_names_no_seed() -> None:

@@ -13,9 +13,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.researcher.stats import t_interval, wilson
-from tests.app.conftest import Env
 from tests.app.research_env import roomy, simulate
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import sign_in
+from tests.app.study_env import Env
 
 ROW = re.compile(r'<tr data-condition="([^"]*)">(.*?)</tr>', re.S)
 CELL = re.compile(r'data-(?:status|measure|n|fill)="([^"]+)">(.*?)</td>', re.S)

@@ -6,16 +6,9 @@ import re
 
 from fastapi.testclient import TestClient
 
-from tests.app.conftest import Env
 from tests.app.flow import Person
-
-FORM = re.compile(r'name="form_token" value="([^"]+)"')
-
-
-def sign_in(client: TestClient, token: str):  # noqa: ANN201
-    form = FORM.search(client.get("/researcher/sign-in").text).group(1)
-    return client.post("/researcher/sign-in", data={"form_token": form, "token": token},
-                       follow_redirects=False)
+from tests.app.researcher_client import FORM, sign_in
+from tests.app.study_env import Env
 
 
 def test_researcher_page_needs_sign_in(sqlite_env: Env) -> None:

@@ -16,12 +16,10 @@ from fastapi.testclient import TestClient
 from starlette.routing import Mount, Route
 
 from app.settings import Settings
-from app.storage.db import Database
-from app.web.main import create_app
-from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import roomy, simulate
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import sign_in
+from tests.app.study_env import Env, start_refused
 
 PUBLIC_RESEARCHER = {("/researcher/sign-in", "GET"), ("/researcher/sign-in", "POST")}
 SAMPLE_PARAMS = {"slug": "test-study", "name": "trials.csv"}
@@ -146,20 +144,14 @@ def test_no_default_secret_outside_development(tmp_path: Path, sqlite_url: str) 
         prod.secret()
     with pytest.raises(ValueError, match="LEADERID_RESEARCHER_TOKEN"):
         prod.researcher_secret()
-    db = Database(sqlite_url)
-    with pytest.raises(ValueError, match="LEADERID_SECRET_KEY"):
-        create_app(prod, db)
-    db.dispose()
+    start_refused(prod, sqlite_url, "LEADERID_SECRET_KEY")
     empty = Settings(_env_file=None, env="production", data_dir=data, secret_key="s" * 32,
                      researcher_token="")
     with pytest.raises(ValueError, match="LEADERID_RESEARCHER_TOKEN"):
         empty.researcher_secret()
     # The app refuses to start (however it is started: uvicorn, gunicorn, leaderid serve) rather
     # than fail at the first sign-in.
-    db = Database(sqlite_url)
-    with pytest.raises(ValueError, match="LEADERID_RESEARCHER_TOKEN"):
-        create_app(empty, db)
-    db.dispose()
+    start_refused(empty, sqlite_url, "LEADERID_RESEARCHER_TOKEN")
     # Development keeps (and reuses) the generated ones.
     dev = Settings(_env_file=None, env="development", data_dir=data)
     assert dev.researcher_secret() == "generated-dev-token"

@@ -20,10 +20,10 @@ from sqlalchemy import select
 from app.researcher.exports import binomial_tail, collect, data_dictionary
 from app.storage.models import Participant, Stimulus, Trial, utcnow
 from app.study.definition import load_study_definition
-from tests.app.conftest import Env, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
 from tests.app.research_env import roomy
+from tests.app.study_env import Env, write_study_file
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +101,7 @@ def test_pool_must_hold_the_trials(tmp_path: Path, big_set: Path) -> None:
 
 def test_serve_builds_the_whole_pool(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
     from app.server import ensure_stimuli
-    from tests.app.conftest import make_settings
+    from tests.app.study_env import make_settings
 
     calls = []
 

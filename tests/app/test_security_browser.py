@@ -11,8 +11,8 @@ import pytest
 from sqlalchemy import func, select
 
 from app.storage.models import Participant, ParticipantStatus, WorkerIdentity, utcnow
+from tests.app.chromium import launch, playwright_api
 from tests.app.flow import START
-from tests.app.test_browser import _launch, _playwright, live  # noqa: F401 - fixture
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -32,11 +32,11 @@ def _finish_in_database(env, submit_to: str) -> str:  # noqa: ANN001
     return "T-CODE1234"
 
 
-def test_the_completion_form_posts_only_to_mturk(live) -> None:  # noqa: ANN001, F811
+def test_the_completion_form_posts_only_to_mturk(live) -> None:  # noqa: ANN001
     env, base = live
-    sync_api = _playwright()
+    sync_api = playwright_api()
     with sync_api.sync_playwright() as pw:
-        browser = _launch(pw)
+        browser = launch(pw)
         try:
             context = browser.new_context()
             page = context.new_page()
@@ -86,16 +86,16 @@ def test_the_completion_form_posts_only_to_mturk(live) -> None:  # noqa: ANN001,
             browser.close()
 
 
-def test_another_sites_post_to_start_leaves_the_participant_where_they_were(live) -> None:  # noqa: ANN001, F811
+def test_another_sites_post_to_start_leaves_the_participant_where_they_were(live) -> None:  # noqa: ANN001
     env, base = live
-    sync_api = _playwright()
+    sync_api = playwright_api()
     # The attacker's page carries a start token (the welcome page is public) and posts it.
     token = START.search(httpx.get(f"{base}/study/test-study").text).group(1)
     attack = (f'<!doctype html><title>win a prize</title><form id="f" method="post" '
               f'action="{base}/study/test-study/start"><input type="hidden" name="start_token" '
               f'value="{token}"></form><script>document.getElementById("f").submit()</script>')
     with sync_api.sync_playwright() as pw:
-        browser = _launch(pw, NO_LOCAL_CHECKS)
+        browser = launch(pw, NO_LOCAL_CHECKS)
         try:
             context = browser.new_context()
             context.route("http://evil.example/", lambda route: route.fulfill(

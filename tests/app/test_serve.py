@@ -2,13 +2,8 @@
 
 from __future__ import annotations
 
-import os
 import re
-import signal
-import socket
-import subprocess
 import sys
-import time
 import types
 from pathlib import Path
 
@@ -18,10 +13,9 @@ from sqlalchemy import select
 
 from app.server import links, prepare
 from app.storage.models import Condition, Stimulus, Study
-from tests.app.conftest import make_settings, write_study_file
 from tests.app.fakeset import write_fake_stimulus_set
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.app.live_server import ServeProcess, serve_environ
+from tests.app.study_env import make_settings, write_study_file
 
 
 def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
@@ -91,52 +85,24 @@ def test_changed_design_after_participants_is_refused(tmp_path: Path, fake_set: 
     db.dispose()
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
     study_file = write_study_file(tmp_path / "s.toml", fake_set)
-    port = _free_port()
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith("LEADERID_") and k != "DATABASE_URL"}
-    env.update(LEADERID_DATA_DIR=str(tmp_path / "data"), LEADERID_ENV="development")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--study", str(study_file)],
-        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    served = ServeProcess(tmp_path, ["--study", str(study_file)], serve_environ(
+        tmp_path / "data", LEADERID_ENV="development"))
     try:
-        lines: list[str] = []
-        deadline = time.time() + 60
-        while time.time() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if "Press Ctrl+C" in line:
-                break
-        output = "".join(lines)
+        served.start(timeout_s=60)
+        output, port = served.output(), served.port
         assert f"participant link : http://127.0.0.1:{port}/study/test-study" in output, output
         assert f"Researcher page  : http://127.0.0.1:{port}/researcher" in output
         token = (tmp_path / "data" / "researcher_token").read_text().strip()
         assert f"sign in with the development token {token}" in output
         mturk = re.search(r"MTurk test link  : (\S+)", output).group(1)
-        for _ in range(50):
-            try:
-                response = httpx.get(mturk, follow_redirects=True, timeout=5)
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+        response = httpx.get(mturk, follow_redirects=True, timeout=5)
         assert response.status_code == 200 and "Consent to take part" in response.text
         assert (tmp_path / "data" / "leaderid.sqlite3").is_file()
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        served.stop(timeout_s=10)
 
 
 def test_formats_follow_the_study(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 from datetime import timedelta
 from pathlib import Path
 
@@ -20,7 +19,8 @@ from app.storage.models import Answer, Participant, ParticipantStatus, Trial, ut
 from app.study.definition import load_study_definition
 from app.study.stimulus_set import load_stimulus_set
 from app.study.store import StudyContext, sync_study
-from tests.app.conftest import write_study_file
+from tests.app.arrivals import consent_at_once
+from tests.app.study_env import write_study_file
 
 
 @pytest.fixture
@@ -46,6 +46,12 @@ def new_participant(db: Database, study: StudyContext, consent: bool = True, whe
             P.give_consent(s, study, participant, "v1", now)
             P.check_comprehension(s, study, participant, {"stop": "0"}, now)
         return participant.id
+
+
+def issue(db: Database, study: StudyContext, pid: int, when=None) -> T.TrialView:  # noqa: ANN001
+    """The participant's current trial (issued at ``when`` if not yet shown), in a transaction."""
+    with db.write() as s:
+        return T.current_trial(s, study, s.get(Participant, pid), when or utcnow())
 
 
 def answer_body(choice: int = 1, key: str = "key-00000001", **kw: object) -> AnswerIn:
@@ -88,29 +94,7 @@ def test_concurrent_arrivals_cannot_overfill(setup) -> None:  # noqa: ANN001
     db, study = setup()
     for _ in range(5):  # one place left
         new_participant(db, study)
-    waiting = []
-    with db.write() as s:
-        for _ in range(6):
-            participant, _ = P.start_direct(s, study, utcnow())
-            waiting.append(participant.id)
-    outcomes: list[str] = []
-    barrier = threading.Barrier(len(waiting))
-
-    def consent(pid: int) -> None:
-        barrier.wait()
-        try:
-            with db.write() as s:
-                P.give_consent(s, study, s.get(Participant, pid), "v1", utcnow())
-            outcomes.append("assigned")
-        except StudyFull:
-            outcomes.append("full")
-
-    threads = [threading.Thread(target=consent, args=(pid,)) for pid in waiting]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    assert sorted(outcomes) == ["assigned"] + ["full"] * 5
+    assert consent_at_once(db, study, 6) == ["assigned"] + ["full"] * 5
     with db.read() as s:
         assert sorted(condition_fill(s, study, utcnow()).values()) == [3, 3]
 
@@ -129,27 +113,23 @@ def test_resume_gives_next_unanswered_trial_and_keeps_its_clock(setup) -> None: 
     db, study = setup()
     pid = new_participant(db, study)
     t0 = utcnow()
-    with db.write() as s:
-        first = T.current_trial(s, study, s.get(Participant, pid), t0)
-        token, issued = first.trial.token, first.trial.issued_at
-    with db.write() as s:  # a reload
-        again = T.current_trial(s, study, s.get(Participant, pid), t0 + timedelta(seconds=30))
-        assert again.trial.token == token and again.trial.issued_at == issued
-        assert again.trial.issue_count == 2
+    first = issue(db, study, pid, t0)
+    token, issued = first.trial.token, first.trial.issued_at
+    again = issue(db, study, pid, t0 + timedelta(seconds=30))  # a reload
+    assert again.trial.token == token and again.trial.issued_at == issued
+    assert again.trial.issue_count == 2
     with db.write() as s:
         T.submit_answer(s, study, s.get(Participant, pid), token, answer_body(), t0 + timedelta(seconds=31))
-    with db.write() as s:
-        nxt = T.current_trial(s, study, s.get(Participant, pid), t0 + timedelta(seconds=40))
-        assert nxt.trial.token != token and nxt.trial.position == 1 and not nxt.trial.is_demo
-        assert (nxt.number, nxt.of) == (1, 2)
+    nxt = issue(db, study, pid, t0 + timedelta(seconds=40))
+    assert nxt.trial.token != token and nxt.trial.position == 1 and not nxt.trial.is_demo
+    assert (nxt.number, nxt.of) == (1, 2)
 
 
 def test_retry_with_same_key_is_not_counted_twice(setup) -> None:  # noqa: ANN001
     db, study = setup()
     pid = new_participant(db, study)
     now = utcnow()
-    with db.write() as s:
-        token = T.current_trial(s, study, s.get(Participant, pid), now).trial.token
+    token = issue(db, study, pid, now).trial.token
     with db.write() as s:
         first = T.submit_answer(s, study, s.get(Participant, pid), token, answer_body(choice=2),
                                 now + timedelta(seconds=2))
@@ -172,8 +152,7 @@ def test_key_of_one_trial_cannot_answer_another(setup) -> None:  # noqa: ANN001
     with db.write() as s:
         token = T.current_trial(s, study, s.get(Participant, pid), now).trial.token
         T.submit_answer(s, study, s.get(Participant, pid), token, answer_body(), now)
-    with db.write() as s:
-        second = T.current_trial(s, study, s.get(Participant, pid), now).trial.token
+    second = issue(db, study, pid, now).trial.token
     with db.write() as s, pytest.raises(Conflict, match=Msg.KEY_REUSED[:30]):
         T.submit_answer(s, study, s.get(Participant, pid), second, answer_body(), now)
 
@@ -193,8 +172,7 @@ def test_unissued_and_foreign_trials_are_refused(setup) -> None:  # noqa: ANN001
 def test_answer_validation_against_the_study(setup) -> None:  # noqa: ANN001
     db, study = setup()
     pid = new_participant(db, study)
-    with db.write() as s:
-        token = T.current_trial(s, study, s.get(Participant, pid), utcnow()).trial.token
+    token = issue(db, study, pid).trial.token
     with db.write() as s, pytest.raises(Invalid, match="choice 9 is not one of"):
         T.submit_answer(s, study, s.get(Participant, pid), token, answer_body(choice=9), utcnow())
     with db.write() as s, pytest.raises(Invalid, match="confidence must be between 0 and 100"):
@@ -206,9 +184,8 @@ def test_stored_answer_scored_by_server(setup) -> None:  # noqa: ANN001
     db, study = setup()
     pid = new_participant(db, study)
     t0 = utcnow()
-    with db.write() as s:
-        view = T.current_trial(s, study, s.get(Participant, pid), t0)
-        token, leader = view.trial.token, view.stimulus.leader_label
+    view = issue(db, study, pid, t0)
+    token, leader = view.trial.token, view.stimulus.leader_label
     with db.write() as s:
         T.record_stop(s, study, s.get(Participant, pid), token, 1.2, 1234.0, t0 + timedelta(seconds=1.3))
         # A second stop (a retry) does not move the server's time of the press.

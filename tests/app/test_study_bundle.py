@@ -24,9 +24,9 @@ from app.researcher.exports import collect, table_csv
 from app.settings import get_settings
 from app.storage.models import Condition, Stimulus, Trial, utcnow
 from app.study.stimulus_set import load_stimulus_set
-from tests.app.conftest import Env
 from tests.app.flow import Person
 from tests.app.research_env import roomy
+from tests.app.study_env import Env
 
 METRICS = PROJECT_DIR / "training" / "bundled" / "metrics.json"
 CSVS = {"trials.csv", "participants.csv", "summary.csv", "condition-tests.csv",

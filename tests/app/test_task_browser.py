@@ -21,9 +21,10 @@ import pytest
 from sqlalchemy import select
 
 from app.storage.models import Answer, Trial
-from tests.app.conftest import Env, build_env
+from tests.app.chromium import current_leader, enter_direct
 from tests.app.fakeset import write_fake_stimulus_set
-from tests.app.test_browser import _current_leader, _launch, _playwright
+from tests.app.live_server import serving
+from tests.app.study_env import Env, build_env
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -40,77 +41,18 @@ def five_second_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def _serve(env: Env) -> Iterator[str]:
-    import threading
-    import time
-
-    import uvicorn
-
-    from tests.app.fakeset import free_port
-
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(env.client.app, host="127.0.0.1", port=port,
-                                           log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.time() + 20
-    while not server.started and time.time() < deadline:
-        time.sleep(0.05)
-    assert server.started, "uvicorn did not start"
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(timeout=10)
-        env.db.dispose()
-
-
 @pytest.fixture
 def five(tmp_path: Path, sqlite_url: str, five_second_set: Path) -> Iterator[tuple[Env, str]]:
-    env = build_env(tmp_path, sqlite_url, five_second_set, conditions='["scripted_pd"]')
-    for base in _serve(env):
-        yield env, base
+    with serving(build_env(tmp_path, sqlite_url, five_second_set,
+                           conditions='["scripted_pd"]')) as live:
+        yield live
 
 
 @pytest.fixture
 def five_moving(tmp_path: Path, sqlite_url: str, five_second_set: Path) -> Iterator[tuple[Env, str]]:
-    env = build_env(tmp_path, sqlite_url, five_second_set, conditions='["scripted_pd"]',
-                    confidence="{ require_move = true }")
-    for base in _serve(env):
-        yield env, base
-
-
-class Watched:
-    """A Chromium page that records JavaScript errors, console errors and failed requests."""
-
-    def __init__(self, page) -> None:  # noqa: ANN001
-        self.page = page
-        self.problems: list[str] = []
-        page.on("pageerror", lambda exc: self.problems.append(f"page error: {exc}"))
-        page.on("console", lambda msg: msg.type == "error" and self.problems.append(
-            f"console error: {msg.text}"))
-        page.on("response", lambda r: r.status >= 400 and self.problems.append(
-            f"{r.status} {r.url}"))
-
-
-@pytest.fixture
-def watched() -> Iterator[Watched]:
-    with _playwright().sync_playwright() as pw:
-        browser = _launch(pw, "--autoplay-policy=no-user-gesture-required")
-        page = browser.new_context(viewport={"width": 1100, "height": 900}).new_page()
-        page.set_default_timeout(20_000)
-        yield Watched(page)
-        browser.close()
-
-
-def _enter(page, base: str) -> None:  # noqa: ANN001
-    page.goto(f"{base}/study/test-study")
-    page.click("#start")
-    page.click("#agree")
-    page.wait_for_selector("#check")
-    page.check("input[name=q_stop][value='0']")
-    page.click("#check-submit")
-    page.wait_for_selector("#task")
+    with serving(build_env(tmp_path, sqlite_url, five_second_set, conditions='["scripted_pd"]',
+                           confidence="{ require_move = true }")) as live:
+        yield live
 
 
 def _badge(page) -> int:  # noqa: ANN001
@@ -145,7 +87,7 @@ def _stored(env: Env) -> list[Answer]:
 def test_badge_shows_the_servers_points_through_a_reload(five, watched) -> None:  # noqa: ANN001
     env, base = five
     page = watched.page
-    _enter(page, base)
+    enter_direct(page, base)
     page.wait_for_selector("#trial-label:has-text('Practice 1 of 1')")
 
     # 1. A reload 2.5 s into the video: the countdown resumes from the server's clock.
@@ -165,7 +107,7 @@ def test_badge_shows_the_servers_points_through_a_reload(five, watched) -> None:
     page.wait_for_selector("#countdown[data-source=server]")
     shown = _badge(page)
     assert abs(estimate - shown) <= STEP and shown <= resumed
-    leader = _current_leader(env)
+    leader = current_leader(env)
     page.click(f"#choices button[data-label='{leader}']")
     page.click("#submit")
     page.wait_for_selector("#feedback:not(.hidden)")
@@ -193,7 +135,7 @@ def test_badge_shows_the_servers_points_through_a_reload(five, watched) -> None:
     red = "rgb(179, 38, 30)"  # --bad, the enabled Stop button's colour
     assert stop_button.evaluate("b => getComputedStyle(b).backgroundColor") != red, \
         "the disabled Stop button is still a red block"
-    leader = _current_leader(env)
+    leader = current_leader(env)
     page.click(f"#choices button[data-label='{1 if leader != 1 else 2}']")
     slider = page.locator("#confidence")
     slider.focus()
@@ -215,7 +157,7 @@ def test_badge_shows_the_servers_points_through_a_reload(five, watched) -> None:
 def test_a_study_can_require_moving_the_slider(five_moving, watched) -> None:  # noqa: ANN001
     env, base = five_moving
     page = watched.page
-    _enter(page, base)
+    enter_direct(page, base)
     page.wait_for_selector("#stop:not([disabled])")
     page.wait_for_timeout(300)
     page.keyboard.press("Space")

@@ -5,16 +5,12 @@ repeated measures; and a study file's bad design values refused with the key nam
 
 from __future__ import annotations
 
-import csv
-import io
-import threading
 from collections import Counter
 from pathlib import Path
 
 import pytest
 from sqlalchemy import select
 
-from app.errors import StudyFull
 from app.participant import journey as P
 from app.participant.assignment import order_fill, order_of
 from app.participant.blocks import order_rows
@@ -25,10 +21,11 @@ from app.storage.models import Participant, Stimulus, Trial, utcnow
 from app.study.definition import load_study_definition
 from app.study.stimulus_set import load_stimulus_set
 from app.study.store import StudyContext, sync_study
-from tests.app.conftest import build_env, write_study_file
+from tests.app.arrivals import consent_at_once
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person
-from tests.app.test_researcher import sign_in
+from tests.app.researcher_client import export_csvs, sign_in
+from tests.app.study_env import build_env, definition_error, write_study_file
 
 FOUR = ("scripted_pd", "zheng", "naive", "ours")
 
@@ -43,12 +40,8 @@ def four_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def within_file(path: Path, stimuli: Path, conditions: tuple[str, ...], cap: int = 100,
                 **overrides: object) -> Path:
     names = ", ".join(f'"{c}"' for c in conditions)
-    written = write_study_file(path, stimuli, conditions=f"[{names}]", design='"within"',
-                               trials=None, trials_per_block="2", **overrides)
-    text = written.read_text().replace("participants_per_condition = 3",
-                                       f"participants_per_condition = {cap}")
-    written.write_text(text)
-    return written
+    return write_study_file(path, stimuli, per_condition=cap, conditions=f"[{names}]",
+                            design='"within"', trials=None, trials_per_block="2", **overrides)
 
 
 @pytest.fixture
@@ -146,37 +139,15 @@ def test_no_episode_twice_for_a_participant(within) -> None:  # noqa: ANN001
 @pytest.mark.postgres
 def test_concurrent_arrivals_keep_the_orders_balanced(tmp_path: Path, pg_url: str,
                                                       four_set: Path) -> None:
-    from tests.app.conftest import _empty_pg
+    from tests.app.scratch_db import empty_database
 
-    _empty_pg(pg_url)
+    empty_database(pg_url)
     definition = load_study_definition(within_file(tmp_path / "w.toml", four_set, FOUR, cap=8))
     db = Database(pg_url, pool_size=12, max_overflow=12)
     try:
         with db.write() as s:
             study = StudyContext.from_row(sync_study(s, definition, load_stimulus_set(four_set)))
-        waiting = []
-        with db.write() as s:
-            for _ in range(10):
-                participant, _ = P.start_direct(s, study, utcnow())
-                waiting.append(participant.id)
-        barrier = threading.Barrier(len(waiting))
-        outcomes: list[str] = []
-
-        def consent(pid: int) -> None:
-            barrier.wait()
-            try:
-                with db.write() as s:
-                    P.give_consent(s, study, s.get(Participant, pid), "v1", utcnow())
-                outcomes.append("assigned")
-            except StudyFull:
-                outcomes.append("full")
-
-        threads = [threading.Thread(target=consent, args=(pid,)) for pid in waiting]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join()
-        assert sorted(outcomes) == ["assigned"] * 8 + ["full"] * 2
+        assert consent_at_once(db, study, 10) == ["assigned"] * 8 + ["full"] * 2
         with db.read() as s:
             assert order_fill(s, study, utcnow()) == {0: 2, 1: 2, 2: 2, 3: 2}
     finally:
@@ -184,10 +155,6 @@ def test_concurrent_arrivals_keep_the_orders_balanced(tmp_path: Path, pg_url: st
 
 
 # ------------------------------------------------------------------ exports, HTTP, resume
-
-def _csv(text: str) -> list[dict[str, str]]:
-    return list(csv.DictReader(io.StringIO(text)))
-
 
 def test_exports_carry_condition_block_and_order(tmp_path: Path, db_url: str,
                                                  four_set: Path) -> None:
@@ -216,12 +183,8 @@ def test_exports_carry_condition_block_and_order(tmp_path: Path, db_url: str,
             assert person.questionnaire().status_code == 303
         researcher = env.client
         assert sign_in(researcher, "test-researcher-token").status_code == 303
-        export = {}
-        for name in ("trials.csv", "participants.csv", "summary.csv", "repeated-measures.csv",
-                     "data-dictionary.csv", "condition-tests.csv"):
-            response = researcher.get(f"/researcher/studies/test-study/export/{name}")
-            assert response.status_code == 200, (name, response.text[:200])
-            export[name] = _csv(response.text)
+        export = export_csvs(researcher, "trials.csv", "participants.csv", "summary.csv",
+                             "repeated-measures.csv", "data-dictionary.csv", "condition-tests.csv")
         page = researcher.get("/researcher/studies/test-study")
         assert page.status_code == 200 and 'id="gee-table"' in page.text
         assert "scripted_pd &gt; naive" in page.text or "naive &gt; scripted_pd" in page.text
@@ -341,9 +304,7 @@ def test_gee_says_why_it_cannot_be_fitted() -> None:
 def test_bad_design_values_name_the_key(tmp_path: Path, four_set: Path, overrides: dict,
                                         key: str, phrase: str) -> None:
     path = write_study_file(tmp_path / "bad.toml", four_set, **overrides)
-    with pytest.raises(ValueError) as caught:
-        load_study_definition(path)
-    message = str(caught.value)
+    message = definition_error(path)
     assert key in message and phrase in message, message
     assert str(path) in message
 

@@ -4,8 +4,6 @@ answer's condition and block and the participant's order."""
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -13,11 +11,11 @@ import pytest
 from sqlalchemy import select
 
 from app.storage.models import Participant, ParticipantStatus
-from tests.app.conftest import Env, build_env
+from tests.app.chromium import current_leader, enter_direct, finish
 from tests.app.fakeset import write_fake_stimulus_set
-from tests.app.test_browser import _current_leader, _launch, _playwright
-from tests.app.test_researcher import sign_in
-from tests.app.test_task_browser import Watched, _enter, _serve
+from tests.app.live_server import serving
+from tests.app.researcher_client import export_csvs, sign_in
+from tests.app.study_env import Env, build_env
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -32,20 +30,9 @@ def two_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture
 def within_live(tmp_path: Path, sqlite_url: str, two_set: Path) -> Iterator[tuple[Env, str]]:
-    env = build_env(tmp_path, sqlite_url, two_set, design='"within"', trials=None,
-                    trials_per_block="1")
-    for base in _serve(env):
-        yield env, base
-
-
-@pytest.fixture
-def watched() -> Iterator[Watched]:
-    with _playwright().sync_playwright() as pw:
-        browser = _launch(pw, "--autoplay-policy=no-user-gesture-required")
-        page = browser.new_context(viewport={"width": 1100, "height": 900}).new_page()
-        page.set_default_timeout(20_000)
-        yield Watched(page)
-        browser.close()
+    with serving(build_env(tmp_path, sqlite_url, two_set, design='"within"', trials=None,
+                           trials_per_block="1")) as live:
+        yield live
 
 
 def _answer(page, env: Env, label: str) -> None:  # noqa: ANN001
@@ -55,7 +42,7 @@ def _answer(page, env: Env, label: str) -> None:  # noqa: ANN001
     page.wait_for_timeout(300)
     page.keyboard.press("Space")
     page.wait_for_selector("#choices button")
-    page.click(f"#choices button[data-label='{_current_leader(env)}']")
+    page.click(f"#choices button[data-label='{current_leader(env)}']")
     page.click("#submit")
     page.wait_for_selector("#feedback:not(.hidden)")
     assert "Right!" in page.locator("#feedback-text").inner_text()
@@ -65,26 +52,19 @@ def _answer(page, env: Env, label: str) -> None:  # noqa: ANN001
 def test_participant_goes_through_both_blocks(within_live, watched) -> None:  # noqa: ANN001
     env, base = within_live
     page = watched.page
-    _enter(page, base)
+    enter_direct(page, base)
     _answer(page, env, "Practice 1 of 1")
     _answer(page, env, "Part 1 of 2 · Video 1 of 2")
     page.reload()  # a reload between the blocks lands on the second block's video
     _answer(page, env, "Part 2 of 2 · Video 2 of 2")
-    page.wait_for_selector("#questionnaire")
-    page.fill("#a_differences", "The leader moved first.")
-    page.click("#finish")
-    page.wait_for_selector("#completion-code")
+    finish(page)
     assert watched.problems == []
     with env.db.read() as s:
         participant = s.scalars(select(Participant)).one()
         assert participant.status == ParticipantStatus.COMPLETED and participant.order_row == 0
 
     assert sign_in(env.client, "test-researcher-token").status_code == 303
-    files = {}
-    for name in ("trials.csv", "participants.csv", "repeated-measures.csv"):
-        response = env.client.get(f"/researcher/studies/test-study/export/{name}")
-        assert response.status_code == 200, response.text[:300]
-        files[name] = list(csv.DictReader(io.StringIO(response.text)))
+    files = export_csvs(env.client, "trials.csv", "participants.csv", "repeated-measures.csv")
     (person,) = files["participants.csv"]
     assert person["condition_order"] == "scripted_pd>naive" and person["order_row"] == "0"
     rows = [(t["phase"], t["block"], t["condition"], t["correct"]) for t in files["trials.csv"]]
