@@ -30,7 +30,7 @@
   }
   // The server scores from its own clock, which starts when a video is first issued and keeps
   // running through a reload: the countdown never shows more than that clock allows (the same
-  // bound as app/services/scoring.py), and after a stop it shows the server's own figure.
+  // bound as app/participant/scoring.py), and after a stop it shows the server's own figure.
   function serverLeft(at) {
     if (t.issued === undefined) { return config.seconds; }
     return config.seconds + config.score.grace_seconds - (at - t.issued) / 1000;
