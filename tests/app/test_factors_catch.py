@@ -81,9 +81,18 @@ def test_power_plan_and_figure_apply_the_exclusion_rule_with_all_participants_be
 
     env = build_env(tmp_path, sqlite_url, within_catch_set, trials="2", catch_trials="2")
     with env.client:
-        for i in range(6):  # 3 per condition; participant 0 and 1 fail a catch trial
-            complete_session(env, lambda leader, role, n, i=i: wrong_label(leader) if (
-                (role == "catch" and i < 2) or (role == "trial" and (i + n) % 3 == 0)) else leader)
+        for i in range(6):  # 3 per condition; participants 0 and 1 fail a catch trial
+            # Participants 0 and 3 miss their first scored trial, so accuracies differ among all
+            # six and among the four kept, wherever the catch trials fall (the plan needs spread).
+            scored = Counter()
+
+            def choose(leader: int, role: str, n: int, i: int = i, scored: Counter = scored) -> int:
+                scored[role] += 1
+                wrong = (role == "catch" and i < 2) or (role == "trial" and i % 3 == 0
+                                                        and scored["trial"] == 1)
+                return wrong_label(leader) if wrong else leader
+
+            complete_session(env, choose)
         with env.db.read() as session:
             export = collect(session, env.study, "secret", utcnow())
     assert sum(r["excluded"] for r in export.participants.dicts()) == 2
