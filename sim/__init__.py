@@ -2,7 +2,7 @@
 
 Layers: ``physics`` (pure batched step), ``scenario`` (frozen task config, sampling, observations,
 reward), ``env`` (batched reset/step with boundary checks), ``rollout`` (controller interface and
-batched rollouts), ``episodes`` (records and their file format), ``pettingzoo_env`` (a standard
+batched rollouts), ``display`` (the display order of agents: internal → shown slots), ``episodes`` (records and their file format), ``pettingzoo_env`` (a standard
 single-environment adapter). Imports nothing else of leaderid.
 """
 

@@ -1,11 +1,12 @@
-"""The t-interval of a mean, the one formula behind the training report's cells and the study's exports."""
+"""The two intervals behind the training report, the fresh-observer test and the study's exports:
+the t-interval of a mean and the Wilson score interval of a proportion."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 
-__all__ = ["mean_t_interval"]
+__all__ = ["mean_t_interval", "wilson_interval"]
 
 
 def mean_t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
@@ -19,3 +20,16 @@ def mean_t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float
     mean = math.fsum(values) / n
     sd = float(stats.tstd(values))
     return mean, sd, float(stats.t.ppf((1 + level) / 2, n - 1)) * (sd / math.sqrt(n))
+
+
+def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of the proportion ``k / n`` (scipy's ``binomtest``), exactly 0 at
+    ``k = 0`` and 1 at ``k = n``."""
+    if n <= 0 or not 0 <= k <= n:
+        raise ValueError(f"a Wilson interval needs 0 <= k <= n and n >= 1, got k={k}, n={n}")
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=level, method="wilson")
+    low = 0.0 if k == 0 else max(0.0, float(ci.low))
+    high = 1.0 if k == n else min(1.0, float(ci.high))
+    return low, high

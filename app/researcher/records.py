@@ -25,15 +25,15 @@ from app.storage.models import (
     Trial,
 )
 from app.study.store import StudyContext
+from training.render.manifest import CATCH_CONTROLLER
 
 __all__ = ["ABANDONED", "CATCH_ALGORITHM", "answer_rows", "binomial_tail", "condition_of",
            "derived_status", "in_sample", "is_blind", "is_catch", "is_scored", "manifest_path_of",
            "phase_of"]
 
 ABANDONED = "abandoned"
-# The catch team's controller: training.render.stimuli.CATCH_CONTROLLER (app/ reads no training
-# internals).
-CATCH_ALGORITHM = "leader_only"
+# The catch team's controller, as the manifest names it.
+CATCH_ALGORITHM = CATCH_CONTROLLER
 # Before this much video (by the server's clock or the browser's) nothing has moved that could
 # show the leader: answers given so early are guesses for an honest viewer.
 BLIND_SECONDS = 0.3

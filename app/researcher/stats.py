@@ -52,11 +52,9 @@ def wilson(k: int, n: int) -> Estimate:
         return Estimate(None, None, None, 0)
     if not 0 <= k <= n:
         raise ValueError(f"wilson: need 0 <= k <= n, got k={k}, n={n}")
-    from scipy.stats import binomtest
+    from training.intervals import wilson_interval
 
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=LEVEL, method="wilson")
-    low = 0.0 if k == 0 else max(0.0, float(ci.low))
-    high = 1.0 if k == n else min(1.0, float(ci.high))
+    low, high = wilson_interval(k, n, LEVEL)
     return Estimate(k / n, low, high, n)
 
 

@@ -7,7 +7,7 @@ anyone has taken part, because it would mix two designs in one data set.
 
 A condition row's ``algorithm`` column holds the condition's name: its algorithm's name in a
 study without ``[factors]`` (as it always has), else the name of the combination
-(``app.study.definition``, e.g. ``ours/high-clutter``). What each condition shows (algorithm,
+(``app.study.conditions``, e.g. ``ours/high-clutter``). What each condition shows (algorithm,
 n_agents, clutter, seconds) is kept in the study's snapshot (``resolved.condition_specs``;
 older snapshots: every condition is its algorithm with the study-wide settings).
 """

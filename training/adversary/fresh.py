@@ -46,11 +46,10 @@ def observer_train_config(model: str, cfg: ObserveConfig):
 
 
 def wilson(correct: int, total: int) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion."""
-    from scipy.stats import binomtest
+    """95 % Wilson score interval of a proportion (``training.intervals.wilson_interval``)."""
+    from training.intervals import wilson_interval
 
-    ci = binomtest(int(correct), int(total)).proportion_ci(confidence_level=0.95, method="wilson")
-    return float(ci.low), float(ci.high)
+    return wilson_interval(int(correct), int(total))
 
 
 def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig, progress: bool = True) -> dict[str, Any]:

@@ -50,7 +50,7 @@ leader -- so trial i of every algorithm has the same distractors, like its start
 every file token, so a set rebuilt with another level gets new files.
 
 Conditions with more factors. ``conditions=[{"name", "algorithm", "n_agents", "clutter",
-"seconds"}, ...]`` (a study's ``[factors]``, ``app.study.definition.ConditionSpec.as_dict``) renders
+"seconds"}, ...]`` (a study's ``[factors]``, ``app.study.conditions.ConditionSpec.as_dict``) renders
 each condition's demos and trials with that condition's team size, clutter and length, and
 (with ``catch=K``) K catch stimuli per condition with the same settings, so a catch video looks
 like the scored videos of the block it is shown in. The manifest then lists the conditions

@@ -18,11 +18,9 @@ def evaluate_policy(controller, episodes: int, seed: int = 0) -> dict:
 
 
 def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
-    import matplotlib
+    from training.figures import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     frames = [h["frames"] for h in history]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     ax[0].plot(frames, [h["charts/task_return"] for h in history], label="task return")
@@ -40,10 +38,7 @@ def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
     ax[1].set_xlabel("environment frames")
     ax[1].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int, extra_reward=None,
