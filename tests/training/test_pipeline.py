@@ -98,20 +98,25 @@ def test_resume_refuses_another_budget(tmp_path):
 
 @pytest.mark.slow
 def test_two_processes_share_one_pipeline_folder(tmp_path):
-    """Two `leaderid train all` on one folder split the stages (and the evaluation's methods) between
-    them: every stage runs once, both processes work, and the result is a complete run folder."""
+    """`leaderid train all --processes 2`: two processes on one folder split the stages (and the
+    evaluation's methods) between them: every stage runs once, both processes work, and the result
+    is a complete run folder."""
+    import re
     import subprocess
     import sys
 
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "app.cli", "train", "all", "--budget", "smoke", "--seed", "0", "--threads", "1",
-           "--skip-zheng", "--out", str(run)]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
-    outs = [p.communicate(timeout=900)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outs
+           "--skip-zheng", "--out", str(run), "--processes", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first = proc.communicate(timeout=900)[0]
+    assert proc.returncode == 0, first
+    worker = int(re.search(r"worker 2: pid (\d+)", first).group(1))
+    outs = [first, (run / "worker-2.log").read_text()]
+    assert "pipeline done" in outs[1], outs[1]
     stages = ("naive", "adversary", "ours", "cotrained", "robust", "table", "evaluation")
     pids = {s: json.loads((run / s / "stage.json").read_text())["process"] for s in stages}
-    assert set(pids.values()) == {p.pid for p in procs}, pids
+    assert set(pids.values()) == {proc.pid, worker}, pids
     for s in stages:
         starts = sum(o.count(f"] {s} ...") for o in outs)
         assert starts == 1 or (s == "evaluation" and starts == 2), (s, outs)  # the evaluation is shared

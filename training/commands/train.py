@@ -99,6 +99,9 @@ def all_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop-after", default=None, metavar="STAGE",
                    help="stop once this stage is done (naive, adversary, ours, cotrained, robust, zheng, table, evaluation); "
                         "the same command without it resumes")
+    p.add_argument("--processes", type=int, default=1,
+                   help="processes sharing the run folder (default 1): each takes the stages no other one holds; "
+                        "workers beyond the first log to RUN/worker-K.log. Use one per core, with --threads 1")
 
 
 def sweep_arguments(p: argparse.ArgumentParser) -> None:
@@ -198,12 +201,41 @@ def train_zheng(args: argparse.Namespace) -> int:
 
 
 def train_all(args: argparse.Namespace) -> int:
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
     from training.pipeline.train_all import run_pipeline
 
-    out = args.out or f"runs/goal__all__{args.seed}__{args.budget}"
-    run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng,
-                       stop_after=args.stop_after)
-    print(f"pipeline done: {run}\nnext: leaderid report {run}")
+    if args.processes < 1:
+        raise ValueError(f"--processes must be >= 1, got {args.processes}")
+    out = Path(args.out or f"runs/goal__all__{args.seed}__{args.budget}")
+    start = time.perf_counter()
+    workers = []
+    if args.processes > 1:
+        # The same command without --processes, on the same folder: the stages' claims share the work.
+        out.mkdir(parents=True, exist_ok=True)
+        command = [sys.executable, "-m", "app.cli", "train", "all", "--budget", args.budget, "--seed", str(args.seed),
+                   "--out", str(out), "--threads", str(args.threads)]
+        command += ["--skip-zheng"] if args.skip_zheng else []
+        command += ["--stop-after", args.stop_after] if args.stop_after else []
+        for k in range(2, args.processes + 1):
+            log = open(out / f"worker-{k}.log", "a")  # noqa: SIM115 (the worker writes it until it ends)
+            workers.append((k, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT), log))
+            print(f"worker {k}: pid {workers[-1][1].pid}, log {out / f'worker-{k}.log'}", flush=True)
+    try:
+        run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng,
+                           stop_after=args.stop_after)
+    finally:
+        failed = []
+        for k, proc, log in workers:
+            if proc.wait() != 0:
+                failed.append(f"worker {k} (exit {proc.returncode}, see {out / f'worker-{k}.log'})")
+            log.close()
+    if failed:
+        raise ValueError(f"{', '.join(failed)} failed; run the same command again to resume")
+    print(f"pipeline done: {run} in {time.perf_counter() - start:.0f} s wall\nnext: leaderid report {run}")
     return 0
 
 

@@ -214,9 +214,11 @@ def _train(folder: Path, point: Point, budget, threads: int) -> dict[str, Any]:
     if point.method == "naive":
         return pipeline.stage_naive(folder, budget, point.seed, threads)
     if point.method == "ours":
-        return pipeline.stage_ours(folder, budget, point.seed, threads, lam=float(s.get("hiding_weight", 1.0)))
+        return pipeline.stage_ours(folder, budget, point.seed, threads,
+                                   lam=float(s.get("hiding_weight", budget.ours_hiding_weight)))
     if point.method == "cotrained":
-        return pipeline.stage_cotrained(folder, budget, point.seed, threads, lam=float(s.get("hiding_weight", 1.0)))
+        return pipeline.stage_cotrained(folder, budget, point.seed, threads,
+                                        lam=float(s.get("hiding_weight", budget.cotrained_hiding_weight)))
     return pipeline.stage_robust(folder, budget, point.seed, threads, robust=s)
 
 

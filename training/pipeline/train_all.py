@@ -76,6 +76,10 @@ class Budget:
     """... and fresh test episodes."""
     observe_epochs: int = 200
     """... and at most this many epochs per observer (early stopping usually ends sooner)."""
+    ours_hiding_weight: float = 1.0
+    """λ_μ of Ours: the weight of the identity-hiding reward beside the task reward (the paper's 1)."""
+    cotrained_hiding_weight: float = 1.0
+    """λ_μ of Co-trained."""
 
 
 BUDGETS = {
@@ -86,9 +90,12 @@ BUDGETS = {
     # Stage 2 as the bundled Scalable-LSTM always was (4000 mirrored episodes): trained on 1000 for 60
     # epochs it found Naive MARL's leader 0.87 of the time with the goal at the top, too weak a
     # frozen adversary for the hiding comparison.
+    # Ours at λ_μ = 10: with the +50 on the success test a successful episode earns far more task
+    # reward than before, and λ_μ = 1 no longer hid (frozen adversary 0.85 / 0.99). The frontier
+    # sweep's Ours at λ_μ = 10 (seed 0): success 0.953 / 0.962, frozen adversary 0.022 / 0.059.
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
-                      observe_epochs=60, robust={"hiding_weight": 10.0}),
+                      observe_epochs=60, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
@@ -322,8 +329,8 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     stages = [
         ("naive", lambda: stage_naive(run, budget, seed, threads)),
         ("adversary", lambda: stage_adversary(run, budget, seed)),
-        ("ours", lambda: stage_ours(run, budget, seed, threads)),
-        ("cotrained", lambda: stage_cotrained(run, budget, seed, threads)),
+        ("ours", lambda: stage_ours(run, budget, seed, threads, lam=budget.ours_hiding_weight)),
+        ("cotrained", lambda: stage_cotrained(run, budget, seed, threads, lam=budget.cotrained_hiding_weight)),
         ("robust", lambda: stage_robust(run, budget, seed, threads)),
     ]
     if not skip_zheng:
