@@ -79,6 +79,24 @@ def test_smoke_pipeline_and_report(tmp_path):
         assert NAMES[m] in report
     assert (run / "report" / "rewards_region.png").is_file() and (run / "report" / "rewards_top.png").is_file()
     assert "Table I" in report and (run / "report" / "team_size.png").is_file()
+    if skip_zheng:
+        return
+    # Bundling it where a frontier was bundled before keeps that frontier (its sweep folder is gone),
+    # with this run's methods beside the sweep's points.
+    from pathlib import Path
+
+    from training.pipeline.bundle import bundle_run
+
+    dest = tmp_path / "bundled"
+    dest.mkdir()
+    committed = json.loads((Path(__file__).resolve().parents[2] / "training" / "bundled" / "metrics.json").read_text())
+    (dest / "metrics.json").write_text(json.dumps({"frontier": committed["frontier"]}))
+    metrics = bundle_run(run, dest, readmes=())
+    assert metrics["frontier"] == committed["frontier"]
+    assert json.loads((dest / "metrics.json").read_text())["frontier"] == committed["frontier"]
+    bundled_report = (dest / "figures" / "report" / "report.md").read_text()
+    assert bundled_report.count("## Hiding–task frontier") == 1
+    assert (dest / "figures" / "report" / "frontier.png").stat().st_size > 10_000
 
 
 def test_stop_after_stops_and_resumes(tmp_path):

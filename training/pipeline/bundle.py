@@ -41,6 +41,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     run = Path(run)
     dest = Path(dest)
     info = load_run(run)
+    # Without a sweep folder, the frontier bundled before is kept: its points with this run's methods.
+    kept = bundled_metrics(dest).get("frontier") if sweep is None and (dest / "metrics.json").is_file() else None
     missing = [src for src in ARTIFACTS.values() if not (run / src).is_file()]
     if missing:
         raise ValueError(f"{run} is not a finished `leaderid train all` folder: missing {', '.join(missing)}")
@@ -51,7 +53,12 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     if figures.is_dir():
         shutil.rmtree(figures)
     report_dir = figures / "report"
-    write_report([run], report_dir, sweep=sweep)
+    report = write_report([run], report_dir, sweep=sweep)
+    if kept:
+        from training.report.frontier import stored_frontier_section
+
+        section = "\n".join(stored_frontier_section(kept, [info], report_dir))
+        report.write_text(splice_section(report.read_text(), section))
     for stage in ("naive", "ours", "cotrained", "robust"):
         curve = run / stage / "learning_curve.png"
         if curve.is_file():
@@ -65,6 +72,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
 
         spec = load_sweep(Path(sweep) / "sweep.toml")
         metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": sweep_results(sweep)}
+    elif kept:
+        metrics["frontier"] = kept
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     for readme in readmes:
         if readme.is_file():

@@ -83,12 +83,16 @@ class SweepSpec:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file; every error names the key and what it should be."""
-    from training.pipeline.train_all import BUDGETS
-
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"no sweep file at {path}")
-    text = path.read_text()
+    return parse_sweep(path.read_text(), path)
+
+
+def parse_sweep(text: str, path: Path) -> SweepSpec:
+    """A sweep file's text (``path`` names it in messages), read and checked as ``load_sweep`` does."""
+    from training.pipeline.train_all import BUDGETS
+
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

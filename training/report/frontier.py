@@ -172,7 +172,20 @@ def frontier_section(sweep: Path, runs: list[dict[str, Any]], out_dir: Path) -> 
     swept = sweep_results(sweep)
     if not swept:
         return ["## Hiding–task frontier", "", f"(no finished points in {sweep} yet)", ""]
-    spec = load_sweep(sweep / "sweep.toml")
+    return _section(sweep, load_sweep(sweep / "sweep.toml"), swept, runs, out_dir)
+
+
+def stored_frontier_section(frontier: dict[str, Any], runs: list[dict[str, Any]], out_dir: Path) -> list[str]:
+    """The same section from a frontier a bundled ``metrics.json`` keeps (its sweep file's text and
+    its points' results), for runs bundled after the sweep's folder is gone."""
+    from training.pipeline.sweep import parse_sweep
+
+    sweep = Path(frontier["sweep"])
+    spec = parse_sweep(frontier["sweep_file"], sweep / "sweep.toml")
+    return _section(sweep, spec, frontier["results"], runs, out_dir)
+
+
+def _section(sweep: Path, spec, swept: list[dict[str, Any]], runs: list[dict[str, Any]], out_dir: Path) -> list[str]:
     seconds = sum(r["train_seconds"] + r.get("measure_seconds", 0) for r in swept)
     results = merge_points(swept, runs)
     evals = [r["evaluation"] for r in runs]
