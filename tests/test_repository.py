@@ -35,6 +35,73 @@ def test_layers_import_one_way():
     assert "app" not in _imports("training"), "training must never import app"
 
 
+PACKAGES = ("sim", "training", "app", "benchmarks", "tests")
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Every module of the tree → the modules of the tree it imports (anywhere in the file)."""
+    modules = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            modules[name.removesuffix(".__init__")] = path
+
+    def known(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets.update(known(a.name) for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                for a in node.names:
+                    targets.add(known(f"{node.module}.{a.name}"))
+        graph[name] = {t for t in targets if t and t != name}
+    return graph
+
+
+def test_no_import_cycles():
+    """No two modules import each other, directly or through others (packages count as modules)."""
+    graph = _module_graph()
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while (w := stack.pop()) != v:
+                component.append(w)
+            if component:
+                cycles.append(sorted([v, *component]))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert not cycles, f"import cycles: {cycles}"
+    uses = {(a.split(".")[0], b.split(".")[0]) for a, targets in graph.items() for b in targets}
+    assert not {("benchmarks", "tests"), ("tests", "benchmarks")} <= uses, "benchmarks and tests import each other"
+
+
+def test_no_source_file_over_400_lines():
+    long = {str(p.relative_to(ROOT)): n for package in PACKAGES for p in (ROOT / package).rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 400}
+    assert not long, f"split these by job: {long}"
+
+
 @pytest.mark.slow
 def test_wheel_carries_the_site_files(tmp_path):
     """A non-editable install (`pip install .`, `pip install git+URL`) must find the templates,
