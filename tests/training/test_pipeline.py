@@ -135,6 +135,10 @@ def test_two_processes_share_one_pipeline_folder(tmp_path):
     stages = ("naive", "adversary", "ours", "cotrained", "robust", "table", "evaluation")
     pids = {s: json.loads((run / s / "stage.json").read_text())["process"] for s in stages}
     assert set(pids.values()) == {proc.pid, worker}, pids
+    from training.report.markdown import load_run
+
+    wall = load_run(run)["wall"]  # the README's wall-clock row: both processes, a positive time
+    assert wall["processes"] == 2 and wall["seconds"] > 0
     for s in stages:
         starts = sum(o.count(f"] {s} ...") for o in outs)
         assert starts == 1 or (s == "evaluation" and starts == 2), (s, outs)  # the evaluation is shared

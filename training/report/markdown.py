@@ -56,8 +56,13 @@ def load_run(run: Path) -> dict[str, Any]:
             info = json.loads((run / name / "stage.json").read_text())
             stages[name] = {"seconds": info["seconds"], "provenance": info.get("provenance")}
     table = run / "table" / "summary.json"
+    # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
+    # evaluation, and how many processes shared the stages.
+    processes = {json.loads((run / n / "stage.json").read_text()).get("process") for n in stages}
+    wall = marker.stat().st_mtime - (run / "pipeline.json").stat().st_mtime
     return {"budget_name": pipeline["budget_name"], "budget": pipeline["budget"], "seed": pipeline["seed"],
             "evaluation": json.loads(marker.read_text())["result"], "stages": stages,
+            "wall": {"seconds": round(max(wall, 0.0), 1), "processes": len(processes - {None})},
             "table": json.loads(table.read_text())["rows"] if table.is_file() else []}
 
 

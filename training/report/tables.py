@@ -131,6 +131,9 @@ def timings(runs: list[dict]) -> list[str]:
         lines.append(f"| {s} | " + " | ".join(f"{r['stages'].get(s, {}).get('seconds', float('nan')):,.0f} s" for r in runs) + " |")
     lines.append("| **total** | " + " | ".join(f"{sum(v['seconds'] for v in r['stages'].values()) / 60:.1f} min"
                                              for r in runs) + " |")
+    if all("wall" in r for r in runs):  # runs bundled before the wall clock was recorded have none
+        lines.append("| **wall clock** (last start → evaluation done) | " + " | ".join(
+            f"{r['wall']['seconds'] / 60:.1f} min, {r['wall']['processes']} process(es)" for r in runs) + " |")
     return lines
 
 
