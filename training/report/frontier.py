@@ -33,8 +33,10 @@ def pipeline_points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             by_gs = r["evaluation"].get(m)
             if not by_gs:
                 continue
-            settings = ({} if m == "naive" else {"hiding_weight": 1.0} if m in ("ours", "cotrained")
-                        else dict(r["budget"].get("robust") or {}))
+            # The budget's λ_μ of Ours and Co-trained (runs from before the budget held it: 1).
+            settings = ({} if m == "naive"
+                        else {"hiding_weight": float(r["budget"].get(f"{m}_hiding_weight", 1.0))}
+                        if m in ("ours", "cotrained") else dict(r["budget"].get("robust") or {}))
             goal_sets = {gs: {"task": row["task"], "observe": {"observers": row["observe"]}}
                          for gs, row in by_gs.items() if "observe" in row}
             if goal_sets:
