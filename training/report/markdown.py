@@ -50,18 +50,18 @@ def load_run(run: Path) -> dict[str, Any]:
     pipeline = json.loads((run / "pipeline.json").read_text())
     from training.pipeline.train_all import STAGES
 
-    stages = {}
+    stages, infos = {}, {}
     for name in STAGES:
         if (run / name / "stage.json").is_file():
-            info = json.loads((run / name / "stage.json").read_text())
-            stages[name] = {"seconds": info["seconds"], "provenance": info.get("provenance")}
+            infos[name] = json.loads((run / name / "stage.json").read_text())
+            stages[name] = {"seconds": infos[name]["seconds"], "provenance": infos[name].get("provenance")}
     table = run / "table" / "summary.json"
     # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
     # evaluation, and how many processes shared the stages.
-    processes = {json.loads((run / n / "stage.json").read_text()).get("process") for n in stages}
+    processes = {info.get("process") for info in infos.values()}
     wall = marker.stat().st_mtime - (run / "pipeline.json").stat().st_mtime
     return {"budget_name": pipeline["budget_name"], "budget": pipeline["budget"], "seed": pipeline["seed"],
-            "evaluation": json.loads(marker.read_text())["result"], "stages": stages,
+            "evaluation": infos["evaluation"]["result"], "stages": stages,
             "wall": {"seconds": round(max(wall, 0.0), 1), "processes": len(processes - {None})},
             "table": json.loads(table.read_text())["rows"] if table.is_file() else []}
 
