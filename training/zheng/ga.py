@@ -89,9 +89,12 @@ class GAConfig:
     """Blend crossover reaches this far beyond the parents (BLX-α)."""
     beta: float = 0.5
     """Weight of the task objective once the task is good (facts: 0.5)."""
-    task_poor: float = 0.55
-    """The task is poor while the task objective is above this (0.55: e.g. success 0.05 with the worst agent
-    0.1 from the goal on average, or success 0.1 at 0.2)."""
+    task_poor: float = 0.12
+    """The task is poor while the task objective is above this: 0.12 is a success rate below about 0.9
+    at the usual worst-agent distance of 0.15 (the facts leave "poor" open). Measured at seed 0 (goal
+    sets region / top, 1000 test episodes): 0.55 gave success 0.81 / 0.70 (the bundled genome before), 0.16 gave 0.94 / 0.88,
+    0.12 gives 0.97 / 0.93, 0.08 gives 0.99 / 0.99 and the task alone 0.995 / 0.984 (with the CNN at
+    chance, as it never trains then)."""
     n_agents: int = 6
     top_goal_share: float = TRAIN_TOP_GOAL_SHARE
     """Share of episodes with the goal at the top; the rest in the paper's region. The default is every
@@ -166,7 +169,7 @@ def privacy_term(cross_entropy: torch.Tensor) -> torch.Tensor:
     return 1.0 / (cross_entropy + 1.0)
 
 
-def fitness(task: torch.Tensor, cross_entropy: torch.Tensor, beta: float = 0.5, task_poor: float = 0.55) -> torch.Tensor:
+def fitness(task: torch.Tensor, cross_entropy: torch.Tensor, beta: float = 0.5, task_poor: float = 0.12) -> torch.Tensor:
     """Fitness to minimise ``(P,)``: ``1 + task`` while the task is poor, else ``β·task + (1 − β)·privacy``."""
     good = beta * task + (1.0 - beta) * privacy_term(cross_entropy)
     return torch.where(task > task_poor, 1.0 + task, good)
