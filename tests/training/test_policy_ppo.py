@@ -110,6 +110,16 @@ def test_short_training_improves_progress_and_is_reproducible(tmp_path):
     assert loaded.name == "naive"
 
 
+def test_team_sizes_cycle_over_the_updates():
+    """``team_sizes``: each update's rollout is one size, in turn; the frames per update stay the same."""
+    seen = []
+    cfg = PPOConfig(frames=4 * 20 * 50, n_envs=20, team_sizes=[3, 5], seed=0, minibatch_teams=500)
+    train_ppo(cfg, progress=False, on_update=lambda update, ro: seen.append((update, ro.positions.shape)))
+    assert [(u, tuple(s)) for u, s in seen] == [(u, (51, 20, 3 if u % 2 == 0 else 5, 2)) for u in range(4)]
+    with pytest.raises(ValueError, match="at least 2"):
+        PPOConfig(team_sizes=[1, 6]).sizes()
+
+
 def test_wrong_checkpoints_are_refused(tmp_path):
     other = save_checkpoint(tmp_path / "adv.pt", kind="adversary", config={}, state_dict={})
     with pytest.raises(CheckpointError, match="expected 'policy'"):

@@ -9,6 +9,16 @@ if TYPE_CHECKING:
     from training.team.ppo import PPOConfig
 
 
+def _team_sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) < 2:
+        raise argparse.ArgumentTypeError(f"expected team sizes of at least 2 separated by commas, e.g. 4,5,6,7,8; got {text!r}")
+    return sizes
+
+
 def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     from training.team.ppo import PPOConfig
 
@@ -25,6 +35,8 @@ def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top-goal-share", type=float, default=d.top_goal_share,
                    help="share of training episodes with the goal at the top, the rest in the paper's region "
                         f"(default {d.top_goal_share}: every method's training distribution, training/goals.py)")
+    p.add_argument("--team-sizes", type=_team_sizes, default=None,
+                   help="team sizes to cycle over the updates, e.g. 4,5,6,7,8 (default: 6 only)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
     p.add_argument("--eval-episodes", type=int, default=1000,
                    help="test episodes at the end (n = 6 and 12, both goal sets)")
@@ -116,7 +128,8 @@ def _ppo_config(args: argparse.Namespace) -> PPOConfig:
     from training.team.ppo import PPOConfig
 
     return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
-                     ent_coef=args.ent_coef, bf16=args.bf16, top_goal_share=args.top_goal_share)
+                     ent_coef=args.ent_coef, bf16=args.bf16, top_goal_share=args.top_goal_share,
+                     team_sizes=args.team_sizes)
 
 
 def _print_stage(run_dir, m: dict, trained: str) -> None:

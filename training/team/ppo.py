@@ -34,6 +34,9 @@ class PPOConfig:
     """Parallel environments; each runs one whole episode per update."""
     n_agents: int = 6
     """Team size during training (leader included)."""
+    team_sizes: list[int] | None = None
+    """Team sizes cycled over the updates (each update's rollout is one size, the frames the same);
+    None: ``n_agents`` only. Every size must be at least 2."""
     top_goal_share: float = TRAIN_TOP_GOAL_SHARE
     """Share of training episodes with the goal at the top (the study's goals); the rest are drawn from
     the paper's region. The default is every method's training distribution (``training.goals``)."""
@@ -74,6 +77,13 @@ class PPOConfig:
     """Run the network under bfloat16 autocast (opt-in: results then depend on the CPU's bf16 units)."""
     log_every: int = 1
     """Log scalars every this many updates."""
+
+    def sizes(self) -> list[int]:
+        """The team sizes training cycles over (``team_sizes``, or ``[n_agents]``)."""
+        sizes = [int(n) for n in self.team_sizes] if self.team_sizes else [self.n_agents]
+        if min(sizes) < 2:
+            raise ValueError(f"team sizes must be at least 2 (a leader and a follower), got {sizes}")
+        return sizes
 
     @property
     def steps(self) -> int:
@@ -187,11 +197,12 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     bf16 = bool(cfg.bf16)
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=cfg.n_agents, top_goal_share=cfg.top_goal_share,
-                                                bonus_test=cfg.bonus_test, success_bonus=cfg.success_bonus), cfg.n_envs)
+    sizes = cfg.sizes()
+    envs = {n: LeaderFollowerEnv(LeaderFollowerConfig(n_agents=n, top_goal_share=cfg.top_goal_share, bonus_test=cfg.bonus_test,
+                                                      success_bonus=cfg.success_bonus), cfg.n_envs) for n in dict.fromkeys(sizes)}
     policy = policy if policy is not None else TeamPolicy()
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
-    t_len, b, n = cfg.steps, cfg.n_envs, cfg.n_agents
+    t_len, b = cfg.steps, cfg.n_envs
     team_samples = t_len * b
     history: list[dict[str, float]] = []
     t_rollout = t_update = 0.0
@@ -201,7 +212,8 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         if cfg.anneal_lr:
             optim.param_groups[0]["lr"] = cfg.lr * (1.0 - update / cfg.updates)
         t0 = time.perf_counter()
-        ro = collect(policy, env, gen, bf16)
+        n = sizes[update % len(sizes)]
+        ro = collect(policy, envs[n], gen, bf16)
         rewards = ro.rewards
         extra_mean = 0.0
         if extra_reward is not None:
