@@ -132,6 +132,24 @@ def test_robust_ppo_smoke_runs_through_the_hooks():
     assert res.history[-1]["charts/extra_return"] <= 0.0
 
 
+def test_replay_of_several_team_sizes_gives_batches_of_one_size():
+    """Training that cycles team sizes: the replay holds rollouts of 4 and 6 agents; every observer
+    batch is one size, and both sizes are drawn."""
+    pop = ObserverPopulation(RobustConfig(observers=("scalable_lstm",), observer_steps=1, observer_batch=16, reset_every=0))
+    for n in (4, 6, 4):
+        env = LeaderFollowerEnv(LeaderFollowerConfig(n_agents=n), 8)
+        pop(collect(TeamPolicy(), env, torch.Generator().manual_seed(n)))
+    shapes = set()
+    for _ in range(30):
+        x, y = pop._batch()
+        assert x.shape[0] == y.shape[0] and 0 <= int(y.max()) < x.shape[2]
+        shapes.add(tuple(x.shape[2:]))
+    assert shapes == {(4, 2), (6, 2)}
+    train_ppo(PPOConfig(frames=2 * 16 * 50, n_envs=16, team_sizes=[3, 5]), extra_reward=pop, on_update=pop.on_update,
+              progress=False)
+    assert len(pop.history) == 2
+
+
 def test_train_robust_command_writes_a_run_folder_with_its_population(tmp_path, capsys):
     from app.cli import main
     from training.checkpoint import load_checkpoint

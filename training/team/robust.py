@@ -143,7 +143,7 @@ class ObserverPopulation:
         self.members = [self._fresh(name) for name in self.cfg.observers]
         self._replay_x: list[torch.Tensor] = []
         self._replay_y: list[torch.Tensor] = []
-        self._replay: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._replay: list[tuple[torch.Tensor, torch.Tensor]] | None = None
         self._last: dict[str, float] = {}
 
     def _fresh(self, name: str) -> _Member:
@@ -188,9 +188,15 @@ class ObserverPopulation:
         return dict(self._last)
 
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor]:
-        if self._replay is None:  # once per rollout, not once per gradient step
-            self._replay = (torch.cat(self._replay_x), torch.cat(self._replay_y))
-        x, y = self._replay
+        if self._replay is None:  # once per rollout, not once per gradient step; one group per team size
+            sizes = dict.fromkeys(x.shape[2] for x in self._replay_x)
+            self._replay = [(torch.cat([x for x in self._replay_x if x.shape[2] == n]),
+                             torch.cat([y for x, y in zip(self._replay_x, self._replay_y, strict=True) if x.shape[2] == n]))
+                            for n in sizes]
+        x, y = self._replay[0]
+        if len(self._replay) > 1:  # training cycles team sizes: a batch is one size, drawn by its share of the replay
+            share = torch.tensor([float(g[0].shape[0]) for g in self._replay])
+            x, y = self._replay[int(torch.multinomial(share, 1, generator=self.gen))]
         idx = torch.randint(0, x.shape[0], (min(self.cfg.observer_batch, x.shape[0]),), generator=self.gen)
         xb = x[idx].clone()
         flip = torch.rand(len(idx), generator=self.gen) < 0.5  # the task is symmetric about x = 0
