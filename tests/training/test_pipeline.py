@@ -139,6 +139,10 @@ def test_two_processes_share_one_pipeline_folder(tmp_path):
 
     wall = load_run(run)["wall"]  # the README's wall-clock row: both processes, a positive time
     assert wall["processes"] == 2 and wall["seconds"] > 0
+    # The evaluation's units are (method, goal set): each measured once, into its own file.
+    units = sorted(p.name for p in (run / "evaluation" / "methods").glob("*.json"))
+    assert units == sorted(f"{m}.{gs}.json" for m in ("naive", "ours", "cotrained", "robust", "scripted_pd", "oracle")
+                           for gs in ("region", "top")), units
     for s in stages:
         starts = sum(o.count(f"] {s} ...") for o in outs)
         assert starts == 1 or (s == "evaluation" and starts == 2), (s, outs)  # the evaluation is shared

@@ -120,6 +120,26 @@ def test_team_sizes_cycle_over_the_updates():
         PPOConfig(team_sizes=[1, 6]).sizes()
 
 
+def test_checkpoint_selection_keeps_the_best_validated_weights():
+    """The weights kept are those of the validation with the best mean success (ties: the later),
+    validated on seeds of their own; with selection off the last update's weights stay."""
+    from training.team.ppo import _validate
+
+    cfg = PPOConfig(frames=8 * 40 * 50, n_envs=40, n_agents=3, seed=0, minibatch_teams=1000, select_episodes=60,
+                    select_every=2, select_from=0.5)
+    res = train_ppo(cfg, progress=False)
+    rows = res.selection["validations"]
+    assert [r["update"] for r in rows] == [4, 6, 7]  # from update 4 every 2 updates, and the last one
+    best = max(rows, key=lambda r: (r["mean"], r["update"]))
+    assert res.selection["kept_update"] == best["update"]
+    again = _validate(res.policy, cfg)
+    assert sum(again.values()) / 2 == pytest.approx(best["mean"])
+    off = train_ppo(PPOConfig(**{**cfg.__dict__, "select_episodes": 0}), progress=False)
+    assert off.selection is None
+    same = all(torch.equal(p, q) for p, q in zip(res.policy.parameters(), off.policy.parameters(), strict=True))
+    assert same == (best["update"] == 7)  # validating leaves training as it was; only the kept weights differ
+
+
 def test_wrong_checkpoints_are_refused(tmp_path):
     other = save_checkpoint(tmp_path / "adv.pt", kind="adversary", config={}, state_dict={})
     with pytest.raises(CheckpointError, match="expected 'policy'"):

@@ -95,7 +95,7 @@ BUDGETS = {
     # sweep's Ours at λ_μ = 10 (seed 0): success 0.953 / 0.962, frozen adversary 0.022 / 0.059.
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
-                      observe_epochs=60, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
+                      observe_test=1000, observe_epochs=60, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
@@ -217,10 +217,10 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     """Task metrics and leader-identification accuracy for every method and the oracle, on both goal
     sets (the same test episodes' seeds for every method), and zero-shot n = 12.
 
-    Each method's rows go to ``evaluation/methods/METHOD.json`` as soon as they are measured, under a
-    per-method claim: several ``train all`` processes on one folder share the methods between them,
-    and an interrupted evaluation keeps the methods it finished. Returns None while methods that
-    other processes hold are unfinished."""
+    Each method's row on each goal set goes to ``evaluation/methods/METHOD.GOALSET.json`` as soon as it
+    is measured, under a claim of its own: several ``train all`` processes on one folder share these
+    units between them, and an interrupted evaluation keeps the units it finished. Returns None while
+    units that other processes hold are unfinished."""
     from training.goals import EVAL_GOAL_SETS
     from training.pipeline.evaluation import (
         REFERENCE,
@@ -233,22 +233,24 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     folder.mkdir(parents=True, exist_ok=True)
     frozen = load_frozen_adversary(run)
     everything = (*methods, REFERENCE)
-    for method in everything:
-        done = folder / f"{method}.json"
+    units = [(method, gs) for method in everything for gs in EVAL_GOAL_SETS]
+    for method, gs in units:
+        done = folder / f"{method}.{gs}.json"
         stage = {"scripted_pd": None, REFERENCE: None}.get(method, method)
         if done.is_file() or (stage is not None and _done(run / stage) is None):
             continue  # finished, or its training stage is not (the pipeline comes back for it)
-        with _claim(folder / method) as mine:
+        with _claim(folder / f"{method}.{gs}") as mine:
             if not mine or done.is_file():
                 continue
-            ctrl = method_controller(run, method)
-            rows = {gs: evaluate_goal_set(ctrl, frozen, budget, seed, top) for gs, top in EVAL_GOAL_SETS.items()}
+            t0 = time.perf_counter()
+            row = evaluate_goal_set(method_controller(run, method), frozen, budget, seed, EVAL_GOAL_SETS[gs])
+            row["seconds"] = round(time.perf_counter() - t0, 1)
             tmp = done.with_suffix(".tmp")
-            tmp.write_text(json.dumps(rows, default=float))
+            tmp.write_text(json.dumps(row, default=float))
             tmp.replace(done)
-    if not all((folder / f"{m}.json").is_file() for m in everything):
+    if not all((folder / f"{m}.{gs}.json").is_file() for m, gs in units):
         return None
-    return {m: json.loads((folder / f"{m}.json").read_text()) for m in everything}
+    return {m: {gs: json.loads((folder / f"{m}.{gs}.json").read_text()) for gs in EVAL_GOAL_SETS} for m in everything}
 
 
 STAGES = ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")

@@ -77,6 +77,14 @@ class PPOConfig:
     """Run the network under bfloat16 autocast (opt-in: results then depend on the CPU's bf16 units)."""
     log_every: int = 1
     """Log scalars every this many updates."""
+    select_episodes: int = 500
+    """Checkpoint selection: greedy validation episodes per goal set (n = ``n_agents``, seeds of their
+    own, never the test episodes'); 0 keeps the last update's weights."""
+    select_every: int = 4
+    """... validated every this many updates ..."""
+    select_from: float = 0.6
+    """... over the last part of training, from this share of the updates on; the weights with the
+    highest mean validation success over the two goal sets are kept (ties: the later)."""
 
     def sizes(self) -> list[int]:
         """The team sizes training cycles over (``team_sizes``, or ``[n_agents]``)."""
@@ -186,6 +194,55 @@ class PPOResult:
     seconds: float
     rollout_frames_per_s: float
     update_frames_per_s: float
+    selection: dict | None = None
+    """Checkpoint selection: the kept update and every validation (None when it is off)."""
+
+
+VALIDATION_SEED = 55_000
+"""Seed of the checkpoint-selection episodes (+1 with the goal at the top); no test set uses it."""
+
+
+def _validate(policy: TeamPolicy, cfg: PPOConfig) -> dict[str, float]:
+    """Greedy success on ``cfg.select_episodes`` validation episodes per goal set."""
+    from sim.rollout import episode_metrics, rollout
+    from training.goals import EVAL_GOAL_SETS
+    from training.team.policy import PolicyController
+
+    ctrl = PolicyController(policy)
+    out = {gs: episode_metrics(rollout(ctrl, LeaderFollowerConfig(n_agents=cfg.n_agents, goal_at_top=top),
+                                       cfg.select_episodes, VALIDATION_SEED + int(top)))["success_rate"]
+           for gs, top in EVAL_GOAL_SETS.items()}
+    policy.train()
+    return out
+
+
+class _Selection:
+    """Keeps the weights with the best validation success over the last part of training."""
+
+    def __init__(self, cfg: PPOConfig) -> None:
+        self.cfg = cfg
+        self.first = int(cfg.select_from * cfg.updates)
+        self.rows: list[dict[str, float]] = []
+        self.best: tuple[float, int, dict] | None = None
+
+    def due(self, update: int) -> bool:
+        last = update == self.cfg.updates - 1
+        return self.cfg.select_episodes > 0 and update >= self.first and ((update - self.first) % self.cfg.select_every == 0 or last)
+
+    def __call__(self, update: int, policy: TeamPolicy) -> dict[str, float]:
+        success = _validate(policy, self.cfg)
+        score = sum(success.values()) / len(success)
+        self.rows.append({"update": update, **success, "mean": score})
+        if self.best is None or score >= self.best[0]:
+            self.best = (score, update, {k: v.detach().clone() for k, v in policy.state_dict().items()})
+        return {f"select/success_{gs}": v for gs, v in success.items()}
+
+    def finish(self, policy: TeamPolicy) -> dict | None:
+        if self.best is None:
+            return None
+        policy.load_state_dict(self.best[2])
+        return {"kept_update": self.best[1], "kept_mean_success": self.best[0], "episodes_per_goal_set": self.cfg.select_episodes,
+                "seed": VALIDATION_SEED, "validations": self.rows}
 
 
 def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger=None,
@@ -205,6 +262,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     t_len, b = cfg.steps, cfg.n_envs
     team_samples = t_len * b
     history: list[dict[str, float]] = []
+    selection = _Selection(cfg)
     t_rollout = t_update = 0.0
     start = time.perf_counter()
     bar = tqdm(range(cfg.updates), desc=desc, unit="update", disable=not progress, dynamic_ncols=True)
@@ -269,6 +327,8 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         row = {k: v / count for k, v in stats.items()}
         if isinstance(hook_stats, dict):  # e.g. the robust stage's observers: logged with the rest
             row.update(hook_stats)
+        if selection.due(update):
+            row.update(selection(update, policy))
         row.update({
             "charts/success_rate": success,
             "charts/task_return": float(ro.rewards.sum(0).mean()),
@@ -284,9 +344,10 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         bar.set_postfix(fps=f"{row['perf/frames_per_s']:,.0f}", success=f"{success:.2f}",
                         ret=f"{row['charts/task_return']:.0f}")
     bar.close()
+    kept = selection.finish(policy)
     total = time.perf_counter() - start
     frames = cfg.updates * cfg.frames_per_update
-    return PPOResult(policy, history, total, frames / max(t_rollout, 1e-9), frames / max(t_update, 1e-9))
+    return PPOResult(policy, history, total, frames / max(t_rollout, 1e-9), frames / max(t_update, 1e-9), kept)
 
 
 def save_policy(path: Path, policy: TeamPolicy, cfg: PPOConfig, algo: str, metrics: dict) -> Path:

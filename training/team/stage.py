@@ -34,6 +34,10 @@ def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
     for key in sorted({k for h in history for k in h if k.endswith("/final_accuracy")}):
         ax[1].plot(frames, [h.get(key, float("nan")) for h in history], lw=1,
                    label=key.split("/")[0].split("_", 1)[1] + " accuracy (before training on the rollout)")
+    for gs, marker in (("region", "o"), ("top", "s")):  # checkpoint selection's greedy validations
+        points = [(h["frames"], h[f"select/success_{gs}"]) for h in history if f"select/success_{gs}" in h]
+        if points:
+            ax[1].plot(*zip(*points, strict=True), marker, ms=3, label=f"validation success, {gs} (greedy)")
     ax[1].set_ylim(-0.02, 1.02)
     ax[1].set_xlabel("environment frames")
     ax[1].legend(fontsize=7)
@@ -59,6 +63,8 @@ def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int
     metrics = {"train_seconds": round(result.seconds, 1), "frames": cfg.updates * cfg.frames_per_update,
                "rollout_frames_per_s": round(result.rollout_frames_per_s), "update_frames_per_s": round(result.update_frames_per_s),
                "params": result.policy.num_params()}
+    if result.selection is not None:  # which update's weights were kept, and every validation
+        metrics["selection"] = result.selection
     metrics["eval"] = evaluate_policy(PolicyController(result.policy, name=algo), eval_episodes)
     save_policy(run_dir / "checkpoint.pt", result.policy, cfg, algo, metrics)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
