@@ -102,6 +102,14 @@ def test_no_source_file_over_400_lines():
     assert not long, f"split these by job: {long}"
 
 
+def test_no_tracked_document_over_200_kb():
+    """A broken scripted edit once committed a 47 MB README (text inserted between every character)."""
+    files = subprocess.run(["git", "ls-files", "*.md", "*.toml", "*.txt", "*.html", "*.css", "*.js"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    big = {f: (ROOT / f).stat().st_size for f in files if (ROOT / f).is_file() and (ROOT / f).stat().st_size > 200_000}
+    assert not big, f"documents this large are a broken edit or belong elsewhere: {big}"
+
+
 @pytest.mark.slow
 def test_wheel_carries_the_site_files(tmp_path):
     """A non-editable install (`pip install .`, `pip install git+URL`) must find the templates,
