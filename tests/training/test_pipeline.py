@@ -58,6 +58,10 @@ def test_smoke_pipeline_and_report(tmp_path):
         cfg = load_checkpoint(run / stage / "checkpoint.pt")["config"]["ppo"]
         assert cfg["top_goal_share"] == TRAIN_TOP_GOAL_SHARE and cfg["bf16"] is False, stage
         assert cfg["bonus_test"] == "team", stage
+        # Checkpoint selection: validated from update 1 of 3 (the smoke budget), one of them kept.
+        selection = load_checkpoint(run / stage / "checkpoint.pt")["metrics"]["selection"]
+        assert [v["update"] for v in selection["validations"]] == [1, 2], stage
+        assert selection["kept_update"] in (1, 2)
     # The robust stage saved its population (both architectures) and their on-line history.
     population = json.loads((run / "robust" / "observers" / "population.json").read_text())
     assert sorted(population["resets"]) == ["observer0_scalable_lstm", "observer1_set_observer"]
@@ -79,6 +83,7 @@ def test_smoke_pipeline_and_report(tmp_path):
         assert NAMES[m] in report
     assert (run / "report" / "rewards_region.png").is_file() and (run / "report" / "rewards_top.png").is_file()
     assert "Table I" in report and (run / "report" / "team_size.png").is_file()
+    assert report.count("| 0 | naive |") == 1 and "## Checkpoint selection" in report
     if skip_zheng:
         return
     # Bundling it where a frontier was bundled before keeps that frontier (its sweep folder is gone),

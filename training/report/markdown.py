@@ -33,6 +33,7 @@ from training.report.tables import (
     findings,
     methods_in,
     rules_table,
+    selection_table,
     table_one,
     table_one_findings,
     timings,
@@ -60,8 +61,11 @@ def load_run(run: Path) -> dict[str, Any]:
     # evaluation, and how many processes shared the stages.
     processes = {info.get("process") for info in infos.values()}
     wall = marker.stat().st_mtime - (run / "pipeline.json").stat().st_mtime
+    # Checkpoint selection of each PPO stage (``training.team.ppo``): runs trained before it have none.
+    selection = {name: info["result"]["metrics"]["selection"] for name, info in infos.items()
+                 if isinstance(info.get("result", {}).get("metrics"), dict) and info["result"]["metrics"].get("selection")}
     return {"budget_name": pipeline["budget_name"], "budget": pipeline["budget"], "seed": pipeline["seed"],
-            "evaluation": infos["evaluation"]["result"], "stages": stages,
+            "evaluation": infos["evaluation"]["result"], "stages": stages, "selection": selection,
             "wall": {"seconds": round(max(wall, 0.0), 1), "processes": len(processes - {None})},
             "table": json.loads(table.read_text())["rows"] if table.is_file() else []}
 
@@ -170,7 +174,12 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
     lines += ["## Trajectory snapshots (goal at top)", ""]
     for name in _snapshots(paths[0], out_dir, seeds[0]):
         lines += [f"![{name}]({name})", ""]
-    lines += ["## Hand-made rules", "", *rules_table(evals), "", "## Time per stage", "", *timings(runs), ""]
+    lines += ["## Hand-made rules", "", *rules_table(evals), ""]
+    if any(r["selection"] for r in runs):
+        lines += ["## Checkpoint selection", "", "Each PPO stage kept the weights of the validation with the best mean "
+                  "greedy success (n = 6, both goal sets, validation seeds of their own) over the last part of "
+                  "training; the last validation is the weights training ended with.", "", *selection_table(runs), ""]
+    lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -9,7 +9,7 @@ import numpy as np
 
 from training.intervals import mean_t_interval
 
-__all__ = ["NAMES", "GOAL_SETS", "ci95", "cell", "methods_in", "values_at", "best_rule", "comparison_table",
+__all__ = ["NAMES", "GOAL_SETS", "ci95", "cell", "methods_in", "values_at", "best_rule", "comparison_table", "selection_table",
            "table_one", "table_one_findings", "findings", "timings", "rules_table"]
 
 NAMES = {"oracle": "Oracle (all agents told the goal)", "scripted_pd": "Scripted PD", "zheng": "Zheng et al.",
@@ -121,6 +121,20 @@ def table_one_findings(rows: list[dict[str, Any]]) -> list[str]:
                    f"{r['paper_accuracy']:.2f} ({gap:+.3f}); {why}{more}. Learning curves: "
                    f"`table_curves/*__paper__{r['model']}.png` beside the report.")
     return out
+
+
+def selection_table(runs: list[dict]) -> list[str]:
+    """Per run and PPO stage: the kept update and its validation success against the last validation's."""
+    lines = ["| seed | stage | kept update | validation success kept (region / top) | last validation (update, region / top) |",
+             "|---|---|---|---|---|"]
+    for r in runs:
+        for stage, sel in r.get("selection", {}).items():
+            rows = sel["validations"]
+            kept = next(v for v in rows if v["update"] == sel["kept_update"])
+            last = rows[-1]
+            lines.append(f"| {r['seed']} | {stage} | {sel['kept_update']} | {kept['region']:.3f} / {kept['top']:.3f} | "
+                         f"{last['update']}: {last['region']:.3f} / {last['top']:.3f} |")
+    return lines
 
 
 def timings(runs: list[dict]) -> list[str]:
