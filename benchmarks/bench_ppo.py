@@ -24,7 +24,7 @@ def main() -> None:
     args = ap.parse_args()
     settings = [False, True] if cpu_has_fast_bf16() else [False]
     for bf16 in settings:
-        cfg = PPOConfig(frames=args.frames, n_envs=args.n_envs, bf16=bf16, threads=args.threads)
+        cfg = PPOConfig(frames=args.frames, n_envs=args.n_envs, bf16=bf16, threads=args.threads, select_episodes=0)
         res = train_ppo(cfg, progress=False)
         frames = cfg.updates * cfg.frames_per_update
         print(json.dumps({

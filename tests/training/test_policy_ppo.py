@@ -136,6 +136,8 @@ def test_checkpoint_selection_keeps_the_best_validated_weights():
     assert sum(again.values()) / 2 == pytest.approx(best["mean"])
     off = train_ppo(PPOConfig(**{**cfg.__dict__, "select_episodes": 0}), progress=False)
     assert off.selection is None
+    with pytest.raises(ValueError, match="select_every >= 1"):
+        PPOConfig(select_every=0)
     same = all(torch.equal(p, q) for p, q in zip(res.policy.parameters(), off.policy.parameters(), strict=True))
     assert same == (best["update"] == 7)  # validating leaves training as it was; only the kept weights differ
 

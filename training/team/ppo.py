@@ -86,6 +86,11 @@ class PPOConfig:
     """... over the last part of training, from this share of the updates on; the weights with the
     highest mean validation success over the two goal sets are kept (ties: the later)."""
 
+    def __post_init__(self) -> None:
+        if self.select_every < 1 or not 0.0 <= self.select_from <= 1.0 or self.select_episodes < 0:
+            raise ValueError(f"checkpoint selection needs select_every >= 1, select_from in [0, 1] and select_episodes >= 0 "
+                             f"(0: off); got {self.select_every}, {self.select_from}, {self.select_episodes}")
+
     def sizes(self) -> list[int]:
         """The team sizes training cycles over (``team_sizes``, or ``[n_agents]``)."""
         sizes = [int(n) for n in self.team_sizes] if self.team_sizes else [self.n_agents]
