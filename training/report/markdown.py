@@ -62,8 +62,8 @@ def load_run(run: Path) -> dict[str, Any]:
     processes = {info.get("process") for info in infos.values()}
     wall = marker.stat().st_mtime - (run / "pipeline.json").stat().st_mtime
     # Checkpoint selection of each PPO stage (``training.team.ppo``): runs trained before it have none.
-    selection = {name: info["result"]["metrics"]["selection"] for name, info in infos.items()
-                 if isinstance(info.get("result", {}).get("metrics"), dict) and info["result"]["metrics"].get("selection")}
+    selection = {name: infos[name]["result"]["metrics"]["selection"] for name in ("naive", "ours", "cotrained", "robust")
+                 if "selection" in infos.get(name, {}).get("result", {}).get("metrics", {})}
     return {"budget_name": pipeline["budget_name"], "budget": pipeline["budget"], "seed": pipeline["seed"],
             "evaluation": infos["evaluation"]["result"], "stages": stages, "selection": selection,
             "wall": {"seconds": round(max(wall, 0.0), 1), "processes": len(processes - {None})},

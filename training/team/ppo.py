@@ -210,12 +210,12 @@ VALIDATION_SEED = 55_000
 def _validate(policy: TeamPolicy, cfg: PPOConfig) -> dict[str, float]:
     """Greedy success on ``cfg.select_episodes`` validation episodes per goal set."""
     from sim.rollout import episode_metrics, rollout
-    from training.goals import EVAL_GOAL_SETS
+    from training.goals import EVAL_GOAL_SETS, eval_scenario
     from training.team.policy import PolicyController
 
     ctrl = PolicyController(policy)
-    out = {gs: episode_metrics(rollout(ctrl, LeaderFollowerConfig(n_agents=cfg.n_agents, goal_at_top=top),
-                                       cfg.select_episodes, VALIDATION_SEED + int(top)))["success_rate"]
+    out = {gs: episode_metrics(rollout(ctrl, eval_scenario(cfg.n_agents, gs), cfg.select_episodes,
+                                       VALIDATION_SEED + int(top)))["success_rate"]
            for gs, top in EVAL_GOAL_SETS.items()}
     policy.train()
     return out

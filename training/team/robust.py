@@ -189,10 +189,10 @@ class ObserverPopulation:
 
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor]:
         if self._replay is None:  # once per rollout, not once per gradient step; one group per team size
-            sizes = dict.fromkeys(x.shape[2] for x in self._replay_x)
-            self._replay = [(torch.cat([x for x in self._replay_x if x.shape[2] == n]),
-                             torch.cat([y for x, y in zip(self._replay_x, self._replay_y, strict=True) if x.shape[2] == n]))
-                            for n in sizes]
+            groups: dict[int, list[tuple[torch.Tensor, torch.Tensor]]] = {}
+            for x, y in zip(self._replay_x, self._replay_y, strict=True):
+                groups.setdefault(x.shape[2], []).append((x, y))
+            self._replay = [(torch.cat([x for x, _ in g]), torch.cat([y for _, y in g])) for g in groups.values()]
         x, y = self._replay[0]
         if len(self._replay) > 1:  # training cycles team sizes: a batch is one size, drawn by its share of the replay
             share = torch.tensor([float(g[0].shape[0]) for g in self._replay])
