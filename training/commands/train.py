@@ -74,6 +74,8 @@ def robust_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--observer-steps", type=int, default=d.observer_steps, help=f"observer steps per team update (default {d.observer_steps})")
     p.add_argument("--replay", type=int, default=d.replay, help=f"rollouts kept for the observers (default {d.replay})")
     p.add_argument("--reset-every", type=int, default=d.reset_every, help=f"updates between re-initialisations (default {d.reset_every}; 0: never)")
+    p.add_argument("--warmup-steps", type=int, default=d.warmup_steps,
+                   help=f"steps a re-initialised observer trains on the replay before it rewards again (default {d.warmup_steps})")
 
 
 def zheng_arguments(p: argparse.ArgumentParser) -> None:
@@ -157,7 +159,7 @@ def train_robust(args: argparse.Namespace) -> int:
     rc = RobustConfig(hiding_weight=args.hiding_weight, reward=args.hiding_reward, aggregate=args.aggregate,
                       observers=tuple(o.strip() for o in args.observers.split(",") if o.strip()),
                       observer_steps=args.observer_steps, replay=args.replay, reset_every=args.reset_every,
-                      seed=args.seed)
+                      warmup_steps=args.warmup_steps, seed=args.seed)
     population = ObserverPopulation(rc)
     run_dir, m = run_ppo_stage("robust", _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init),
                                extra_reward=population, on_update=population.on_update)
