@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from training.pipeline.sweep import load_sweep, run_sweep, sweep_results
+from training.pipeline.sweep import finished_result, load_sweep, run_sweep, sweep_results
 
 SMOKE = """
 name = "smoke"
@@ -61,9 +61,9 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
     ray = pytest.importorskip("ray")
     sweep_file = tmp_path / "smoke.toml"
     sweep_file.write_text(SMOKE)
-    out = tmp_path / "sweep"
+    out, store = tmp_path / "sweep", tmp_path / "store"
     try:
-        run_sweep(sweep_file, out, num_cpus=2, threads=1)
+        run_sweep(sweep_file, out, num_cpus=2, threads=1, store=store)
     finally:
         ray.shutdown()
     results = {r["method"]: r for r in sweep_results(out)}
@@ -97,6 +97,31 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
     finally:
         ray.shutdown()
     assert (robust / "result.json").is_file() and (robust / "robust" / "checkpoint.pt").stat().st_mtime_ns == ckpt
+    # The store kept both points, results only; a new run folder (another session, another machine)
+    # takes them from it and runs nothing, and what the robust team's observers scored comes along.
+    assert sorted(p.parent.name for p in store.glob("points/*/result.json")) == sorted(r["label"] for r in results.values())
+    assert (store / "sweep.toml").read_text() == SMOKE and not list(store.glob("points/*/robust"))
+    other = tmp_path / "other"
+    run_sweep(sweep_file, other, store=store)
+    assert not ray.is_initialized()
+    again = {r["method"]: r for r in sweep_results(other)}
+    assert {m: r["goal_sets"] for m, r in again.items()} == {m: r["goal_sets"] for m, r in results.items()}
+    assert again["robust"]["training_observers"] == results["robust"]["training_observers"]
+    assert {r["label"] for r in sweep_results(store)} == {r["label"] for r in results.values()}
+    stored = json.loads((store / "points" / results["robust"]["label"] / "result.json").read_text())
+    assert stored["budget"] == "smoke" and stored["trained_by"]["commit"] and stored["measured_by"]["command"]
+
+
+def test_a_result_counts_only_for_the_budget_and_test_it_was_measured_with(tmp_path):
+    observe = {"train_episodes": 40, "goal_sets": ["top"]}
+    path = tmp_path / "result.json"
+    assert finished_result(path, "smoke", observe) is None
+    path.write_text(json.dumps({"label": "x", "budget": "smoke", "observe": observe}))
+    assert finished_result(path, "smoke", dict(observe))["label"] == "x"
+    assert finished_result(path, "default", observe) is None
+    assert finished_result(path, "smoke", {**observe, "train_episodes": 1000}) is None
+    path.write_text(json.dumps({"label": "x"}))  # written before results carried their test
+    assert finished_result(path, "smoke", observe) is None
 
 
 def test_frontier_table_and_figure_from_results(tmp_path):
@@ -125,11 +150,15 @@ def test_the_committed_frontier_sweep_is_valid():
     from training.pipeline.train_all import BUDGETS
 
     spec = load_sweep(Path(__file__).resolve().parents[2] / "training" / "sweeps" / "frontier.toml")
-    assert spec.budget == "default" and {p.method for p in spec.points} == {"robust", "ours"}
-    # The bundled setting (the default budget's robust stage) has three seeds in the sweep itself.
-    bundled = BUDGETS["default"].robust
-    same = [p.seed for p in spec.points if p.method == "robust" and p.settings == bundled]
-    assert sorted(same) == [0, 1, 2]
+    assert spec.budget == "default" and {p.method for p in spec.points} == {"robust", "ours", "naive", "cotrained"}
+    # The issue's targets: three seeds of every setting, both goal sets, 1000 test episodes.
+    seeds: dict[tuple, list[int]] = {}
+    for p in spec.points:
+        seeds.setdefault((p.method, tuple(sorted(p.settings.items()))), []).append(p.seed)
+    assert all(sorted(v) == [0, 1, 2] for v in seeds.values())
+    assert set(spec.observe["goal_sets"]) == {"top", "region"} and spec.observe["test_episodes"] == 1000
+    # The bundled setting (the default budget's robust stage) is the first point.
+    assert spec.points[0].method == "robust" and spec.points[0].settings == BUDGETS["default"].robust
 
 
 def test_bundle_frontier_from_bundled_metrics(tmp_path):

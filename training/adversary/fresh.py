@@ -12,9 +12,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-__all__ = ["ObserveConfig", "OBSERVERS", "observe", "observe_episodes", "observer_train_config", "wilson"]
+__all__ = ["ObserveConfig", "OBSERVERS", "SET_OBSERVER_LR", "observe", "observe_episodes", "observer_train_config", "wilson"]
 
 OBSERVERS = ("scalable_lstm", "set_observer")
+SET_OBSERVER_LR = 3e-3
+"""The fresh SetObserver's Adam learning rate at its first epoch."""
 
 
 @dataclass(frozen=True)
@@ -40,8 +42,11 @@ def observer_train_config(model: str, cfg: ObserveConfig):
         return TrainConfig(model=model, epochs=cfg.max_epochs, batch_size=50, lr=5e-3, lr_decay=0.99, patience=20,
                            mirror=True, seed=cfg.seed)
     if model == "set_observer":
-        return TrainConfig(model=model, epochs=cfg.max_epochs, batch_size=64, lr=1e-3, lr_decay=0.98, patience=10,
-                           mirror=True, seed=cfg.seed)
+        # lr 3e-3 decaying 0.95 per epoch (it was 1e-3 and 0.98): on the bundled Robust team (goal at the
+        # top, 1000 episodes) it reaches in 30 epochs what the old rates reached in 60, and more at
+        # step 20 (`python benchmarks/bench_observer.py`; the README's fresh-observer section).
+        return TrainConfig(model=model, epochs=cfg.max_epochs, batch_size=64, lr=SET_OBSERVER_LR, lr_decay=0.95,
+                           patience=10, mirror=True, seed=cfg.seed)
     raise ValueError(f"unknown observer {model!r}; choose {', '.join(OBSERVERS)} or all")
 
 

@@ -124,6 +124,9 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", default=None, help="a running Ray cluster (default: a local Ray on this machine)")
     p.add_argument("--num-cpus", type=int, default=None, help="local Ray: points run at once (default: every core)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per point (default 1)")
+    p.add_argument("--store", default=None, metavar="DIR",
+                   help="keep every finished point's result in DIR (a folder to commit) and skip the points it holds; "
+                        "the frontier's is training/sweeps/results/frontier")
 
 
 def _ppo_config(args: argparse.Namespace) -> PPOConfig:
@@ -257,6 +260,6 @@ def train_all(args: argparse.Namespace) -> int:
 def sweep(args: argparse.Namespace) -> int:
     from training.pipeline.sweep import run_sweep
 
-    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads)
-    print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {out}")
+    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads, store=args.store)
+    print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {args.store or out}")
     return 0

@@ -26,8 +26,17 @@ Layout (``--out``, default ``runs/sweeps/NAME``)::
 
 Every stage is a `leaderid train all` stage, so a point folder is a run folder that ``leaderid report``
 reads; a finished stage (``stage.json``) and a finished point (``result.json``) are never rerun, so
-the same command resumes an interrupted sweep. Ray runs the points (``--ray-address`` for a cluster,
-a local Ray by default) with one CPU and one torch thread each.
+the same command resumes an interrupted sweep. A result counts as finished only if it was measured
+with the sweep file's budget and ``[observe]`` table (both are written into it): change the test and
+every point is measured again, from its finished stage, without retraining. Ray runs the points
+(``--ray-address`` for a cluster, a local Ray by default) with one CPU and one torch thread each.
+
+``--store DIR`` keeps the points beyond the run folders (a sweep that takes more than one session,
+or more than one machine): every finished point's result is copied to ``DIR/points/{label}/result.json``
+with the sweep file as ``DIR/sweep.toml``, and a point whose result is in the store (same budget and
+``[observe]``) is not run again. ``DIR`` is laid out as a sweep folder, so ``leaderid report --sweep DIR``
+and ``leaderid bundle --sweep DIR`` read it; the frontier's store is committed
+(``training/sweeps/results/frontier``).
 """
 
 from __future__ import annotations
@@ -41,7 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SweepSpec", "Point", "load_sweep", "run_point", "run_sweep", "sweep_results", "SWEEP_METHODS"]
+__all__ = ["SweepSpec", "Point", "load_sweep", "run_point", "run_sweep", "sweep_results", "finished_result", "SWEEP_METHODS"]
 
 SWEEP_METHODS = ("naive", "ours", "cotrained", "robust")
 NEEDS = {"naive": ("naive",), "ours": ("naive", "adversary"), "cotrained": ("naive", "adversary"), "robust": ()}
@@ -167,18 +176,30 @@ def _ensure_shared(base: Path, stages: tuple[str, ...], budget_name: str, seed: 
             pipeline._finish(base / name, {"stage": name, "seconds": round(time.perf_counter() - t0, 1), "result": info})
 
 
+def finished_result(path: Path, budget_name: str, observe: dict[str, Any]) -> dict[str, Any] | None:
+    """The result.json at ``path`` if it was measured with this budget and ``[observe]`` table, else None."""
+    if not path.is_file():
+        return None
+    result = json.loads(path.read_text())
+    if result.get("budget") != budget_name or result.get("observe") != observe:
+        return None
+    return result
+
+
 def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str, Any], threads: int = 1,
               needs: tuple[str, ...] = ()) -> dict[str, Any]:
     """Train one point (its seed's shared stages first, if missing) and measure it; resumable."""
     import torch
 
     from training.pipeline import train_all as pipeline
+    from training.provenance import provenance
 
     out = Path(out)
     folder = out / "points" / point.label
     done = folder / "result.json"
-    if done.is_file():
-        return json.loads(done.read_text())
+    finished = finished_result(done, budget_name, observe)
+    if finished is not None:
+        return finished
     if threads:
         torch.set_num_threads(threads)
     base = out / f"seed{point.seed}"
@@ -197,9 +218,13 @@ def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str
         info = _train(folder, point, budget, threads)
         pipeline._finish(stage_dir, {"stage": point.method, "seconds": round(time.perf_counter() - t0, 1), "result": info})
     t0 = time.perf_counter()
+    stage = json.loads((stage_dir / "stage.json").read_text())
     result = {"method": point.method, "settings": point.settings, "seed": point.seed, "label": point.label,
-              "train_seconds": json.loads((stage_dir / "stage.json").read_text())["seconds"],
-              "goal_sets": measure_point(stage_dir / "checkpoint.pt", observe, point.seed)}
+              "budget": budget_name, "observe": observe, "train_seconds": stage["seconds"],
+              "goal_sets": measure_point(stage_dir / "checkpoint.pt", observe, point.seed),
+              # Kept in the result, so that a stored point needs no run folder.
+              "training_observers": training_observers(stage_dir),
+              "trained_by": stage.get("provenance"), "measured_by": provenance()}
     result["measure_seconds"] = round(time.perf_counter() - t0, 1)
     done.write_text(json.dumps(result, indent=2))
     return result
@@ -249,9 +274,19 @@ def measure_point(checkpoint: Path, observe: dict[str, Any], seed: int) -> dict[
 
 # ---------------------------------------------------------------------------------------- the sweep
 
+def _write_result(folder: Path, spec: SweepSpec, result: dict[str, Any]) -> None:
+    path = folder / "points" / result["label"] / "result.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2))
+    (folder / "sweep.toml").write_text(spec.source)
+
+
 def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str | None = None,
-              num_cpus: int | None = None, threads: int = 1) -> Path:
-    """Run every unfinished point of a sweep file through Ray; returns the sweep folder."""
+              num_cpus: int | None = None, threads: int = 1, store: str | Path | None = None) -> Path:
+    """Run every unfinished point of a sweep file through Ray; returns the sweep folder.
+
+    ``store``: a folder that keeps every finished point's result (see the module's docstring).
+    """
     spec = load_sweep(path)
     out = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
     out.mkdir(parents=True, exist_ok=True)
@@ -259,8 +294,23 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
     if old.is_file() and load_sweep(old).budget != spec.budget:
         raise ValueError(f"{out} holds a sweep with budget {load_sweep(old).budget!r}; give another --out")
     old.write_text(spec.source)
-    todo = [p for p in spec.points if not (out / "points" / p.label / "result.json").is_file()]
-    print(f"sweep {spec.name}: {len(spec.points)} points, {len(spec.points) - len(todo)} already done", flush=True)
+    store = Path(store) if store is not None else None
+    stored = 0
+    if store is not None:
+        for p in spec.points:  # a point the store holds is finished here too
+            kept = finished_result(store / "points" / p.label / "result.json", spec.budget, spec.observe)
+            if kept is not None and finished_result(out / "points" / p.label / "result.json", spec.budget, spec.observe) is None:
+                _write_result(out, spec, kept)
+                stored += 1
+    done = {p.label: finished_result(out / "points" / p.label / "result.json", spec.budget, spec.observe) for p in spec.points}
+    todo = [p for p in spec.points if done[p.label] is None]
+    if store is not None:  # points finished in the run folder but not yet kept
+        for result in done.values():
+            if result is not None and finished_result(store / "points" / result["label"] / "result.json",
+                                                      spec.budget, spec.observe) is None:
+                _write_result(store, spec, result)
+    print(f"sweep {spec.name}: {len(spec.points)} points, {len(spec.points) - len(todo)} already done"
+          + (f" ({stored} from the store {store})" if stored else ""), flush=True)
     if not todo:
         return out
     try:
@@ -294,9 +344,12 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             try:
-                ray.get(ready[0])
+                result = ray.get(ready[0])
             except Exception as exc:  # a failed point is reported; the others go on
                 failures.append(f"{refs[ready[0]].label}: {exc}")
+            else:
+                if store is not None:  # written here, so that a cluster's points land in this checkout
+                    _write_result(store, spec, result)
             bar.update(1)
     if failures:
         raise RuntimeError("some points failed (the rest are saved; run the command again to retry them):\n" + "\n".join(failures))
@@ -309,7 +362,9 @@ def sweep_results(folder: str | Path) -> list[dict[str, Any]]:
     out = []
     for path in sorted(Path(folder).glob("points/*/result.json")):
         result = json.loads(path.read_text())
-        result["training_observers"] = training_observers(path.parent / result["method"])
+        stage = path.parent / result["method"]
+        if stage.is_dir() or "training_observers" not in result:  # a stored point carries its own
+            result["training_observers"] = training_observers(stage)
         out.append(result)
     return out
 

@@ -95,7 +95,7 @@ BUDGETS = {
     # sweep's Ours at λ_μ = 10 (seed 0): success 0.953 / 0.962, frozen adversary 0.022 / 0.059.
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
-                      observe_test=1000, observe_epochs=60, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
+                      observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }

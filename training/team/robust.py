@@ -43,7 +43,8 @@ __all__ = ["RobustConfig", "ObserverPopulation", "hiding_penalty", "REWARDS", "A
 REWARDS = ("prob", "logprob", "indicator")
 AGGREGATES = ("max", "mean")
 OBSERVER_LR = {"scalable_lstm": 5e-3, "set_observer": 1e-3}
-"""Adam learning rates of the population's observers (those of ``leaderid observe``)."""
+"""Adam learning rates of the population's observers (constant; ``leaderid observe`` starts its
+SetObserver at 3e-3 and decays it, a schedule for training to convergence, not for tracking a team)."""
 
 
 @dataclass(frozen=True)
