@@ -46,6 +46,11 @@ def test_smoke_pipeline_and_report(tmp_path):
             for o in row["observe"].values():
                 lo, hi = o["ci95"]
                 assert lo <= o["accuracy"] <= hi and o["epochs_run"] <= budget.observe_epochs
+            # The white-box observer on the learned teams only, on the same test episodes.
+            learned = method in ("naive", "ours", "cotrained", "robust")
+            assert ("whitebox" in row) == learned, method
+            if learned:
+                assert row["whitebox"]["episodes"] == budget.eval_episodes and row["whitebox"]["action_recovery"] == 1.0
     # Every method is measured on the same test episodes: Scripted PD's row is what a plain rollout
     # of those seeds gives, on each goal set.
     for gs, top in EVAL_GOAL_SETS.items():

@@ -4,7 +4,9 @@ An observer is trained *from scratch* on the team's own episodes (positions only
 random slot; a validation split with early stopping), then tested on fresh episodes of the same
 team. Its accuracy at the final step and at step 20, with 95 % Wilson intervals, is the hiding
 figure: a team hides its leader only if an observer that adapts to it cannot find the leader.
-Observers: the paper's Scalable-LSTM and the stronger ``SetObserver`` (``training/adversary/networks.py``).
+Observers: the paper's Scalable-LSTM and the stronger ``SetObserver`` (``training/adversary/networks.py``),
+and, for a learned team, the ``whitebox`` observer that knows its follower head and needs no training
+(``training/adversary/whitebox.py``): the limit an observer that learns the followers' policy tends to.
 """
 
 from __future__ import annotations
@@ -12,9 +14,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-__all__ = ["ObserveConfig", "OBSERVERS", "SET_OBSERVER_LR", "observe", "observe_episodes", "observer_train_config", "wilson"]
+__all__ = ["ObserveConfig", "OBSERVERS", "EXECUTIONS", "SET_OBSERVER_LR", "observe", "observe_episodes", "observer_train_config", "wilson"]
 
 OBSERVERS = ("scalable_lstm", "set_observer")
+"""The observers trained afresh (``all``); ``whitebox`` is asked for by name."""
+EXECUTIONS = ("greedy", "sampled")
 SET_OBSERVER_LR = 3e-3
 """The fresh SetObserver's Adam learning rate at its first epoch."""
 
@@ -33,6 +37,13 @@ class ObserveConfig:
     """The second reported accuracy: from frames 0..early_step (a 2-s look at the team)."""
     max_epochs: int = 200
     """Training stops earlier when the validation loss has not improved for a while."""
+    execution: str = "greedy"
+    """How a learned team acts: its most likely actions (``greedy``, as every evaluation) or actions drawn
+    from its policy (``sampled``)."""
+
+    def __post_init__(self) -> None:
+        if self.execution not in EXECUTIONS:
+            raise ValueError(f"execution must be one of {', '.join(EXECUTIONS)}, got {self.execution!r}")
 
 
 def observer_train_config(model: str, cfg: ObserveConfig):
@@ -63,6 +74,8 @@ def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig
 
     out: dict[str, Any] = {}
     for name in observers:
+        if name == "whitebox":
+            continue
         res = train_adversary(train, observer_train_config(name, cfg), test=None, progress=progress)
         ev = evaluate_adversary(res.model, test)
         n = ev["episodes"]
@@ -76,12 +89,41 @@ def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig
     return out
 
 
+def _team(controller, cfg: ObserveConfig, observers: tuple[str, ...]):
+    """The controller to roll out, and its policy where the white-box observer or sampling needs one."""
+    from training.team.policy import PolicyController
+
+    if "whitebox" not in observers and cfg.execution == "greedy":
+        return controller
+    if isinstance(controller, str):
+        from training.controllers import load_controller
+
+        controller = load_controller(controller)
+    if not isinstance(controller, PolicyController):
+        why = "the white-box observer" if "whitebox" in observers else "sampled execution"
+        raise ValueError(f"{why} needs a learned team (naive, ours, cotrained, robust or a policy checkpoint), "
+                         f"not {getattr(controller, 'name', type(controller).__name__)!r}")
+    if cfg.execution == "sampled":
+        controller = PolicyController(controller.policy, greedy=False, name=controller.name)
+    return controller
+
+
 def observe(controller, cfg: ObserveConfig, observers: tuple[str, ...] = OBSERVERS, progress: bool = True) -> dict[str, Any]:
     """The fresh-observer test of one controller (name, checkpoint path or object)."""
     from training.adversary.data import make_datasets
 
-    data = make_datasets(controller, train=cfg.train_episodes, test=cfg.test_episodes, n_agents=cfg.n_agents,
+    unknown = [o for o in observers if o not in (*OBSERVERS, "whitebox")]
+    if unknown or not observers:
+        raise ValueError(f"unknown observer(s) {unknown or observers!r}; choose from {', '.join(OBSERVERS)}, whitebox")
+    name = controller if isinstance(controller, str) else getattr(controller, "name", "?")
+    team = _team(controller, cfg, observers)
+    fresh = tuple(o for o in observers if o != "whitebox")
+    data = make_datasets(team, train=cfg.train_episodes if fresh else 1, test=cfg.test_episodes, n_agents=cfg.n_agents,
                          seed=cfg.seed, goal_at_top=cfg.goal_at_top)
-    return {"controller": controller if isinstance(controller, str) else getattr(controller, "name", "?"),
-            **asdict(cfg), "chance": 1.0 / cfg.n_agents,
-            "observers": observe_episodes(data.train, data.test, observers, cfg, progress)}
+    out = observe_episodes(data.train, data.test, fresh, cfg, progress)
+    if "whitebox" in observers:
+        from training.adversary.whitebox import whitebox_observer
+
+        wb = whitebox_observer(team.policy, data.test, cfg.execution, cfg.early_step, cfg.seed)
+        out["whitebox"] = {k: v for k, v in wb.items() if k not in ("observer", "execution", "accuracy_per_step")}
+    return {"controller": name, **asdict(cfg), "chance": 1.0 / cfg.n_agents, "observers": out}

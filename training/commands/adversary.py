@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from training.adversary.fresh import OBSERVERS, ObserveConfig
+from training.adversary.fresh import EXECUTIONS, OBSERVERS, ObserveConfig
 
 MODEL_CHOICES = ("scalable_lstm", "lstm", "cnn")
 EVAL_SEED = 1_000_000  # = TEST_SEED_OFFSET: the held-out test seed of a seed-0 training run
@@ -201,7 +201,12 @@ def observe_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal-at-top", action="store_true", help="goals as in the study's videos (y = 0.9)")
     p.add_argument("--train-episodes", type=int, default=ObserveConfig.train_episodes)
     p.add_argument("--test-episodes", type=int, default=ObserveConfig.test_episodes)
-    p.add_argument("--observer", default="all", choices=[*OBSERVERS, "all"])
+    p.add_argument("--observer", default="all", choices=[*OBSERVERS, "whitebox", "all"],
+                   help="an observer trained afresh, both (all, the default), or whitebox: the follower head of a "
+                        "learned team asks which agent did not follow it (no training)")
+    p.add_argument("--execution", default="greedy", choices=EXECUTIONS,
+                   help="a learned team's actions: its most likely (greedy, the default, as every evaluation) or drawn "
+                        "from its policy (sampled)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-epochs", type=int, default=ObserveConfig.max_epochs,
                    help=f"at most this many epochs per observer; early stopping usually ends sooner "
@@ -223,16 +228,25 @@ def observe(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     cfg = ObserveConfig(train_episodes=args.train_episodes, test_episodes=args.test_episodes, n_agents=args.n_agents,
-                        goal_at_top=args.goal_at_top, seed=args.seed, max_epochs=args.max_epochs)
+                        goal_at_top=args.goal_at_top, seed=args.seed, max_epochs=args.max_epochs,
+                        execution=args.execution)
     observers = OBSERVERS if args.observer == "all" else (args.observer,)
     result = fresh_observe(args.controller, cfg, observers, progress=not args.json)
     if args.json:
         print(json.dumps(result))
         return 0
     goals = "goal at top" if cfg.goal_at_top else "paper's region"
-    print(f"{args.controller}: n = {cfg.n_agents}, {goals}, "
-          f"observers trained on {cfg.train_episodes} episodes, tested on {cfg.test_episodes} (chance {1 / cfg.n_agents:.3f})")
+    trained = f"observers trained on {cfg.train_episodes} episodes, " if observers != ("whitebox",) else ""
+    print(f"{args.controller}: n = {cfg.n_agents}, {goals}, {args.execution} team, "
+          f"{trained}tested on {cfg.test_episodes} (chance {1 / cfg.n_agents:.3f})")
     for name, r in result["observers"].items():
+        if name == "whitebox":
+            lo, hi = r["ci95"]
+            lo20, hi20 = r[f"ci95_step{cfg.early_step}"]
+            print(f"  {'whitebox':14s} final step {r['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]   step {cfg.early_step} "
+                  f"{r[f'accuracy_step{cfg.early_step}']:.3f} [{lo20:.3f}, {hi20:.3f}]   ({args.execution} team, "
+                  f"actions recovered from positions {r['action_recovery']:.4f})")
+            continue
         lo, hi = r["ci95"]
         lo20, hi20 = r[f"ci95_step{cfg.early_step}"]
         print(f"  {name:14s} final step {r['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]   step {cfg.early_step} "

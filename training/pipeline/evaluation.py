@@ -57,6 +57,13 @@ def evaluate_goal_set(ctrl, frozen, budget, seed: int, goal_at_top: bool) -> dic
     cfg = ObserveConfig(train_episodes=budget.observe_train, test_episodes=budget.observe_test,
                         goal_at_top=goal_at_top, seed=seed + 9000 + offset, max_epochs=budget.observe_epochs)
     row["observe"] = observe(ctrl, cfg, progress=True)["observers"]
+    from training.team.policy import PolicyController
+
+    if isinstance(ctrl, PolicyController):  # a learned team: the observer that knows its follower head
+        from training.adversary.whitebox import whitebox_observer
+
+        wb = whitebox_observer(ctrl.policy, test)
+        row["whitebox"] = {k: v for k, v in wb.items() if k not in ("observer", "accuracy_per_step")}
     big = rollout_episodes(ctrl, budget.eval_episodes, n_agents=12, goal_at_top=goal_at_top, seed=seed + 7100 + offset)
     row["zero_shot_n12"] = {**episode_metrics(big), "frozen_adversary_accuracy": evaluate_adversary(frozen, big)["accuracy"]}
     return row
