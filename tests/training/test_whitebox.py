@@ -32,6 +32,12 @@ def test_whitebox_finds_the_leader_of_a_learned_team(execution):
     ep = rollout_episodes(team, 150, seed=11, goal_at_top=True)
     r = whitebox_observer(team.policy, ep, execution)
     assert r["action_recovery"] == 1.0
+    if execution == "greedy":  # the true hypothesis explains every action; every wrong one leaves some
+        from training.adversary.whitebox import leak_decomposition
+
+        leak = leak_decomposition(team.policy, ep)
+        assert leak["true_hypothesis_unexplained_mean"] == 0.0 and leak["wrong_hypotheses"] == 150 * 5
+        assert leak["leader_unexplained_share"] > 0.9 and leak["followers_unexplained_share"] > 0.9
     assert r["accuracy"] >= 0.95 and r["ci95"][0] <= r["accuracy"] <= r["ci95"][1]
     assert len(r["accuracy_per_step"]) == ep.actions.shape[1]
     # The labels shuffled: the behaviour no longer points at the label, so the pick is right by chance.

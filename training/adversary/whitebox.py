@@ -35,7 +35,8 @@ import torch
 from sim.episodes import Episodes
 from sim.physics import N_ACTIONS, PhysicsParams, step
 
-__all__ = ["recover_velocities", "recover_actions", "whitebox_scores", "whitebox_observer", "EXECUTIONS"]
+__all__ = ["recover_velocities", "recover_actions", "whitebox_scores", "whitebox_observer", "unexplained_actions",
+           "leak_decomposition", "EXECUTIONS"]
 
 EXECUTIONS = ("greedy", "sampled")
 
@@ -93,6 +94,52 @@ def whitebox_scores(policy, positions: torch.Tensor, params: PhysicsParams, exec
                 score = loglik
             out[start:start + b, :, j] = score.cumsum(1)
     return out
+
+
+@torch.no_grad()
+def unexplained_actions(policy, positions: torch.Tensor, params: PhysicsParams, chunk: int = 200) -> torch.Tensor:
+    """``(E, n, n)`` greedy case: entry [e, j, k] is how many of agent k's actions the follower head does
+    not give when slot j is taken for the leader (k = j is 0: the hypothesised leader is not tested)."""
+    positions = positions.float()
+    e, t1, n, _ = positions.shape
+    out = torch.zeros(e, n, n, dtype=torch.long)
+    for start in range(0, e, chunk):
+        pos = positions[start:start + chunk]
+        b = pos.shape[0]
+        vel = recover_velocities(pos, params)
+        acts = recover_actions(pos, params)
+        frames = torch.cat([vel[:, :-1], pos[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
+        for j in range(n):
+            order = [j] + [k for k in range(n) if k != j]
+            logits, _ = policy(torch.cat([frames[:, order], torch.zeros(b * (t1 - 1), n, 2)], dim=-1))
+            follower = logits[:, 1:].reshape(b, t1 - 1, n - 1, N_ACTIONS)
+            out[start:start + b, j, order[1:]] = (follower.argmax(-1) != acts[:, :, order[1:]]).sum(1)
+    return out
+
+
+def leak_decomposition(policy, episodes: Episodes) -> dict[str, float]:
+    """Where a greedy team's leader shows, over every episode and every wrong hypothesis "slot j leads":
+    the share in which the real leader's own actions are not those of a follower, the share in which
+    the followers' actions are not those they would take following slot j (they reveal whom they
+    follow), and the mean counts; under the true hypothesis, the followers' unexplained actions."""
+    from sim.scenario import LeaderFollowerConfig
+
+    params = LeaderFollowerConfig.from_json(episodes.config_json).physics
+    u = unexplained_actions(policy, torch.as_tensor(episodes.positions), params)  # (E, j, k)
+    e, n, _ = u.shape
+    leader = torch.as_tensor(episodes.leader)
+    eye = torch.eye(n, dtype=torch.bool)
+    is_leader = torch.nn.functional.one_hot(leader, n).bool()  # (E, k)
+    wrong = ~is_leader  # hypotheses j != the leader
+    own = u.gather(2, leader.view(e, 1, 1).expand(e, n, 1)).squeeze(-1)  # (E, j): the real leader's count
+    others = (u * (~is_leader[:, None, :] & ~eye[None]).long()).sum(-1)  # (E, j): followers other than j
+    true_h = u[torch.arange(e), leader]  # (E, k) under the true hypothesis
+    return {"wrong_hypotheses": int(wrong.sum()),
+            "leader_unexplained_share": float((own[wrong] > 0).float().mean()),
+            "followers_unexplained_share": float((others[wrong] > 0).float().mean()),
+            "leader_unexplained_mean": float(own[wrong].float().mean()),
+            "followers_unexplained_mean": float(others[wrong].float().mean()),
+            "true_hypothesis_unexplained_mean": float(true_h.sum(-1).float().mean())}
 
 
 def whitebox_observer(policy, episodes: Episodes, execution: str = "greedy", early_step: int = 20,
