@@ -147,7 +147,7 @@ def whitebox_observer(policy, episodes: Episodes, execution: str = "greedy", ear
     """Accuracy of the white-box observer at the final step and at ``early_step``, ties at random,
     with the action-recovery rate (recovered actions equal to the recorded ones)."""
     from sim.scenario import LeaderFollowerConfig
-    from training.adversary.fresh import wilson
+    from training.intervals import wilson_interval as wilson
 
     params = LeaderFollowerConfig.from_json(episodes.config_json).physics
     pos = torch.as_tensor(episodes.positions)
