@@ -33,7 +33,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     from sim.rollout import episode_metrics
     from training.adversary.data import rollout_episodes
-    from training.adversary.whitebox import leak_decomposition, whitebox_observer
+    from training.adversary.whitebox import whitebox_observer
     from training.controllers import load_controller
     from training.team.policy import PolicyController
 
@@ -47,11 +47,10 @@ def main() -> None:
             ctrl = team if execution == "greedy" else PolicyController(team.policy, greedy=False, name=name)
             for goal_set, top in (("region", False), ("top", True)):
                 ep = rollout_episodes(ctrl, args.episodes, goal_at_top=top, seed=7000 + int(top))
-                wb = whitebox_observer(team.policy, ep, execution)
+                wb = whitebox_observer(team.policy, ep, execution, leak=execution == "greedy")
                 rows.append({"team": name, "execution": execution, "goal_set": goal_set,
-                             "success_rate": episode_metrics(ep)["success_rate"],
-                             **{k: v for k, v in wb.items() if k not in ("observer", "execution", "accuracy_per_step")},
-                             "leak": leak_decomposition(team.policy, ep) if execution == "greedy" else None})
+                             "success_rate": episode_metrics(ep)["success_rate"], "leak": None,
+                             **{k: v for k, v in wb.items() if k not in ("observer", "execution", "accuracy_per_step")}})
     seconds = time.perf_counter() - t0
     if args.json:
         print(json.dumps({"episodes": args.episodes, "seconds": round(seconds, 1), "rows": rows}, indent=2))

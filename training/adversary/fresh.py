@@ -74,8 +74,6 @@ def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig
 
     out: dict[str, Any] = {}
     for name in observers:
-        if name == "whitebox":
-            continue
         res = train_adversary(train, observer_train_config(name, cfg), test=None, progress=progress)
         ev = evaluate_adversary(res.model, test)
         n = ev["episodes"]
@@ -90,7 +88,8 @@ def observe_episodes(train, test, observers: tuple[str, ...], cfg: ObserveConfig
 
 
 def _team(controller, cfg: ObserveConfig, observers: tuple[str, ...]):
-    """The controller to roll out, and its policy where the white-box observer or sampling needs one."""
+    """The controller to roll out: a learned team (sampling, if asked) where the white-box observer or
+    sampled execution needs one, else ``controller`` as given."""
     from training.team.policy import PolicyController
 
     if "whitebox" not in observers and cfg.execution == "greedy":

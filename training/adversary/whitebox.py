@@ -35,8 +35,8 @@ import torch
 from sim.episodes import Episodes
 from sim.physics import N_ACTIONS, PhysicsParams, step
 
-__all__ = ["recover_velocities", "recover_actions", "whitebox_scores", "whitebox_observer", "unexplained_actions",
-           "leak_decomposition", "EXECUTIONS"]
+__all__ = ["recover_velocities", "recover_actions", "hypothesis_tests", "whitebox_scores", "whitebox_observer",
+           "unexplained_actions", "leak_decomposition", "EXECUTIONS"]
 
 EXECUTIONS = ("greedy", "sampled")
 
@@ -64,70 +64,66 @@ def recover_actions(positions: torch.Tensor, params: PhysicsParams) -> torch.Ten
 
 
 @torch.no_grad()
-def whitebox_scores(policy, positions: torch.Tensor, params: PhysicsParams, execution: str = "greedy",
-                    chunk: int = 200) -> torch.Tensor:
-    """``(E, T, n)`` cumulative score of each hypothesis "slot j is the leader" after each step (higher
-    is more likely); see the module's docstring."""
-    if execution not in EXECUTIONS:
-        raise ValueError(f"execution must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
+def hypothesis_tests(policy, positions: torch.Tensor, actions: torch.Tensor, params: PhysicsParams,
+                     chunk: int = 200) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every agent's every action checked against the follower head under every hypothesis "slot j is
+    the leader": ``unexplained`` (E, T, j, k) bool (the head's greedy action is not agent k's) and
+    ``loglik`` (E, T, j, k) float64 (its log-probability of agent k's action); both 0 where k = j, the
+    hypothesised leader, which is not tested. ``actions``: (E, T, n), e.g. ``recover_actions``."""
     positions = positions.float()
     e, t1, n, _ = positions.shape
-    out = torch.empty(e, t1 - 1, n, dtype=torch.float64)
+    unexplained = torch.zeros(e, t1 - 1, n, n, dtype=torch.bool)
+    loglik = torch.zeros(e, t1 - 1, n, n, dtype=torch.float64)
+    vel = recover_velocities(positions, params)
     for start in range(0, e, chunk):
-        pos = positions[start:start + chunk]
+        pos, v = positions[start:start + chunk], vel[start:start + chunk]
         b = pos.shape[0]
-        vel = recover_velocities(pos, params)
-        acts = recover_actions(pos, params)  # (b, T, n)
-        frames = torch.cat([vel[:, :-1], pos[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
+        frames = torch.cat([v[:, :-1], pos[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
+        acts = actions[start:start + b]
         for j in range(n):
             order = [j] + [k for k in range(n) if k != j]  # the hypothesised leader first, as the team sees it
             obs = torch.cat([frames[:, order], torch.zeros(b * (t1 - 1), n, 2)], dim=-1)  # no goal: followers never see it
             logits, _ = policy(obs)
             follower = logits[:, 1:].reshape(b, t1 - 1, n - 1, N_ACTIONS)
             taken = acts[:, :, order[1:]]
-            loglik = torch.log_softmax(follower.double(), -1).gather(-1, taken.unsqueeze(-1)).squeeze(-1).sum(-1)  # (b, T)
-            if execution == "greedy":
-                unexplained = (follower.argmax(-1) != taken).sum(-1).double()
-                # Mismatches decide; the log-likelihood (always > -1e4 per step here) only breaks ties.
-                score = -unexplained + 1e-6 * loglik.clamp(min=-1e4)
-            else:
-                score = loglik
-            out[start:start + b, :, j] = score.cumsum(1)
-    return out
+            unexplained[start:start + b, :, j, order[1:]] = follower.argmax(-1) != taken
+            loglik[start:start + b, :, j, order[1:]] = (
+                torch.log_softmax(follower.double(), -1).gather(-1, taken.unsqueeze(-1)).squeeze(-1))
+    return unexplained, loglik
 
 
-@torch.no_grad()
+def _scores(unexplained: torch.Tensor, loglik: torch.Tensor, execution: str) -> torch.Tensor:
+    """``(E, T, n)`` cumulative score of each hypothesis after each step (higher is more likely)."""
+    if execution not in EXECUTIONS:
+        raise ValueError(f"execution must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
+    ll = loglik.sum(-1)  # (E, T, j)
+    if execution == "greedy":
+        # Mismatches decide; the log-likelihood (always > -1e4 per step here) only breaks ties.
+        step_score = -unexplained.sum(-1).double() + 1e-6 * ll.clamp(min=-1e4)
+    else:
+        step_score = ll
+    return step_score.cumsum(1)
+
+
+def whitebox_scores(policy, positions: torch.Tensor, params: PhysicsParams, execution: str = "greedy",
+                    chunk: int = 200) -> torch.Tensor:
+    """``(E, T, n)`` cumulative score of each hypothesis "slot j is the leader" after each step (higher
+    is more likely); see the module's docstring."""
+    if execution not in EXECUTIONS:
+        raise ValueError(f"execution must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
+    return _scores(*hypothesis_tests(policy, positions, recover_actions(positions.float(), params), params, chunk), execution)
+
+
 def unexplained_actions(policy, positions: torch.Tensor, params: PhysicsParams, chunk: int = 200) -> torch.Tensor:
     """``(E, n, n)`` greedy case: entry [e, j, k] is how many of agent k's actions the follower head does
     not give when slot j is taken for the leader (k = j is 0: the hypothesised leader is not tested)."""
-    positions = positions.float()
-    e, t1, n, _ = positions.shape
-    out = torch.zeros(e, n, n, dtype=torch.long)
-    for start in range(0, e, chunk):
-        pos = positions[start:start + chunk]
-        b = pos.shape[0]
-        vel = recover_velocities(pos, params)
-        acts = recover_actions(pos, params)
-        frames = torch.cat([vel[:, :-1], pos[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
-        for j in range(n):
-            order = [j] + [k for k in range(n) if k != j]
-            logits, _ = policy(torch.cat([frames[:, order], torch.zeros(b * (t1 - 1), n, 2)], dim=-1))
-            follower = logits[:, 1:].reshape(b, t1 - 1, n - 1, N_ACTIONS)
-            out[start:start + b, j, order[1:]] = (follower.argmax(-1) != acts[:, :, order[1:]]).sum(1)
-    return out
+    unexplained, _ = hypothesis_tests(policy, positions, recover_actions(positions.float(), params), params, chunk)
+    return unexplained.sum(1)
 
 
-def leak_decomposition(policy, episodes: Episodes) -> dict[str, float]:
-    """Where a greedy team's leader shows, over every episode and every wrong hypothesis "slot j leads":
-    the share in which the real leader's own actions are not those of a follower, the share in which
-    the followers' actions are not those they would take following slot j (they reveal whom they
-    follow), and the mean counts; under the true hypothesis, the followers' unexplained actions."""
-    from sim.scenario import LeaderFollowerConfig
-
-    params = LeaderFollowerConfig.from_json(episodes.config_json).physics
-    u = unexplained_actions(policy, torch.as_tensor(episodes.positions), params)  # (E, j, k)
+def _leak(u: torch.Tensor, leader: torch.Tensor) -> dict[str, float]:
+    """``leak_decomposition`` from the (E, j, k) unexplained counts."""
     e, n, _ = u.shape
-    leader = torch.as_tensor(episodes.leader)
     eye = torch.eye(n, dtype=torch.bool)
     is_leader = torch.nn.functional.one_hot(leader, n).bool()  # (E, k)
     wrong = ~is_leader  # hypotheses j != the leader
@@ -142,27 +138,43 @@ def leak_decomposition(policy, episodes: Episodes) -> dict[str, float]:
             "true_hypothesis_unexplained_mean": float(true_h.sum(-1).float().mean())}
 
 
+def leak_decomposition(policy, episodes: Episodes) -> dict[str, float]:
+    """Where a greedy team's leader shows, over every episode and every wrong hypothesis "slot j leads":
+    the share in which the real leader's own actions are not those of a follower, the share in which
+    the followers' actions are not those they would take following slot j (they reveal whom they
+    follow), and the mean counts; under the true hypothesis, the followers' unexplained actions."""
+    from sim.scenario import LeaderFollowerConfig
+
+    params = LeaderFollowerConfig.from_json(episodes.config_json).physics
+    u = unexplained_actions(policy, torch.as_tensor(episodes.positions), params)
+    return _leak(u, torch.as_tensor(episodes.leader))
+
+
 def whitebox_observer(policy, episodes: Episodes, execution: str = "greedy", early_step: int = 20,
-                      seed: int = 0) -> dict[str, Any]:
+                      seed: int = 0, leak: bool = False) -> dict[str, Any]:
     """Accuracy of the white-box observer at the final step and at ``early_step``, ties at random,
-    with the action-recovery rate (recovered actions equal to the recorded ones)."""
+    with the action-recovery rate (recovered actions equal to the recorded ones); ``leak`` adds
+    ``leak_decomposition`` from the same pass over the episodes."""
     from sim.scenario import LeaderFollowerConfig
     from training.intervals import wilson_interval as wilson
 
     params = LeaderFollowerConfig.from_json(episodes.config_json).physics
-    pos = torch.as_tensor(episodes.positions)
+    pos = torch.as_tensor(episodes.positions).float()
     leader = torch.as_tensor(episodes.leader)
-    scores = whitebox_scores(policy, pos, params, execution)
+    actions = recover_actions(pos, params)
+    unexplained, loglik = hypothesis_tests(policy, pos, actions, params)
+    scores = _scores(unexplained, loglik, execution)
     gen = torch.Generator().manual_seed(seed)
     # A tie (equal float64 scores) goes to a random slot: among the best, the one with the largest draw.
     best = scores == scores.max(-1, keepdim=True).values
     guess = torch.where(best, torch.rand(scores.shape, generator=gen, dtype=torch.float64), -1.0).argmax(-1)  # (E, T)
     correct = (guess == leader[:, None]).float()
-    recovered = recover_actions(pos, params) == torch.as_tensor(episodes.actions).long()
+    recovered = actions == torch.as_tensor(episodes.actions).long()
     e = len(leader)
     step = min(early_step, correct.shape[1]) - 1  # the pick after frames 0..early_step
     acc, acc_early = float(correct[:, -1].mean()), float(correct[:, step].mean())
     return {"observer": "whitebox", "execution": execution, "accuracy": acc, "ci95": wilson(round(acc * e), e),
             f"accuracy_step{early_step}": acc_early, f"ci95_step{early_step}": wilson(round(acc_early * e), e),
             "episodes": e, "action_recovery": float(recovered.float().mean()),
-            "accuracy_per_step": [round(float(a), 4) for a in correct.mean(0)]}
+            "accuracy_per_step": [round(float(a), 4) for a in correct.mean(0)],
+            **({"leak": _leak(unexplained.sum(1), leader)} if leak else {})}

@@ -240,16 +240,10 @@ def observe(args: argparse.Namespace) -> int:
     print(f"{args.controller}: n = {cfg.n_agents}, {goals}, {args.execution} team, "
           f"{trained}tested on {cfg.test_episodes} (chance {1 / cfg.n_agents:.3f})")
     for name, r in result["observers"].items():
-        if name == "whitebox":
-            lo, hi = r["ci95"]
-            lo20, hi20 = r[f"ci95_step{cfg.early_step}"]
-            print(f"  {'whitebox':14s} final step {r['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]   step {cfg.early_step} "
-                  f"{r[f'accuracy_step{cfg.early_step}']:.3f} [{lo20:.3f}, {hi20:.3f}]   ({args.execution} team, "
-                  f"actions recovered from positions {r['action_recovery']:.4f})")
-            continue
         lo, hi = r["ci95"]
         lo20, hi20 = r[f"ci95_step{cfg.early_step}"]
         print(f"  {name:14s} final step {r['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]   step {cfg.early_step} "
-              f"{r[f'accuracy_step{cfg.early_step}']:.3f} [{lo20:.3f}, {hi20:.3f}]   ({r['params']:,} params, "
-              f"{r['epochs_run']} epochs)")
+              f"{r[f'accuracy_step{cfg.early_step}']:.3f} [{lo20:.3f}, {hi20:.3f}]   ("
+              + (f"{args.execution} team, actions recovered from positions {r['action_recovery']:.4f})" if name == "whitebox"
+                 else f"{r['params']:,} params, {r['epochs_run']} epochs)"))
     return 0

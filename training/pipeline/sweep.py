@@ -274,11 +274,10 @@ def measure_point(checkpoint: Path, observe: dict[str, Any], seed: int) -> dict[
 
 # ---------------------------------------------------------------------------------------- the sweep
 
-def _write_result(folder: Path, spec: SweepSpec, result: dict[str, Any]) -> None:
+def _write_result(folder: Path, result: dict[str, Any]) -> None:
     path = folder / "points" / result["label"] / "result.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
-    (folder / "sweep.toml").write_text(spec.source)
 
 
 def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str | None = None,
@@ -294,21 +293,20 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
     if old.is_file() and load_sweep(old).budget != spec.budget:
         raise ValueError(f"{out} holds a sweep with budget {load_sweep(old).budget!r}; give another --out")
     old.write_text(spec.source)
+    done = {p.label: finished_result(out / "points" / p.label / "result.json", spec.budget, spec.observe) for p in spec.points}
     store = Path(store) if store is not None else None
     stored = 0
     if store is not None:
-        for p in spec.points:  # a point the store holds is finished here too
-            kept = finished_result(store / "points" / p.label / "result.json", spec.budget, spec.observe)
-            if kept is not None and finished_result(out / "points" / p.label / "result.json", spec.budget, spec.observe) is None:
-                _write_result(out, spec, kept)
-                stored += 1
-    done = {p.label: finished_result(out / "points" / p.label / "result.json", spec.budget, spec.observe) for p in spec.points}
+        store.mkdir(parents=True, exist_ok=True)
+        (store / "sweep.toml").write_text(spec.source)
+        for label, result in done.items():
+            kept = finished_result(store / "points" / label / "result.json", spec.budget, spec.observe)
+            if result is None and kept is not None:  # a point the store holds is finished here too
+                _write_result(out, kept)
+                done[label], stored = kept, stored + 1
+            elif result is not None and kept is None:  # finished in the run folder but not yet kept
+                _write_result(store, result)
     todo = [p for p in spec.points if done[p.label] is None]
-    if store is not None:  # points finished in the run folder but not yet kept
-        for result in done.values():
-            if result is not None and finished_result(store / "points" / result["label"] / "result.json",
-                                                      spec.budget, spec.observe) is None:
-                _write_result(store, spec, result)
     print(f"sweep {spec.name}: {len(spec.points)} points, {len(spec.points) - len(todo)} already done"
           + (f" ({stored} from the store {store})" if stored else ""), flush=True)
     if not todo:
@@ -349,7 +347,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
                 failures.append(f"{refs[ready[0]].label}: {exc}")
             else:
                 if store is not None:  # written here, so that a cluster's points land in this checkout
-                    _write_result(store, spec, result)
+                    _write_result(store, result)
             bar.update(1)
     if failures:
         raise RuntimeError("some points failed (the rest are saved; run the command again to retry them):\n" + "\n".join(failures))
