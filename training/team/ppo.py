@@ -87,6 +87,8 @@ class PPOConfig:
     highest mean validation success over the two goal sets are kept (ties: the later)."""
 
     def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise ValueError(f"PPO needs at least one pass over each rollout (epochs >= 1), got {self.epochs}")
         if self.select_every < 1 or not 0.0 <= self.select_from <= 1.0 or self.select_episodes < 0:
             raise ValueError(f"checkpoint selection needs select_every >= 1, select_from in [0, 1] and select_episodes >= 0 "
                              f"(0: off); got {self.select_every}, {self.select_from}, {self.select_episodes}")
