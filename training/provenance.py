@@ -11,7 +11,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-__all__ = ["provenance", "git_commit"]
+__all__ = ["provenance", "git_commit", "cpu"]
 
 _ROOT = Path(__file__).resolve().parent.parent
 _PACKAGES = ("leaderid", "torch", "numpy", "scipy")
@@ -37,10 +37,27 @@ def _version(name: str) -> str:
         return "not installed"
 
 
+def cpu() -> dict[str, str]:
+    """The CPU's model name and the vector unit torch dispatches to (``AVX2``, ``AVX512``, ...): fp32
+    results agree bit for bit only between CPUs on which both agree (the math libraries pick other
+    kernels, and so other summation orders, on other CPUs)."""
+    import torch
+
+    model = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"model": model, "torch_capability": str(torch.backends.cpu.get_cpu_capability())}
+
+
 def provenance(command: list[str] | None = None) -> dict[str, Any]:
     """``command`` defaults to this process's command line, as ``leaderid ...`` when run through it."""
     argv = list(sys.argv if command is None else command)
     if argv and (Path(argv[0]).name in ("leaderid", "__main__.py") or Path(argv[0]).parts[-2:] == ("app", "cli.py")):
         argv[0] = "leaderid"  # the entry point, `python -m app.cli` and `python app/cli.py` are one command
     return {"command": shlex.join(argv), "commit": git_commit(), "python": platform.python_version(),
-            "packages": {p: _version(p) for p in _PACKAGES}, "machine": platform.machine()}
+            "packages": {p: _version(p) for p in _PACKAGES}, "machine": platform.machine(), "cpu": cpu()}

@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import torch
 
 from training.pipeline.train_all import METHODS, run_pipeline
 from training.report.markdown import write_report
@@ -31,6 +32,8 @@ def test_smoke_pipeline_and_report(tmp_path):
     for stage in ("naive", "adversary", "table", "ours", "cotrained", "robust", "evaluation"):
         marker = json.loads((run / stage / "stage.json").read_text())
         assert marker["provenance"]["command"] and marker["provenance"]["commit"], stage
+        # The CPU a stage ran on: fp32 results agree bit for bit only on CPUs with the same kernels.
+        assert marker["provenance"]["cpu"]["torch_capability"] == torch.backends.cpu.get_cpu_capability(), stage
     evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
     expected = [m for m in METHODS if not (skip_zheng and m == "zheng")]
     assert sorted(evaluation) == sorted([*expected, REFERENCE])
@@ -89,6 +92,14 @@ def test_smoke_pipeline_and_report(tmp_path):
     assert (run / "report" / "rewards_region.png").is_file() and (run / "report" / "rewards_top.png").is_file()
     assert "Table I" in report and (run / "report" / "team_size.png").is_file()
     assert report.count("| 0 | naive |") == 1 and "## Checkpoint selection" in report
+    # The comparison shows the white-box observer's accuracy for each learned team, "—" for the others.
+    head = next(line for line in report.splitlines() if line.startswith("| method | goal set | success |"))
+    column = [c.strip() for c in head.split("|")].index("white-box (knows the follower head)")
+    for m in expected:
+        row = next(line for line in report.splitlines() if line.startswith(f"| {NAMES[m]} | goal at top |"))
+        shown = [c.strip() for c in row.split("|")][column]
+        wb = evaluation[m]["top"].get("whitebox")
+        assert shown == (f"{wb['accuracy']:.3f}" if wb else "—"), m
     if skip_zheng:
         return
     # Bundling it where a frontier was bundled before keeps that frontier (its sweep folder is gone),

@@ -143,7 +143,9 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
              "the stage-2 Scalable-LSTM trained on Naive MARL; fresh Scalable-LSTM / SetObserver: the fresh-observer "
              f"test (`leaderid observe`), each observer trained from scratch on {budget.get('observe_train', '?')} of the "
              f"method's own episodes and tested on {budget.get('observe_test', '?')} fresh ones, accuracy at the last "
-             "step; best hand-made rule: the most accurate of the rules in `training/adversary/rules.py`. Chance is "
+             "step; white-box: the observer that knows the learned team's follower head and tests each slot as the "
+             "leader (`training/adversary/whitebox.py`, greedy execution; the bound on any adapting observer); "
+             "best hand-made rule: the most accurate of the rules in `training/adversary/rules.py`. Chance is "
              "1/6 ≈ 0.167.", "",
              "## Comparison", "", *comparison_table(evals), "", "### What the numbers say", "", *findings(evals), ""]
     for gs in GOAL_SETS:

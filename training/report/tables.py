@@ -60,23 +60,32 @@ def best_rule(row: dict[str, Any]) -> tuple[str, float]:
 
 
 def comparison_table(evals: list[dict]) -> list[str]:
-    """The headline table: success and hiding, both goal sets, one row per method and the oracle."""
-    lines = ["| method | goal set | success | strict success | leader at goal | task reward | success n = 12 (zero-shot) "
-             "| frozen adversary | fresh Scalable-LSTM | fresh SetObserver | best hand-made rule |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for m in methods_in(evals):
+    """The headline table: success and hiding, both goal sets, one row per method and the oracle.
+
+    The white-box column (``training.adversary.whitebox``, learned teams only: the observer that knows
+    the team's follower head, the bound on any adapting observer of it) is there when an evaluation
+    measured it (evaluations before it was added did not)."""
+    methods = methods_in(evals)
+    whitebox = any(values_at(evals, m, gs, "whitebox", "accuracy") for m in methods for gs in GOAL_SETS)
+    header = ["method", "goal set", "success", "strict success", "leader at goal", "task reward",
+              "success n = 12 (zero-shot)", "frozen adversary", "fresh Scalable-LSTM", "fresh SetObserver",
+              *(["white-box (knows the follower head)"] if whitebox else []), "best hand-made rule"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for m in methods:
         for gs, gs_name in GOAL_SETS.items():
             rules = [best_rule(e[m][gs]) for e in evals if m in e]
             rule = cell([acc for _, acc in rules]) + (f" ({rules[0][0]})" if rules else "")
-            lines.append("| " + " | ".join([
-                NAMES[m], gs_name, cell(values_at(evals, m, gs, "task", "success_rate")),
-                cell(values_at(evals, m, gs, "task", "strict_success_rate")),
-                cell(values_at(evals, m, gs, "task", "leader_at_goal_rate")),
-                cell(values_at(evals, m, gs, "task", "task_reward"), 1),
-                cell(values_at(evals, m, gs, "zero_shot_n12", "success_rate")),
-                cell(values_at(evals, m, gs, "frozen_adversary_accuracy")),
-                cell(values_at(evals, m, gs, "observe", "scalable_lstm", "accuracy")),
-                cell(values_at(evals, m, gs, "observe", "set_observer", "accuracy")), rule]) + " |")
+            cells = [NAMES[m], gs_name, cell(values_at(evals, m, gs, "task", "success_rate")),
+                     cell(values_at(evals, m, gs, "task", "strict_success_rate")),
+                     cell(values_at(evals, m, gs, "task", "leader_at_goal_rate")),
+                     cell(values_at(evals, m, gs, "task", "task_reward"), 1),
+                     cell(values_at(evals, m, gs, "zero_shot_n12", "success_rate")),
+                     cell(values_at(evals, m, gs, "frozen_adversary_accuracy")),
+                     cell(values_at(evals, m, gs, "observe", "scalable_lstm", "accuracy")),
+                     cell(values_at(evals, m, gs, "observe", "set_observer", "accuracy"))]
+            if whitebox:
+                cells.append(cell(values_at(evals, m, gs, "whitebox", "accuracy")))
+            lines.append("| " + " | ".join([*cells, rule]) + " |")
     return lines
 
 
