@@ -323,17 +323,18 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
         else:
             ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False)
     remote = ray.remote(num_cpus=1)(_point_task)
-    # Shared stages first (one task per seed that needs them), so that points of one seed do not race;
-    # a point's task takes its seed's task as an argument, which Ray finishes before starting it.
+    # Tasks go to Ray in the sweep file's order, which Ray keeps when it starts them. A seed's shared
+    # stages (one task per seed, so that points of one seed do not race) go just before the first
+    # point that needs them, so they never hold a CPU ahead of points that do not (a robust point from
+    # scratch); a point's task takes its seed's task as an argument, which Ray finishes before it.
     shared: dict[int, Any] = {}
-    for seed in sorted({p.seed for p in todo}):
-        needs = tuple(sorted({s for p in todo if p.seed == seed for s in spec.needs(p)}))
-        if needs:
-            shared[seed] = ray.remote(num_cpus=1)(_ensure_shared).remote(out.resolve() / f"seed{seed}", needs,
-                                                                         spec.budget, seed, threads)
     refs = {}
     for p in todo:
-        after = [shared[p.seed]] if p.seed in shared and spec.needs(p) else []
+        if spec.needs(p) and p.seed not in shared:
+            needs = tuple(sorted({s for q in todo if q.seed == p.seed for s in spec.needs(q)}))
+            shared[p.seed] = ray.remote(num_cpus=1)(_ensure_shared).remote(out.resolve() / f"seed{p.seed}", needs,
+                                                                           spec.budget, p.seed, threads)
+        after = [shared[p.seed]] if spec.needs(p) else []
         ref = remote.options(name=p.label).remote(out.resolve(), p, spec.budget, spec.observe, threads, spec.needs(p), *after)
         refs[ref] = p
     pending = list(refs)
