@@ -82,6 +82,40 @@ def test_permuting_followers_permutes_outputs():
     torch.testing.assert_close(va[:, perm], vb, atol=1e-5, rtol=1e-5)
 
 
+def _swap_leader(obs: torch.Tensor, k: int) -> torch.Tensor:
+    """The same team with follower k in the leader's place (and the goal in its row)."""
+    order = list(range(obs.shape[1]))
+    order[0], order[k] = k, 0
+    out = obs.clone()
+    out[..., :4] = obs[:, order, :4]
+    return out
+
+
+@pytest.mark.parametrize("know", [True, False])
+def test_blind_followers_act_the_same_whoever_leads(know, tmp_path):
+    """The blind-follower variant: a follower's outputs do not change when another agent leads (the
+    followers not swapped see the same team); the paper's followers follow the leader, so theirs do.
+    Same shapes and parameters either way."""
+    torch.manual_seed(0)
+    policy = TeamPolicy(followers_know_leader=know)
+    assert policy.num_params() == 93_004
+    obs = _obs(6, seed=5)
+    a, va = policy(obs)
+    b, vb = policy(_swap_leader(obs, 2))
+    rest = [1, 3, 4, 5]  # followers in both teams, in the same rows
+    same = torch.allclose(a[:, rest], b[:, rest], atol=1e-5) and torch.allclose(va[:, rest], vb[:, rest], atol=1e-5)
+    assert same is (not know)
+    assert not torch.allclose(a[:, 0], b[:, 0])  # the leader's row does change
+    restored = PolicyController.from_checkpoint(save_policy(tmp_path / "p.pt", policy, PPOConfig(), "x", {})).policy
+    assert restored.followers_know_leader is know
+
+
+def test_blind_followers_need_a_blind_starting_policy():
+    with pytest.raises(ValueError, match="followers_know_leader"):
+        train_ppo(PPOConfig(frames=100, n_envs=2, followers_know_leader=False, select_episodes=0), policy=TeamPolicy(),
+                  progress=False)
+
+
 def test_greedy_and_stochastic_modes():
     policy = TeamPolicy()
     obs = _obs(3)

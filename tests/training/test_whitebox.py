@@ -59,3 +59,22 @@ def test_observe_takes_the_whitebox_observer_only_for_learned_teams():
         ObserveConfig(execution="random")
     with pytest.raises(ValueError, match="unknown observer"):
         observe("naive", cfg, ("oracle_eye",), progress=False)
+
+
+def test_blind_followers_leave_only_the_leaders_own_actions():
+    """A team whose followers are not told who leads (``followers_know_leader=False``): every wrong
+    hypothesis still explains the followers' actions (they act the same whoever leads), so only the
+    real leader's own actions can give it away; the paper's followers give it away too."""
+    from training.adversary.whitebox import leak_decomposition
+    from training.team.policy import PolicyController, TeamPolicy
+
+    for know in (False, True):
+        torch.manual_seed(0)
+        team = PolicyController(TeamPolicy(followers_know_leader=know), name="random-weights")
+        ep = rollout_episodes(team, 60, seed=4)
+        leak = leak_decomposition(team.policy, ep)
+        assert leak["true_hypothesis_unexplained_mean"] == 0.0
+        if know:
+            assert leak["followers_unexplained_mean"] > 1.0
+        else:
+            assert leak["followers_unexplained_mean"] < 0.05

@@ -5,6 +5,13 @@ product) over the followers other than itself; [own, message] is mixed into a 64
 follower appends the leader's embedding, the leader appends the goal embedding; one policy/value
 pair of heads serves the leader, another all followers. The parameter count does not depend on n,
 and followers never see the goal.
+
+``followers_know_leader=False`` (the *blind-follower* variant, not the paper's) keeps every shape
+and parameter but tells the followers nothing about who leads: each agent attends over all the
+others, the leader among them, and a follower appends the mean embedding of the whole team instead
+of the leader's. A follower's outputs then depend on its own state and the set of the others'
+states only, so they are the same whichever agent leads: the followers' actions cannot give the
+leader away, and only the leader's own actions can (``training/adversary/whitebox.py``).
 """
 
 from __future__ import annotations
@@ -28,9 +35,10 @@ def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
 class TeamPolicy(nn.Module):
     """Actor-critic over a whole team: ``obs (B, n, 6) -> logits (B, n, 5), values (B, n)``."""
 
-    def __init__(self, embed: int = 64, hidden: int = 128) -> None:
+    def __init__(self, embed: int = 64, hidden: int = 128, followers_know_leader: bool = True) -> None:
         super().__init__()
         self.embed, self.hidden = embed, hidden
+        self.followers_know_leader = bool(followers_know_leader)
         self.f_agent = nn.Linear(4, embed)
         self.f_goal = nn.Linear(2, embed)
         self.q, self.k, self.v, self.o = (nn.Linear(embed, embed) for _ in range(4))
@@ -45,7 +53,7 @@ class TeamPolicy(nn.Module):
             nn.init.zeros_(head[-1].bias)
 
     def config(self) -> dict[str, int]:
-        return {"embed": self.embed, "hidden": self.hidden}
+        return {"embed": self.embed, "hidden": self.hidden, "followers_know_leader": self.followers_know_leader}
 
     def num_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -58,12 +66,15 @@ class TeamPolicy(nn.Module):
         q, k, v = self.q(e), self.k(e), self.v(e)
         scores = q @ k.transpose(1, 2) / math.sqrt(self.embed)  # (B, n, n)
         idx = torch.arange(n, device=obs.device)
-        allowed = (idx.unsqueeze(0) != idx.unsqueeze(1)) & (idx.unsqueeze(0) != 0)  # keys: other followers
+        allowed = idx.unsqueeze(0) != idx.unsqueeze(1)  # keys: the other agents ...
+        if self.followers_know_leader:
+            allowed = allowed & (idx.unsqueeze(0) != 0)  # ... but the leader, whom followers see below
         attn = torch.softmax(scores.masked_fill(~allowed, -1e9), dim=-1) * allowed
         msg = self.o(attn @ v)  # a lone follower (n = 2) has nobody to attend to: message o(0)
         h = F.relu(self.combine(torch.cat([e, msg], dim=-1)))  # (B, n, E)
         leader = torch.cat([h[:, 0], g], dim=-1)
-        followers = torch.cat([h[:, 1:], e[:, :1].expand(b, n - 1, self.embed)], dim=-1)
+        told = e[:, :1] if self.followers_know_leader else e.mean(dim=1, keepdim=True)  # the leader's or the team's
+        followers = torch.cat([h[:, 1:], told.expand(b, n - 1, self.embed)], dim=-1)
         return leader, followers
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -77,6 +77,9 @@ class PPOConfig:
     """Run the network under bfloat16 autocast (opt-in: results then depend on the CPU's bf16 units)."""
     log_every: int = 1
     """Log scalars every this many updates."""
+    followers_know_leader: bool = True
+    """The paper's policy (True), or the blind-follower variant whose followers are not told who leads
+    (``TeamPolicy(followers_know_leader=False)``); used when training starts from fresh weights."""
     select_episodes: int = 500
     """Checkpoint selection: greedy validation episodes per goal set (n = ``n_agents``, seeds of their
     own, never the test episodes'); 0 keeps the last update's weights."""
@@ -264,7 +267,10 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     sizes = cfg.sizes()
     envs = {n: LeaderFollowerEnv(LeaderFollowerConfig(n_agents=n, top_goal_share=cfg.top_goal_share, bonus_test=cfg.bonus_test,
                                                       success_bonus=cfg.success_bonus), cfg.n_envs) for n in dict.fromkeys(sizes)}
-    policy = policy if policy is not None else TeamPolicy()
+    policy = policy if policy is not None else TeamPolicy(followers_know_leader=cfg.followers_know_leader)
+    if policy.followers_know_leader != cfg.followers_know_leader:
+        raise ValueError(f"the starting policy's followers_know_leader is {policy.followers_know_leader}, the training "
+                         f"config's {cfg.followers_know_leader}: give both the same (--blind-followers)")
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
     t_len, b = cfg.steps, cfg.n_envs
     team_samples = t_len * b
