@@ -110,7 +110,30 @@ def test_blind_followers_act_the_same_whoever_leads(know, tmp_path):
     assert restored.followers_know_leader is know
 
 
+def test_mimic_logits_are_a_follower_in_the_leaders_place():
+    """For blind followers, the follower head at the leader's place is what the follower head gives the
+    same agent when another leads; training with mimic_coef pulls the leader's policy towards it."""
+    torch.manual_seed(0)
+    policy = TeamPolicy(followers_know_leader=False)
+    obs = _obs(6, seed=2)
+    _, _, mimic = policy.forward_mimic(obs)
+    swapped, _ = policy(_swap_leader(obs, 3))  # the old leader now sits in follower row 3
+    torch.testing.assert_close(mimic, swapped[:, 3], atol=1e-5, rtol=1e-5)
+
+    def leader_kl(cfg):
+        res = train_ppo(cfg, progress=False)
+        with torch.no_grad():
+            logits, _, m = res.policy.forward_mimic(_obs(6, seed=9, b=64))
+        lead = torch.log_softmax(logits[:, 0], -1)
+        return float((lead.exp() * (lead - torch.log_softmax(m, -1))).sum(-1).mean())
+
+    base = dict(frames=6 * 50 * 40, n_envs=40, followers_know_leader=False, select_episodes=0, seed=1, lr=3e-3)
+    assert leader_kl(PPOConfig(**base, mimic_coef=5.0)) < 0.5 * leader_kl(PPOConfig(**base))
+
+
 def test_blind_followers_need_a_blind_starting_policy():
+    with pytest.raises(ValueError, match="only with blind followers"):
+        PPOConfig(mimic_coef=1.0)
     with pytest.raises(ValueError, match="followers_know_leader"):
         train_ppo(PPOConfig(frames=100, n_envs=2, followers_know_leader=False, select_episodes=0), policy=TeamPolicy(),
                   progress=False)

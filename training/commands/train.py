@@ -32,6 +32,8 @@ def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ent-coef", type=float, default=d.ent_coef, help="entropy bonus weight")
     p.add_argument("--blind-followers", action="store_true",
                    help="the variant whose followers are not told who leads (not the paper's policy; see training/team/policy.py)")
+    p.add_argument("--mimic-coef", type=float, default=0.0,
+                   help="with --blind-followers: weight of KL(leader's policy || a follower's in its place) in the loss (default 0)")
     p.add_argument("--ppo-epochs", type=int, default=d.epochs, help=f"passes over each rollout (default {d.epochs})")
     p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=False,
                    help="bfloat16 autocast for the network (default off: fp32 results do not depend on the CPU)")
@@ -137,7 +139,7 @@ def _ppo_config(args: argparse.Namespace) -> PPOConfig:
 
     return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
                      ent_coef=args.ent_coef, epochs=args.ppo_epochs, bf16=args.bf16,
-                     followers_know_leader=not args.blind_followers, top_goal_share=args.top_goal_share,
+                     followers_know_leader=not args.blind_followers, mimic_coef=args.mimic_coef, top_goal_share=args.top_goal_share,
                      team_sizes=args.team_sizes)
 
 

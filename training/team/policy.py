@@ -60,6 +60,11 @@ class TeamPolicy(nn.Module):
 
     def features(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Final 128-d embeddings: leader ``(B, 128)`` and followers ``(B, n-1, 128)``."""
+        leader, followers, _ = self._features(obs)
+        return leader, followers
+
+    def _features(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``features`` and the leader's row as a follower would see it in its place ``(B, 128)``."""
         b, n, _ = obs.shape
         e = F.relu(self.f_agent(obs[..., :4]))  # (B, n, E)
         g = F.relu(self.f_goal(obs[:, 0, 4:6]))  # (B, E): only the leader's row carries the goal
@@ -75,13 +80,20 @@ class TeamPolicy(nn.Module):
         leader = torch.cat([h[:, 0], g], dim=-1)
         told = e[:, :1] if self.followers_know_leader else e.mean(dim=1, keepdim=True)  # the leader's or the team's
         followers = torch.cat([h[:, 1:], told.expand(b, n - 1, self.embed)], dim=-1)
-        return leader, followers
+        return leader, followers, torch.cat([h[:, 0], told[:, 0]], dim=-1)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        leader, followers = self.features(obs)
+        logits, values, _ = self.forward_mimic(obs)
+        return logits, values
+
+    def forward_mimic(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``forward`` and the follower head's logits at the leader's place ``(B, 5)``: what a follower
+        would do there. Meaningful for blind followers only (``followers_know_leader=False``): there a
+        follower's input is its own row and the team's mean, so the leader's row is one like any other."""
+        leader, followers, leader_as_follower = self._features(obs)
         logits = torch.cat([self.leader_pi(leader).unsqueeze(1), self.follower_pi(followers)], dim=1)
         values = torch.cat([self.leader_v(leader), self.follower_v(followers).squeeze(-1)], dim=1)
-        return logits, values
+        return logits, values, self.follower_pi(leader_as_follower)
 
 
 class PolicyController:

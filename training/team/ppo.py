@@ -80,6 +80,11 @@ class PPOConfig:
     followers_know_leader: bool = True
     """The paper's policy (True), or the blind-follower variant whose followers are not told who leads
     (``TeamPolicy(followers_know_leader=False)``); used when training starts from fresh weights."""
+    mimic_coef: float = 0.0
+    """Weight of KL(leader's policy ‖ the follower head's at the leader's place) in the loss: the leader
+    learns to act as a follower would in its place, which is the evidence the white-box observer
+    weighs (``training/adversary/whitebox.py``). Needs ``followers_know_leader=False``: the paper's
+    follower head reads the leader's embedding, so "a follower in the leader's place" is not defined."""
     select_episodes: int = 500
     """Checkpoint selection: greedy validation episodes per goal set (n = ``n_agents``, seeds of their
     own, never the test episodes'); 0 keeps the last update's weights."""
@@ -90,6 +95,9 @@ class PPOConfig:
     highest mean validation success over the two goal sets are kept (ties: the later)."""
 
     def __post_init__(self) -> None:
+        if self.mimic_coef < 0 or (self.mimic_coef > 0 and self.followers_know_leader):
+            raise ValueError(f"mimic_coef must be >= 0, and > 0 only with blind followers (followers_know_leader=False, "
+                             f"--blind-followers); got {self.mimic_coef} with followers_know_leader={self.followers_know_leader}")
         if self.epochs < 1:
             raise ValueError(f"PPO needs at least one pass over each rollout (epochs >= 1), got {self.epochs}")
         if self.select_every < 1 or not 0.0 <= self.select_from <= 1.0 or self.select_episodes < 0:
@@ -172,6 +180,12 @@ def _evaluate(policy: TeamPolicy, obs: torch.Tensor, bf16: bool) -> tuple[torch.
     with _autocast(bf16):
         logits, values = policy(obs)
     return logits.float(), values.float()
+
+
+def _evaluate_mimic(policy: TeamPolicy, obs: torch.Tensor, bf16: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    with _autocast(bf16):
+        logits, values, mimic = policy.forward_mimic(obs)
+    return logits.float(), values.float(), mimic.float()
 
 
 @torch.no_grad()
@@ -302,12 +316,15 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         b_ret = ret.reshape(team_samples, n)
         b_val = ro.values[:-1].reshape(team_samples, n)
         stats = {"losses/policy": 0.0, "losses/value": 0.0, "losses/entropy": 0.0, "losses/approx_kl": 0.0,
-                 "losses/clip_frac": 0.0}
+                 "losses/clip_frac": 0.0, **({"losses/mimic_kl": 0.0} if cfg.mimic_coef > 0 else {})}
         count = 0
         for _ in range(cfg.epochs):
             perm = torch.randperm(team_samples, generator=gen)
             for mb in perm.split(cfg.minibatch_teams):  # whole teams: one env at one step, all agents
-                logits, value = _evaluate(policy, b_obs[mb], bf16)
+                if cfg.mimic_coef > 0:
+                    logits, value, mimic = _evaluate_mimic(policy, b_obs[mb], bf16)
+                else:
+                    logits, value = _evaluate(policy, b_obs[mb], bf16)
                 logp_all = torch.log_softmax(logits, dim=-1)
                 logp = logp_all.gather(-1, b_act[mb].unsqueeze(-1)).squeeze(-1)
                 entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
@@ -320,6 +337,10 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
                 v_clipped = b_val[mb] + (value - b_val[mb]).clamp(-cfg.clip, cfg.clip)
                 v_loss = 0.5 * torch.max((value - b_ret[mb]) ** 2, (v_clipped - b_ret[mb]) ** 2).mean()
                 loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                if cfg.mimic_coef > 0:  # the leader's distance from a follower in its place, both heads learn
+                    lead = logp_all[:, 0]
+                    mimic_kl = (lead.exp() * (lead - torch.log_softmax(mimic, dim=-1))).sum(-1).mean()
+                    loss = loss + cfg.mimic_coef * mimic_kl
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
@@ -330,6 +351,8 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
                     stats["losses/entropy"] += float(entropy)
                     stats["losses/approx_kl"] += float(((ratio - 1) - log_ratio).mean())
                     stats["losses/clip_frac"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
+                    if cfg.mimic_coef > 0:
+                        stats["losses/mimic_kl"] += float(mimic_kl)
                 count += 1
         t2 = time.perf_counter()
         t_rollout += t1 - t0
