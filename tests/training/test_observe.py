@@ -83,4 +83,11 @@ def test_cli_observe_json(capsys):
     out = json.loads(capsys.readouterr().out)
     r = out["observers"]["scalable_lstm"]
     assert set(r) >= {"accuracy", "ci95", "accuracy_step20", "ci95_step20", "params"} and out["test_episodes"] == 20
+    # The team's task figures are those of the very test episodes the observers were scored on.
+    from sim.rollout import episode_metrics
+    from training.adversary.data import make_datasets
+    from training.controllers import load_controller
+
+    test = make_datasets(load_controller("scripted_pd"), train=40, test=20, n_agents=6, seed=0, goal_at_top=False).test
+    assert out["task"] == episode_metrics(test)
     assert main(["observe", "--controller", "scripted_pd", "--train-episodes", "3"]) == 2

@@ -125,4 +125,9 @@ def observe(controller, cfg: ObserveConfig, observers: tuple[str, ...] = OBSERVE
 
         wb = whitebox_observer(team.policy, data.test, cfg.execution, cfg.early_step, cfg.seed)
         out["whitebox"] = {k: v for k, v in wb.items() if k not in ("observer", "execution", "accuracy_per_step")}
-    return {"controller": name, **asdict(cfg), "chance": 1.0 / cfg.n_agents, "observers": out}
+    from sim.rollout import episode_metrics
+
+    # The team's task figures on the same test episodes (under the execution asked for: a sampling team
+    # is scored on what it did while sampling).
+    return {"controller": name, **asdict(cfg), "chance": 1.0 / cfg.n_agents, "task": episode_metrics(data.test),
+            "observers": out}

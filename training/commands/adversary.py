@@ -239,6 +239,8 @@ def observe(args: argparse.Namespace) -> int:
     trained = f"observers trained on {cfg.train_episodes} episodes, " if observers != ("whitebox",) else ""
     print(f"{args.controller}: n = {cfg.n_agents}, {goals}, {args.execution} team, "
           f"{trained}tested on {cfg.test_episodes} (chance {1 / cfg.n_agents:.3f})")
+    task = result["task"]
+    print(f"  task on the test episodes: success {task['success_rate']:.3f}, leader at goal {task['leader_at_goal_rate']:.3f}")
     for name, r in result["observers"].items():
         lo, hi = r["ci95"]
         lo20, hi20 = r[f"ci95_step{cfg.early_step}"]
