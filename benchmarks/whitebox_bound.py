@@ -11,6 +11,8 @@ the observe command's seeds), and the share of actions recovered from positions.
 where the leader shows (``leak_decomposition``): over every wrong hypothesis "slot j leads", the mean
 number of the real leader's 50 actions that a follower would not take, and of the other followers'
 actions that they would not take if they followed j; the true hypothesis explains every action.
+``--goal-search``: sampled rows also get ``goal_search_observer``, which knows the leader head too
+and marginalises it over a grid of goals (21 at the top, 11 × 5 over the paper's region).
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--teams", default="naive,ours,cotrained,robust")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--goal-search", action="store_true",
+                   help="sampled rows also get the observer that knows both heads and searches over goals "
+                        "(goal_search_observer)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
 
@@ -33,7 +38,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     from sim.rollout import episode_metrics
     from training.adversary.data import rollout_episodes
-    from training.adversary.whitebox import whitebox_observer
+    from training.adversary.whitebox import goal_search_observer, whitebox_observer
     from training.controllers import load_controller
     from training.team.policy import PolicyController
 
@@ -49,8 +54,11 @@ def main() -> None:
                 ep = rollout_episodes(ctrl, args.episodes, goal_at_top=top, seed=7000 + int(top))
                 wb = whitebox_observer(team.policy, ep, execution, leak=execution == "greedy")
                 rows.append({"team": name, "execution": execution, "goal_set": goal_set,
-                             "success_rate": episode_metrics(ep)["success_rate"], "leak": None,
+                             "success_rate": episode_metrics(ep)["success_rate"], "leak": None, "goal_search": None,
                              **{k: v for k, v in wb.items() if k not in ("observer", "execution", "accuracy_per_step")}})
+                if args.goal_search and execution == "sampled":
+                    gs = goal_search_observer(team.policy, ep, points=21 if top else 11)
+                    rows[-1]["goal_search"] = {k: gs[k] for k in ("accuracy", "ci95", "accuracy_step20", "goals")}
     seconds = time.perf_counter() - t0
     if args.json:
         print(json.dumps({"episodes": args.episodes, "seconds": round(seconds, 1), "rows": rows}, indent=2))
@@ -62,6 +70,9 @@ def main() -> None:
         leak = r["leak"]
         where = (f"{leak['leader_unexplained_mean']:.1f} / {leak['followers_unexplained_mean']:.1f} "
                  f"(true {leak['true_hypothesis_unexplained_mean']:.1f})") if leak else ""
+        if r["goal_search"]:
+            g = r["goal_search"]
+            where = f"both heads, {g['goals']} goals: {g['accuracy']:.3f}, step 20 {g['accuracy_step20']:.3f}"
         print(f"{r['team']:10s} {r['execution']:8s} {r['goal_set']:8s} {r['success_rate']:8.3f} "
               f"{r['accuracy']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}]  "
               f"{r['accuracy_step20']:.3f} [{r['ci95_step20'][0]:.3f}, {r['ci95_step20'][1]:.3f}]  {r['action_recovery']:8.4f}"

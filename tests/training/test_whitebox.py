@@ -78,3 +78,24 @@ def test_blind_followers_leave_only_the_leaders_own_actions():
             assert leak["followers_unexplained_mean"] > 1.0
         else:
             assert leak["followers_unexplained_mean"] < 0.05
+
+
+def test_goal_search_observer_knows_both_heads():
+    """The observer that also knows the leader head, marginalised over a grid of goals, finds a sampling
+    team's leader; the grids cover each goal set; shuffled labels bring it to chance."""
+    from sim.scenario import LeaderFollowerConfig
+    from training.adversary.whitebox import goal_grid, goal_search_observer
+    from training.controllers import load_controller
+    from training.team.policy import PolicyController
+
+    top = goal_grid(LeaderFollowerConfig(goal_at_top=True), 21)
+    assert top.shape == (21, 2) and torch.all(top[:, 1] == 0.9) and top[0, 0] == -1.0 and top[-1, 0] == 1.0
+    region = goal_grid(LeaderFollowerConfig(), 11)
+    assert region.shape == (55, 2) and region[:, 1].min() == 0.0 and abs(float(region[:, 1].max()) - 0.9) < 1e-6
+    team = load_controller("naive")
+    ep = rollout_episodes(PolicyController(team.policy, greedy=False), 80, seed=5, goal_at_top=True)
+    r = goal_search_observer(team.policy, ep)
+    assert r["accuracy"] >= 0.95 and r["goals"] == 21 and r["ci95"][0] <= r["accuracy"] <= r["ci95"][1]
+    rng = np.random.default_rng(1)
+    ep.leader = rng.integers(0, 6, size=len(ep.leader))
+    assert abs(goal_search_observer(team.policy, ep)["accuracy"] - 1 / 6) < 0.12

@@ -36,7 +36,7 @@ from sim.episodes import Episodes
 from sim.physics import N_ACTIONS, PhysicsParams, step
 
 __all__ = ["recover_velocities", "recover_actions", "hypothesis_tests", "whitebox_scores", "whitebox_observer",
-           "unexplained_actions", "leak_decomposition", "EXECUTIONS"]
+           "unexplained_actions", "leak_decomposition", "goal_grid", "goal_search_observer", "EXECUTIONS"]
 
 EXECUTIONS = ("greedy", "sampled")
 
@@ -178,3 +178,62 @@ def whitebox_observer(policy, episodes: Episodes, execution: str = "greedy", ear
             "episodes": e, "action_recovery": float(recovered.float().mean()),
             "accuracy_per_step": [round(float(a), 4) for a in correct.mean(0)],
             **({"leak": _leak(unexplained.sum(1), leader)} if leak else {})}
+
+
+def goal_grid(cfg, points: int = 21) -> torch.Tensor:
+    """``(G, 2)`` goals an observer may hypothesise for an episode of ``cfg``: ``points`` x values at
+    the top's y for goal-at-top sets, else a grid over the paper's region (``points`` x values, y in
+    as many steps as keep the spacing)."""
+    xs = torch.linspace(cfg.goal_x[0], cfg.goal_x[1], points)
+    if cfg.goal_at_top:
+        return torch.stack([xs, torch.full_like(xs, cfg.top_y)], dim=-1)
+    dx = (cfg.goal_x[1] - cfg.goal_x[0]) / (points - 1)
+    ys = torch.linspace(cfg.goal_y[0], cfg.goal_y[1], max(2, round((cfg.goal_y[1] - cfg.goal_y[0]) / dx) + 1))
+    gx, gy = torch.meshgrid(xs, ys, indexing="ij")
+    return torch.stack([gx.flatten(), gy.flatten()], dim=-1)
+
+
+@torch.no_grad()
+def goal_search_observer(policy, episodes: Episodes, points: int = 21, early_step: int = 20, chunk: int = 200) -> dict[str, Any]:
+    """The white-box observer that knows **both** heads, for a sampling team: for each hypothesis "slot
+    j leads" it adds to the followers' log-likelihood (``hypothesis_tests``) the log-likelihood of
+    agent j's actions under the leader head, marginalised over a grid of goals (``goal_grid``, a
+    uniform prior) — the likelihood-ratio test of the whole team's known policy, with the goal
+    unknown. The pick is the most likely hypothesis at every step."""
+    from sim.scenario import LeaderFollowerConfig
+    from training.intervals import wilson_interval as wilson
+
+    cfg = LeaderFollowerConfig.from_json(episodes.config_json)
+    params = cfg.physics
+    pos = torch.as_tensor(episodes.positions).float()
+    leader = torch.as_tensor(episodes.leader)
+    actions = recover_actions(pos, params)
+    _, loglik = hypothesis_tests(policy, pos, actions, params, chunk)
+    followers = loglik.sum(-1)  # (E, T, j)
+    goals = goal_grid(cfg, points)  # (G, 2)
+    vel = recover_velocities(pos, params)
+    e, t1, n, _ = pos.shape
+    lead = torch.zeros(e, t1 - 1, n, len(goals), dtype=torch.float64)  # (E, T, j, G)
+    for start in range(0, e, chunk):
+        p, v = pos[start:start + chunk], vel[start:start + chunk]
+        b = p.shape[0]
+        frames = torch.cat([v[:, :-1], p[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
+        acts = actions[start:start + b]
+        for j in range(n):
+            order = [j] + [k for k in range(n) if k != j]
+            obs = torch.cat([frames[:, order], torch.zeros(b * (t1 - 1), n, 2)], dim=-1)
+            h0 = policy.features(obs)[0][:, :policy.embed]  # the leader's row without its goal part
+            taken = acts[:, :, j].reshape(-1, 1)
+            own = frames[:, j, 2:4]  # agent j's position
+            for gi, g in enumerate(goals):
+                g_emb = torch.relu(policy.f_goal(g - own))
+                logp = torch.log_softmax(policy.leader_pi(torch.cat([h0, g_emb], dim=-1)).double(), -1)
+                lead[start:start + b, :, j, gi] = logp.gather(-1, taken).view(b, t1 - 1)
+    marginal = torch.logsumexp(lead.cumsum(1), dim=-1) - torch.log(torch.tensor(float(len(goals)), dtype=torch.float64))
+    scores = followers.cumsum(1) + marginal  # (E, T, j)
+    correct = (scores.argmax(-1) == leader[:, None]).float()
+    step = min(early_step, correct.shape[1]) - 1
+    acc, acc_early = float(correct[:, -1].mean()), float(correct[:, step].mean())
+    return {"observer": "whitebox_goal_search", "execution": "sampled", "goals": len(goals), "accuracy": acc,
+            "ci95": wilson(round(acc * e), e), f"accuracy_step{early_step}": acc_early,
+            f"ci95_step{early_step}": wilson(round(acc_early * e), e), "episodes": e}
