@@ -78,6 +78,10 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
     assert set(results["robust"]["training_observers"]) == {"scalable_lstm"}
     assert 0.0 <= results["robust"]["training_observers"]["scalable_lstm"] <= 1.0
     assert results["naive"]["training_observers"] is None
+    # The stage's own test, n = 12 zero-shot included, is kept with the point.
+    for method, r in results.items():
+        stage = json.loads((out / "points" / r["label"] / method / "stage.json").read_text())
+        assert r["stage_eval"] == stage["result"]["metrics"]["eval"] and "n12_top" in r["stage_eval"], method
     # Each point is an ordinary run folder: its stage, with provenance, and the shared stage linked in.
     robust = out / "points" / results["robust"]["label"]
     assert json.loads((robust / "robust" / "stage.json").read_text())["provenance"]["commit"]

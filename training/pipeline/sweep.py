@@ -224,6 +224,8 @@ def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str
               "goal_sets": measure_point(stage_dir / "checkpoint.pt", observe, point.seed),
               # Kept in the result, so that a stored point needs no run folder.
               "training_observers": training_observers(stage_dir),
+              # Zero-shot n = 12 (and n = 6), from the training stage's own test episodes (its metrics).
+              "stage_eval": stage.get("result", {}).get("metrics", {}).get("eval"),
               "trained_by": stage.get("provenance"), "measured_by": provenance()}
     result["measure_seconds"] = round(time.perf_counter() - t0, 1)
     done.write_text(json.dumps(result, indent=2))
