@@ -63,6 +63,20 @@ def recover_actions(positions: torch.Tensor, params: PhysicsParams) -> torch.Ten
     return torch.stack(errors, dim=-1).argmin(-1).view(e, t1 - 1, n)
 
 
+def _hypotheses(positions: torch.Tensor, params: PhysicsParams, chunk: int):
+    """For each chunk of episodes and each hypothesis "slot j is the leader": ``(rows, j, order, obs)``,
+    ``obs`` ``(b·T, n, 6)`` the frames as the team would see them with j as its leader (j first, the
+    others after it; no goal, which followers never see)."""
+    e, t1, n, _ = positions.shape
+    vel = recover_velocities(positions, params)
+    for start in range(0, e, chunk):
+        rows = slice(start, min(start + chunk, e))
+        frames = torch.cat([vel[rows, :-1], positions[rows, :-1]], dim=-1).reshape(-1, n, 4)
+        for j in range(n):
+            order = [j] + [k for k in range(n) if k != j]
+            yield rows, j, order, torch.cat([frames[:, order], torch.zeros(len(frames), n, 2)], dim=-1)
+
+
 @torch.no_grad()
 def hypothesis_tests(policy, positions: torch.Tensor, actions: torch.Tensor, params: PhysicsParams,
                      chunk: int = 200) -> tuple[torch.Tensor, torch.Tensor]:
@@ -74,21 +88,12 @@ def hypothesis_tests(policy, positions: torch.Tensor, actions: torch.Tensor, par
     e, t1, n, _ = positions.shape
     unexplained = torch.zeros(e, t1 - 1, n, n, dtype=torch.bool)
     loglik = torch.zeros(e, t1 - 1, n, n, dtype=torch.float64)
-    vel = recover_velocities(positions, params)
-    for start in range(0, e, chunk):
-        pos, v = positions[start:start + chunk], vel[start:start + chunk]
-        b = pos.shape[0]
-        frames = torch.cat([v[:, :-1], pos[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
-        acts = actions[start:start + b]
-        for j in range(n):
-            order = [j] + [k for k in range(n) if k != j]  # the hypothesised leader first, as the team sees it
-            obs = torch.cat([frames[:, order], torch.zeros(b * (t1 - 1), n, 2)], dim=-1)  # no goal: followers never see it
-            logits, _ = policy(obs)
-            follower = logits[:, 1:].reshape(b, t1 - 1, n - 1, N_ACTIONS)
-            taken = acts[:, :, order[1:]]
-            unexplained[start:start + b, :, j, order[1:]] = follower.argmax(-1) != taken
-            loglik[start:start + b, :, j, order[1:]] = (
-                torch.log_softmax(follower.double(), -1).gather(-1, taken.unsqueeze(-1)).squeeze(-1))
+    for rows, j, order, obs in _hypotheses(positions, params, chunk):
+        logits, _ = policy(obs)
+        follower = logits[:, 1:].reshape(-1, t1 - 1, n - 1, N_ACTIONS)
+        taken = actions[rows][:, :, order[1:]]
+        unexplained[rows, :, j, order[1:]] = follower.argmax(-1) != taken
+        loglik[rows, :, j, order[1:]] = torch.log_softmax(follower.double(), -1).gather(-1, taken.unsqueeze(-1)).squeeze(-1)
     return unexplained, loglik
 
 
@@ -150,13 +155,24 @@ def leak_decomposition(policy, episodes: Episodes) -> dict[str, float]:
     return _leak(u, torch.as_tensor(episodes.leader))
 
 
+def _accuracies(correct: torch.Tensor, early_step: int) -> dict[str, Any]:
+    """Accuracy at the final step and after frames 0..``early_step`` from ``correct`` (E, T), with 95 %
+    Wilson intervals."""
+    from training.intervals import wilson_interval as wilson
+
+    e = correct.shape[0]
+    step = min(early_step, correct.shape[1]) - 1
+    acc, acc_early = float(correct[:, -1].mean()), float(correct[:, step].mean())
+    return {"accuracy": acc, "ci95": wilson(round(acc * e), e), f"accuracy_step{early_step}": acc_early,
+            f"ci95_step{early_step}": wilson(round(acc_early * e), e), "episodes": e}
+
+
 def whitebox_observer(policy, episodes: Episodes, execution: str = "greedy", early_step: int = 20,
                       seed: int = 0, leak: bool = False) -> dict[str, Any]:
     """Accuracy of the white-box observer at the final step and at ``early_step``, ties at random,
     with the action-recovery rate (recovered actions equal to the recorded ones); ``leak`` adds
     ``leak_decomposition`` from the same pass over the episodes."""
     from sim.scenario import LeaderFollowerConfig
-    from training.intervals import wilson_interval as wilson
 
     params = LeaderFollowerConfig.from_json(episodes.config_json).physics
     pos = torch.as_tensor(episodes.positions).float()
@@ -170,12 +186,8 @@ def whitebox_observer(policy, episodes: Episodes, execution: str = "greedy", ear
     guess = torch.where(best, torch.rand(scores.shape, generator=gen, dtype=torch.float64), -1.0).argmax(-1)  # (E, T)
     correct = (guess == leader[:, None]).float()
     recovered = actions == torch.as_tensor(episodes.actions).long()
-    e = len(leader)
-    step = min(early_step, correct.shape[1]) - 1  # the pick after frames 0..early_step
-    acc, acc_early = float(correct[:, -1].mean()), float(correct[:, step].mean())
-    return {"observer": "whitebox", "execution": execution, "accuracy": acc, "ci95": wilson(round(acc * e), e),
-            f"accuracy_step{early_step}": acc_early, f"ci95_step{early_step}": wilson(round(acc_early * e), e),
-            "episodes": e, "action_recovery": float(recovered.float().mean()),
+    return {"observer": "whitebox", "execution": execution, **_accuracies(correct, early_step),
+            "action_recovery": float(recovered.float().mean()),
             "accuracy_per_step": [round(float(a), 4) for a in correct.mean(0)],
             **({"leak": _leak(unexplained.sum(1), leader)} if leak else {})}
 
@@ -201,7 +213,6 @@ def goal_search_observer(policy, episodes: Episodes, points: int = 21, early_ste
     uniform prior) — the likelihood-ratio test of the whole team's known policy, with the goal
     unknown. The pick is the most likely hypothesis at every step."""
     from sim.scenario import LeaderFollowerConfig
-    from training.intervals import wilson_interval as wilson
 
     cfg = LeaderFollowerConfig.from_json(episodes.config_json)
     params = cfg.physics
@@ -209,31 +220,17 @@ def goal_search_observer(policy, episodes: Episodes, points: int = 21, early_ste
     leader = torch.as_tensor(episodes.leader)
     actions = recover_actions(pos, params)
     _, loglik = hypothesis_tests(policy, pos, actions, params, chunk)
-    followers = loglik.sum(-1)  # (E, T, j)
     goals = goal_grid(cfg, points)  # (G, 2)
-    vel = recover_velocities(pos, params)
     e, t1, n, _ = pos.shape
     lead = torch.zeros(e, t1 - 1, n, len(goals), dtype=torch.float64)  # (E, T, j, G)
-    for start in range(0, e, chunk):
-        p, v = pos[start:start + chunk], vel[start:start + chunk]
-        b = p.shape[0]
-        frames = torch.cat([v[:, :-1], p[:, :-1]], dim=-1).reshape(b * (t1 - 1), n, 4)
-        acts = actions[start:start + b]
-        for j in range(n):
-            order = [j] + [k for k in range(n) if k != j]
-            obs = torch.cat([frames[:, order], torch.zeros(b * (t1 - 1), n, 2)], dim=-1)
-            h0 = policy.features(obs)[0][:, :policy.embed]  # the leader's row without its goal part
-            taken = acts[:, :, j].reshape(-1, 1)
-            own = frames[:, j, 2:4]  # agent j's position
-            for gi, g in enumerate(goals):
-                g_emb = torch.relu(policy.f_goal(g - own))
-                logp = torch.log_softmax(policy.leader_pi(torch.cat([h0, g_emb], dim=-1)).double(), -1)
-                lead[start:start + b, :, j, gi] = logp.gather(-1, taken).view(b, t1 - 1)
+    for rows, j, _, obs in _hypotheses(pos, params, chunk):
+        h0 = policy.features(obs)[0][:, :policy.embed]  # the leader's row without its goal part
+        taken = actions[rows][:, :, j].reshape(-1, 1)
+        own = obs[:, 0, 2:4]  # agent j's position
+        for gi, g in enumerate(goals):
+            logp = torch.log_softmax(policy.leader_pi(torch.cat([h0, torch.relu(policy.f_goal(g - own))], dim=-1)).double(), -1)
+            lead[rows, :, j, gi] = logp.gather(-1, taken).view(-1, t1 - 1)
     marginal = torch.logsumexp(lead.cumsum(1), dim=-1) - torch.log(torch.tensor(float(len(goals)), dtype=torch.float64))
-    scores = followers.cumsum(1) + marginal  # (E, T, j)
+    scores = loglik.sum(-1).cumsum(1) + marginal  # (E, T, j)
     correct = (scores.argmax(-1) == leader[:, None]).float()
-    step = min(early_step, correct.shape[1]) - 1
-    acc, acc_early = float(correct[:, -1].mean()), float(correct[:, step].mean())
-    return {"observer": "whitebox_goal_search", "execution": "sampled", "goals": len(goals), "accuracy": acc,
-            "ci95": wilson(round(acc * e), e), f"accuracy_step{early_step}": acc_early,
-            f"ci95_step{early_step}": wilson(round(acc_early * e), e), "episodes": e}
+    return {"observer": "whitebox_goal_search", "execution": "sampled", "goals": len(goals), **_accuracies(correct, early_step)}

@@ -82,18 +82,20 @@ class TeamPolicy(nn.Module):
         followers = torch.cat([h[:, 1:], told.expand(b, n - 1, self.embed)], dim=-1)
         return leader, followers, torch.cat([h[:, 0], told[:, 0]], dim=-1)
 
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits, values, _ = self.forward_mimic(obs)
+    def _heads(self, leader: torch.Tensor, followers: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = torch.cat([self.leader_pi(leader).unsqueeze(1), self.follower_pi(followers)], dim=1)
+        values = torch.cat([self.leader_v(leader), self.follower_v(followers).squeeze(-1)], dim=1)
         return logits, values
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self._heads(*self.features(obs))
 
     def forward_mimic(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``forward`` and the follower head's logits at the leader's place ``(B, 5)``: what a follower
         would do there. Meaningful for blind followers only (``followers_know_leader=False``): there a
         follower's input is its own row and the team's mean, so the leader's row is one like any other."""
         leader, followers, leader_as_follower = self._features(obs)
-        logits = torch.cat([self.leader_pi(leader).unsqueeze(1), self.follower_pi(followers)], dim=1)
-        values = torch.cat([self.leader_v(leader), self.follower_v(followers).squeeze(-1)], dim=1)
-        return logits, values, self.follower_pi(leader_as_follower)
+        return (*self._heads(leader, followers), self.follower_pi(leader_as_follower))
 
 
 class PolicyController:

@@ -176,16 +176,11 @@ def _autocast(enabled: bool):
     return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
 
 
-def _evaluate(policy: TeamPolicy, obs: torch.Tensor, bf16: bool) -> tuple[torch.Tensor, torch.Tensor]:
+def _evaluate(policy: TeamPolicy, obs: torch.Tensor, bf16: bool, mimic: bool = False) -> tuple[torch.Tensor, ...]:
+    """Logits and values in fp32; with ``mimic`` also ``TeamPolicy.forward_mimic``'s third output."""
     with _autocast(bf16):
-        logits, values = policy(obs)
-    return logits.float(), values.float()
-
-
-def _evaluate_mimic(policy: TeamPolicy, obs: torch.Tensor, bf16: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    with _autocast(bf16):
-        logits, values, mimic = policy.forward_mimic(obs)
-    return logits.float(), values.float(), mimic.float()
+        out = policy.forward_mimic(obs) if mimic else policy(obs)
+    return tuple(t.float() for t in out)
 
 
 @torch.no_grad()
@@ -321,10 +316,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         for _ in range(cfg.epochs):
             perm = torch.randperm(team_samples, generator=gen)
             for mb in perm.split(cfg.minibatch_teams):  # whole teams: one env at one step, all agents
-                if cfg.mimic_coef > 0:
-                    logits, value, mimic = _evaluate_mimic(policy, b_obs[mb], bf16)
-                else:
-                    logits, value = _evaluate(policy, b_obs[mb], bf16)
+                logits, value, *mimic = _evaluate(policy, b_obs[mb], bf16, mimic=cfg.mimic_coef > 0)
                 logp_all = torch.log_softmax(logits, dim=-1)
                 logp = logp_all.gather(-1, b_act[mb].unsqueeze(-1)).squeeze(-1)
                 entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
@@ -339,7 +331,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
                 loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
                 if cfg.mimic_coef > 0:  # the leader's distance from a follower in its place, both heads learn
                     lead = logp_all[:, 0]
-                    mimic_kl = (lead.exp() * (lead - torch.log_softmax(mimic, dim=-1))).sum(-1).mean()
+                    mimic_kl = (lead.exp() * (lead - torch.log_softmax(mimic[0], dim=-1))).sum(-1).mean()
                     loss = loss + cfg.mimic_coef * mimic_kl
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
