@@ -138,10 +138,14 @@ def test_frontier_table_and_figure_from_results(tmp_path):
                 "train_seconds": 1.0, "goal_sets": {"top": {"task": {"success_rate": success}, "observe": {"observers": obs}}}}
 
     results = [point("robust", 1.0, s, 0.9, 0.6 + 0.01 * s) for s in range(3)] + [point("robust", 4.0, 0, 0.5, 0.3)]
+    # Zero-shot n = 12 from the training stage's own test, where a point kept it (here two seeds of three).
+    for s, rate in ((0, 0.7), (1, 0.8)):
+        results[s]["stage_eval"] = {"n12_top": {"success_rate": rate}, "n12_region": {"success_rate": 0.1}}
     lines = frontier_table(results, [])
     rows = [line for line in lines[2:]]
     assert len(rows) == 2
-    assert "| Robust | hiding_weight=1.0 | goal at top | 0, 1, 2 | 0.900 ± 0.000 | 0.610 ± 0.025 |" in rows[0]
+    assert "| Robust | hiding_weight=1.0 | goal at top | 0, 1, 2 | 0.900 ± 0.000 | 0.750 ± 0.635 | 0.610 ± 0.025 |" in rows[0]
+    assert "| 0.500 | — | 0.300 |" in rows[1]
     assert "| 0.660 ± " in rows[0]  # best observer: the SetObserver, 0.05 above
     assert rows[0].endswith("| — |")  # no training observers recorded for these points
     frontier_figure(results, [], tmp_path / "f.png")

@@ -37,7 +37,8 @@ def pipeline_points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             settings = ({} if m == "naive"
                         else {"hiding_weight": float(r["budget"].get(f"{m}_hiding_weight", 1.0))}
                         if m in ("ours", "cotrained") else dict(r["budget"].get("robust") or {}))
-            goal_sets = {gs: {"task": row["task"], "observe": {"observers": row["observe"]}}
+            goal_sets = {gs: {"task": row["task"], "observe": {"observers": row["observe"]},
+                              "zero_shot_n12": row.get("zero_shot_n12")}
                          for gs, row in by_gs.items() if "observe" in row}
             if goal_sets:
                 out.append({"method": m, "settings": settings, "seed": r["seed"], "source": "train all",
@@ -71,6 +72,14 @@ def frontier_groups(results: list[dict[str, Any]]) -> dict[tuple[str, str], list
     return dict(sorted(groups.items(), key=lambda kv: (list(COLORS).index(kv[0][0]), kv[0][1])))
 
 
+def zero_shot_n12(point: dict[str, Any], gs: str) -> float | None:
+    """Success at n = 12 of a team trained at n = 6, on goal set ``gs``: a `train all` run's evaluation
+    (``zero_shot_n12``), a sweep point's training stage's own test (``stage_eval``; points measured
+    before results kept it have none)."""
+    row = point["goal_sets"].get(gs, {}).get("zero_shot_n12") or (point.get("stage_eval") or {}).get(f"n12_{gs}")
+    return None if row is None else row.get("success_rate")
+
+
 def _observer_cells(obs: list[dict[str, Any]]) -> list[str]:
     """Fresh Scalable-LSTM, fresh SetObserver, the better of them, SetObserver at step 20."""
     return [cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
@@ -83,8 +92,8 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
     """Success against fresh-observer accuracy: every group of points (a sweep's and the `train all`
     runs' learned methods; mean ± 95 % t-interval over seeds) and the runs' other methods (Scripted PD,
     Zheng et al., the oracle), per goal set."""
-    lines = ["| method | settings | goal set | seeds | success | fresh Scalable-LSTM | fresh SetObserver | best observer "
-             "| SetObserver at step 20 | its own SetObserver at the end of training |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| method | settings | goal set | seeds | success | zero-shot n = 12 | fresh Scalable-LSTM | fresh SetObserver | best observer "
+             "| SetObserver at step 20 | its own SetObserver at the end of training |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     goal_sets = [gs for gs in GOAL_SETS if any(gs in r["goal_sets"] for r in results)]
     for (method, settings), rows in frontier_groups(results).items():
         for gs in goal_sets:
@@ -94,7 +103,7 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
                 continue
             lines.append("| " + " | ".join([
                 NAMES[method], settings, GOAL_SETS[gs], ", ".join(str(r["seed"]) for r in here),
-                cell([g["task"]["success_rate"] for g in got]),
+                cell([g["task"]["success_rate"] for g in got]), cell([zero_shot_n12(r, gs) for r in here]),
                 *_observer_cells([g["observe"]["observers"] for g in got]),
                 cell([(r.get("training_observers") or {}).get("set_observer") for r in here])]) + " |")
     for m in (m for m in methods_in(evals) if m not in SWEPT):
@@ -104,7 +113,8 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
                 continue
             lines.append("| " + " | ".join([
                 NAMES[m], "`train all` run", GOAL_SETS[gs], ", ".join(str(i) for i in range(len(obs))),
-                cell(values_at(evals, m, gs, "task", "success_rate")), *_observer_cells(obs), "—"]) + " |")
+                cell(values_at(evals, m, gs, "task", "success_rate")),
+                cell(values_at(evals, m, gs, "zero_shot_n12", "success_rate")), *_observer_cells(obs), "—"]) + " |")
     return lines
 
 
@@ -199,5 +209,7 @@ def _section(sweep: Path, spec, swept: list[dict[str, Any]], runs: list[dict[str
             f"CPU-hours of training and measuring; the learned methods of the `train all` run(s) join the points "
             f"of the same settings. Fresh observers trained on {obs.get('train_episodes', 1000)} of each team's "
             f"episodes and tested on {obs.get('test_episodes', 500)}; success on {obs.get('episodes', 1000)} test "
-            "episodes (the evaluation's seeds).", "",
+            "episodes (the evaluation's seeds); zero-shot n = 12: success of the n = 6 team with twelve agents, on "
+            "the training stage's own 1000 test episodes for a sweep point (— for points stored before their results "
+            "kept it) and on the evaluation's for a `train all` run.", "",
             "![frontier](frontier.png)", "", *frontier_table(results, evals), ""]
