@@ -49,3 +49,20 @@ def test_render_replaces_only_generated_blocks():
     assert out.startswith("intro 0.123\n") and out.endswith("\noutro") and "stale 9.99" not in out
     with pytest.raises(ValueError, match="not one leaderid renders"):
         render_readme(text.replace("timings", "nonsense"), metrics)
+
+
+def test_timings_count_the_evaluation_units_every_process_ran():
+    """The evaluation's units run in several processes at once: the CPU work adds their seconds, not
+    the evaluation stage's (one process's wall clock), and the wall clock is set beside work / processes."""
+    from training.report.tables import timings
+
+    run = {"seed": 0, "stages": {"naive": {"seconds": 600.0}, "evaluation": {"seconds": 300.0}},
+           "evaluation": {"naive": {"top": {"seconds": 250.0}, "region": {"seconds": 350.0}}},
+           "wall": {"seconds": 1200.0, "processes": 2}}
+    lines = timings([run])
+    assert "| evaluation | 300 s (2 units, 600 CPU-s) |" in lines
+    assert "| **CPU work** (the stages, the evaluation's units summed) | 20.0 min |" in lines
+    assert lines[-1].endswith("20.0 min, 2 process(es); CPU work / processes 10.0 min |")
+    # A run whose units did not record their seconds counts the evaluation stage's.
+    del run["evaluation"]["naive"]["top"]["seconds"], run["evaluation"]["naive"]["region"]["seconds"]
+    assert "| **CPU work** (the stages, the evaluation's units summed) | 15.0 min |" in timings([run])

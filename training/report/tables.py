@@ -146,17 +146,38 @@ def selection_table(runs: list[dict]) -> list[str]:
     return lines
 
 
+def _unit_seconds(run: dict) -> list[float]:
+    """CPU seconds of each evaluation unit (one method on one goal set) of a run that recorded them."""
+    return [row["seconds"] for by_gs in run.get("evaluation", {}).values() for row in by_gs.values() if "seconds" in row]
+
+
+def _cpu_seconds(run: dict) -> float:
+    """The run's CPU work: its training stages' seconds and its evaluation units' (which several
+    processes share, so that the evaluation stage's own seconds are one process's wall clock)."""
+    units = _unit_seconds(run)
+    return sum(v["seconds"] for k, v in run["stages"].items() if k != "evaluation" or not units) + sum(units)
+
+
 def timings(runs: list[dict]) -> list[str]:
-    """Seconds per stage, one column per run, and each run's total in minutes."""
+    """Seconds per stage, one column per run; the evaluation's units summed beside it; each run's CPU
+    work in minutes, its wall clock, and the CPU work divided by its processes: the least wall clock
+    any schedule of that work could take."""
     stages = list(dict.fromkeys(s for r in runs for s in r["stages"]))
     lines = ["| stage | " + " | ".join(f"seed {r['seed']}" for r in runs) + " |", "|---" * (1 + len(runs)) + "|"]
+
+    def seconds(r: dict, s: str) -> str:
+        text = f"{r['stages'].get(s, {}).get('seconds', float('nan')):,.0f} s"
+        units = _unit_seconds(r) if s == "evaluation" else []
+        return text + (f" ({len(units)} units, {sum(units):,.0f} CPU-s)" if units else "")
+
     for s in stages:
-        lines.append(f"| {s} | " + " | ".join(f"{r['stages'].get(s, {}).get('seconds', float('nan')):,.0f} s" for r in runs) + " |")
-    lines.append("| **total** | " + " | ".join(f"{sum(v['seconds'] for v in r['stages'].values()) / 60:.1f} min"
-                                             for r in runs) + " |")
+        lines.append(f"| {s} | " + " | ".join(seconds(r, s) for r in runs) + " |")
+    lines.append("| **CPU work** (the stages, the evaluation's units summed) | "
+                 + " | ".join(f"{_cpu_seconds(r) / 60:.1f} min" for r in runs) + " |")
     if all("wall" in r for r in runs):  # runs bundled before the wall clock was recorded have none
         lines.append("| **wall clock** (last start → evaluation done) | " + " | ".join(
-            f"{r['wall']['seconds'] / 60:.1f} min, {r['wall']['processes']} process(es)" for r in runs) + " |")
+            f"{r['wall']['seconds'] / 60:.1f} min, {r['wall']['processes']} process(es); CPU work / processes "
+            f"{_cpu_seconds(r) / r['wall']['processes'] / 60:.1f} min" for r in runs) + " |")
     return lines
 
 
