@@ -74,8 +74,8 @@ def main() -> None:
         if r["goal_search"]:
             g = r["goal_search"]
             where = f"both heads, {g['goals']} goals: {g['accuracy']:.3f}, step 20 {g['accuracy_step20']:.3f}"
-        team = Path(r["team"])  # a checkpoint path shows as its run folder's name
-        label = (team.parent.name or team.stem) if team.suffix == ".pt" else r["team"]
+        team = Path(r["team"])  # a checkpoint path shows by its name, a run's checkpoint.pt by its folder's
+        label = r["team"] if team.suffix != ".pt" else team.parent.name if team.stem == "checkpoint" else team.stem
         print(f"{label:10s} {r['execution']:8s} {r['goal_set']:8s} {r['success_rate']:8.3f} "
               f"{r['accuracy']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}]  "
               f"{r['accuracy_step20']:.3f} [{r['ci95_step20'][0]:.3f}, {r['ci95_step20'][1]:.3f}]  {r['action_recovery']:8.4f}"
