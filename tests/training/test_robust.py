@@ -132,6 +132,22 @@ def test_robust_ppo_smoke_runs_through_the_hooks():
     assert res.history[-1]["charts/extra_return"] <= 0.0
 
 
+def test_robust_stage_trains_the_blind_follower_variant_when_asked(tmp_path):
+    """A sweep point's ``blind_followers = true`` reaches the policy: its checkpoint is the variant
+    whose followers are not told who leads, and its config records it; by default the paper's."""
+    from training.checkpoint import load_checkpoint
+    from training.pipeline.train_all import BUDGETS, stage_robust
+
+    settings = {"observers": ["scalable_lstm"], "observer_steps": 1, "observer_batch": 8, "replay": 1}
+    for blind in (True, False):
+        run = tmp_path / f"blind{blind}"
+        info = stage_robust(run, BUDGETS["smoke"], 0, 1, robust={**settings, "blind_followers": blind})
+        policy = load_checkpoint(run / "robust" / "checkpoint.pt")["config"]["policy"]
+        assert policy["followers_know_leader"] is (not blind) and info["robust"]["blind_followers"] is blind
+    with pytest.raises(ValueError, match="blind_followers must be true or false"):
+        RobustConfig(blind_followers="yes")
+
+
 def test_replay_of_several_team_sizes_gives_batches_of_one_size():
     """Training that cycles team sizes: the replay holds rollouts of 4 and 6 agents; every observer
     batch is one size, and both sizes are drawn."""

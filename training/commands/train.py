@@ -168,7 +168,7 @@ def train_robust(args: argparse.Namespace) -> int:
     rc = RobustConfig(hiding_weight=args.hiding_weight, reward=args.hiding_reward, aggregate=args.aggregate,
                       observers=tuple(o.strip() for o in args.observers.split(",") if o.strip()),
                       observer_steps=args.observer_steps, replay=args.replay, reset_every=args.reset_every,
-                      warmup_steps=args.warmup_steps, seed=args.seed)
+                      warmup_steps=args.warmup_steps, blind_followers=args.blind_followers, seed=args.seed)
     population = ObserverPopulation(rc)
     run_dir, m = run_ppo_stage("robust", _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init),
                                extra_reward=population, on_update=population.on_update)

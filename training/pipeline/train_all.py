@@ -115,11 +115,12 @@ def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
     return info
 
 
-def _ppo_config(budget: Budget, seed: int, threads: int):
+def _ppo_config(budget: Budget, seed: int, threads: int, blind_followers: bool = False):
     from training.team.ppo import PPOConfig
 
     # top_goal_share, fp32 and every other setting: PPOConfig's defaults, the same for every method.
-    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads)
+    return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads,
+                     followers_know_leader=not blind_followers)
 
 
 def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
@@ -198,7 +199,8 @@ def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dic
     if init == "naive":
         init = str(run / "naive" / "checkpoint.pt")
     population = ObserverPopulation(cfg)
-    _, metrics = run_ppo_stage("robust", _ppo_config(budget, seed, threads), str(run / "robust"), budget.eval_episodes,
+    _, metrics = run_ppo_stage("robust", _ppo_config(budget, seed, threads, cfg.blind_followers), str(run / "robust"),
+                               budget.eval_episodes,
                                extra_reward=population, on_update=population.on_update, policy=initial_policy(init))
     population.save(run / "robust" / "observers")
     return {"checkpoint": "robust/checkpoint.pt", "robust": asdict(cfg), "population": population.summary(),

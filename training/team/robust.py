@@ -69,6 +69,9 @@ class RobustConfig:
     """Gradient steps a re-initialised observer takes on the replay before it rewards again."""
     init: str | None = None
     """Start the team from this checkpoint (e.g. a Naive MARL run's); None trains from scratch."""
+    blind_followers: bool = False
+    """Train the blind-follower variant (``TeamPolicy(followers_know_leader=False)``: followers are not
+    told who leads, so only the leader's own actions can give it away), not the paper's policy."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -86,6 +89,8 @@ class RobustConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.reset_every < 0 or self.warmup_steps < 0:
             raise ValueError("reset_every and warmup_steps must be >= 0")
+        if not isinstance(self.blind_followers, bool):
+            raise ValueError(f"blind_followers must be true or false, got {self.blind_followers!r}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RobustConfig:
