@@ -1,0 +1,77 @@
+"""When each bundled team passes the success test: its success rate after every few steps, not only the last.
+
+    python benchmarks/arrival.py [--episodes 1000] [--n-agents 6] [--controllers oracle,naive,...] [--json]
+
+On the evaluation's test episodes (seeds 7000 in the paper's region and 7001 with the goal at the top
+at n = 6, 7100 / 7101 at n = 12, as ``train all``'s evaluation with seed 0 draws them), so that the
+last column is the comparison table's success (zero-shot n = 12 column for ``--n-agents 12``). The
+success test is the one the tables use (``sim.scenario.team_success``) at each step. Also per goal
+set: the leader's and the farthest follower's distance from the goal at the last step, and how far
+the leader is from the rest of the team's centroid halfway through (a leader that runs ahead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+STEPS = (20, 30, 35, 40, 45, 50)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--n-agents", type=int, default=6, choices=(6, 12))
+    p.add_argument("--controllers", default="oracle,scripted_pd,zheng,naive,ours,cotrained,robust")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+
+    import numpy as np
+    import torch
+
+    from sim.scenario import team_success
+    from training.adversary.data import rollout_episodes
+    from training.controllers import load_controller
+
+    torch.set_num_threads(args.threads)
+    t0 = time.perf_counter()
+    base = 7000 if args.n_agents == 6 else 7100
+    rows = []
+    for name in (c.strip() for c in args.controllers.split(",") if c.strip()):
+        ctrl = load_controller(name)
+        for gs, top in (("region", False), ("top", True)):
+            ep = rollout_episodes(ctrl, args.episodes, n_agents=args.n_agents, goal_at_top=top, seed=base + int(top))
+            cfg = ep.scenario()
+            pos, goal = ep.positions.astype(np.float64), ep.goal.astype(np.float64)
+            ok = team_success(pos[:, 1:], goal[:, None, :], cfg)  # (E, T): after each step
+            dist = np.linalg.norm(pos[:, -1] - goal[:, None, :], axis=-1)  # (E, n) at the last step
+            e = np.arange(ep.n_episodes)
+            follower = np.ones_like(dist, dtype=bool)
+            follower[e, ep.leader] = False
+            half = pos[:, pos.shape[1] // 2]  # (E, n, 2) halfway
+            rest = (half.sum(1) - half[e, ep.leader]) / (ep.n_agents - 1)
+            rows.append({
+                "controller": name, "goal_set": gs, "episodes": int(ep.n_episodes), "steps": ok.shape[1],
+                "success_by_step": {str(s): float(ok[:, s - 1].mean()) for s in STEPS if s <= ok.shape[1]},
+                "leader_final_distance": float(dist[e, ep.leader].mean()),
+                "farthest_follower_final_distance": float(np.where(follower, dist, 0.0).max(1).mean()),
+                "leader_ahead_halfway": float(np.linalg.norm(half[e, ep.leader] - rest, axis=-1).mean()),
+            })
+    seconds = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps({"n_agents": args.n_agents, "seconds": round(seconds, 1), "rows": rows}, indent=2))
+        return
+    print(f"success test after each step, n = {args.n_agents}, {args.episodes} episodes per row ({seconds:.0f} s)")
+    print(f"{'controller':11s} {'goal set':8s} " + " ".join(f"{'step ' + str(s):>8s}" for s in STEPS)
+          + f" {'leader d':>9s} {'farthest follower d':>20s} {'leader–rest, halfway':>21s}")
+    for r in rows:
+        by = r["success_by_step"]
+        print(f"{r['controller']:11s} {r['goal_set']:8s} " + " ".join(f"{by.get(str(s), float('nan')):8.3f}" for s in STEPS)
+              + f" {r['leader_final_distance']:9.3f} {r['farthest_follower_final_distance']:20.3f}"
+              + f" {r['leader_ahead_halfway']:21.3f}")
+
+
+if __name__ == "__main__":
+    main()
