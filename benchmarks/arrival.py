@@ -6,8 +6,9 @@ On the evaluation's test episodes (seeds 7000 in the paper's region and 7001 wit
 at n = 6, 7100 / 7101 at n = 12, as ``train all``'s evaluation with seed 0 draws them), so that the
 last column is the comparison table's success (zero-shot n = 12 column for ``--n-agents 12``). The
 success test is the one the tables use (``sim.scenario.team_success``) at each step. Also per goal
-set: the leader's and the farthest follower's distance from the goal at the last step, and how far
-the leader is from the rest of the team's centroid halfway through (a leader that runs ahead).
+set: the leader's and the farthest follower's distance from the goal at the last step, and the
+followers' lag: their mean distance from the goal minus the leader's, after 10, 20 and 30 steps (a
+team whose followers wait to see where the leader goes).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import json
 import time
 
 STEPS = (20, 30, 35, 40, 45, 50)
+LAG_STEPS = (10, 20, 30)
 
 
 def main() -> None:
@@ -46,18 +48,19 @@ def main() -> None:
             cfg = ep.scenario()
             pos, goal = ep.positions.astype(np.float64), ep.goal.astype(np.float64)
             ok = team_success(pos[:, 1:], goal[:, None, :], cfg)  # (E, T): after each step
-            dist = np.linalg.norm(pos[:, -1] - goal[:, None, :], axis=-1)  # (E, n) at the last step
+            d = np.linalg.norm(pos - goal[:, None, None, :], axis=-1)  # (E, T+1, n)
+            dist = d[:, -1]  # (E, n) at the last step
             e = np.arange(ep.n_episodes)
             follower = np.ones_like(dist, dtype=bool)
             follower[e, ep.leader] = False
-            half = pos[:, pos.shape[1] // 2]  # (E, n, 2) halfway
-            rest = (half.sum(1) - half[e, ep.leader]) / (ep.n_agents - 1)
+            lead = d[e, :, ep.leader]  # (E, T+1)
+            lag = (d.sum(-1) - lead) / (ep.n_agents - 1) - lead
             rows.append({
                 "controller": name, "goal_set": gs, "episodes": int(ep.n_episodes), "steps": ok.shape[1],
                 "success_by_step": {str(s): float(ok[:, s - 1].mean()) for s in STEPS if s <= ok.shape[1]},
                 "leader_final_distance": float(dist[e, ep.leader].mean()),
                 "farthest_follower_final_distance": float(np.where(follower, dist, 0.0).max(1).mean()),
-                "leader_ahead_halfway": float(np.linalg.norm(half[e, ep.leader] - rest, axis=-1).mean()),
+                "followers_lag": {str(t): float(lag[:, t].mean()) for t in LAG_STEPS},
             })
     seconds = time.perf_counter() - t0
     if args.json:
@@ -65,12 +68,12 @@ def main() -> None:
         return
     print(f"success test after each step, n = {args.n_agents}, {args.episodes} episodes per row ({seconds:.0f} s)")
     print(f"{'controller':11s} {'goal set':8s} " + " ".join(f"{'step ' + str(s):>8s}" for s in STEPS)
-          + f" {'leader d':>9s} {'farthest follower d':>20s} {'leader–rest, halfway':>21s}")
+          + f" {'leader d':>9s} {'farthest follower d':>20s}   followers' lag at steps 10 / 20 / 30")
     for r in rows:
         by = r["success_by_step"]
         print(f"{r['controller']:11s} {r['goal_set']:8s} " + " ".join(f"{by.get(str(s), float('nan')):8.3f}" for s in STEPS)
               + f" {r['leader_final_distance']:9.3f} {r['farthest_follower_final_distance']:20.3f}"
-              + f" {r['leader_ahead_halfway']:21.3f}")
+              + "   " + " / ".join(f"{r['followers_lag'][str(t)]:.3f}" for t in LAG_STEPS))
 
 
 if __name__ == "__main__":
