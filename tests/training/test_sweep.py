@@ -116,6 +116,33 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
     assert stored["budget"] == "smoke" and stored["trained_by"]["commit"] and stored["measured_by"]["command"]
 
 
+def test_points_start_in_the_sweep_files_order_with_their_shared_stages_just_before():
+    """The scheduler keeps the file's order itself (Ray queues a task whose arguments became ready
+    late behind tasks that were ready at once): the next task is the first point that can start; a
+    point that needs its seed's shared stages brings them in first; points waiting for shared stages
+    in flight let later points go."""
+    from training.pipeline.sweep import Point, next_task
+
+    def needs(p):
+        return () if p.method == "robust" else ("naive",)
+
+    queue = [Point("robust", {}, 0), Point("naive", {}, 0), Point("naive", {}, 1), Point("ours", {}, 0),
+             Point("robust", {"hiding_weight": 3.0}, 0)]
+    shared: dict[int, str] = {}
+    assert next_task(queue, shared, needs) == ("point", queue[0])
+    queue.pop(0)
+    assert next_task(queue, shared, needs) == ("shared", 0)
+    shared[0] = "running"
+    assert next_task(queue, shared, needs) == ("shared", 1)  # naive seed 1 waits for its own
+    shared[1] = "running"
+    assert next_task(queue, shared, needs) == ("point", queue[-1])  # the robust point does not wait
+    shared[1] = "done"
+    assert next_task(queue, shared, needs) == ("point", queue[1])
+    shared[0] = "done"
+    assert next_task(queue, shared, needs) == ("point", queue[0])
+    assert next_task([Point("naive", {}, 0)], {0: "running"}, needs) is None
+
+
 def test_a_result_counts_only_for_the_budget_and_test_it_was_measured_with(tmp_path):
     observe = {"train_episodes": 40, "goal_sets": ["top"]}
     path = tmp_path / "result.json"

@@ -324,37 +324,72 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
             ray.init(address=ray_address, log_to_driver=False)
         else:
             ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(_point_task)
-    # Tasks go to Ray in the sweep file's order, which Ray keeps when it starts them. A seed's shared
-    # stages (one task per seed, so that points of one seed do not race) go just before the first
-    # point that needs them, so they never hold a CPU ahead of points that do not (a robust point from
-    # scratch); a point's task takes its seed's task as an argument, which Ray finishes before it.
-    shared: dict[int, Any] = {}
-    refs = {}
-    for p in todo:
-        if spec.needs(p) and p.seed not in shared:
-            needs = tuple(sorted({s for q in todo if q.seed == p.seed for s in spec.needs(q)}))
-            shared[p.seed] = ray.remote(num_cpus=1)(_ensure_shared).remote(out.resolve() / f"seed{p.seed}", needs,
-                                                                           spec.budget, p.seed, threads)
-        after = [shared[p.seed]] if spec.needs(p) else []
-        ref = remote.options(name=p.label).remote(out.resolve(), p, spec.budget, spec.observe, threads, spec.needs(p), *after)
-        refs[ref] = p
-    pending = list(refs)
-    failures = []
-    with tqdm(total=len(pending), desc=f"sweep {spec.name}", unit="point") as bar:
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
+    point_task = ray.remote(num_cpus=1)(_point_task)
+    shared_task = ray.remote(num_cpus=1)(_ensure_shared)
+    # Ray does not start tasks in the order they were submitted once some wait on others (a task whose
+    # arguments become ready later queues behind those that were ready at once), so the order is kept
+    # here: at most as many tasks in flight as the cluster has CPUs, each next one the first point in
+    # the sweep file's order that can start (`next_task`), or the shared stages it waits for.
+    capacity = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    shared = {seed: "done" for seed in {p.seed for p in todo} if _shared_done(out / f"seed{seed}", todo, spec, seed)}
+    queue, in_flight, failures = list(todo), {}, []
+    with tqdm(total=len(todo), desc=f"sweep {spec.name}", unit="point") as bar:
+        while queue or in_flight:
+            while len(in_flight) < capacity and (task := next_task(queue, shared, spec.needs)) is not None:
+                kind, item = task
+                if kind == "shared":
+                    needs = tuple(sorted({s for q in todo if q.seed == item for s in spec.needs(q)}))
+                    ref = shared_task.remote(out.resolve() / f"seed{item}", needs, spec.budget, item, threads)
+                    shared[item] = "running"
+                else:
+                    queue.remove(item)
+                    ref = point_task.options(name=item.label).remote(out.resolve(), item, spec.budget, spec.observe,
+                                                                     threads, spec.needs(item))
+                in_flight[ref] = task
+            ready, _ = ray.wait(list(in_flight), num_returns=1)
+            kind, item = in_flight.pop(ready[0])
             try:
                 result = ray.get(ready[0])
             except Exception as exc:  # a failed point is reported; the others go on
-                failures.append(f"{refs[ready[0]].label}: {exc}")
-            else:
-                if store is not None:  # written here, so that a cluster's points land in this checkout
-                    _write_result(store, result)
+                if kind == "shared":  # the points of that seed cannot run
+                    lost = [q for q in queue if q.seed == item and spec.needs(q)]
+                    queue = [q for q in queue if q not in lost]
+                    failures.append(f"the shared stages of seed {item} ({', '.join(q.label for q in lost)}): {exc}")
+                    bar.update(len(lost))
+                else:
+                    failures.append(f"{item.label}: {exc}")
+                    bar.update(1)
+                continue
+            if kind == "shared":
+                shared[item] = "done"
+                continue
+            if store is not None:  # written here, so that a cluster's points land in this checkout
+                _write_result(store, result)
             bar.update(1)
     if failures:
         raise RuntimeError("some points failed (the rest are saved; run the command again to retry them):\n" + "\n".join(failures))
     return out
+
+
+def next_task(queue: list[Point], shared: dict[int, str], needs) -> tuple[str, Any] | None:
+    """What to start next: the first point of ``queue`` (the sweep file's order) whose seed's shared
+    stages it can use (``shared[seed] == "done"``, or it needs none), as ``("point", p)``; where an
+    earlier point waits for shared stages nobody runs yet, ``("shared", seed)`` first; None when
+    every point left waits for shared stages in flight."""
+    for p in queue:
+        if not needs(p) or shared.get(p.seed) == "done":
+            return ("point", p)
+        if shared.get(p.seed) is None:
+            return ("shared", p.seed)
+    return None
+
+
+def _shared_done(base: Path, todo: list[Point], spec: SweepSpec, seed: int) -> bool:
+    """Every shared stage the points of ``seed`` need is finished in ``base`` (an earlier run)."""
+    from training.pipeline import train_all as pipeline
+
+    needs = {s for q in todo if q.seed == seed for s in spec.needs(q)}
+    return all(pipeline._done(base / name) is not None for name in needs)
 
 
 def sweep_results(folder: str | Path) -> list[dict[str, Any]]:
