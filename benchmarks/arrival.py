@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 STEPS = (20, 30, 35, 40, 45, 50)
 LAG_STEPS = (10, 20, 30)
@@ -71,7 +72,11 @@ def main() -> None:
           + f" {'leader d':>9s} {'farthest follower d':>20s}   followers' lag at steps 10 / 20 / 30")
     for r in rows:
         by = r["success_by_step"]
-        print(f"{r['controller']:11s} {r['goal_set']:8s} " + " ".join(f"{by.get(str(s), float('nan')):8.3f}" for s in STEPS)
+        path = Path(r["controller"])  # a checkpoint shows by its name, a run's checkpoint.pt by its folder's
+        label = r["controller"] if path.suffix != ".pt" else path.stem
+        if path.name == "checkpoint.pt":  # a stage's folder inside a run folder: both names
+            label = f"{path.parent.parent.name}/{path.parent.name}"
+        print(f"{label:11s} {r['goal_set']:8s} " + " ".join(f"{by.get(str(s), float('nan')):8.3f}" for s in STEPS)
               + f" {r['leader_final_distance']:9.3f} {r['farthest_follower_final_distance']:20.3f}"
               + "   " + " / ".join(f"{r['followers_lag'][str(t)]:.3f}" for t in LAG_STEPS))
 
