@@ -124,12 +124,6 @@ def run_point(out: str | Path, point: Point, budget_name: str, observe: dict[str
     return result
 
 
-def _point_task(out: Path, point: Point, budget_name: str, observe: dict[str, Any], threads: int,
-                needs: tuple[str, ...], *after: Any) -> dict[str, Any]:
-    """Ray task: ``after`` are the tasks (already finished when this runs) it had to wait for."""
-    return run_point(out, point, budget_name, observe, threads, needs)
-
-
 def _train(folder: Path, point: Point, budget, threads: int) -> dict[str, Any]:
     from training.pipeline import train_all as pipeline
 
@@ -216,7 +210,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
             ray.init(address=ray_address, log_to_driver=False)
         else:
             ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False)
-    point_task = ray.remote(num_cpus=1)(_point_task)
+    point_task = ray.remote(num_cpus=1)(run_point)
     shared_task = ray.remote(num_cpus=1)(_ensure_shared)
     # Ray does not start tasks in the order they were submitted once some wait on others (a task whose
     # arguments become ready later queues behind those that were ready at once), so the order is kept
@@ -230,8 +224,8 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
             while len(in_flight) < capacity and (task := next_task(queue, shared, spec.needs)) is not None:
                 kind, item = task
                 if kind == "shared":
-                    needs = tuple(sorted({s for q in todo if q.seed == item for s in spec.needs(q)}))
-                    ref = shared_task.remote(out.resolve() / f"seed{item}", needs, spec.budget, item, threads)
+                    ref = shared_task.remote(out.resolve() / f"seed{item}", _seed_needs(todo, spec, item), spec.budget,
+                                             item, threads)
                     shared[item] = "running"
                 else:
                     queue.remove(item)
@@ -276,12 +270,16 @@ def next_task(queue: list[Point], shared: dict[int, str], needs) -> tuple[str, A
     return None
 
 
+def _seed_needs(todo: list[Point], spec: SweepSpec, seed: int) -> tuple[str, ...]:
+    """The shared stages that the points of ``seed`` left to run need, together."""
+    return tuple(sorted({s for q in todo if q.seed == seed for s in spec.needs(q)}))
+
+
 def _shared_done(base: Path, todo: list[Point], spec: SweepSpec, seed: int) -> bool:
     """Every shared stage the points of ``seed`` need is finished in ``base`` (an earlier run)."""
     from training.pipeline import train_all as pipeline
 
-    needs = {s for q in todo if q.seed == seed for s in spec.needs(q)}
-    return all(pipeline._done(base / name) is not None for name in needs)
+    return all(pipeline._done(base / name) is not None for name in _seed_needs(todo, spec, seed))
 
 
 def sweep_results(folder: str | Path) -> list[dict[str, Any]]:
