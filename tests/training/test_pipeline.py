@@ -127,6 +127,17 @@ def test_stop_after_stops_and_resumes(tmp_path):
         run_pipeline(tmp_path / "run", "smoke", seed=0, stop_after="nope")
 
 
+@pytest.mark.slow
+def test_skip_robust_leaves_the_stage_and_its_evaluation_out(tmp_path):
+    """``--skip-robust``: the chain of the paper's four methods (issue 14's timed chain)."""
+    with pytest.raises(ValueError, match="--skip-robust leaves out"):
+        run_pipeline(tmp_path / "x", "smoke", seed=0, skip_robust=True, stop_after="robust")
+    run = run_pipeline(tmp_path / "run", "smoke", seed=0, threads=1, skip_zheng=True, skip_robust=True)
+    assert not (run / "robust").exists() and (run / "cotrained" / "stage.json").is_file()
+    evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
+    assert sorted(evaluation) == sorted(["scripted_pd", "naive", "ours", "cotrained", "oracle"])
+
+
 def test_resume_refuses_another_budget(tmp_path):
     (tmp_path / "pipeline.json").write_text(json.dumps({"budget_name": "default", "seed": 0}))
     with pytest.raises(ValueError, match="budget 'default'"):

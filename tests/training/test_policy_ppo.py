@@ -177,6 +177,21 @@ def test_team_sizes_cycle_over_the_updates():
         PPOConfig(team_sizes=[1, 6]).sizes()
 
 
+def test_team_progress_mixes_each_reward_toward_the_teams_mean():
+    from training.team.ppo import mix_team_progress
+
+    r = torch.tensor([[[4.0, 0.0, 2.0]], [[50.0, 50.0, 50.0]]])  # (T, B, n): progress, then a bonus step
+    assert torch.equal(mix_team_progress(r, 0.0), r)
+    assert torch.allclose(mix_team_progress(r, 1.0), torch.tensor([[[2.0, 2.0, 2.0]], [[50.0, 50.0, 50.0]]]))
+    assert torch.allclose(mix_team_progress(r, 0.5)[0, 0], torch.tensor([3.0, 1.0, 2.0]))
+    assert torch.allclose(mix_team_progress(r, 0.5).sum(-1), r.sum(-1))
+    with pytest.raises(ValueError, match="team_progress must be in"):
+        PPOConfig(team_progress=1.5)
+    cfg = dict(frames=20 * 50, n_envs=20, n_agents=3, seed=0, minibatch_teams=500, select_episodes=0)
+    own, shared = (train_ppo(PPOConfig(**cfg, team_progress=w), progress=False).policy for w in (0.0, 1.0))
+    assert not all(torch.equal(p, q) for p, q in zip(own.parameters(), shared.parameters(), strict=True))
+
+
 def test_checkpoint_selection_keeps_the_best_validated_weights():
     """The weights kept are those of the validation with the best mean success (ties: the later),
     validated on seeds of their own; with selection off the last update's weights stay."""

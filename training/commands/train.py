@@ -40,6 +40,8 @@ def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top-goal-share", type=float, default=d.top_goal_share,
                    help="share of training episodes with the goal at the top, the rest in the paper's region "
                         f"(default {d.top_goal_share}: every method's training distribution, training/goals.py)")
+    p.add_argument("--team-progress", type=float, default=0.0,
+                   help="share of each agent's progress reward replaced by the team's mean progress (default 0, the paper's)")
     p.add_argument("--team-sizes", type=_team_sizes, default=None,
                    help="team sizes to cycle over the updates, e.g. 4,5,6,7,8 (default: 6 only)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
@@ -115,6 +117,8 @@ def all_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="run folder (default runs/goal__all__{seed}__{budget})")
     p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
     p.add_argument("--skip-zheng", action="store_true", help="leave out the Zheng et al. GA baseline")
+    p.add_argument("--skip-robust", action="store_true",
+                   help="leave out the robust stage (issue 15's method): the chain of the paper's four methods")
     p.add_argument("--stop-after", default=None, metavar="STAGE",
                    help="stop once this stage is done (naive, adversary, ours, cotrained, robust, zheng, table, evaluation); "
                         "the same command without it resumes")
@@ -140,7 +144,7 @@ def _ppo_config(args: argparse.Namespace) -> PPOConfig:
     return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
                      ent_coef=args.ent_coef, epochs=args.ppo_epochs, bf16=args.bf16,
                      followers_know_leader=not args.blind_followers, mimic_coef=args.mimic_coef, top_goal_share=args.top_goal_share,
-                     team_sizes=args.team_sizes)
+                     team_sizes=args.team_sizes, team_progress=args.team_progress)
 
 
 def _print_stage(run_dir, m: dict, trained: str) -> None:
@@ -243,6 +247,7 @@ def train_all(args: argparse.Namespace) -> int:
         command = [sys.executable, "-m", "app.cli", "train", "all", "--budget", args.budget, "--seed", str(args.seed),
                    "--out", str(out), "--threads", str(args.threads)]
         command += ["--skip-zheng"] if args.skip_zheng else []
+        command += ["--skip-robust"] if args.skip_robust else []
         command += ["--stop-after", args.stop_after] if args.stop_after else []
         for k in range(2, args.processes + 1):
             log = open(out / f"worker-{k}.log", "a")  # noqa: SIM115 (the worker writes it until it ends)
@@ -250,7 +255,7 @@ def train_all(args: argparse.Namespace) -> int:
             print(f"worker {k}: pid {workers[-1][1].pid}, log {out / f'worker-{k}.log'}", flush=True)
     try:
         run = run_pipeline(out, args.budget, args.seed, threads=args.threads, skip_zheng=args.skip_zheng,
-                           stop_after=args.stop_after)
+                           stop_after=args.stop_after, skip_robust=args.skip_robust)
     finally:
         failed = []
         for k, proc, log in workers:

@@ -311,11 +311,13 @@ def _claim(stage_dir: Path, shared: bool = False):
 
 
 def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, threads: int = 0,
-                 skip_zheng: bool = False, stop_after: str | None = None) -> Path:
+                 skip_zheng: bool = False, stop_after: str | None = None, skip_robust: bool = False) -> Path:
     if budget_name not in BUDGETS:
         raise ValueError(f"unknown budget {budget_name!r}; choose one of {', '.join(BUDGETS)}")
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"unknown stage {stop_after!r} for --stop-after; choose one of {', '.join(STAGES)}")
+    if stop_after is not None and (stop_after, True) in (("zheng", skip_zheng), ("robust", skip_robust)):
+        raise ValueError(f"--stop-after {stop_after} names a stage that --skip-{stop_after} leaves out")
     budget = BUDGETS[budget_name]
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
@@ -329,14 +331,15 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     old.write_text(json.dumps(meta, indent=2))
     if threads:
         torch.set_num_threads(threads)
-    methods = tuple(m for m in METHODS if not (skip_zheng and m == "zheng"))
+    methods = tuple(m for m in METHODS if not (skip_zheng and m == "zheng") and not (skip_robust and m == "robust"))
     stages = [
         ("naive", lambda: stage_naive(run, budget, seed, threads)),
         ("adversary", lambda: stage_adversary(run, budget, seed)),
         ("ours", lambda: stage_ours(run, budget, seed, threads, lam=budget.ours_hiding_weight)),
         ("cotrained", lambda: stage_cotrained(run, budget, seed, threads, lam=budget.cotrained_hiding_weight)),
-        ("robust", lambda: stage_robust(run, budget, seed, threads)),
     ]
+    if not skip_robust:
+        stages.append(("robust", lambda: stage_robust(run, budget, seed, threads)))
     if not skip_zheng:
         stages.append(("zheng", lambda: stage_zheng(run, budget, seed)))
     stages.append(("table", lambda: stage_table(run, budget, seed)))

@@ -85,6 +85,9 @@ class PPOConfig:
     learns to act as a follower would in its place, which is the evidence the white-box observer
     weighs (``training/adversary/whitebox.py``). Needs ``followers_know_leader=False``: the paper's
     follower head reads the leader's embedding, so "a follower in the leader's place" is not defined."""
+    team_progress: float = 0.0
+    """Share of each agent's progress reward replaced by the team's mean progress (0: each its own, the
+    paper's; 1: every agent the team's mean); the bonus is the team's already. Not a default."""
     select_episodes: int = 500
     """Checkpoint selection: greedy validation episodes per goal set (n = ``n_agents``, seeds of their
     own, never the test episodes'); 0 keeps the last update's weights."""
@@ -98,6 +101,8 @@ class PPOConfig:
         if self.mimic_coef < 0 or (self.mimic_coef > 0 and self.followers_know_leader):
             raise ValueError(f"mimic_coef must be >= 0, and > 0 only with blind followers (followers_know_leader=False, "
                              f"--blind-followers); got {self.mimic_coef} with followers_know_leader={self.followers_know_leader}")
+        if not 0.0 <= self.team_progress <= 1.0:
+            raise ValueError(f"team_progress must be in [0, 1] (the share of the team's mean progress), got {self.team_progress}")
         if self.epochs < 1:
             raise ValueError(f"PPO needs at least one pass over each rollout (epochs >= 1), got {self.epochs}")
         if self.select_every < 1 or not 0.0 <= self.select_from <= 1.0 or self.select_episodes < 0:
@@ -141,6 +146,12 @@ class Rollout:
 
 ExtraReward = Callable[[Rollout], torch.Tensor]
 """Hook: a finished rollout → extra per-step team reward (T, B), added to every agent's reward."""
+
+
+def mix_team_progress(rewards: torch.Tensor, share: float) -> torch.Tensor:
+    """Each agent's reward ``(..., n)`` moved ``share`` of the way to the team's mean; the bonus, equal
+    across agents, stays; the team's sum stays."""
+    return rewards + share * (rewards.mean(-1, keepdim=True) - rewards) if share else rewards
 
 
 def compute_gae(rewards: torch.Tensor, values: torch.Tensor, gamma: float, lam: float,
@@ -295,6 +306,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         n = sizes[update % len(sizes)]
         ro = collect(policy, envs[n], gen, bf16)
         rewards = ro.rewards
+        rewards = mix_team_progress(rewards, cfg.team_progress)
         extra_mean = 0.0
         if extra_reward is not None:
             extra = extra_reward(ro)  # (T, B), the same for every agent
