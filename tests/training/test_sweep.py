@@ -179,6 +179,30 @@ def test_frontier_table_and_figure_from_results(tmp_path):
     assert (tmp_path / "f.png").stat().st_size > 10_000
 
 
+def test_frontier_findings_judge_the_targets_on_seed_means_and_each_seed():
+    from training.report.frontier import frontier_findings
+
+    def point(method, settings, seed, success, acc, own=None, n12=0.9):
+        obs = {"scalable_lstm": {"accuracy": acc - 0.1}, "set_observer": {"accuracy": acc}}
+        return {"method": method, "settings": settings, "seed": seed, "training_observers": own and {"set_observer": own},
+                "stage_eval": {f"n12_{gs}": {"success_rate": n12} for gs in ("region", "top")},
+                "goal_sets": {gs: {"task": {"success_rate": success[i]}, "observe": {"observers": obs}}
+                              for i, gs in enumerate(("region", "top"))}}
+
+    results = [point("robust", {"hiding_weight": 3.0}, s, (0.95, 0.92), 0.45 + 0.01 * s, own=0.3) for s in range(3)]
+    results += [point("robust", {"hiding_weight": 30.0}, 0, (0.6, 0.95), 0.2)]  # hides, fails the task
+    results += [point("naive", {}, 0, (0.96, 0.97), 0.99), point("naive", {}, 1, (0.96, 0.94), 0.99),
+                point("naive", {}, 2, (0.97, 0.99), 0.99, n12=0.7)]
+    text = "\n".join(frontier_findings(results))
+    assert "met by Robust (hiding_weight=3.0)." in text  # mean best observer 0.46, success 0.95 / 0.92
+    assert "least often: Robust (hiding_weight=3.0), 0.460 / 0.460 (success 0.950 / 0.920; 3 seeds)" in text
+    assert "Robust (hiding_weight=3.0): the SetObserver it trained against found its leader 0.300" in text
+    assert "Naive MARL 2 of 3 (seeds 0, 2), 1 with n = 12 as well (seed 0)" in text
+    results[0]["goal_sets"]["top"]["observe"]["observers"]["set_observer"]["accuracy"] = 0.7  # mean now above 0.5
+    assert "met by no setting" in "\n".join(frontier_findings(results))
+    assert frontier_findings([{**results[0], "goal_sets": {"top": results[0]["goal_sets"]["top"]}}]) == []  # one goal set
+
+
 def test_the_committed_frontier_sweep_is_valid():
     from pathlib import Path
 

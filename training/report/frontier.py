@@ -11,7 +11,7 @@ from training.figures import pyplot, save_figure
 from training.report.tables import GOAL_SETS, NAMES, cell, ci95, methods_in, values_at
 
 __all__ = ["SWEPT", "COLORS", "pipeline_points", "merge_points", "frontier_groups", "frontier_table",
-           "frontier_figure", "frontier_section"]
+           "frontier_figure", "frontier_findings", "frontier_section"]
 
 COLORS = {"naive": "tab:blue", "ours": "tab:orange", "cotrained": "tab:green", "robust": "tab:red",
           "scripted_pd": "tab:gray", "zheng": "tab:purple", "oracle": "black"}
@@ -118,6 +118,72 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
     return lines
 
 
+OBSERVER_TARGET, SUCCESS_TARGET = 0.5, 0.9
+"""Issue 15's target: both fresh observers at most 0.5 at the final step, success at least 0.9."""
+TASK_TARGET, N12_TARGET = 0.95, 0.8
+"""Issue 14's task targets for Naive MARL, Ours and Co-trained: success on each goal set, zero-shot n = 12."""
+
+
+def _mean(values: list[float | None]) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def _pair(values: dict[str, float | None]) -> str:
+    return " / ".join("—" if values[gs] is None else f"{values[gs]:.3f}" for gs in GOAL_SETS)
+
+
+def _seeds(points: list[dict[str, Any]]) -> str:
+    if not points:
+        return ""
+    return f" (seed{'s' if len(points) > 1 else ''} {', '.join(str(p['seed']) for p in points)})"
+
+
+def frontier_findings(results: list[dict[str, Any]]) -> list[str]:
+    """What the frontier's learned settings say about the targets, computed from their points (means
+    over seeds; goal sets in the order paper's region / goal at top): which settings meet issue 15's
+    target, the one that hides best among those that keep the task, how the observers a team trained
+    against ended training against fresh ones, and per seed, issue 14's task targets."""
+    rows = []
+    for (method, settings), points in frontier_groups(results).items():
+        if not all(gs in p["goal_sets"] for p in points for gs in GOAL_SETS):
+            continue  # a setting is judged on both goal sets
+        label = NAMES[method] + ("" if settings == "—" else f" ({settings})")
+        success = {gs: _mean([p["goal_sets"][gs]["task"]["success_rate"] for p in points]) for gs in GOAL_SETS}
+        best = {gs: _mean([_best_observer(p["goal_sets"][gs]["observe"]["observers"]) for p in points]) for gs in GOAL_SETS}
+        fresh_set = {gs: _mean([p["goal_sets"][gs]["observe"]["observers"].get("set_observer", {}).get("accuracy")
+                                for p in points]) for gs in GOAL_SETS}
+        own = _mean([(p.get("training_observers") or {}).get("set_observer") for p in points])
+        rows.append((method, label, points, success, best, fresh_set, own))
+    if not rows:
+        return []
+    met = [label for _, label, _, success, best, _, _ in rows
+           if all(best[gs] <= OBSERVER_TARGET and success[gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
+    lines = [f"- Issue 15's target (both fresh observers at most {OBSERVER_TARGET} at the final step, success at least "
+             f"{SUCCESS_TARGET}, on each goal set, means over seeds): met by {', '.join(met) if met else 'no setting'}."]
+    keep = [r for r in rows if all(r[3][gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
+    if keep:
+        _, label, points, success, best, _, _ = min(keep, key=lambda r: max(r[4].values()))
+        lines.append(f"- Of the settings with success at least {SUCCESS_TARGET} on each goal set, the one whose leader the "
+                     f"better fresh observer finds least often: {label}, {_pair(best)} (success {_pair(success)}; "
+                     f"{len(points)} seed{'s' if len(points) > 1 else ''}).")
+    for _, label, _, _, _, fresh_set, own in rows:
+        if own is not None:
+            lines.append(f"- {label}: the SetObserver it trained against found its leader {own:.3f} of the time at the end "
+                         f"of training; one trained afresh on its episodes finds it {_pair(fresh_set)}.")
+    seeds = []
+    for method, label, points, *_ in rows:
+        if method not in ("naive", "ours", "cotrained"):
+            continue
+        task = [p for p in points if all(p["goal_sets"][gs]["task"]["success_rate"] >= TASK_TARGET for gs in GOAL_SETS)]
+        n12 = [p for p in task if all((zero_shot_n12(p, gs) or 0.0) >= N12_TARGET for gs in GOAL_SETS)]
+        seeds.append(f"{label} {len(task)} of {len(points)}{_seeds(task)}, {len(n12)} with n = 12 as well{_seeds(n12)}")
+    if seeds:
+        lines.append(f"- Issue 14's task targets per seed (success at least {TASK_TARGET} on each goal set; zero-shot n = 12 at "
+                     f"least {N12_TARGET} on each): " + "; ".join(seeds) + ".")
+    return lines
+
+
 def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path, n_agents: int = 6) -> None:
     """Success (new test) against the best fresh observer's accuracy: one panel per goal set (the
     whole range, chance as a line) and below it the same points over the range they occupy, with
@@ -212,4 +278,4 @@ def _section(sweep: Path, spec, swept: list[dict[str, Any]], runs: list[dict[str
             "episodes (the evaluation's seeds); zero-shot n = 12: success of the n = 6 team with twelve agents, on "
             "the training stage's own 1000 test episodes for a sweep point (— for points stored before their results "
             "kept it) and on the evaluation's for a `train all` run.", "",
-            "![frontier](frontier.png)", "", *frontier_table(results, evals), ""]
+            "![frontier](frontier.png)", "", *frontier_table(results, evals), "", *frontier_findings(results), ""]

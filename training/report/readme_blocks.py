@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from training.report.frontier import frontier_table, merge_points
+from training.report.frontier import frontier_findings, frontier_table, merge_points
 from training.report.tables import (
     comparison_table,
     findings,
@@ -36,8 +36,9 @@ def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
     if made:
         head += (f" Bundled by `{made.get('command', '?')}` at commit `{made.get('commit', '?')[:12]}`; figure: "
                  "`training/bundled/figures/report/frontier.png`.")
-    table = frontier_table(merge_points(done, [{**run, "budget": metrics["budget"]}]), [run["evaluation"]])
-    return head + "\n\n" + "\n".join(table)
+    points = merge_points(done, [{**run, "budget": metrics["budget"]}])
+    table = frontier_table(points, [run["evaluation"]])
+    return head + "\n\n" + "\n".join(table) + "\n\n" + "\n".join(frontier_findings(points))
 
 
 def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
