@@ -40,7 +40,7 @@ def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top-goal-share", type=float, default=d.top_goal_share,
                    help="share of training episodes with the goal at the top, the rest in the paper's region "
                         f"(default {d.top_goal_share}: every method's training distribution, training/goals.py)")
-    p.add_argument("--team-progress", type=float, default=0.0,
+    p.add_argument("--team-progress", type=float, default=d.team_progress,
                    help="share of each agent's progress reward replaced by the team's mean progress (default 0, the paper's)")
     p.add_argument("--team-sizes", type=_team_sizes, default=None,
                    help="team sizes to cycle over the updates, e.g. 4,5,6,7,8 (default: 6 only)")

@@ -316,7 +316,8 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
         raise ValueError(f"unknown budget {budget_name!r}; choose one of {', '.join(BUDGETS)}")
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"unknown stage {stop_after!r} for --stop-after; choose one of {', '.join(STAGES)}")
-    if stop_after is not None and (stop_after, True) in (("zheng", skip_zheng), ("robust", skip_robust)):
+    skipped = {name for name, skip in (("zheng", skip_zheng), ("robust", skip_robust)) if skip}
+    if stop_after in skipped:
         raise ValueError(f"--stop-after {stop_after} names a stage that --skip-{stop_after} leaves out")
     budget = BUDGETS[budget_name]
     run = Path(out)
@@ -331,19 +332,18 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     old.write_text(json.dumps(meta, indent=2))
     if threads:
         torch.set_num_threads(threads)
-    methods = tuple(m for m in METHODS if not (skip_zheng and m == "zheng") and not (skip_robust and m == "robust"))
+    methods = tuple(m for m in METHODS if m not in skipped)
     stages = [
         ("naive", lambda: stage_naive(run, budget, seed, threads)),
         ("adversary", lambda: stage_adversary(run, budget, seed)),
         ("ours", lambda: stage_ours(run, budget, seed, threads, lam=budget.ours_hiding_weight)),
         ("cotrained", lambda: stage_cotrained(run, budget, seed, threads, lam=budget.cotrained_hiding_weight)),
+        ("robust", lambda: stage_robust(run, budget, seed, threads)),
+        ("zheng", lambda: stage_zheng(run, budget, seed)),
+        ("table", lambda: stage_table(run, budget, seed)),
+        ("evaluation", lambda: stage_evaluation(run, budget, seed, methods)),
     ]
-    if not skip_robust:
-        stages.append(("robust", lambda: stage_robust(run, budget, seed, threads)))
-    if not skip_zheng:
-        stages.append(("zheng", lambda: stage_zheng(run, budget, seed)))
-    stages.append(("table", lambda: stage_table(run, budget, seed)))
-    stages.append(("evaluation", lambda: stage_evaluation(run, budget, seed, methods)))
+    stages = [(name, fn) for name, fn in stages if name not in skipped]
     names = [name for name, _ in stages]
     fns = dict(stages)
     total = len(stages)

@@ -154,27 +154,30 @@ def frontier_findings(results: list[dict[str, Any]]) -> list[str]:
         fresh_set = {gs: _mean([p["goal_sets"][gs]["observe"]["observers"].get("set_observer", {}).get("accuracy")
                                 for p in points]) for gs in GOAL_SETS}
         own = _mean([(p.get("training_observers") or {}).get("set_observer") for p in points])
-        rows.append((method, label, points, success, best, fresh_set, own))
+        rows.append({"method": method, "label": label, "points": points, "success": success, "best": best,
+                     "fresh_set": fresh_set, "own": own})
     if not rows:
         return []
-    met = [label for _, label, _, success, best, _, _ in rows
-           if all(best[gs] <= OBSERVER_TARGET and success[gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
+    met = [r["label"] for r in rows
+           if all(r["best"][gs] <= OBSERVER_TARGET and r["success"][gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
     lines = [f"- Issue 15's target (both fresh observers at most {OBSERVER_TARGET} at the final step, success at least "
              f"{SUCCESS_TARGET}, on each goal set, means over seeds): met by {', '.join(met) if met else 'no setting'}."]
-    keep = [r for r in rows if all(r[3][gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
+    keep = [r for r in rows if all(r["success"][gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
     if keep:
-        _, label, points, success, best, _, _ = min(keep, key=lambda r: max(r[4].values()))
+        r = min(keep, key=lambda r: max(r["best"].values()))
+        n = len(r["points"])
         lines.append(f"- Of the settings with success at least {SUCCESS_TARGET} on each goal set, the one whose leader the "
-                     f"better fresh observer finds least often: {label}, {_pair(best)} (success {_pair(success)}; "
-                     f"{len(points)} seed{'s' if len(points) > 1 else ''}).")
-    for _, label, _, _, _, fresh_set, own in rows:
-        if own is not None:
-            lines.append(f"- {label}: the SetObserver it trained against found its leader {own:.3f} of the time at the end "
-                         f"of training; one trained afresh on its episodes finds it {_pair(fresh_set)}.")
+                     f"better fresh observer finds least often: {r['label']}, {_pair(r['best'])} (success "
+                     f"{_pair(r['success'])}; {n} seed{'s' if n > 1 else ''}).")
+    for r in rows:
+        if r["own"] is not None:
+            lines.append(f"- {r['label']}: the SetObserver it trained against found its leader {r['own']:.3f} of the time at "
+                         f"the end of training; one trained afresh on its episodes finds it {_pair(r['fresh_set'])}.")
     seeds = []
-    for method, label, points, *_ in rows:
-        if method not in ("naive", "ours", "cotrained"):
+    for r in rows:
+        if r["method"] not in ("naive", "ours", "cotrained"):
             continue
+        label, points = r["label"], r["points"]
         task = [p for p in points if all(p["goal_sets"][gs]["task"]["success_rate"] >= TASK_TARGET for gs in GOAL_SETS)]
         n12 = [p for p in task if all((zero_shot_n12(p, gs) or 0.0) >= N12_TARGET for gs in GOAL_SETS)]
         seeds.append(f"{label} {len(task)} of {len(points)}{_seeds(task)}, {len(n12)} with n = 12 as well{_seeds(n12)}")

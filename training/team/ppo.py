@@ -87,7 +87,7 @@ class PPOConfig:
     follower head reads the leader's embedding, so "a follower in the leader's place" is not defined."""
     team_progress: float = 0.0
     """Share of each agent's progress reward replaced by the team's mean progress (0: each its own, the
-    paper's; 1: every agent the team's mean); the bonus is the team's already. Not a default."""
+    paper's; 1: every agent the team's mean); the bonus is the team's already. Off by default (the README's trial)."""
     select_episodes: int = 500
     """Checkpoint selection: greedy validation episodes per goal set (n = ``n_agents``, seeds of their
     own, never the test episodes'); 0 keeps the last update's weights."""
@@ -305,8 +305,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         t0 = time.perf_counter()
         n = sizes[update % len(sizes)]
         ro = collect(policy, envs[n], gen, bf16)
-        rewards = ro.rewards
-        rewards = mix_team_progress(rewards, cfg.team_progress)
+        rewards = mix_team_progress(ro.rewards, cfg.team_progress)
         extra_mean = 0.0
         if extra_reward is not None:
             extra = extra_reward(ro)  # (T, B), the same for every agent
