@@ -143,11 +143,14 @@ def test_points_start_in_the_sweep_files_order_with_their_shared_stages_just_bef
     assert next_task([Point("naive", {}, 0)], {0: "running"}, needs) is None
 
 
-def test_a_result_counts_only_for_the_budget_and_test_it_was_measured_with(tmp_path):
+def test_a_result_counts_only_for_the_budget_and_test_it_was_measured_with_and_its_n12(tmp_path):
     observe = {"train_episodes": 40, "goal_sets": ["top"]}
     path = tmp_path / "result.json"
     assert finished_result(path, "smoke", observe) is None
     path.write_text(json.dumps({"label": "x", "budget": "smoke", "observe": observe}))
+    assert finished_result(path, "smoke", observe) is None  # no zero-shot n = 12: not finished
+    stage_eval = {"n12_top": {"success_rate": 0.5}}
+    path.write_text(json.dumps({"label": "x", "budget": "smoke", "observe": observe, "stage_eval": stage_eval}))
     assert finished_result(path, "smoke", dict(observe))["label"] == "x"
     assert finished_result(path, "default", observe) is None
     assert finished_result(path, "smoke", {**observe, "train_episodes": 1000}) is None

@@ -27,8 +27,10 @@ Layout (``--out``, default ``runs/sweeps/NAME``)::
 Every stage is a `leaderid train all` stage, so a point folder is a run folder that ``leaderid report``
 reads; a finished stage (``stage.json``) and a finished point (``result.json``) are never rerun, so
 the same command resumes an interrupted sweep. A result counts as finished only if it was measured
-with the sweep file's budget and ``[observe]`` table (both are written into it): change the test and
-every point is measured again, from its finished stage, without retraining. Ray runs the points
+with the sweep file's budget and ``[observe]`` table (both are written into it) and holds its stage's
+own test at n = 6 and zero-shot n = 12: change the test and every point is measured again, from its
+finished stage, without retraining (a stored result without n = 12, kept before results carried it,
+has no stage to measure from and is trained again). Ray runs the points
 (``--ray-address`` for a cluster, a local Ray by default) with one CPU and one torch thread each.
 
 ``--store DIR`` keeps the points beyond the run folders (a sweep that takes more than one session,
@@ -69,11 +71,12 @@ def _ensure_shared(base: Path, stages: tuple[str, ...], budget_name: str, seed: 
 
 
 def finished_result(path: Path, budget_name: str, observe: dict[str, Any]) -> dict[str, Any] | None:
-    """The result.json at ``path`` if it was measured with this budget and ``[observe]`` table, else None."""
+    """The result.json at ``path`` if it was measured with this budget and ``[observe]`` table and holds
+    its stage's own test (zero-shot n = 12), else None."""
     if not path.is_file():
         return None
     result = json.loads(path.read_text())
-    if result.get("budget") != budget_name or result.get("observe") != observe:
+    if result.get("budget") != budget_name or result.get("observe") != observe or not result.get("stage_eval"):
         return None
     return result
 
