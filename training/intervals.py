@@ -18,7 +18,8 @@ def mean_t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float
     from scipy import stats
 
     mean = math.fsum(values) / n
-    sd = float(stats.tstd(values))
+    # Two passes, as scipy's tstd, without its precision-loss warning on equal values (sd 0 there).
+    sd = math.sqrt(math.fsum((float(v) - mean) ** 2 for v in values) / (n - 1))
     return mean, sd, float(stats.t.ppf((1 + level) / 2, n - 1)) * (sd / math.sqrt(n))
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import re
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -225,5 +226,8 @@ def test_statistics_match_the_libraries() -> None:
     ps = [0.001, 0.2, 0.04, 0.03, 0.5]
     assert holm(ps) == pytest.approx(list(multipletests(ps, method="holm")[1]))
     assert holm([]) == []
-    same = t_interval([4.0, 4.0, 4.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # equal answers (every confidence 4) are no precision loss
+        same = t_interval([4.0, 4.0, 4.0])
+        assert t_interval([0.7] * 9).sd == 0.0
     assert (same.low, same.high, same.sd) == (4.0, 4.0, 0.0)
