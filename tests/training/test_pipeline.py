@@ -136,6 +136,30 @@ def test_skip_robust_leaves_the_stage_and_its_evaluation_out(tmp_path):
     assert not (run / "robust").exists() and (run / "cotrained" / "stage.json").is_file()
     evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
     assert sorted(evaluation) == sorted(["scripted_pd", "naive", "ours", "cotrained", "oracle"])
+    # `leaderid bundle --timing RUN`: its stage times go beside the bundled run's, its teams nowhere.
+    from training.pipeline.bundle import bundle_timing
+    from training.report.readme_blocks import _timings_block
+
+    dest = tmp_path / "bundled"
+    dest.mkdir()
+    (dest / "metrics.json").write_text(json.dumps({"budget_name": "default", "seed": 0}))
+    with pytest.raises(ValueError, match="time a chain of the bundled budget"):
+        bundle_timing(run, dest, readmes=())
+    (dest / "metrics.json").write_text(json.dumps({"budget_name": "smoke", "seed": 0}))
+    bundle_timing(run, dest, readmes=())
+    metrics = bundle_timing(run, dest, readmes=())  # the same chain timed again replaces the first
+    assert len(metrics["timing_runs"]) == 1 and sorted(dest.iterdir()) == [dest / "metrics.json"]
+    timed = metrics["timing_runs"][0]
+    assert "robust" not in timed["stages"] and timed["wall"]["processes"] == 1
+    assert timed["command"] is not None and timed["evaluation"]["naive"]["top"]["seconds"] > 0
+    bundled = {"seed": 0, "stages": {**timed["stages"], "robust": {"seconds": 7.0}}, "evaluation": {},
+               "wall": {"seconds": 9.0, "processes": 1}}
+    lines = _timings_block(metrics, bundled).splitlines()
+    assert lines[0] == "| stage | bundled run (seed 0) | seed 0, `--skip-robust` |"
+    assert [r for r in lines if r.startswith("| robust |")] == ["| robust | 7 s | — |"]
+    units = sum(row["seconds"] for by_gs in timed["evaluation"].values() for row in by_gs.values())
+    cpu = (sum(v["seconds"] for k, v in timed["stages"].items() if k != "evaluation") + units) / 60
+    assert f"| {cpu:.1f} min |" in [r for r in lines if r.startswith("| **CPU work**")][0]
 
 
 def test_resume_refuses_another_budget(tmp_path):

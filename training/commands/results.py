@@ -18,6 +18,9 @@ def bundle_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sweep", default=None, metavar="SWEEP_DIR",
                    help="a `leaderid sweep` folder whose frontier is bundled too; without RUN_DIR, the frontier is added "
                         "to the bundled set as it is (its fixed points from training/bundled/metrics.json)")
+    p.add_argument("--timing", default=None, metavar="RUN_DIR",
+                   help="another finished `train all` folder (e.g. a --skip-robust chain): record its stage times beside "
+                        "the bundled run's in metrics.json and the READMEs' timings table (its teams are not bundled)")
 
 
 def report(args: argparse.Namespace) -> int:
@@ -29,8 +32,21 @@ def report(args: argparse.Namespace) -> int:
 
 
 def bundle(args: argparse.Namespace) -> int:
-    from training.pipeline.bundle import BUNDLED, bundle_frontier, bundle_run, rerender_readmes
+    from training.pipeline.bundle import (
+        BUNDLED,
+        bundle_frontier,
+        bundle_run,
+        bundle_timing,
+        rerender_readmes,
+    )
 
+    if args.timing is not None:
+        if args.run_dir is not None or args.sweep is not None or args.readmes_only:
+            raise ValueError("--timing RUN_DIR records one chain's stage times on its own: give it without RUN_DIR, "
+                             "--sweep or --readmes-only")
+        bundle_timing(args.timing)
+        print(f"recorded the stage times of {args.timing} in {BUNDLED / 'metrics.json'}; README timings table rendered")
+        return 0
     if args.readmes_only:
         for path in rerender_readmes():
             print(f"rendered {path}")

@@ -21,7 +21,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bundle_run", "bundle_frontier", "render_readme", "bundled_metrics", "sha256", "README_FILES", "BLOCK", "ARTIFACTS"]
+__all__ = ["bundle_run", "bundle_frontier", "bundle_timing", "render_readme", "bundled_metrics", "sha256", "README_FILES",
+           "BLOCK", "ARTIFACTS"]
 
 ROOT = Path(__file__).resolve().parents[2]
 BUNDLED = Path(__file__).resolve().parents[1] / "bundled"
@@ -74,6 +75,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
         metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": sweep_results(sweep)}
     elif kept:
         metrics["frontier"] = kept
+    if (dest / "metrics.json").is_file() and "timing_runs" in bundled_metrics(dest):
+        metrics["timing_runs"] = bundled_metrics(dest)["timing_runs"]  # other chains timed (bundle --timing)
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     for readme in readmes:
         if readme.is_file():
@@ -112,6 +115,36 @@ def bundle_frontier(sweep: str | Path, dest: str | Path = BUNDLED, readmes: tupl
         report.write_text(splice_section(report.read_text(), section))
     spec = load_sweep(sweep / "sweep.toml")
     metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": results, "made_by": made_by}
+    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    for readme in readmes:
+        if readme.is_file():
+            readme.write_text(render_readme(readme.read_text(), metrics))
+    return metrics
+
+
+def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> dict[str, Any]:
+    """Record the stage times of another finished `train all` folder (a chain with other stages, e.g.
+    ``--skip-robust``) in the bundled ``metrics.json`` beside the bundled run's, and render the READMEs'
+    timings table with a column for it. Only times are kept: its teams are not bundled. A timed run
+    with the same stages as one recorded before replaces it."""
+    from training.provenance import provenance
+    from training.report.markdown import load_run
+
+    run, dest = Path(run), Path(dest)
+    info = load_run(run)
+    metrics = bundled_metrics(dest)
+    if info["budget_name"] != metrics.get("budget_name"):
+        raise ValueError(f"{run} ran budget {info['budget_name']!r}, the bundled run {metrics.get('budget_name')!r}: "
+                         "time a chain of the bundled budget")
+    made = info["stages"]["evaluation"].get("provenance") or {}
+    entry = {"run": str(run), "budget_name": info["budget_name"], "seed": info["seed"], "wall": info["wall"],
+             "stages": {k: {"seconds": v["seconds"]} for k, v in info["stages"].items()},
+             "evaluation": {m: {gs: {"seconds": row["seconds"]} for gs, row in by_gs.items() if "seconds" in row}
+                            for m, by_gs in info["evaluation"].items()},
+             "command": made.get("command"), "commit": made.get("commit"), "cpu": made.get("cpu"),
+             "made_by": provenance()}
+    kept = [t for t in metrics.get("timing_runs", []) if sorted(t["stages"]) != sorted(entry["stages"])]
+    metrics["timing_runs"] = kept + [entry]
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     for readme in readmes:
         if readme.is_file():

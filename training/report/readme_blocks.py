@@ -41,6 +41,21 @@ def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
     return head + "\n\n" + "\n".join(table) + "\n\n" + "\n".join(frontier_findings(points))
 
 
+def _timings_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
+    """The bundled run's stage times, and beside them every other chain timed with ``bundle --timing``."""
+    others = metrics.get("timing_runs", [])
+    runs = [{**run, "label": f"bundled run (seed {run['seed']})"}]
+    notes = []
+    for t in others:
+        left_out = [s for s in run["stages"] if s not in t["stages"]]
+        label = f"seed {t['seed']}" + "".join(f", `--skip-{s}`" for s in left_out)
+        runs.append({**t, "label": label})
+        cpu = t.get("cpu") or {}
+        notes.append(f"{label}: `{t.get('command')}` at commit `{(t.get('commit') or '?')[:12]}` on an "
+                     f"{cpu.get('model', '?')} ({cpu.get('torch_capability', '?')}); its teams are not bundled.")
+    return "\n".join(timings(runs) + ([""] + notes if notes else []))
+
+
 def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
     """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.pipeline.bundle``)."""
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
@@ -63,6 +78,6 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
         "comparison": "\n".join(comparison_table([run["evaluation"]])),
         "findings": "\n".join(findings([run["evaluation"]])),
         "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
-        "timings": "\n".join(timings([run])),
+        "timings": _timings_block(metrics, run),
         "frontier": _frontier_block(metrics, run) if metrics.get("frontier") else "(no sweep bundled)",
     }

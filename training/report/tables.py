@@ -163,10 +163,12 @@ def timings(runs: list[dict]) -> list[str]:
     work in minutes, its wall clock, and the CPU work divided by its processes: the least wall clock
     any schedule of that work could take."""
     stages = list(dict.fromkeys(s for r in runs for s in r["stages"]))
-    lines = ["| stage | " + " | ".join(f"seed {r['seed']}" for r in runs) + " |", "|---" * (1 + len(runs)) + "|"]
+    lines = ["| stage | " + " | ".join(r.get("label", f"seed {r['seed']}") for r in runs) + " |", "|---" * (1 + len(runs)) + "|"]
 
     def seconds(r: dict, s: str) -> str:
-        text = f"{r['stages'].get(s, {}).get('seconds', float('nan')):,.0f} s"
+        if s not in r["stages"]:
+            return "—"
+        text = f"{r['stages'][s]['seconds']:,.0f} s"
         units = _unit_seconds(r) if s == "evaluation" else []
         return text + (f" ({len(units)} units, {sum(units):,.0f} CPU-s)" if units else "")
 
