@@ -171,24 +171,27 @@ def test_resume_refuses_another_budget(tmp_path):
 
 
 @pytest.mark.slow
-def test_two_processes_share_one_pipeline_folder(tmp_path):
+@pytest.mark.parametrize("skip_robust", [False, True], ids=["all", "skip-robust"])
+def test_two_processes_share_one_pipeline_folder(tmp_path, skip_robust):
     """`leaderid train all --processes 2`: two processes on one folder split the stages (and the
     evaluation's methods) between them: every stage runs once, both processes work, and the result
-    is a complete run folder."""
+    is a complete run folder. With `--skip-robust` (issue 14's timed chain) the second process has
+    nothing to start but the evaluation, which must wait for the frozen adversary."""
     import re
     import subprocess
     import sys
 
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "app.cli", "train", "all", "--budget", "smoke", "--seed", "0", "--threads", "1",
-           "--skip-zheng", "--out", str(run), "--processes", "2"]
+           "--skip-zheng", "--out", str(run), "--processes", "2", *(["--skip-robust"] if skip_robust else [])]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     first = proc.communicate(timeout=900)[0]
     assert proc.returncode == 0, first
     worker = int(re.search(r"worker 2: pid (\d+)", first).group(1))
     outs = [first, (run / "worker-2.log").read_text()]
     assert "pipeline done" in outs[1], outs[1]
-    stages = ("naive", "adversary", "ours", "cotrained", "robust", "table", "evaluation")
+    stages = tuple(s for s in ("naive", "adversary", "ours", "cotrained", "robust", "table", "evaluation")
+                   if not (skip_robust and s == "robust"))
     pids = {s: json.loads((run / s / "stage.json").read_text())["process"] for s in stages}
     assert set(pids.values()) == {proc.pid, worker}, pids
     from training.report.markdown import load_run
@@ -197,12 +200,13 @@ def test_two_processes_share_one_pipeline_folder(tmp_path):
     assert wall["processes"] == 2 and wall["seconds"] > 0
     # The evaluation's units are (method, goal set): each measured once, into its own file.
     units = sorted(p.name for p in (run / "evaluation" / "methods").glob("*.json"))
-    assert units == sorted(f"{m}.{gs}.json" for m in ("naive", "ours", "cotrained", "robust", "scripted_pd", "oracle")
-                           for gs in ("region", "top")), units
+    methods = [m for m in ("naive", "ours", "cotrained", "robust", "scripted_pd", "oracle") if not (skip_robust and m == "robust")]
+    assert units == sorted(f"{m}.{gs}.json" for m in methods for gs in ("region", "top")), units
     for s in stages:
         starts = sum(o.count(f"] {s} ...") for o in outs)
         assert starts == 1 or (s == "evaluation" and starts == 2), (s, outs)  # the evaluation is shared
         assert not (run / s / ".claim").exists()
     evaluation = json.loads((run / "evaluation" / "stage.json").read_text())["result"]
-    assert sorted(evaluation) == sorted([m for m in METHODS if m != "zheng"] + ["oracle"])
-    assert "Robust" in write_report([run]).read_text()
+    assert sorted(evaluation) == sorted([m for m in METHODS if m != "zheng" and not (skip_robust and m == "robust")]
+                                        + ["oracle"])
+    assert ("Robust" in write_report([run]).read_text()) is not skip_robust

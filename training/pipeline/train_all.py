@@ -261,8 +261,10 @@ POLL_S = 5.0
 
 
 def _needs(stage: str, budget: Budget) -> tuple[str, ...]:
-    """Stages that must be finished before ``stage`` starts (the evaluation waits per method)."""
-    needs = {"adversary": ("naive",), "ours": ("adversary",), "cotrained": ("adversary",), "table": ("naive",)}
+    """Stages that must be finished before ``stage`` starts (the evaluation needs the frozen adversary
+    for every unit and waits per method for the rest)."""
+    needs = {"adversary": ("naive",), "ours": ("adversary",), "cotrained": ("adversary",), "table": ("naive",),
+             "evaluation": ("adversary",)}
     if stage == "robust" and (budget.robust or {}).get("init") == "naive":
         return ("naive",)
     return needs.get(stage, ())
