@@ -152,6 +152,15 @@ def test_skip_robust_leaves_the_stage_and_its_evaluation_out(tmp_path):
     timed = metrics["timing_runs"][0]
     assert "robust" not in timed["stages"] and timed["wall"]["processes"] == 1
     assert timed["command"] is not None and timed["evaluation"]["naive"]["top"]["seconds"] > 0
+    assert "same_figures" not in timed  # nothing bundled to compare with
+    # Compared with a bundled evaluation: equal figures (times aside) say so, one changed figure too.
+    same = {m: {gs: {**row, "seconds": 0.0} for gs, row in by_gs.items()} for m, by_gs in evaluation.items()}
+    (dest / "metrics.json").write_text(json.dumps({"budget_name": "smoke", "seed": 0, "evaluation": same}))
+    assert bundle_timing(run, dest, readmes=())["timing_runs"][0]["same_figures"] is True
+    same["naive"]["top"]["task"]["success_rate"] += 0.5
+    (dest / "metrics.json").write_text(json.dumps({"budget_name": "smoke", "seed": 0, "evaluation": same}))
+    metrics = bundle_timing(run, dest, readmes=())
+    assert metrics["timing_runs"][0]["same_figures"] is False
     bundled = {"seed": 0, "stages": {**timed["stages"], "robust": {"seconds": 7.0}}, "evaluation": {},
                "wall": {"seconds": 9.0, "processes": 1}}
     lines = _timings_block(metrics, bundled).splitlines()

@@ -136,13 +136,20 @@ def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Pa
     if info["budget_name"] != metrics.get("budget_name"):
         raise ValueError(f"{run} ran budget {info['budget_name']!r}, the bundled run {metrics.get('budget_name')!r}: "
                          "time a chain of the bundled budget")
-    made = info["stages"]["evaluation"].get("provenance") or {}
+    # The command typed: with --processes P its second process runs a command of its own (without
+    # --processes), so take the stage provenance that names --processes where there is one.
+    made = [v.get("provenance") or {} for v in info["stages"].values()]
+    made = next((m for m in made if "--processes" in (m.get("command") or "")), made[-1])
     entry = {"run": str(run), "budget_name": info["budget_name"], "seed": info["seed"], "wall": info["wall"],
              "stages": {k: {"seconds": v["seconds"]} for k, v in info["stages"].items()},
              "evaluation": {m: {gs: {"seconds": row["seconds"]} for gs, row in by_gs.items() if "seconds" in row}
                             for m, by_gs in info["evaluation"].items()},
              "command": made.get("command"), "commit": made.get("commit"), "cpu": made.get("cpu"),
              "made_by": provenance()}
+    if "evaluation" in metrics:  # do its figures equal the bundled run's where both measured a method?
+        shared = [(m, gs) for m in info["evaluation"] for gs in info["evaluation"][m] if gs in metrics["evaluation"].get(m, {})]
+        entry["same_figures"] = bool(shared) and all(
+            _figures(info["evaluation"][m][gs]) == _figures(metrics["evaluation"][m][gs]) for m, gs in shared)
     kept = [t for t in metrics.get("timing_runs", []) if sorted(t["stages"]) != sorted(entry["stages"])]
     metrics["timing_runs"] = kept + [entry]
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
@@ -150,6 +157,13 @@ def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Pa
         if readme.is_file():
             readme.write_text(render_readme(readme.read_text(), metrics))
     return metrics
+
+
+def _figures(row: Any) -> Any:
+    """An evaluation row without what differs between two runs of the same teams (times, paths)."""
+    if isinstance(row, dict):
+        return {k: _figures(v) for k, v in row.items() if k not in ("seconds", "train_seconds", "controller")}
+    return row
 
 
 def splice_section(text: str, section: str) -> str:

@@ -51,8 +51,10 @@ def _timings_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
         label = f"seed {t['seed']}" + "".join(f", `--skip-{s}`" for s in left_out)
         runs.append({**t, "label": label})
         cpu = t.get("cpu") or {}
+        same = {True: "every figure of its evaluation equals the bundled run's", False: "its figures differ from the "
+                "bundled run's"}.get(t.get("same_figures"), "its figures were not compared")
         notes.append(f"{label}: `{t.get('command')}` at commit `{(t.get('commit') or '?')[:12]}` on an "
-                     f"{cpu.get('model', '?')} ({cpu.get('torch_capability', '?')}); its teams are not bundled.")
+                     f"{cpu.get('model', '?')} ({cpu.get('torch_capability', '?')}); its teams are not bundled; {same}.")
     return "\n".join(timings(runs) + ([""] + notes if notes else []))
 
 
