@@ -80,6 +80,12 @@ def zero_shot_n12(point: dict[str, Any], gs: str) -> float | None:
     return None if row is None else row.get("success_rate")
 
 
+def _partial_cell(values: list[float | None]) -> str:
+    """``cell``, saying over how many of the seeds when some have no value (points kept from before)."""
+    have = sum(v is not None for v in values)
+    return cell(values) + (f" ({have} of {len(values)} seeds)" if 0 < have < len(values) else "")
+
+
 def _observer_cells(obs: list[dict[str, Any]]) -> list[str]:
     """Fresh Scalable-LSTM, fresh SetObserver, the better of them, SetObserver at step 20."""
     return [cell([o.get("scalable_lstm", {}).get("accuracy") for o in obs]),
@@ -103,7 +109,7 @@ def frontier_table(results: list[dict[str, Any]], evals: list[dict]) -> list[str
                 continue
             lines.append("| " + " | ".join([
                 NAMES[method], settings, GOAL_SETS[gs], ", ".join(str(r["seed"]) for r in here),
-                cell([g["task"]["success_rate"] for g in got]), cell([zero_shot_n12(r, gs) for r in here]),
+                cell([g["task"]["success_rate"] for g in got]), _partial_cell([zero_shot_n12(r, gs) for r in here]),
                 *_observer_cells([g["observe"]["observers"] for g in got]),
                 cell([(r.get("training_observers") or {}).get("set_observer") for r in here])]) + " |")
     for m in (m for m in methods_in(evals) if m not in SWEPT):
