@@ -207,6 +207,10 @@ def test_two_processes_share_one_pipeline_folder(tmp_path, skip_robust):
 
     wall = load_run(run)["wall"]  # the README's wall-clock row: both processes, a positive time
     assert wall["processes"] == 2 and wall["seconds"] > 0
+    import shutil
+
+    shutil.copytree(run, tmp_path / "copy", copy_function=shutil.copy)  # new file times, as `cp -r` gives
+    assert load_run(tmp_path / "copy")["wall"] == wall
     # The evaluation's units are (method, goal set): each measured once, into its own file.
     units = sorted(p.name for p in (run / "evaluation" / "methods").glob("*.json"))
     methods = [m for m in ("naive", "ours", "cotrained", "robust", "scripted_pd", "oracle") if not (skip_robust and m == "robust")]

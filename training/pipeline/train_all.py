@@ -109,7 +109,7 @@ def _done(stage_dir: Path) -> dict[str, Any] | None:
 def _finish(stage_dir: Path, info: dict[str, Any]) -> dict[str, Any]:
     from training.provenance import provenance
 
-    info = {**info, "process": os.getpid(), "provenance": provenance()}
+    info = {**info, "process": os.getpid(), "finished_at": time.time(), "provenance": provenance()}
     stage_dir.mkdir(parents=True, exist_ok=True)
     (stage_dir / "stage.json").write_text(json.dumps(info, indent=2, default=float))
     return info
@@ -324,7 +324,9 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     budget = BUDGETS[budget_name]
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
-    meta = {"budget_name": budget_name, "budget": asdict(budget), "seed": seed}
+    # started_at: the wall clock's start (the report's wall-clock row), written by every start, so
+    # that copying the folder, which resets file times, keeps it.
+    meta = {"budget_name": budget_name, "budget": asdict(budget), "seed": seed, "started_at": time.time()}
     old = run / "pipeline.json"
     if old.is_file():
         prev = json.loads(old.read_text())

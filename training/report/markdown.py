@@ -58,9 +58,11 @@ def load_run(run: Path) -> dict[str, Any]:
             stages[name] = {"seconds": infos[name]["seconds"], "provenance": infos[name].get("provenance")}
     table = run / "table" / "summary.json"
     # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
-    # evaluation, and how many processes shared the stages.
+    # evaluation, and how many processes shared the stages; runs made before the times were written
+    # into the files have only the files' modification times (which a copy without -a resets).
     processes = {info.get("process") for info in infos.values()}
-    wall = marker.stat().st_mtime - (run / "pipeline.json").stat().st_mtime
+    started = pipeline.get("started_at", (run / "pipeline.json").stat().st_mtime)
+    wall = infos["evaluation"].get("finished_at", marker.stat().st_mtime) - started
     # Checkpoint selection of each PPO stage (``training.team.ppo``): runs trained before it have none.
     selection = {name: infos[name]["result"]["metrics"]["selection"] for name in ("naive", "ours", "cotrained", "robust")
                  if "selection" in infos.get(name, {}).get("result", {}).get("metrics", {})}
