@@ -43,7 +43,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     dest = Path(dest)
     info = load_run(run)
     # Without a sweep folder, the frontier bundled before is kept: its points with this run's methods.
-    kept = bundled_metrics(dest).get("frontier") if sweep is None and (dest / "metrics.json").is_file() else None
+    before = bundled_metrics(dest) if (dest / "metrics.json").is_file() else {}
+    kept = before.get("frontier") if sweep is None else None
     missing = [src for src in ARTIFACTS.values() if not (run / src).is_file()]
     if missing:
         raise ValueError(f"{run} is not a finished `leaderid train all` folder: missing {', '.join(missing)}")
@@ -75,12 +76,9 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
         metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": sweep_results(sweep)}
     elif kept:
         metrics["frontier"] = kept
-    if (dest / "metrics.json").is_file() and "timing_runs" in bundled_metrics(dest):
-        metrics["timing_runs"] = bundled_metrics(dest)["timing_runs"]  # other chains timed (bundle --timing)
-    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
-    for readme in readmes:
-        if readme.is_file():
-            readme.write_text(render_readme(readme.read_text(), metrics))
+    if "timing_runs" in before:
+        metrics["timing_runs"] = before["timing_runs"]  # other chains timed (bundle --timing)
+    _save(metrics, dest, readmes)
     return metrics
 
 
@@ -115,10 +113,7 @@ def bundle_frontier(sweep: str | Path, dest: str | Path = BUNDLED, readmes: tupl
         report.write_text(splice_section(report.read_text(), section))
     spec = load_sweep(sweep / "sweep.toml")
     metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": results, "made_by": made_by}
-    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
-    for readme in readmes:
-        if readme.is_file():
-            readme.write_text(render_readme(readme.read_text(), metrics))
+    _save(metrics, dest, readmes)
     return metrics
 
 
@@ -152,10 +147,7 @@ def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Pa
             _figures(info["evaluation"][m][gs]) == _figures(metrics["evaluation"][m][gs]) for m, gs in shared)
     kept = [t for t in metrics.get("timing_runs", []) if sorted(t["stages"]) != sorted(entry["stages"])]
     metrics["timing_runs"] = kept + [entry]
-    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
-    for readme in readmes:
-        if readme.is_file():
-            readme.write_text(render_readme(readme.read_text(), metrics))
+    _save(metrics, dest, readmes)
     return metrics
 
 
@@ -193,6 +185,14 @@ def render_readme(text: str, metrics: dict[str, Any]) -> str:
         return match.group(1) + blocks[name] + match.group(4)
 
     return BLOCK.sub(sub, text)
+
+
+def _save(metrics: dict[str, Any], dest: Path, readmes: tuple[Path, ...]) -> None:
+    """Write ``metrics.json`` and render the READMEs' generated blocks from it."""
+    (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    for readme in readmes:
+        if readme.is_file():
+            readme.write_text(render_readme(readme.read_text(), metrics))
 
 
 def rerender_readmes(dest: Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> list[Path]:
