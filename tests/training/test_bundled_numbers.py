@@ -57,12 +57,32 @@ def test_timings_count_the_evaluation_units_every_process_ran():
     from training.report.tables import timings
 
     run = {"seed": 0, "stages": {"naive": {"seconds": 600.0}, "evaluation": {"seconds": 300.0}},
-           "evaluation": {"naive": {"top": {"seconds": 250.0}, "region": {"seconds": 350.0}}},
+           "evaluation": {"naive": {"top": {"seconds": 250.0, "observe": {"set_observer": {"train_seconds": 200.0}}},
+                                    "region": {"seconds": 350.0, "observe": {"set_observer": {"train_seconds": 90.0}}}}},
            "wall": {"seconds": 1200.0, "processes": 2}}
     lines = timings([run])
     assert "| evaluation | 300 s (2 units, 600 CPU-s) |" in lines
+    assert lines[lines.index("| evaluation | 300 s (2 units, 600 CPU-s) |") + 1].endswith(
+        "| 250–350 s (SetObserver 90–200 s) |")
     assert "| **CPU work** (the stages, the evaluation's units summed) | 20.0 min |" in lines
     assert lines[-1].endswith("20.0 min, 2 process(es); CPU work / processes 10.0 min |")
     # A run whose units did not record their seconds counts the evaluation stage's.
     del run["evaluation"]["naive"]["top"]["seconds"], run["evaluation"]["naive"]["region"]["seconds"]
     assert "| **CPU work** (the stages, the evaluation's units summed) | 15.0 min |" in timings([run])
+
+
+def test_a_timed_chain_is_compared_again_with_the_figures_bundled_later():
+    """``bundle RUN`` after ``bundle --timing``: each timed chain's ``same_figures`` is recomputed
+    against the newly bundled evaluation, from the digests the entry keeps."""
+    from training.pipeline.bundle import _compare, _digest
+
+    row = {"task": {"success_rate": 0.9}, "seconds": 12.0}
+    evaluation = {"naive": {"top": row}}
+    entry = _compare({"figures": {"naive": {"top": _digest({**row, "seconds": 99.0})}}}, evaluation)
+    assert entry["same_figures"] is True  # times differ, figures do not
+    changed = {"naive": {"top": {**row, "task": {"success_rate": 0.8}}}}
+    assert _compare(entry, changed)["same_figures"] is False
+    # An entry recorded before the digests keeps its verdict only while the bundled figures stay the same.
+    legacy = {"same_figures": True}
+    assert _compare(legacy, evaluation, before={"naive": {"top": {**row, "seconds": 1.0}}})["same_figures"] is True
+    assert "same_figures" not in _compare(legacy, changed, before=evaluation)

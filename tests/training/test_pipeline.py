@@ -152,6 +152,8 @@ def test_skip_robust_leaves_the_stage_and_its_evaluation_out(tmp_path):
     timed = metrics["timing_runs"][0]
     assert "robust" not in timed["stages"] and timed["wall"]["processes"] == 1
     assert timed["command"] is not None and timed["evaluation"]["naive"]["top"]["seconds"] > 0
+    # The fresh SetObserver's training seconds travel too: the timings table prints their range.
+    assert timed["evaluation"]["naive"]["top"]["observe"]["set_observer"]["train_seconds"] > 0
     assert "same_figures" not in timed  # nothing bundled to compare with
     # Compared with a bundled evaluation: equal figures (times aside) say so, one changed figure too.
     same = {m: {gs: {**row, "seconds": 0.0} for gs, row in by_gs.items()} for m, by_gs in evaluation.items()}

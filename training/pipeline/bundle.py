@@ -15,6 +15,7 @@ A generated block in a README looks like::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import shutil
@@ -76,8 +77,9 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
         metrics["frontier"] = {"sweep": str(sweep), "sweep_file": spec.source, "results": sweep_results(sweep)}
     elif kept:
         metrics["frontier"] = kept
-    if "timing_runs" in before:
-        metrics["timing_runs"] = before["timing_runs"]  # other chains timed (bundle --timing)
+    if "timing_runs" in before:  # other chains timed (bundle --timing), compared with this run's figures
+        metrics["timing_runs"] = [_compare(t, metrics["evaluation"], before.get("evaluation"))
+                                  for t in before["timing_runs"]]
     _save(metrics, dest, readmes)
     return metrics
 
@@ -137,18 +139,44 @@ def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Pa
     made = next((m for m in made if "--processes" in (m.get("command") or "")), made[-1])
     entry = {"run": str(run), "budget_name": info["budget_name"], "seed": info["seed"], "wall": info["wall"],
              "stages": {k: {"seconds": v["seconds"]} for k, v in info["stages"].items()},
-             "evaluation": {m: {gs: {"seconds": row["seconds"]} for gs, row in by_gs.items() if "seconds" in row}
+             "evaluation": {m: {gs: _unit_times(row) for gs, row in by_gs.items() if "seconds" in row}
                             for m, by_gs in info["evaluation"].items()},
              "command": made.get("command"), "commit": made.get("commit"), "cpu": made.get("cpu"),
+             "figures": {m: {gs: _digest(row) for gs, row in by_gs.items()} for m, by_gs in info["evaluation"].items()},
              "made_by": provenance()}
-    if "evaluation" in metrics:  # do its figures equal the bundled run's where both measured a method?
-        shared = [(m, gs) for m in info["evaluation"] for gs in info["evaluation"][m] if gs in metrics["evaluation"].get(m, {})]
-        entry["same_figures"] = bool(shared) and all(
-            _figures(info["evaluation"][m][gs]) == _figures(metrics["evaluation"][m][gs]) for m, gs in shared)
+    entry = _compare(entry, metrics.get("evaluation"))
     kept = [t for t in metrics.get("timing_runs", []) if sorted(t["stages"]) != sorted(entry["stages"])]
     metrics["timing_runs"] = kept + [entry]
     _save(metrics, dest, readmes)
     return metrics
+
+
+def _unit_times(row: dict) -> dict:
+    """An evaluation unit's seconds, and its fresh observers' training seconds (the timings table's ranges)."""
+    observe = {o: {"train_seconds": v["train_seconds"]} for o, v in row.get("observe", {}).items() if "train_seconds" in v}
+    return {"seconds": row["seconds"], **({"observe": observe} if observe else {})}
+
+
+def _digest(row: dict) -> str:
+    """A digest of an evaluation row's figures (times and paths left out)."""
+    return hashlib.sha256(json.dumps(_figures(row), sort_keys=True).encode()).hexdigest()
+
+
+def _compare(entry: dict, evaluation: dict | None, before: dict | None = None) -> dict:
+    """A timed chain's entry with ``same_figures``: whether every figure of its evaluation equals the
+    bundled ``evaluation``'s where both measured a method on a goal set. An entry recorded without its
+    digests keeps its verdict only while the bundled figures are those it was compared with (``before``)."""
+    verdict = entry.get("same_figures")
+    entry = {k: v for k, v in entry.items() if k != "same_figures"}
+    if evaluation is None:
+        return entry
+    if "figures" in entry:
+        shared = [(m, gs) for m in entry["figures"] for gs in entry["figures"][m] if gs in evaluation.get(m, {})]
+        return {**entry, "same_figures": bool(shared) and all(
+            entry["figures"][m][gs] == _digest(evaluation[m][gs]) for m, gs in shared)}
+    if verdict is not None and before is not None and _figures(before) == _figures(evaluation):
+        return {**entry, "same_figures": verdict}
+    return entry  # not compared with these figures
 
 
 def _figures(row: Any) -> Any:

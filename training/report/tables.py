@@ -172,8 +172,19 @@ def timings(runs: list[dict]) -> list[str]:
         units = _unit_seconds(r) if s == "evaluation" else []
         return text + (f" ({len(units)} units, {sum(units):,.0f} CPU-s)" if units else "")
 
+    def unit_range(r: dict) -> str:
+        units = _unit_seconds(r)
+        fits = [row["observe"]["set_observer"]["train_seconds"] for by_gs in r.get("evaluation", {}).values()
+                for row in by_gs.values() if "train_seconds" in row.get("observe", {}).get("set_observer", {})]
+        if not units:
+            return "—"
+        return f"{min(units):,.0f}–{max(units):,.0f} s" + (f" (SetObserver {min(fits):,.0f}–{max(fits):,.0f} s)" if fits else "")
+
     for s in stages:
         lines.append(f"| {s} | " + " | ".join(seconds(r, s) for r in runs) + " |")
+        if s == "evaluation" and any(_unit_seconds(r) for r in runs):
+            lines.append("| an evaluation unit (shortest–longest; of it, training the fresh SetObserver) | "
+                         + " | ".join(unit_range(r) for r in runs) + " |")
     lines.append("| **CPU work** (the stages, the evaluation's units summed) | "
                  + " | ".join(f"{_cpu_seconds(r) / 60:.1f} min" for r in runs) + " |")
     if all("wall" in r for r in runs):  # runs bundled before the wall clock was recorded have none
