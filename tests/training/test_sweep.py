@@ -201,6 +201,12 @@ def test_frontier_findings_judge_the_targets_on_seed_means_and_each_seed():
     assert "least often: Robust (hiding_weight=3.0), 0.460 / 0.460 (success 0.950 / 0.920; 3 seeds)" in text
     assert "Robust (hiding_weight=3.0): the SetObserver it trained against found its leader 0.300" in text
     assert "Naive MARL 2 of 3 (seeds 0, 2), 1 with n = 12 as well (seed 0)" in text
+    assert "overlaps" not in text  # Naive MARL's 0.99 lies far outside the best setting's interval
+    # A setting whose seeds' interval overlaps the best one's on each goal set is named beside it.
+    close = results + [point("robust", {"hiding_weight": 10.0}, s, (0.95, 0.95), 0.47 + 0.01 * s) for s in range(3)]
+    assert ("least often: Robust (hiding_weight=3.0), 0.460 / 0.460 (success 0.950 / 0.920; 3 seeds).\n  Its seeds' "
+            "95 % interval of that figure overlaps, on each goal set, that of: Robust (hiding_weight=10.0).") in \
+        "\n".join(frontier_findings(close))
     results[0]["goal_sets"]["top"]["observe"]["observers"]["set_observer"]["accuracy"] = 0.7  # mean now above 0.5
     assert "met by no setting" in "\n".join(frontier_findings(results))
     assert frontier_findings([{**results[0], "goal_sets": {"top": results[0]["goal_sets"]["top"]}}]) == []  # one goal set

@@ -145,6 +145,19 @@ def _seeds(points: list[dict[str, Any]]) -> str:
     return f" (seed{'s' if len(points) > 1 else ''} {', '.join(str(p['seed']) for p in points)})"
 
 
+def _overlap(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two settings' seed intervals (95 % t) of the better fresh observer's accuracy overlap
+    on every goal set; a setting with one seed has no interval and is never called close."""
+    if len(a["points"]) < 2 or len(b["points"]) < 2:
+        return False
+    for gs in GOAL_SETS:
+        (ma, ha), (mb, hb) = (ci95([_best_observer(p["goal_sets"][gs]["observe"]["observers"]) for p in x["points"]])
+                              for x in (a, b))
+        if abs(ma - mb) > ha + hb:
+            return False
+    return True
+
+
 def frontier_findings(results: list[dict[str, Any]]) -> list[str]:
     """What the frontier's learned settings say about the targets, computed from their points (means
     over seeds; goal sets in the order paper's region / goal at top): which settings meet issue 15's
@@ -175,6 +188,10 @@ def frontier_findings(results: list[dict[str, Any]]) -> list[str]:
         lines.append(f"- Of the settings with success at least {SUCCESS_TARGET} on each goal set, the one whose leader the "
                      f"better fresh observer finds least often: {r['label']}, {_pair(r['best'])} (success "
                      f"{_pair(r['success'])}; {n} seed{'s' if n > 1 else ''}).")
+        close = [o["label"] for o in keep if o is not r and _overlap(o, r)]
+        if close:
+            lines.append(f"  Its seeds' 95 % interval of that figure overlaps, on each goal set, that of: "
+                         f"{', '.join(close)}.")
     for r in rows:
         if r["own"] is not None:
             lines.append(f"- {r['label']}: the SetObserver it trained against found its leader {r['own']:.3f} of the time at "
