@@ -254,10 +254,10 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
         axes[0][col].set_xlim(0, 1.02)
         axes[0][col].set_ylim(0, 1.02)
         axes[0][col].set_title(f"Hiding–task frontier ({GOAL_SETS[gs]})")
-        if learned:  # the lower panel: the learned methods' range (the fixed points inside it show)
-            xs = [p[0] - p[2] for p in learned] + [p[0] + p[2] for p in learned]
-            ys = [p[1] - p[3] for p in learned] + [p[1] + p[3] for p in learned]
-            pad_x, pad_y = max(0.01, 0.1 * (max(xs) - min(xs))), max(0.01, 0.1 * (max(ys) - min(ys)))
+        if learned:  # the lower panel: the range of the learned methods' means (the fixed points inside
+            # it show; an interval wider than the panel runs off its edge rather than squeezing the rest)
+            xs, ys = [p[0] for p in learned], [p[1] for p in learned]
+            pad_x, pad_y = max(0.01, 0.25 * (max(xs) - min(xs))), max(0.01, 0.25 * (max(ys) - min(ys)))
             axes[1][col].set_xlim(max(0.0, min(xs) - pad_x), min(1.02, max(xs) + pad_x))
             axes[1][col].set_ylim(max(0.0, min(ys) - pad_y), min(1.02, max(ys) + pad_y))
         axes[1][col].set_title(f"the learned methods close up ({GOAL_SETS[gs]})")
