@@ -207,6 +207,11 @@ def test_frontier_findings_judge_the_targets_on_seed_means_and_each_seed():
     assert ("least often: Robust (hiding_weight=3.0), 0.460 / 0.460 (success 0.950 / 0.920; 3 seeds).\n  Its seeds' "
             "95 % interval of that figure overlaps, on each goal set, that of: Robust (hiding_weight=10.0).") in \
         "\n".join(frontier_findings(close))
+    # A setting with fewer seeds than the rest is not ranked, however low its one seed's figure.
+    partial = results + [point("robust", {"hiding_weight": 1.0}, 0, (0.95, 0.95), 0.3)]
+    text = "\n".join(frontier_findings(partial))
+    assert "least often: Robust (hiding_weight=3.0), 0.460 / 0.460" in text
+    assert "Not ranked until they have 3 seeds: Robust (hiding_weight=1.0) 0.300 / 0.300 (1 seed)." in text
     results[0]["goal_sets"]["top"]["observe"]["observers"]["set_observer"]["accuracy"] = 0.7  # mean now above 0.5
     assert "met by no setting" in "\n".join(frontier_findings(results))
     assert frontier_findings([{**results[0], "goal_sets": {"top": results[0]["goal_sets"]["top"]}}]) == []  # one goal set

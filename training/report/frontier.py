@@ -182,7 +182,10 @@ def frontier_findings(results: list[dict[str, Any]]) -> list[str]:
     lines = [f"- Issue 15's target (both fresh observers at most {OBSERVER_TARGET} at the final step, success at least "
              f"{SUCCESS_TARGET}, on each goal set, means over seeds): met by {', '.join(met) if met else 'no setting'}."]
     keep = [r for r in rows if all(r["success"][gs] >= SUCCESS_TARGET for gs in GOAL_SETS)]
-    if keep:
+    if keep:  # ranked among the settings with the most seeds: a setting still missing seeds is named apart
+        most = max(len(r["points"]) for r in keep)
+        partial = [o for o in keep if len(o["points"]) < most]
+        keep = [o for o in keep if len(o["points"]) == most]
         r = min(keep, key=lambda r: max(r["best"].values()))
         n = len(r["points"])
         lines.append(f"- Of the settings with success at least {SUCCESS_TARGET} on each goal set, the one whose leader the "
@@ -192,6 +195,10 @@ def frontier_findings(results: list[dict[str, Any]]) -> list[str]:
         if close:
             lines.append(f"  Its seeds' 95 % interval of that figure overlaps, on each goal set, that of: "
                          f"{', '.join(close)}.")
+        if partial:
+            lines.append(f"  Not ranked until they have {most} seeds: " + "; ".join(
+                f"{o['label']} {_pair(o['best'])} ({len(o['points'])} seed{'s' if len(o['points']) > 1 else ''})"
+                for o in partial) + ".")
     for r in rows:
         if r["own"] is not None:
             lines.append(f"- {r['label']}: the SetObserver it trained against found its leader {r['own']:.3f} of the time at "
