@@ -5,7 +5,13 @@ import json
 
 import pytest
 
-from training.pipeline.sweep import finished_result, load_sweep, run_sweep, sweep_results
+from training.pipeline.sweep import (
+    finished_result,
+    load_sweep,
+    run_sweep,
+    select_points,
+    sweep_results,
+)
 
 SMOKE = """
 name = "smoke"
@@ -62,6 +68,11 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
     sweep_file = tmp_path / "smoke.toml"
     sweep_file.write_text(SMOKE)
     out, store = tmp_path / "sweep", tmp_path / "store"
+    try:  # a run limited to one point takes the first in the file's order and leaves the other unfinished
+        run_sweep(sweep_file, out, num_cpus=2, threads=1, store=store, max_points=1)
+    finally:
+        ray.shutdown()
+    assert [r["method"] for r in sweep_results(out)] == ["naive"] and len(list(store.glob("points/*/result.json"))) == 1
     try:
         run_sweep(sweep_file, out, num_cpus=2, threads=1, store=store)
     finally:
@@ -114,6 +125,29 @@ def test_two_point_smoke_sweep_on_local_ray_resumes(tmp_path):
     assert {r["label"] for r in sweep_results(store)} == {r["label"] for r in results.values()}
     stored = json.loads((store / "points" / results["robust"]["label"] / "result.json").read_text())
     assert stored["budget"] == "smoke" and stored["trained_by"]["commit"] and stored["measured_by"]["command"]
+
+
+def test_a_run_can_take_only_some_unfinished_points(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('budget = "smoke"\nseeds = [0, 1, 2]\n[[points]]\nmethod = "naive"\n[[points]]\nmethod = "robust"\n'
+                    'hiding_weight = [3.0, 10.0]\n')
+    points = load_sweep(path).points
+    labels = lambda ps: [p.label for p in ps]  # noqa: E731
+    assert labels(select_points(points)) == labels(points)
+    assert labels(select_points(points, ["robust_*__seed2"])) == ["robust_hiding_weight=3__seed2", "robust_hiding_weight=10__seed2"]
+    assert labels(select_points(points, ["naive__seed0", "*=10__seed1"])) == ["naive__seed0", "robust_hiding_weight=10__seed1"]
+    assert labels(select_points(points, max_points=2)) == labels(points)[:2]
+    assert labels(select_points(points, ["robust_*"], max_points=1)) == ["robust_hiding_weight=3__seed0"]
+    with pytest.raises(ValueError, match="matches no point of the sweep; its labels are e.g. naive__seed0"):
+        select_points(points, ["robust_hiding_weight=30*"])
+    with pytest.raises(ValueError, match="at least 1"):
+        select_points(points, max_points=0)
+    # A pattern that matches nothing, or no points at all, fails before the sweep writes anything.
+    with pytest.raises(ValueError, match="matches no point"):
+        run_sweep(path, tmp_path / "out", only=["nothing"])
+    with pytest.raises(ValueError, match="at least 1"):
+        run_sweep(path, tmp_path / "out", max_points=0)
+    assert not (tmp_path / "out").exists()
 
 
 def test_points_start_in_the_sweep_files_order_with_their_shared_stages_just_before():

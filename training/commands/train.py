@@ -136,6 +136,12 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store", default=None, metavar="DIR",
                    help="keep every finished point's result in DIR (a folder to commit) and skip the points it holds; "
                         "the frontier's is training/sweeps/results/frontier")
+    p.add_argument("--only", action="append", default=None, metavar="PATTERN",
+                   help="run only the unfinished points whose label matches this shell pattern, e.g. 'robust_*__seed2' "
+                        "(repeatable; the labels are the run folders' names under OUT/points)")
+    p.add_argument("--max-points", type=int, default=None, metavar="K",
+                   help="run at most K unfinished points (in the sweep file's order) and stop; the rest wait for the "
+                        "next run (a session that cannot fit them all)")
 
 
 def _ppo_config(args: argparse.Namespace) -> PPOConfig:
@@ -271,6 +277,7 @@ def train_all(args: argparse.Namespace) -> int:
 def sweep(args: argparse.Namespace) -> int:
     from training.pipeline.sweep import run_sweep
 
-    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads, store=args.store)
+    out = run_sweep(args.sweep_file, args.out, args.ray_address, args.num_cpus, args.threads, store=args.store,
+                    only=args.only, max_points=args.max_points)
     print(f"sweep done: {out}\nnext: leaderid report RUN_DIR --sweep {args.store or out}")
     return 0

@@ -39,10 +39,14 @@ with the sweep file as ``DIR/sweep.toml``, and a point whose result is in the st
 ``[observe]``) is not run again. ``DIR`` is laid out as a sweep folder, so ``leaderid report --sweep DIR``
 and ``leaderid bundle --sweep DIR`` read it; the frontier's store is committed
 (``training/sweeps/results/frontier``).
+
+``--only PATTERN`` and ``--max-points K`` (``select_points``) run only some of the unfinished points,
+in the sweep file's order; the rest stay unfinished for the next run.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import os
 import time
@@ -52,7 +56,7 @@ from typing import Any
 from training.pipeline.sweep_file import SWEEP_METHODS, Point, SweepSpec, load_sweep, parse_sweep
 
 __all__ = ["SweepSpec", "Point", "load_sweep", "parse_sweep", "run_point", "run_sweep", "sweep_results", "finished_result",
-           "next_task", "SWEEP_METHODS"]
+           "next_task", "select_points", "SWEEP_METHODS"]
 
 # ------------------------------------------------------------------------------------------ one point
 
@@ -171,13 +175,32 @@ def _write_result(folder: Path, result: dict[str, Any]) -> None:
     path.write_text(json.dumps(result, indent=2))
 
 
+def select_points(points: list[Point], only: list[str] | None = None, max_points: int | None = None) -> list[Point]:
+    """The unfinished points this run takes: those whose label matches one of ``only`` (shell patterns,
+    e.g. ``robust_*__seed2``; None: all), at most ``max_points`` of them (None: all), in the sweep
+    file's order. A pattern that matches no point of the sweep is an error (a typo would otherwise run nothing)."""
+    if max_points is not None and max_points < 1:
+        raise ValueError(f"--max-points must be at least 1, got {max_points}")
+    if only:
+        for pattern in only:
+            if not any(fnmatch.fnmatchcase(p.label, pattern) for p in points):
+                raise ValueError(f"--only {pattern!r} matches no point of the sweep; its labels are e.g. "
+                                 f"{', '.join(p.label for p in points[:3])} (shell patterns: * and ?)")
+        points = [p for p in points if any(fnmatch.fnmatchcase(p.label, pattern) for pattern in only)]
+    return points if max_points is None else points[:max_points]
+
+
 def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str | None = None,
-              num_cpus: int | None = None, threads: int = 1, store: str | Path | None = None) -> Path:
+              num_cpus: int | None = None, threads: int = 1, store: str | Path | None = None,
+              only: list[str] | None = None, max_points: int | None = None) -> Path:
     """Run every unfinished point of a sweep file through Ray; returns the sweep folder.
 
     ``store``: a folder that keeps every finished point's result (see the module's docstring).
+    ``only``, ``max_points``: run only the unfinished points that match, at most this many of them
+    (``select_points``); the others stay unfinished for a later run (a session that cannot fit them all).
     """
     spec = load_sweep(path)
+    select_points(spec.points, only, max_points)  # bad selection fails before anything is written
     out = Path(out) if out is not None else Path("runs") / "sweeps" / spec.name
     out.mkdir(parents=True, exist_ok=True)
     old = out / "sweep.toml"
@@ -197,9 +220,12 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
                 done[label], stored = kept, stored + 1
             elif result is not None and kept is None:  # finished in the run folder but not yet kept
                 _write_result(store, result)
-    todo = [p for p in spec.points if done[p.label] is None]
-    print(f"sweep {spec.name}: {len(spec.points)} points, {len(spec.points) - len(todo)} already done"
-          + (f" ({stored} from the store {store})" if stored else ""), flush=True)
+    unfinished = [p for p in spec.points if done[p.label] is None]
+    todo = select_points(unfinished, only, max_points) if unfinished else []
+    print(f"sweep {spec.name}: {len(spec.points)} points, {len(spec.points) - len(unfinished)} already done"
+          + (f" ({stored} from the store {store})" if stored else "")
+          + (f"; this run takes {len(todo)} of the {len(unfinished)} unfinished: {', '.join(p.label for p in todo)}"
+             if len(todo) < len(unfinished) else ""), flush=True)
     if not todo:
         return out
     try:
@@ -257,6 +283,9 @@ def run_sweep(path: str | Path, out: str | Path | None = None, ray_address: str 
             bar.update(1)
     if failures:
         raise RuntimeError("some points failed (the rest are saved; run the command again to retry them):\n" + "\n".join(failures))
+    if len(todo) < len(unfinished):
+        print(f"sweep {spec.name}: {len(unfinished) - len(todo)} points left unfinished (--only / --max-points); "
+              "the same command without them runs them", flush=True)
     return out
 
 
