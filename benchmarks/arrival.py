@@ -8,7 +8,10 @@ last column is the comparison table's success (zero-shot n = 12 column for ``--n
 success test is the one the tables use (``sim.scenario.team_success``) at each step. Also per goal
 set: the leader's and the farthest follower's distance from the goal at the last step, and the
 followers' lag: their mean distance from the goal minus the leader's, after 10, 20 and 30 steps (a
-team whose followers wait to see where the leader goes).
+team whose followers wait to see where the leader goes); and which half of the success test the last
+step fails: the team's centroid off the goal (its mean distance, and the share beyond
+``centroid_radius``) or some agent beyond ``agent_radius_n`` (a team that stopped together, but beside
+the goal, fails the first; a straggler the second).
 """
 
 from __future__ import annotations
@@ -56,12 +59,16 @@ def main() -> None:
             follower[e, ep.leader] = False
             lead = d[e, :, ep.leader]  # (E, T+1)
             lag = (d.sum(-1) - lead) / (ep.n_agents - 1) - lead
+            centroid = np.linalg.norm(pos[:, -1].mean(1) - goal, axis=-1)  # (E,)
             rows.append({
                 "controller": name, "goal_set": gs, "episodes": int(ep.n_episodes), "steps": ok.shape[1],
                 "success_by_step": {str(s): float(ok[:, s - 1].mean()) for s in STEPS if s <= ok.shape[1]},
                 "leader_final_distance": float(dist[e, ep.leader].mean()),
                 "farthest_follower_final_distance": float(np.where(follower, dist, 0.0).max(1).mean()),
                 "followers_lag": {str(t): float(lag[:, t].mean()) for t in LAG_STEPS},
+                "centroid_final_distance": float(centroid.mean()),
+                "fails_centroid": float((centroid >= cfg.centroid_radius).mean()),
+                "fails_agents": float((dist >= cfg.agent_radius_n).any(-1).mean()),
             })
     seconds = time.perf_counter() - t0
     if args.json:
@@ -69,7 +76,8 @@ def main() -> None:
         return
     print(f"success test after each step, n = {args.n_agents}, {args.episodes} episodes per row ({seconds:.0f} s)")
     print(f"{'controller':11s} {'goal set':8s} " + " ".join(f"{'step ' + str(s):>8s}" for s in STEPS)
-          + f" {'leader d':>9s} {'farthest follower d':>20s}   followers' lag at steps 10 / 20 / 30")
+          + f" {'leader d':>9s} {'farthest follower d':>20s} {'centroid d':>10s} {'misses: centroid':>16s} {'agent':>6s}"
+          + "   followers' lag at steps 10 / 20 / 30")
     for r in rows:
         by = r["success_by_step"]
         path = Path(r["controller"])  # a checkpoint shows by its name, a run's checkpoint.pt by its folder's
@@ -78,6 +86,7 @@ def main() -> None:
             label = f"{path.parent.parent.name}/{path.parent.name}"
         print(f"{label:11s} {r['goal_set']:8s} " + " ".join(f"{by.get(str(s), float('nan')):8.3f}" for s in STEPS)
               + f" {r['leader_final_distance']:9.3f} {r['farthest_follower_final_distance']:20.3f}"
+              + f" {r['centroid_final_distance']:10.3f} {r['fails_centroid']:16.3f} {r['fails_agents']:6.3f}"
               + "   " + " / ".join(f"{r['followers_lag'][str(t)]:.3f}" for t in LAG_STEPS))
 
 

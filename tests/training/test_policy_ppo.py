@@ -192,10 +192,28 @@ def test_team_progress_mixes_each_reward_toward_the_teams_mean():
     assert not all(torch.equal(p, q) for p, q in zip(own.parameters(), shared.parameters(), strict=True))
 
 
+def test_a_tighter_bonus_centroid_is_for_training_only():
+    """``bonus_centroid_radius`` changes when the training bonus fires, not the success test that
+    validation and the tests use: a team stopped 0.1 beside the goal passes the test, earns no bonus."""
+    from sim.scenario import team_success
+    from training.goals import eval_scenario
+    from training.team.ppo import training_scenario
+
+    tight = training_scenario(PPOConfig(bonus_centroid_radius=0.075), 6)
+    assert tight.centroid_radius == 0.075 and training_scenario(PPOConfig(), 6).centroid_radius == 0.15
+    assert training_scenario(PPOConfig(), 12).n_agents == 12
+    goal = torch.zeros(1, 2)
+    pos = torch.tensor([[[0.1 + dx, dy] for dx, dy in ((0.05, 0), (-0.05, 0), (0, 0.05), (0, -0.05), (0.02, 0.02), (-0.02, -0.02))]])
+    assert team_success(pos, goal, eval_scenario(6, "top")) and team_success(pos, goal, training_scenario(PPOConfig(), 6))
+    assert not team_success(pos, goal, tight)
+    with pytest.raises(ValueError, match="bonus_centroid_radius must be > 0"):
+        PPOConfig(bonus_centroid_radius=0.0)
+
+
 def test_checkpoint_selection_keeps_the_best_validated_weights():
     """The weights kept are those of the validation with the best mean success (ties: the later),
     validated on seeds of their own; with selection off the last update's weights stay."""
-    from training.team.ppo import _validate
+    from training.team.selection import validate as _validate
 
     cfg = PPOConfig(frames=8 * 40 * 50, n_envs=40, n_agents=3, seed=0, minibatch_teams=1000, select_episodes=60,
                     select_every=2, select_from=0.5)

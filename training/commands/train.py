@@ -42,6 +42,9 @@ def _ppo_arguments(p: argparse.ArgumentParser) -> None:
                         f"(default {d.top_goal_share}: every method's training distribution, training/goals.py)")
     p.add_argument("--team-progress", type=float, default=d.team_progress,
                    help="share of each agent's progress reward replaced by the team's mean progress (default 0, the paper's)")
+    p.add_argument("--bonus-centroid-radius", type=float, default=None,
+                   help="training only: the +50 bonus needs the team's centroid this close to the goal (default: the "
+                        "success test's 0.15); tests keep the success test")
     p.add_argument("--team-sizes", type=_team_sizes, default=None,
                    help="team sizes to cycle over the updates, e.g. 4,5,6,7,8 (default: 6 only)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
@@ -150,7 +153,8 @@ def _ppo_config(args: argparse.Namespace) -> PPOConfig:
     return PPOConfig(frames=args.frames, seed=args.seed, n_envs=args.n_envs, threads=args.threads, lr=args.lr,
                      ent_coef=args.ent_coef, epochs=args.ppo_epochs, bf16=args.bf16,
                      followers_know_leader=not args.blind_followers, mimic_coef=args.mimic_coef, top_goal_share=args.top_goal_share,
-                     team_sizes=args.team_sizes, team_progress=args.team_progress)
+                     team_sizes=args.team_sizes, team_progress=args.team_progress,
+                     bonus_centroid_radius=args.bonus_centroid_radius)
 
 
 def _print_stage(run_dir, m: dict, trained: str) -> None:

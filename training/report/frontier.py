@@ -50,6 +50,17 @@ def _settings_key(settings: dict[str, Any]) -> str:
     return ", ".join(f"{k}={float(v) if k == 'hiding_weight' else v}" for k, v in sorted(settings.items())) or "—"
 
 
+_SHORT = {"hiding_weight=": "λ=", "observer_steps=": "steps=", "reset_every=": "reset=", "warmup_steps=": "warmup=",
+          "blind_followers=True": "blind followers", "reward=": ""}
+
+
+def _short(settings: str) -> str:
+    """A point's settings as the figure annotates them (``hiding_weight=10.0, observer_steps=16`` → ``λ=10.0, steps=16``)."""
+    for long, short in _SHORT.items():
+        settings = settings.replace(long, short)
+    return settings
+
+
 def merge_points(swept: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """A sweep's points and the `train all` runs' learned methods; where both hold the same method,
     settings and seed, the sweep's point (measured by the sweep's own observe settings) is kept for
@@ -247,10 +258,11 @@ def frontier_figure(results: list[dict[str, Any]], evals: list[dict], path: Path
                 ax.errorbar([p[0] for p in pts], [p[1] for p in pts], xerr=[p[2] for p in pts],
                             yerr=[p[3] for p in pts], marker="o", capsize=3, color=COLORS[method], label=NAMES[method],
                             ls="none" if row else "-")
-                if row:
+                if row:  # a method's settings beside its points (a method swept at its only setting needs none)
                     for k, p in enumerate(pts):
-                        ax.annotate(p[4].replace("hiding_weight=", "λ=").replace("observer_steps=", "steps="),
-                                    (p[0], p[1]), fontsize=7, xytext=(4, 4 - 9 * (k % 2)), textcoords="offset points")
+                        if p[4] != "—":
+                            ax.annotate(_short(p[4]), (p[0], p[1]), fontsize=7, xytext=(4, 4 - 9 * (k % 2)),
+                                        textcoords="offset points")
             for m, x, y in fixed:
                 ax.scatter([x], [y], marker="s", s=50, color=COLORS.get(m, "k"), edgecolor="k", zorder=5,
                            label=NAMES[m].split(" (")[0])

@@ -22,8 +22,9 @@ from sim.physics import N_ACTIONS
 from sim.scenario import LeaderFollowerConfig
 from training.goals import TRAIN_TOP_GOAL_SHARE
 from training.team.policy import TeamPolicy
+from training.team.selection import Selection
 
-__all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "PPOResult"]
+__all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "training_scenario", "PPOResult"]
 
 
 @dataclass
@@ -45,6 +46,9 @@ class PPOConfig:
     bonus_test: str = "team"
     """When the +50 bonus fires (``LeaderFollowerConfig.bonus_test``): the success test (``team``) or
     the reference's every-agent-within-0.12 (``strict``)."""
+    bonus_centroid_radius: float | None = None
+    """Training only: the centroid radius of the bonus test (None: the success test's, 0.15). Smaller asks
+    the team to put its centroid, not only its leader, on the goal; validation and tests keep the success test."""
     seed: int = 0
     """Seed of torch, the environments and the sampling."""
     lr: float = 1e-3
@@ -103,6 +107,8 @@ class PPOConfig:
                              f"--blind-followers); got {self.mimic_coef} with followers_know_leader={self.followers_know_leader}")
         if not 0.0 <= self.team_progress <= 1.0:
             raise ValueError(f"team_progress must be in [0, 1] (the share of the team's mean progress), got {self.team_progress}")
+        if self.bonus_centroid_radius is not None and self.bonus_centroid_radius <= 0:
+            raise ValueError(f"bonus_centroid_radius must be > 0 (or None: the success test's), got {self.bonus_centroid_radius}")
         if self.epochs < 1:
             raise ValueError(f"PPO needs at least one pass over each rollout (epochs >= 1), got {self.epochs}")
         if self.select_every < 1 or not 0.0 <= self.select_from <= 1.0 or self.select_episodes < 0:
@@ -228,51 +234,12 @@ class PPOResult:
     """Checkpoint selection: the kept update and every validation (None when it is off)."""
 
 
-VALIDATION_SEED = 55_000
-"""Seed of the checkpoint-selection episodes (+1 with the goal at the top); no test set uses it."""
-
-
-def _validate(policy: TeamPolicy, cfg: PPOConfig) -> dict[str, float]:
-    """Greedy success on ``cfg.select_episodes`` validation episodes per goal set."""
-    from sim.rollout import episode_metrics, rollout
-    from training.goals import EVAL_GOAL_SETS, eval_scenario
-    from training.team.policy import PolicyController
-
-    ctrl = PolicyController(policy)
-    out = {gs: episode_metrics(rollout(ctrl, eval_scenario(cfg.n_agents, gs), cfg.select_episodes,
-                                       VALIDATION_SEED + int(top)))["success_rate"]
-           for gs, top in EVAL_GOAL_SETS.items()}
-    policy.train()
-    return out
-
-
-class _Selection:
-    """Keeps the weights with the best validation success over the last part of training."""
-
-    def __init__(self, cfg: PPOConfig) -> None:
-        self.cfg = cfg
-        self.first = int(cfg.select_from * cfg.updates)
-        self.rows: list[dict[str, float]] = []
-        self.best: tuple[float, int, dict] | None = None
-
-    def due(self, update: int) -> bool:
-        last = update == self.cfg.updates - 1
-        return self.cfg.select_episodes > 0 and update >= self.first and ((update - self.first) % self.cfg.select_every == 0 or last)
-
-    def __call__(self, update: int, policy: TeamPolicy) -> dict[str, float]:
-        success = _validate(policy, self.cfg)
-        score = sum(success.values()) / len(success)
-        self.rows.append({"update": update, **success, "mean": score})
-        if self.best is None or score >= self.best[0]:
-            self.best = (score, update, {k: v.detach().clone() for k, v in policy.state_dict().items()})
-        return {f"select/success_{gs}": v for gs, v in success.items()}
-
-    def finish(self, policy: TeamPolicy) -> dict | None:
-        if self.best is None:
-            return None
-        policy.load_state_dict(self.best[2])
-        return {"kept_update": self.best[1], "kept_mean_success": self.best[0], "episodes_per_goal_set": self.cfg.select_episodes,
-                "seed": VALIDATION_SEED, "validations": self.rows}
+def training_scenario(cfg: PPOConfig, n_agents: int) -> LeaderFollowerConfig:
+    """The task the team trains on at one team size: the training goal distribution and the bonus test
+    (with ``bonus_centroid_radius``, a tighter centroid than the success test's); never the tests' task."""
+    bonus = {} if cfg.bonus_centroid_radius is None else {"centroid_radius": cfg.bonus_centroid_radius}
+    return LeaderFollowerConfig(n_agents=n_agents, top_goal_share=cfg.top_goal_share, bonus_test=cfg.bonus_test,
+                                success_bonus=cfg.success_bonus, **bonus)
 
 
 def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger=None,
@@ -285,8 +252,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     sizes = cfg.sizes()
-    envs = {n: LeaderFollowerEnv(LeaderFollowerConfig(n_agents=n, top_goal_share=cfg.top_goal_share, bonus_test=cfg.bonus_test,
-                                                      success_bonus=cfg.success_bonus), cfg.n_envs) for n in dict.fromkeys(sizes)}
+    envs = {n: LeaderFollowerEnv(training_scenario(cfg, n), cfg.n_envs) for n in dict.fromkeys(sizes)}
     policy = policy if policy is not None else TeamPolicy(followers_know_leader=cfg.followers_know_leader)
     if policy.followers_know_leader != cfg.followers_know_leader:
         raise ValueError(f"the starting policy's followers_know_leader is {policy.followers_know_leader}, the training "
@@ -295,7 +261,7 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     t_len, b = cfg.steps, cfg.n_envs
     team_samples = t_len * b
     history: list[dict[str, float]] = []
-    selection = _Selection(cfg)
+    selection = Selection(cfg)
     t_rollout = t_update = 0.0
     start = time.perf_counter()
     bar = tqdm(range(cfg.updates), desc=desc, unit="update", disable=not progress, dynamic_ncols=True)
