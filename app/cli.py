@@ -60,6 +60,8 @@ TREE: tuple[Group | Command, ...] = (
             train.cotrained_arguments, train.train_identity),
     Command("train robust", "robust hiding: PPO against a population of observers that keep learning",
             train.robust_arguments, train.train_robust),
+    Command("train imitate", "behaviour cloning (with DAgger) of a teacher team into the paper's policy network",
+            train.imitate_arguments, train.train_imitate),
     Command("train zheng", "Zheng et al.: GA-tuned private flocking co-optimised against a CNN observer",
             train.zheng_arguments, train.train_zheng),
     Command("train all", "stage 1 → 2 → 3 → 4, robust hiding and the Zheng baseline into one run folder "

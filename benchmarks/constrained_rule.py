@@ -1,52 +1,25 @@
-"""How far a hand-made rule gets under the paper's information constraints (only the leader knows the goal).
+"""How far a hand-made team gets under the paper's information constraints (only the leader knows the goal).
 
     python benchmarks/constrained_rule.py [--tune-n 6] [--without-pull] [--episodes 1000] [--json]
 
 The oracle row of the tables tells every agent the goal, so it is a yardstick for the physics, not
-for a leader–follower team. This rule keeps the constraints of the learned teams (followers never
-see the goal; they see every agent's position and velocity and know which one leads, as the paper's
-followers do; no communication):
-
-- the leader steers the team's centroid, not itself, to the goal: u = k_l·(goal − c) − d_l·v_c;
-- each follower copies the leader's velocity, keeps to the team and closes on the leader:
-  u = k_v·v_leader − d·v + k_c·(c − p) + k_p·(p_leader − p);
-
-discretised like Scripted PD (``training.scripted.scripted_pd.discretize``, no-op inside ``deadband``). Its gains are the
-best of a grid (``GRID``) by success on tuning episodes of the training goal distribution at team
-size ``--tune-n`` (seed 424242, as the oracle's tuning), then tested on the evaluation's test
-episodes (seeds 7000 / 7001 at n = 6, 7100 / 7101 at n = 12, as ``benchmarks/arrival.py``) at n = 6
-and n = 12 — zero-shot at 12 when tuned at 6. For each goal set: success, and which half of the
-success test the misses fail (the team's centroid beyond 0.15, or some agent beyond 0.25·√(n/6)).
-``--without-pull`` keeps k_p at 0 (followers that do not close on the leader).
+for a leader–follower team. The rule of ``training.scripted.centroid_leader`` keeps the learned
+teams' constraints (the leader steers the team's centroid to the goal; the followers, who never see
+the goal, copy the leader's velocity, keep to the team's centroid and close on the leader). Its gains
+are the best of its grid on tuning episodes of the training goal distribution at team size
+``--tune-n`` (the controller ``centroid_leader`` is the n = 6 tuning), then tested on the
+evaluation's test episodes (seeds 7000 / 7001 at n = 6, 7100 / 7101 at n = 12, as
+``benchmarks/arrival.py``) at n = 6 and n = 12 — zero-shot at 12 when tuned at 6. For each goal set:
+success, and which half of the success test the misses fail (the team's centroid beyond 0.15, or
+some agent beyond 0.25·√(n/6)). ``--without-pull`` keeps k_p at 0 (followers that do not close on
+the leader).
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import time
-
-GRID = {"k_l": (1.0, 2.0), "d_l": (0.5,), "k_v": (1.0, 2.0), "k_c": (0.5, 1.0, 2.0), "d": (0.5, 1.0), "k_p": (0.0, 0.5, 1.0),
-        "deadband": (0.02, 0.1)}
-TUNE_SEED, TUNE_EPISODES = 424242, 256
-
-
-class CentroidLeaderRule:
-    """The rule above; ``act`` is the common controller call (observations ``(B, n, 6)``)."""
-
-    def __init__(self, k_l: float, d_l: float, k_v: float, k_c: float, d: float, k_p: float, deadband: float) -> None:
-        self.k_l, self.d_l, self.k_v, self.k_c, self.d, self.k_p, self.deadband = k_l, d_l, k_v, k_c, d, k_p, deadband
-
-    def act(self, obs, generator=None):
-        from training.scripted.scripted_pd import discretize
-
-        vel, pos = obs[..., 0:2], obs[..., 2:4]
-        goal = obs[:, 0, 2:4] + obs[:, 0, 4:6]  # the leader's own observation: only it holds the goal
-        centroid, v_centroid = pos.mean(1), vel.mean(1)
-        u = self.k_v * vel[:, :1] - self.d * vel + self.k_c * (centroid.unsqueeze(1) - pos) + self.k_p * (pos[:, :1] - pos)
-        u[:, 0] = self.k_l * (goal - centroid) - self.d_l * v_centroid
-        return discretize(u, self.deadband)
 
 
 def main() -> None:
@@ -62,17 +35,15 @@ def main() -> None:
     import torch
 
     from sim.rollout import episode_metrics, rollout
-    from training.goals import eval_scenario, training_scenario
+    from training.goals import eval_scenario
+    from training.scripted.centroid_leader import GRID, CentroidLeader, tune_centroid_leader
 
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    tuning = []
     grid = {**GRID, "k_p": (0.0,)} if args.without_pull else GRID
-    for gains in itertools.product(*grid.values()):
-        m = episode_metrics(rollout(CentroidLeaderRule(*gains), training_scenario(args.tune_n), TUNE_EPISODES, TUNE_SEED))
-        tuning.append((m["success_rate"], -m["mean_final_distance"], gains))
-    best = max(tuning)[2]
-    rule = CentroidLeaderRule(*best)
+    tuning = tune_centroid_leader(args.tune_n, grid)
+    best = {k: tuning[0][k] for k in GRID}
+    rule = CentroidLeader(**best)
     rows = []
     for n in (6, 12):
         for gs, top in (("region", 0), ("top", 1)):
@@ -84,7 +55,7 @@ def main() -> None:
             rows.append({"n_agents": n, "goal_set": gs, "success_rate": episode_metrics(ep)["success_rate"],
                          "fails_centroid": float((centroid >= cfg.centroid_radius).mean()),
                          "fails_agents": float(far.mean()), "centroid_final_distance": float(centroid.mean())})
-    out = {"tune_n": args.tune_n, "gains": dict(zip(GRID, best, strict=True)), "grid_points": len(tuning),
+    out = {"tune_n": args.tune_n, "gains": best, "grid_points": len(tuning),
            "seconds": round(time.perf_counter() - t0, 1), "rows": rows}
     if args.json:
         print(json.dumps(out, indent=2))

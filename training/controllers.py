@@ -53,10 +53,17 @@ def _oracle() -> Controller:
     return load_oracle()
 
 
+def _centroid_leader() -> Controller:
+    from training.scripted.centroid_leader import load_centroid_leader
+
+    return load_centroid_leader()
+
+
 register_controller("random", RandomController)
 register_controller("scripted_pd", _scripted_pd)
 register_controller("oracle", _oracle)
 register_controller("leader_only", _leader_only)  # the catch trials' team (training.scripted.catch)
+register_controller("centroid_leader", _centroid_leader)  # a hand-made team under the information constraints
 for _name in ("naive", "ours", "cotrained", "robust"):
     register_controller(_name, _bundled_checkpoint(_name))
 register_controller("zheng", _bundled_zheng)

@@ -45,6 +45,8 @@ def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bonus-centroid-radius", type=float, default=None,
                    help="training only: the +50 bonus needs the team's centroid this close to the goal (default: the "
                         "success test's 0.15); tests keep the success test")
+    p.add_argument("--value-warmup", type=int, default=0, metavar="U",
+                   help="first U updates train only the value heads (with --init from imitated weights; default 0)")
     p.add_argument("--team-sizes", type=_team_sizes, default=None,
                    help="team sizes to cycle over the updates, e.g. 4,5,6,7,8 (default: 6 only)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
@@ -86,6 +88,22 @@ def robust_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reset-every", type=int, default=d.reset_every, help=f"updates between re-initialisations (default {d.reset_every}; 0: never)")
     p.add_argument("--warmup-steps", type=int, default=d.warmup_steps,
                    help=f"steps a re-initialised observer trains on the replay before it rewards again (default {d.warmup_steps})")
+
+
+def imitate_arguments(p: argparse.ArgumentParser) -> None:
+    from training.team.imitation import ImitationConfig
+
+    d = ImitationConfig()
+    p.add_argument("--teacher", default=d.teacher, help=f"controller name or checkpoint to learn from (default {d.teacher}: "
+                                                        "training/scripted/centroid_leader.py)")
+    p.add_argument("--episodes", type=int, default=d.episodes, help=f"teacher episodes of the first round (default {d.episodes})")
+    p.add_argument("--rounds", type=int, default=d.rounds, help=f"DAgger rounds on the learner's own episodes (default {d.rounds})")
+    p.add_argument("--round-episodes", type=int, default=d.round_episodes, help=f"episodes per DAgger round (default {d.round_episodes})")
+    p.add_argument("--epochs", type=int, default=d.epochs, help=f"passes over the data after each round (default {d.epochs})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run folder (default runs/goal__imitation__SEED__TIME)")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
+    p.add_argument("--eval-episodes", type=int, default=1000, help="test episodes at the end (n = 6 and 12, both goal sets)")
 
 
 def zheng_arguments(p: argparse.ArgumentParser) -> None:
@@ -154,7 +172,7 @@ def _ppo_config(args: argparse.Namespace) -> PPOConfig:
                      ent_coef=args.ent_coef, epochs=args.ppo_epochs, bf16=args.bf16,
                      followers_know_leader=not args.blind_followers, mimic_coef=args.mimic_coef, top_goal_share=args.top_goal_share,
                      team_sizes=args.team_sizes, team_progress=args.team_progress,
-                     bonus_centroid_radius=args.bonus_centroid_radius)
+                     bonus_centroid_radius=args.bonus_centroid_radius, value_warmup=args.value_warmup)
 
 
 def _print_stage(run_dir, m: dict, trained: str) -> None:
@@ -172,6 +190,18 @@ def train_naive(args: argparse.Namespace) -> int:
     run_dir, m = run_ppo_stage("naive", _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init))
     _print_stage(run_dir, m, f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s "
                              f"(rollout {m['rollout_frames_per_s']:,} frames/s, update {m['update_frames_per_s']:,} frames/s)")
+    return 0
+
+
+def train_imitate(args: argparse.Namespace) -> int:
+    from training.team.imitation import ImitationConfig, run_imitation
+
+    cfg = ImitationConfig(teacher=args.teacher, episodes=args.episodes, rounds=args.rounds, round_episodes=args.round_episodes,
+                          epochs=args.epochs, seed=args.seed, threads=args.threads)
+    run_dir, m = run_imitation(cfg, args.out, args.eval_episodes)
+    _print_stage(run_dir, m, f"imitated {cfg.teacher} in {m['train_seconds']:.0f} s ({m['rounds'][-1]['samples']:,} team "
+                             f"samples; agreement with the teacher {m['agreement']:.3f})")
+    print(f"next: leaderid train naive --init {run_dir / 'checkpoint.pt'} --value-warmup 10")
     return 0
 
 

@@ -92,6 +92,9 @@ class PPOConfig:
     team_progress: float = 0.0
     """Share of each agent's progress reward replaced by the team's mean progress (0: each its own, the
     paper's; 1: every agent the team's mean); the bonus is the team's already. Off by default (the README's trial)."""
+    value_warmup: int = 0
+    """Updates at the start that train only the value heads (the policy stays as it is): for a start
+    from weights whose critic has not learned this reward (e.g. imitated ones), whose first advantages are noise."""
     select_episodes: int = 500
     """Checkpoint selection: greedy validation episodes per goal set (n = ``n_agents``, seeds of their
     own, never the test episodes'); 0 keeps the last update's weights."""
@@ -305,14 +308,19 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
                 pg_loss = torch.max(-mb_adv * ratio, -mb_adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
                 v_clipped = b_val[mb] + (value - b_val[mb]).clamp(-cfg.clip, cfg.clip)
                 v_loss = 0.5 * torch.max((value - b_ret[mb]) ** 2, (v_clipped - b_ret[mb]) ** 2).mean()
-                loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                warm = update < cfg.value_warmup
+                loss = cfg.vf_coef * v_loss if warm else pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
                 if cfg.mimic_coef > 0:  # the leader's distance from a follower in its place, both heads learn
                     lead = logp_all[:, 0]
                     mimic_kl = (lead.exp() * (lead - torch.log_softmax(mimic[0], dim=-1))).sum(-1).mean()
                     loss = loss + cfg.mimic_coef * mimic_kl
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
-                nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+                if warm:  # the shared layers carry the policy too: only the value heads move
+                    for name, param in policy.named_parameters():
+                        if not name.startswith(("leader_v.", "follower_v.")):
+                            param.grad = None
+                nn.utils.clip_grad_norm_([q for q in policy.parameters() if q.grad is not None], cfg.max_grad_norm)
                 optim.step()
                 with torch.no_grad():
                     stats["losses/policy"] += float(pg_loss)
