@@ -51,3 +51,5 @@ def test_value_warmup_moves_only_the_value_heads():
     start = fresh.state_dict()["f_agent.weight"].clone()
     train_ppo(PPOConfig(**{**cfg.__dict__, "frames": 3 * 20 * 50}), policy=fresh, progress=False)
     assert not torch.equal(fresh.state_dict()["f_agent.weight"], start)
+    with pytest.raises(ValueError, match="value_warmup counts updates"):
+        PPOConfig(value_warmup=-1)

@@ -112,6 +112,8 @@ class PPOConfig:
             raise ValueError(f"team_progress must be in [0, 1] (the share of the team's mean progress), got {self.team_progress}")
         if self.bonus_centroid_radius is not None and self.bonus_centroid_radius <= 0:
             raise ValueError(f"bonus_centroid_radius must be > 0 (or None: the success test's), got {self.bonus_centroid_radius}")
+        if self.value_warmup < 0:
+            raise ValueError(f"value_warmup counts updates (>= 0), got {self.value_warmup}")
         if self.epochs < 1:
             raise ValueError(f"PPO needs at least one pass over each rollout (epochs >= 1), got {self.epochs}")
         if self.select_every < 1 or not 0.0 <= self.select_from <= 1.0 or self.select_episodes < 0:
