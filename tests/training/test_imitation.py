@@ -36,7 +36,8 @@ def test_imitation_learns_the_teachers_actions_and_gathers_dagger_rounds(tmp_pat
     with pytest.raises(ValueError, match="rounds >= 0"):
         ImitationConfig(rounds=-1)
     with pytest.raises(ValueError, match="unknown controller"):
-        imitate(ImitationConfig(teacher="nobody", episodes=2), progress=False)
+        run_imitation(ImitationConfig(teacher="nobody", episodes=2), str(tmp_path / "nobody"))
+    assert not (tmp_path / "nobody").exists()
 
 
 def test_value_warmup_moves_only_the_value_heads():

@@ -111,9 +111,11 @@ def run_imitation(cfg: ImitationConfig, out: str | None, eval_episodes: int = 10
     import json
 
     from training.checkpoint import save_checkpoint
+    from training.controllers import load_controller
     from training.runs import make_run_dir, run_logger, write_config
     from training.team.stage import evaluate_policy
 
+    load_controller(cfg.teacher)  # an unknown teacher fails before a run folder is made (a tuned rule is cached)
     run_dir = make_run_dir("goal", "imitation", cfg.seed, out)
     write_config(run_dir, cfg)
     log = run_logger(run_dir)
