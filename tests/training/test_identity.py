@@ -1,5 +1,8 @@
 """μ_t is computed with the leader in a shuffled slot and mapped back correctly."""
 
+import math
+
+import pytest
 import torch
 from torch import nn
 
@@ -45,3 +48,17 @@ def test_mu_is_minus_one_exactly_where_the_adversary_names_the_leader():
     torch.testing.assert_close(mu, expected)
     mu2 = identity_hiding_reward(ScriptedAdversary(guess, order), positions, order, lam=0.5)
     torch.testing.assert_close(mu2, 0.5 * expected)
+
+
+def test_the_prob_signal_is_the_leaders_probability_above_chance():
+    t_len, b, n = 5, 3, 4
+    gen = torch.Generator().manual_seed(0)
+    order = torch.stack([torch.randperm(n, generator=gen) for _ in range(b)])
+    positions = torch.randn(t_len + 1, b, n, 2, generator=gen)
+    guess = [0, 2, 0, 0, 3, 0]
+    named = math.e / (math.e + n - 1)  # softmax of logits (1, 0, 0, 0): the named slot's probability
+    mu = identity_hiding_reward(ScriptedAdversary(guess, order), positions, order, lam=2.0, signal="prob")
+    expected = torch.tensor([-2.0 * (named - 1 / n) if g == 0 else 0.0 for g in guess[1:]]).unsqueeze(1).expand(t_len, b)
+    torch.testing.assert_close(mu, expected)  # a leader held below chance (1/(e+3) < 1/4) costs nothing
+    with pytest.raises(ValueError, match="hiding signal must be one of"):
+        identity_hiding_reward(ScriptedAdversary(guess, order), positions, order, signal="entropy")

@@ -63,6 +63,9 @@ def _identity_arguments(p: argparse.ArgumentParser, algo: str) -> None:
     p.add_argument("--adversary", default="scalable_lstm",
                    help="adversary name or checkpoint (default: the bundled Scalable-LSTM trained on Naive MARL)")
     p.add_argument("--lambda-mu", type=float, default=1.0, help="weight λ_μ of the identity-hiding reward")
+    p.add_argument("--hiding-signal", choices=("indicator", "prob"), default="indicator",
+                   help="per step: −λ_μ when the adversary names the leader (indicator, the paper's) or −λ_μ × its "
+                        "probability of the leader above chance (prob)")
     p.set_defaults(algo=algo)
 
 
@@ -233,7 +236,8 @@ def train_identity(args: argparse.Namespace) -> int:
     adversary = copy.deepcopy(load_adversary(args.adversary))
     cotrainer = AdversaryCoTrainer(adversary, seed=args.seed) if args.algo == "cotrained" else None
     run_dir, m = run_ppo_stage(args.algo, _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init),
-                               extra_reward=IdentityHidingReward(adversary, lam=args.lambda_mu), on_update=cotrainer)
+                               extra_reward=IdentityHidingReward(adversary, lam=args.lambda_mu, signal=args.hiding_signal),
+                               on_update=cotrainer)
     if cotrainer is not None:
         save_adversary(run_dir / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
     _print_stage(run_dir, m, f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s")

@@ -19,33 +19,46 @@ from training.team.ppo import Rollout
 __all__ = ["identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
 
 
+SIGNALS = ("indicator", "prob")
+
+
 @torch.no_grad()
 def identity_hiding_reward(adversary: nn.Module, positions: torch.Tensor, display_order: torch.Tensor,
-                           lam: float = 1.0) -> torch.Tensor:
-    """μ (T, B): −λ where the adversary's prediction after step t+1 names the true leader.
+                           lam: float = 1.0, signal: str = "indicator") -> torch.Tensor:
+    """μ (T, B): −λ where the adversary's prediction after step t+1 names the true leader (``indicator``,
+    the paper's), or −λ times the probability it gives the true leader above chance (``prob``: a signal
+    that still varies when the adversary names the leader on almost every step).
 
     The adversary maps display-order positions (B, T+1, n, 2) to logits (B, T+1, n), each step's
     logits depending only on positions so far; the reward of step t uses the prediction made from
     positions 0..t+1 (the state the step led to).
     """
+    if signal not in SIGNALS:
+        raise ValueError(f"hiding signal must be one of {', '.join(SIGNALS)}, got {signal!r}")
     was_training = adversary.training
     adversary.eval()
-    logits = adversary(to_display(positions, display_order))
+    logits = adversary(to_display(positions, display_order))[:, 1:]  # (B, T, n)
     adversary.train(was_training)
-    pred = logits[:, 1:].argmax(dim=-1)  # (B, T)
-    caught = pred == leader_slots(display_order).unsqueeze(1)
+    slots = leader_slots(display_order).unsqueeze(1)  # (B, 1)
+    if signal == "prob":
+        p = torch.softmax(logits, dim=-1).gather(-1, slots.unsqueeze(-1).expand(-1, logits.shape[1], 1)).squeeze(-1)
+        return -lam * (p - 1.0 / logits.shape[-1]).clamp(min=0.0).t().to(positions.dtype)
+    caught = logits.argmax(dim=-1) == slots
     return -lam * caught.t().to(positions.dtype)
 
 
 class IdentityHidingReward:
     """The PPO reward hook: a finished rollout → μ (T, B) from a (frozen) adversary."""
 
-    def __init__(self, adversary: nn.Module, lam: float = 1.0) -> None:
+    def __init__(self, adversary: nn.Module, lam: float = 1.0, signal: str = "indicator") -> None:
+        if signal not in SIGNALS:
+            raise ValueError(f"hiding signal must be one of {', '.join(SIGNALS)}, got {signal!r}")
         self.adversary = adversary
         self.lam = lam
+        self.signal = signal
 
     def __call__(self, ro: Rollout) -> torch.Tensor:
-        return identity_hiding_reward(self.adversary, ro.positions, ro.display_order, self.lam)
+        return identity_hiding_reward(self.adversary, ro.positions, ro.display_order, self.lam, self.signal)
 
 
 class AdversaryCoTrainer:
