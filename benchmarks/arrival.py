@@ -37,7 +37,7 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from sim.scenario import team_success
+    from sim.scenario import success_parts, team_success
     from training.adversary.data import rollout_episodes
     from training.controllers import load_controller
 
@@ -60,6 +60,7 @@ def main() -> None:
             lead = d[e, :, ep.leader]  # (E, T+1)
             lag = (d.sum(-1) - lead) / (ep.n_agents - 1) - lead
             centroid = np.linalg.norm(pos[:, -1].mean(1) - goal, axis=-1)  # (E,)
+            centroid_ok, agents_ok = success_parts(pos[:, -1], goal, cfg)
             rows.append({
                 "controller": name, "goal_set": gs, "episodes": int(ep.n_episodes), "steps": ok.shape[1],
                 "success_by_step": {str(s): float(ok[:, s - 1].mean()) for s in STEPS if s <= ok.shape[1]},
@@ -67,8 +68,8 @@ def main() -> None:
                 "farthest_follower_final_distance": float(np.where(follower, dist, 0.0).max(1).mean()),
                 "followers_lag": {str(t): float(lag[:, t].mean()) for t in LAG_STEPS},
                 "centroid_final_distance": float(centroid.mean()),
-                "fails_centroid": float((centroid >= cfg.centroid_radius).mean()),
-                "fails_agents": float((dist >= cfg.agent_radius_n).any(-1).mean()),
+                "fails_centroid": float((~centroid_ok).mean()),
+                "fails_agents": float((~agents_ok).mean()),
             })
     seconds = time.perf_counter() - t0
     if args.json:

@@ -35,6 +35,7 @@ def main() -> None:
     import torch
 
     from sim.rollout import episode_metrics, rollout
+    from sim.scenario import success_parts
     from training.goals import eval_scenario
     from training.scripted.centroid_leader import GRID, CentroidLeader, tune_centroid_leader
 
@@ -50,11 +51,10 @@ def main() -> None:
             cfg = eval_scenario(n, gs)
             ep = rollout(rule, cfg, args.episodes, (7000 if n == 6 else 7100) + top)
             pos, goal = ep.positions.astype(np.float64)[:, -1], ep.goal.astype(np.float64)
-            centroid = np.linalg.norm(pos.mean(1) - goal, axis=-1)
-            far = (np.linalg.norm(pos - goal[:, None], axis=-1) >= cfg.agent_radius_n).any(-1)
+            centroid_ok, agents_ok = success_parts(pos, goal, cfg)
             rows.append({"n_agents": n, "goal_set": gs, "success_rate": episode_metrics(ep)["success_rate"],
-                         "fails_centroid": float((centroid >= cfg.centroid_radius).mean()),
-                         "fails_agents": float(far.mean()), "centroid_final_distance": float(centroid.mean())})
+                         "fails_centroid": float((~centroid_ok).mean()), "fails_agents": float((~agents_ok).mean()),
+                         "centroid_final_distance": float(np.linalg.norm(pos.mean(1) - goal, axis=-1).mean())})
     out = {"tune_n": args.tune_n, "gains": best, "grid_points": len(tuning),
            "seconds": round(time.perf_counter() - t0, 1), "rows": rows}
     if args.json:

@@ -13,7 +13,7 @@ import torch
 
 from sim.physics import PhysicsParams
 
-__all__ = ["LeaderFollowerConfig", "sample_starts", "sample_goals", "observe", "progress_reward",
+__all__ = ["LeaderFollowerConfig", "sample_starts", "sample_goals", "observe", "progress_reward", "success_parts",
            "display_permutation", "team_success", "OBS_DIM"]
 
 OBS_DIM = 6  # own velocity (2), own position (2), goal - own position (2; zeros for followers)
@@ -133,13 +133,20 @@ def goal_distance(pos: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     return (pos - goal.unsqueeze(-2)).norm(dim=-1)
 
 
-def team_success(pos, goal, cfg: LeaderFollowerConfig):
-    """The success test on final positions ``(..., n, 2)`` and goals ``(..., 2)`` (torch or numpy):
-    centroid within ``centroid_radius`` and every agent within ``agent_radius_n`` of the goal."""
+def success_parts(pos, goal, cfg: LeaderFollowerConfig):
+    """The two halves of the success test on positions ``(..., n, 2)`` and goals ``(..., 2)`` (torch or
+    numpy): whether the centroid is within ``centroid_radius``, whether every agent is within ``agent_radius_n``."""
     centroid_off = pos.mean(-2) - goal
     agent_off = pos - goal[..., None, :]
     centroid_ok = (centroid_off ** 2).sum(-1) ** 0.5 < cfg.centroid_radius
     agents_ok = ((agent_off ** 2).sum(-1) ** 0.5 < cfg.agent_radius_n).all(-1)
+    return centroid_ok, agents_ok
+
+
+def team_success(pos, goal, cfg: LeaderFollowerConfig):
+    """The success test on final positions ``(..., n, 2)`` and goals ``(..., 2)`` (torch or numpy):
+    centroid within ``centroid_radius`` and every agent within ``agent_radius_n`` of the goal."""
+    centroid_ok, agents_ok = success_parts(pos, goal, cfg)
     return centroid_ok & agents_ok
 
 

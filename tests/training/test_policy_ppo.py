@@ -197,14 +197,14 @@ def test_a_tighter_bonus_centroid_is_for_training_only():
     validation and the tests use: a team stopped 0.1 beside the goal passes the test, earns no bonus."""
     from sim.scenario import team_success
     from training.goals import eval_scenario
-    from training.team.ppo import training_scenario
+    from training.team.ppo import ppo_scenario
 
-    tight = training_scenario(PPOConfig(bonus_centroid_radius=0.075), 6)
-    assert tight.centroid_radius == 0.075 and training_scenario(PPOConfig(), 6).centroid_radius == 0.15
-    assert training_scenario(PPOConfig(), 12).n_agents == 12
+    tight = ppo_scenario(PPOConfig(bonus_centroid_radius=0.075), 6)
+    assert tight.centroid_radius == 0.075 and ppo_scenario(PPOConfig(), 6).centroid_radius == 0.15
+    assert ppo_scenario(PPOConfig(), 12).n_agents == 12
     goal = torch.zeros(1, 2)
     pos = torch.tensor([[[0.1 + dx, dy] for dx, dy in ((0.05, 0), (-0.05, 0), (0, 0.05), (0, -0.05), (0.02, 0.02), (-0.02, -0.02))]])
-    assert team_success(pos, goal, eval_scenario(6, "top")) and team_success(pos, goal, training_scenario(PPOConfig(), 6))
+    assert team_success(pos, goal, eval_scenario(6, "top")) and team_success(pos, goal, ppo_scenario(PPOConfig(), 6))
     assert not team_success(pos, goal, tight)
     with pytest.raises(ValueError, match="bonus_centroid_radius must be > 0"):
         PPOConfig(bonus_centroid_radius=0.0)

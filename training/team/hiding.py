@@ -22,6 +22,11 @@ __all__ = ["identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer
 SIGNALS = ("indicator", "prob")
 
 
+def _check_signal(signal: str) -> None:
+    if signal not in SIGNALS:
+        raise ValueError(f"hiding signal must be one of {', '.join(SIGNALS)}, got {signal!r}")
+
+
 @torch.no_grad()
 def identity_hiding_reward(adversary: nn.Module, positions: torch.Tensor, display_order: torch.Tensor,
                            lam: float = 1.0, signal: str = "indicator") -> torch.Tensor:
@@ -33,15 +38,14 @@ def identity_hiding_reward(adversary: nn.Module, positions: torch.Tensor, displa
     logits depending only on positions so far; the reward of step t uses the prediction made from
     positions 0..t+1 (the state the step led to).
     """
-    if signal not in SIGNALS:
-        raise ValueError(f"hiding signal must be one of {', '.join(SIGNALS)}, got {signal!r}")
+    _check_signal(signal)
     was_training = adversary.training
     adversary.eval()
     logits = adversary(to_display(positions, display_order))[:, 1:]  # (B, T, n)
     adversary.train(was_training)
     slots = leader_slots(display_order).unsqueeze(1)  # (B, 1)
     if signal == "prob":
-        p = torch.softmax(logits, dim=-1).gather(-1, slots.unsqueeze(-1).expand(-1, logits.shape[1], 1)).squeeze(-1)
+        p = torch.softmax(logits, dim=-1).take_along_dim(slots.unsqueeze(-1), dim=-1).squeeze(-1)  # (B, T)
         return -lam * (p - 1.0 / logits.shape[-1]).clamp(min=0.0).t().to(positions.dtype)
     caught = logits.argmax(dim=-1) == slots
     return -lam * caught.t().to(positions.dtype)
@@ -51,8 +55,7 @@ class IdentityHidingReward:
     """The PPO reward hook: a finished rollout → μ (T, B) from a (frozen) adversary."""
 
     def __init__(self, adversary: nn.Module, lam: float = 1.0, signal: str = "indicator") -> None:
-        if signal not in SIGNALS:
-            raise ValueError(f"hiding signal must be one of {', '.join(SIGNALS)}, got {signal!r}")
+        _check_signal(signal)  # at construction: a bad signal fails before training starts
         self.adversary = adversary
         self.lam = lam
         self.signal = signal

@@ -65,8 +65,9 @@ def _gather(teacher, actor, episodes: int, cfg: ImitationConfig, seed: int) -> t
     return torch.cat(states), torch.cat(labels)
 
 
-def imitate(cfg: ImitationConfig, progress: bool = True) -> tuple[TeamPolicy, dict]:
-    """The fitted policy and, per round, the samples, loss and agreement with the teacher on the newest states."""
+def imitate(cfg: ImitationConfig, progress: bool = True, teacher=None) -> tuple[TeamPolicy, dict]:
+    """The fitted policy and, per round, the samples, loss and agreement with the teacher on the newest states.
+    ``teacher``: the loaded ``cfg.teacher`` when the caller has it already."""
     from tqdm.auto import tqdm
 
     from training.controllers import load_controller
@@ -75,7 +76,7 @@ def imitate(cfg: ImitationConfig, progress: bool = True) -> tuple[TeamPolicy, di
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    teacher = load_controller(cfg.teacher)
+    teacher = teacher if teacher is not None else load_controller(cfg.teacher)
     policy = TeamPolicy()
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     states, labels = _gather(teacher, teacher, cfg.episodes, cfg, cfg.seed)
@@ -115,12 +116,12 @@ def run_imitation(cfg: ImitationConfig, out: str | None, eval_episodes: int = 10
     from training.runs import make_run_dir, run_logger, write_config
     from training.team.stage import evaluate_policy
 
-    load_controller(cfg.teacher)  # an unknown teacher fails before a run folder is made (a tuned rule is cached)
+    teacher = load_controller(cfg.teacher)  # an unknown teacher fails before a run folder is made
     run_dir = make_run_dir("goal", "imitation", cfg.seed, out)
     write_config(run_dir, cfg)
     log = run_logger(run_dir)
     log.info("imitating %s: %s", cfg.teacher, cfg)
-    policy, metrics = imitate(cfg)
+    policy, metrics = imitate(cfg, teacher=teacher)
     metrics["eval"] = evaluate_policy(PolicyController(policy, name="imitation"), eval_episodes)
     save_checkpoint(run_dir / "checkpoint.pt", kind="policy",
                     config={"algo": "imitation", "policy": policy.config(), "imitation": asdict(cfg)},

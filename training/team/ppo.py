@@ -24,7 +24,7 @@ from training.goals import TRAIN_TOP_GOAL_SHARE
 from training.team.policy import TeamPolicy
 from training.team.selection import Selection
 
-__all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "training_scenario", "PPOResult"]
+__all__ = ["PPOConfig", "Rollout", "compute_gae", "train_ppo", "ppo_scenario", "PPOResult"]
 
 
 @dataclass
@@ -239,7 +239,7 @@ class PPOResult:
     """Checkpoint selection: the kept update and every validation (None when it is off)."""
 
 
-def training_scenario(cfg: PPOConfig, n_agents: int) -> LeaderFollowerConfig:
+def ppo_scenario(cfg: PPOConfig, n_agents: int) -> LeaderFollowerConfig:
     """The task the team trains on at one team size: the training goal distribution and the bonus test
     (with ``bonus_centroid_radius``, a tighter centroid than the success test's); never the tests' task."""
     bonus = {} if cfg.bonus_centroid_radius is None else {"centroid_radius": cfg.bonus_centroid_radius}
@@ -257,12 +257,15 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     sizes = cfg.sizes()
-    envs = {n: LeaderFollowerEnv(training_scenario(cfg, n), cfg.n_envs) for n in dict.fromkeys(sizes)}
+    envs = {n: LeaderFollowerEnv(ppo_scenario(cfg, n), cfg.n_envs) for n in dict.fromkeys(sizes)}
     policy = policy if policy is not None else TeamPolicy(followers_know_leader=cfg.followers_know_leader)
     if policy.followers_know_leader != cfg.followers_know_leader:
         raise ValueError(f"the starting policy's followers_know_leader is {policy.followers_know_leader}, the training "
                          f"config's {cfg.followers_know_leader}: give both the same (--blind-followers)")
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
+    all_params = list(policy.parameters())
+    value_params = [q for name, q in policy.named_parameters() if name.startswith(("leader_v.", "follower_v."))]
+    not_value = [q for q in all_params if all(q is not v for v in value_params)]
     t_len, b = cfg.steps, cfg.n_envs
     team_samples = t_len * b
     history: list[dict[str, float]] = []
@@ -319,10 +322,9 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
                 if warm:  # the shared layers carry the policy too: only the value heads move
-                    for name, param in policy.named_parameters():
-                        if not name.startswith(("leader_v.", "follower_v.")):
-                            param.grad = None
-                nn.utils.clip_grad_norm_([q for q in policy.parameters() if q.grad is not None], cfg.max_grad_norm)
+                    for param in not_value:
+                        param.grad = None
+                nn.utils.clip_grad_norm_(value_params if warm else all_params, cfg.max_grad_norm)
                 optim.step()
                 with torch.no_grad():
                     stats["losses/policy"] += float(pg_loss)
