@@ -54,3 +54,19 @@ def test_value_warmup_moves_only_the_value_heads():
     assert not torch.equal(fresh.state_dict()["f_agent.weight"], start)
     with pytest.raises(ValueError, match="value_warmup counts updates"):
         PPOConfig(value_warmup=-1)
+
+
+def test_cloning_only_the_followers_leaves_the_leader_head_as_initialised():
+    cfg = ImitationConfig(teacher="scripted_pd", episodes=20, rounds=1, round_episodes=10, epochs=2, batch=500,
+                          clone="followers", seed=3)
+    policy, m = imitate(cfg, progress=False)
+    torch.manual_seed(3)
+    fresh = TeamPolicy().state_dict()
+    trained = policy.state_dict()
+    leader = [k for k in fresh if k.startswith("leader_pi.")]
+    assert leader and all(torch.equal(fresh[k], trained[k]) for k in leader)  # no gradient reached the leader's head
+    assert not torch.equal(fresh["follower_pi.0.weight"], trained["follower_pi.0.weight"])
+    whole, _ = imitate(ImitationConfig(**{**cfg.__dict__, "clone": "all"}), progress=False)
+    assert not torch.equal(fresh["leader_pi.0.weight"], whole.state_dict()["leader_pi.0.weight"])
+    with pytest.raises(ValueError, match="clone must be one of all, followers"):
+        ImitationConfig(clone="leader")

@@ -94,7 +94,7 @@ def robust_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def imitate_arguments(p: argparse.ArgumentParser) -> None:
-    from training.team.imitation import ImitationConfig
+    from training.team.imitation import CLONE, ImitationConfig
 
     d = ImitationConfig()
     p.add_argument("--teacher", default=d.teacher, help=f"controller name or checkpoint to learn from (default {d.teacher}: "
@@ -103,6 +103,8 @@ def imitate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rounds", type=int, default=d.rounds, help=f"DAgger rounds on the learner's own episodes (default {d.rounds})")
     p.add_argument("--round-episodes", type=int, default=d.round_episodes, help=f"episodes per DAgger round (default {d.round_episodes})")
     p.add_argument("--epochs", type=int, default=d.epochs, help=f"passes over the data after each round (default {d.epochs})")
+    p.add_argument("--clone", choices=CLONE, default=d.clone,
+                   help=f"whose actions to fit: all agents' or the followers' only, the leader left to the PPO stage (default {d.clone})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run folder (default runs/goal__imitation__SEED__TIME)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice; 1 when sharing the CPU)")
@@ -200,7 +202,7 @@ def train_imitate(args: argparse.Namespace) -> int:
     from training.team.imitation import ImitationConfig, run_imitation
 
     cfg = ImitationConfig(teacher=args.teacher, episodes=args.episodes, rounds=args.rounds, round_episodes=args.round_episodes,
-                          epochs=args.epochs, seed=args.seed, threads=args.threads)
+                          epochs=args.epochs, clone=args.clone, seed=args.seed, threads=args.threads)
     run_dir, m = run_imitation(cfg, args.out, args.eval_episodes)
     _print_stage(run_dir, m, f"imitated {cfg.teacher} in {m['train_seconds']:.0f} s ({m['rounds'][-1]['samples']:,} team "
                              f"samples; agreement with the teacher {m['agreement']:.3f})")

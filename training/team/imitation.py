@@ -1,8 +1,8 @@
 """Behaviour cloning of a teacher team into the paper's policy network, with DAgger rounds.
 
 ``leaderid train imitate [--teacher centroid_leader]``: the first round rolls the teacher out on the
-training goal distribution and fits the policy's action heads (every agent's, cross-entropy on the
-teacher's discrete actions); each later round rolls the *learner* out (sampled actions), labels the
+training goal distribution and fits the policy's action heads (every agent's, or with ``--clone followers`` only the followers'; cross-entropy
+on the teacher's discrete actions); each later round rolls the *learner* out (sampled actions), labels the
 states it reaches with the teacher's actions and fits again on everything gathered (DAgger: the
 learner is taught where its own mistakes take it, not only on the teacher's path). The teacher must
 keep the information constraints the policy has (followers never see the goal): its actions are a
@@ -24,7 +24,10 @@ from sim.physics import N_ACTIONS
 from training.goals import training_scenario
 from training.team.policy import PolicyController, TeamPolicy
 
-__all__ = ["ImitationConfig", "imitate", "run_imitation"]
+__all__ = ["CLONE", "ImitationConfig", "imitate", "run_imitation"]
+
+CLONE = ("all", "followers")
+"""``ImitationConfig.clone``: which agents' actions the policy is fitted to."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,9 @@ class ImitationConfig:
     """Passes over everything gathered so far, after each round."""
     batch: int = 1000
     lr: float = 1e-3
+    clone: str = "all"
+    """Whose actions are fitted: ``all`` agents', or the ``followers``' only (the leader's head keeps its
+    initial, near-uniform weights, and the leader learns in the PPO stage that follows)."""
     n_agents: int = 6
     seed: int = 0
     threads: int = 0
@@ -48,6 +54,8 @@ class ImitationConfig:
         if min(self.episodes, self.epochs, self.batch) < 1 or self.rounds < 0 or self.round_episodes < 1 or self.lr <= 0:
             raise ValueError(f"imitation needs episodes, round_episodes, epochs and batch >= 1, rounds >= 0 and lr > 0; got "
                              f"{self.episodes}, {self.round_episodes}, {self.epochs}, {self.batch}, {self.rounds}, {self.lr}")
+        if self.clone not in CLONE:
+            raise ValueError(f"clone must be one of {', '.join(CLONE)}, got {self.clone!r}")
         if self.n_agents < 2:
             raise ValueError(f"a team needs a leader and a follower (n_agents >= 2), got {self.n_agents}")
 
@@ -79,6 +87,7 @@ def imitate(cfg: ImitationConfig, progress: bool = True, teacher=None) -> tuple[
     teacher = teacher if teacher is not None else load_controller(cfg.teacher)
     policy = TeamPolicy()
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    first = 1 if cfg.clone == "followers" else 0  # the columns (agents) the loss and the agreement count
     states, labels = _gather(teacher, teacher, cfg.episodes, cfg, cfg.seed)
     rows, start = [], time.perf_counter()
     for r in tqdm(range(cfg.rounds + 1), desc="imitate", unit="round", disable=not progress):
@@ -91,18 +100,18 @@ def imitate(cfg: ImitationConfig, progress: bool = True, teacher=None) -> tuple[
         else:
             newest = states, labels
         with torch.no_grad():  # agreement on the states this round added, before fitting them
-            agree = float((policy(newest[0])[0].argmax(-1) == newest[1]).float().mean())
+            agree = float((policy(newest[0])[0][:, first:].argmax(-1) == newest[1][:, first:]).float().mean())
         for _ in range(cfg.epochs):
             for idx in torch.randperm(len(states), generator=gen).split(cfg.batch):
                 logits, _ = policy(states[idx])
-                loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS), labels[idx].reshape(-1))
+                loss = F.cross_entropy(logits[:, first:].reshape(-1, N_ACTIONS), labels[idx][:, first:].reshape(-1))
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
                 optim.step()
         rows.append({"round": r, "samples": len(states), "loss": float(loss.detach()), "agreement_before_fit": agree,
                      "seconds": round(time.perf_counter() - start, 1)})
     with torch.no_grad():
-        final = float((policy(states[-50_000:])[0].argmax(-1) == labels[-50_000:]).float().mean())
+        final = float((policy(states[-50_000:])[0][:, first:].argmax(-1) == labels[-50_000:, first:]).float().mean())
     return policy, {"rounds": rows, "agreement": final, "train_seconds": round(time.perf_counter() - start, 1),
                     "params": policy.num_params()}
 
