@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["OBSERVERS", "furthest_ahead", "moves_first", "fastest", "closest_to_centroid_heading"]
+__all__ = ["OBSERVERS", "furthest_ahead", "moves_first", "fastest", "closest_to_centroid_heading", "most_approached"]
 
 
 def furthest_ahead(pos: np.ndarray) -> np.ndarray:
@@ -39,6 +39,18 @@ def closest_to_centroid_heading(pos: np.ndarray) -> np.ndarray:
     cos = (disp * centroid_disp).sum(-1) / (np.linalg.norm(disp, axis=-1) * np.linalg.norm(centroid_disp, axis=-1) + 1e-9)
     early = np.linalg.norm(pos[:, min(10, pos.shape[1] - 1)] - pos[:, 0], axis=-1)
     return (cos + early / (early.max(axis=1, keepdims=True) + 1e-9)).argmax(axis=1)
+
+
+def most_approached(pos: np.ndarray) -> np.ndarray:
+    """The agent the others move towards the most: for each agent ``i``, the part of every other agent
+    ``j``'s velocity that points at ``i`` (``v_j · (p_i − p_j) / |p_i − p_j|``), summed over the steps
+    and the others. A team whose followers close on their leader gives it away to this rule even when
+    the leader itself moves like a follower. (``benchmarks/pull.py``; not yet one of ``OBSERVERS``,
+    whose figures the bundled evaluation holds.)"""
+    p, vel = pos[:, :-1], np.diff(pos, axis=1)  # (E, T, n, 2)
+    towards = p[:, :, :, None, :] - p[:, :, None, :, :]  # [e, t, i, j] = p_i − p_j
+    unit = towards / (np.linalg.norm(towards, axis=-1, keepdims=True) + 1e-9)  # 0 where j = i
+    return (vel[:, :, None, :, :] * unit).sum(-1).sum(axis=(1, 3)).argmax(axis=1)
 
 
 OBSERVERS = {
