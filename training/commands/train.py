@@ -63,7 +63,9 @@ def _identity_arguments(p: argparse.ArgumentParser, algo: str) -> None:
     p.add_argument("--adversary", default="scalable_lstm",
                    help="adversary name or checkpoint (default: the bundled Scalable-LSTM trained on Naive MARL)")
     p.add_argument("--lambda-mu", type=float, default=1.0, help="weight λ_μ of the identity-hiding reward")
-    p.add_argument("--hiding-signal", choices=("indicator", "prob"), default="indicator",
+    from training.team.hiding import SIGNALS
+
+    p.add_argument("--hiding-signal", choices=SIGNALS, default=SIGNALS[0],
                    help="per step: −λ_μ when the adversary names the leader (indicator, the paper's) or −λ_μ × its "
                         "probability of the leader above chance (prob)")
     p.set_defaults(algo=algo)

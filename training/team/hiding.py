@@ -16,10 +16,10 @@ from sim.display import leader_slots, to_display
 from training.adversary.train import adversary_loss
 from training.team.ppo import Rollout
 
-__all__ = ["identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
-
+__all__ = ["SIGNALS", "identity_hiding_reward", "IdentityHidingReward", "AdversaryCoTrainer"]
 
 SIGNALS = ("indicator", "prob")
+"""``identity_hiding_reward``'s ``signal``: the paper's indicator first (the default)."""
 
 
 def _check_signal(signal: str) -> None:

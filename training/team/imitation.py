@@ -1,10 +1,11 @@
 """Behaviour cloning of a teacher team into the paper's policy network, with DAgger rounds.
 
 ``leaderid train imitate [--teacher centroid_leader]``: the first round rolls the teacher out on the
-training goal distribution and fits the policy's action heads (every agent's, or with ``--clone followers`` only the followers'; cross-entropy
-on the teacher's discrete actions); each later round rolls the *learner* out (sampled actions), labels the
-states it reaches with the teacher's actions and fits again on everything gathered (DAgger: the
-learner is taught where its own mistakes take it, not only on the teacher's path). The teacher must
+training goal distribution and fits the policy's action heads (every agent's, or with ``--clone
+followers`` only the followers'; cross-entropy on the teacher's discrete actions); each later round
+rolls the *learner* out (sampled actions), labels the states it reaches with the teacher's actions
+and fits again on everything gathered (DAgger: the learner is taught where its own mistakes take it,
+not only on the teacher's path). The teacher must
 keep the information constraints the policy has (followers never see the goal): its actions are a
 function of the same observations, so a policy that fits them is one the paper's network can be.
 The result is an ordinary policy checkpoint, for ``--init`` of a PPO stage or for any test.
@@ -88,6 +89,11 @@ def imitate(cfg: ImitationConfig, progress: bool = True, teacher=None) -> tuple[
     policy = TeamPolicy()
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     first = 1 if cfg.clone == "followers" else 0  # the columns (agents) the loss and the agreement count
+
+    def agreement(s: torch.Tensor, a: torch.Tensor) -> float:
+        with torch.no_grad():
+            return float((policy(s)[0][:, first:].argmax(-1) == a[:, first:]).float().mean())
+
     states, labels = _gather(teacher, teacher, cfg.episodes, cfg, cfg.seed)
     rows, start = [], time.perf_counter()
     for r in tqdm(range(cfg.rounds + 1), desc="imitate", unit="round", disable=not progress):
@@ -99,8 +105,7 @@ def imitate(cfg: ImitationConfig, progress: bool = True, teacher=None) -> tuple[
             newest = new_states, new_labels
         else:
             newest = states, labels
-        with torch.no_grad():  # agreement on the states this round added, before fitting them
-            agree = float((policy(newest[0])[0][:, first:].argmax(-1) == newest[1][:, first:]).float().mean())
+        agree = agreement(*newest)  # on the states this round added, before fitting them
         for _ in range(cfg.epochs):
             for idx in torch.randperm(len(states), generator=gen).split(cfg.batch):
                 logits, _ = policy(states[idx])
@@ -110,8 +115,7 @@ def imitate(cfg: ImitationConfig, progress: bool = True, teacher=None) -> tuple[
                 optim.step()
         rows.append({"round": r, "samples": len(states), "loss": float(loss.detach()), "agreement_before_fit": agree,
                      "seconds": round(time.perf_counter() - start, 1)})
-    with torch.no_grad():
-        final = float((policy(states[-50_000:])[0][:, first:].argmax(-1) == labels[-50_000:, first:]).float().mean())
+    final = agreement(states[-50_000:], labels[-50_000:])
     return policy, {"rounds": rows, "agreement": final, "train_seconds": round(time.perf_counter() - start, 1),
                     "params": policy.num_params()}
 

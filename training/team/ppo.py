@@ -263,9 +263,9 @@ def train_ppo(cfg: PPOConfig, *, extra_reward: ExtraReward | None = None, logger
         raise ValueError(f"the starting policy's followers_know_leader is {policy.followers_know_leader}, the training "
                          f"config's {cfg.followers_know_leader}: give both the same (--blind-followers)")
     optim = torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
-    all_params = list(policy.parameters())
-    value_params = [q for name, q in policy.named_parameters() if name.startswith(("leader_v.", "follower_v."))]
-    not_value = [q for q in all_params if all(q is not v for v in value_params)]
+    all_params, value_params, not_value = list(policy.parameters()), [], []
+    for name, q in policy.named_parameters():
+        (value_params if name.startswith(("leader_v.", "follower_v.")) else not_value).append(q)
     t_len, b = cfg.steps, cfg.n_envs
     team_samples = t_len * b
     history: list[dict[str, float]] = []
