@@ -62,3 +62,38 @@ def test_the_prob_signal_is_the_leaders_probability_above_chance():
     torch.testing.assert_close(mu, expected)  # a leader held below chance (1/(e+3) < 1/4) costs nothing
     with pytest.raises(ValueError, match="hiding signal must be one of"):
         identity_hiding_reward(ScriptedAdversary(guess, order), positions, order, signal="entropy")
+
+
+def test_a_hiding_target_raises_lambda_while_the_leader_is_found_and_lowers_it_while_it_hides():
+    from types import SimpleNamespace
+
+    from training.team.hiding import HidingTarget, IdentityHidingReward
+
+    t_len, b, n = 5, 3, 4
+    gen = torch.Generator().manual_seed(0)
+    order = torch.stack([torch.randperm(n, generator=gen) for _ in range(b)])
+    ro = SimpleNamespace(positions=torch.randn(t_len + 1, b, n, 2, generator=gen), display_order=order)
+    found = ScriptedAdversary([0] * (t_len + 1), order)  # names the leader at every step: accuracy 1
+    hidden = ScriptedAdversary([0] * t_len + [3], order)  # misses it at the last step: accuracy 0
+    target = HidingTarget(0.25, rate=0.5, low=1.0, high=8.0)
+
+    hook = IdentityHidingReward(found, lam=4.0, target=target)
+    mu = hook(ro)
+    torch.testing.assert_close(mu, torch.full((t_len, b), -4.0))  # this rollout is paid at the λ it was collected under
+    assert hook.on_update(0, ro) == {"hiding/lambda": 4.0, "hiding_adversary/final_accuracy": 1.0}
+    assert hook.lam == pytest.approx(4.0 * math.exp(0.5 * 0.75))  # found: λ grows
+    hook(ro)
+    assert hook.lam == 8.0  # ... up to the range's top
+    hook.adversary = hidden
+    hook(ro)
+    assert hook.lam == pytest.approx(8.0 * math.exp(-0.5 * 0.25))  # hidden: λ shrinks
+    for _ in range(50):
+        hook(ro)
+    assert hook.lam == 1.0  # ... down to the range's bottom
+    fixed = IdentityHidingReward(found, lam=4.0)
+    fixed(ro)
+    assert fixed.lam == 4.0 and fixed.on_update(0, ro)["hiding_adversary/final_accuracy"] == 1.0  # no target: λ stays
+    with pytest.raises(ValueError, match="strictly between 0 and 1"):
+        HidingTarget(1.5)
+    with pytest.raises(ValueError, match="outside the hiding target's range"):
+        IdentityHidingReward(found, lam=30.0, target=target)

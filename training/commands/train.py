@@ -19,6 +19,16 @@ def _team_sizes(text: str) -> list[int]:
     return sizes
 
 
+def _lambda_range(text: str) -> tuple[float, float]:
+    try:
+        low, high = (float(part) for part in text.split(","))
+    except ValueError:
+        low = high = -1.0
+    if not 0 < low <= high:
+        raise argparse.ArgumentTypeError(f"expected LOW,HIGH with 0 < LOW <= HIGH, e.g. 1,20; got {text!r}")
+    return low, high
+
+
 def _ppo_arguments(p: argparse.ArgumentParser) -> None:
     from training.team.ppo import PPOConfig
 
@@ -68,6 +78,13 @@ def _identity_arguments(p: argparse.ArgumentParser, algo: str) -> None:
     p.add_argument("--hiding-signal", choices=SIGNALS, default=SIGNALS[0],
                    help="per step: −λ_μ when the adversary names the leader (indicator, the paper's) or −λ_μ × its "
                         "probability of the leader above chance (prob)")
+    p.add_argument("--hiding-target", type=float, default=None, metavar="ACC",
+                   help="adapt λ_μ after every rollout (starting from --lambda-mu) so that the adversary names the "
+                        "leader at the last step of about ACC of the training episodes (default: λ_μ fixed)")
+    p.add_argument("--lambda-rate", type=float, default=0.2,
+                   help="with --hiding-target: log λ_μ moves by this × (accuracy − ACC) per rollout (default 0.2)")
+    p.add_argument("--lambda-range", type=_lambda_range, default=(1.0, 20.0), metavar="LOW,HIGH",
+                   help="with --hiding-target: the bounds of λ_μ (default 1,20)")
     p.set_defaults(algo=algo)
 
 
@@ -232,19 +249,36 @@ def train_robust(args: argparse.Namespace) -> int:
 
 def train_identity(args: argparse.Namespace) -> int:
     import copy
+    import json
+    from dataclasses import asdict
 
     from training.adversary.networks import load_adversary, save_adversary
-    from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
+    from training.team.hiding import AdversaryCoTrainer, HidingTarget, IdentityHidingReward
     from training.team.stage import initial_policy, run_ppo_stage
 
+    target = None
+    if args.hiding_target is not None:  # checked before anything loads: a bad target fails at once
+        target = HidingTarget(args.hiding_target, rate=args.lambda_rate, low=args.lambda_range[0], high=args.lambda_range[1])
     adversary = copy.deepcopy(load_adversary(args.adversary))
     cotrainer = AdversaryCoTrainer(adversary, seed=args.seed) if args.algo == "cotrained" else None
+    hiding = IdentityHidingReward(adversary, lam=args.lambda_mu, signal=args.hiding_signal, target=target)
+
+    def on_update(update, ro):
+        if cotrainer is not None:
+            cotrainer(update, ro)
+        return hiding.on_update(update, ro)
+
     run_dir, m = run_ppo_stage(args.algo, _ppo_config(args), args.out, args.eval_episodes, policy=initial_policy(args.init),
-                               extra_reward=IdentityHidingReward(adversary, lam=args.lambda_mu, signal=args.hiding_signal),
-                               on_update=cotrainer)
+                               extra_reward=hiding, on_update=on_update)
     if cotrainer is not None:
         save_adversary(run_dir / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
+    summary = {"lambda_start": args.lambda_mu, "lambda_final": hiding.lam, "signal": args.hiding_signal,
+               "target": None if target is None else asdict(target)}
+    (run_dir / "hiding.json").write_text(json.dumps(summary, indent=2))
     _print_stage(run_dir, m, f"trained {m['frames']:,} frames in {m['train_seconds']:.0f} s")
+    if target is not None:
+        print(f"λ_μ {args.lambda_mu:g} → {hiding.lam:.3f} (to go on from here: --init {run_dir / 'checkpoint.pt'} "
+              f"--lambda-mu {hiding.lam:.3f})")
     return 0
 
 

@@ -29,6 +29,11 @@ def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
     ax[0].set_xlabel("environment frames")
     ax[0].set_ylabel("per-agent return (training rollouts)")
     ax[0].legend()
+    lams = [h.get("hiding/lambda") for h in history]
+    if any(lam is not None for lam in lams) and len({lam for lam in lams if lam is not None}) > 1:  # λ_μ adapted
+        twin = ax[0].twinx()
+        twin.plot(frames, [float("nan") if lam is None else lam for lam in lams], color="0.5", lw=1, ls="--")
+        twin.set_ylabel("λ_μ (dashed)")
     ax[1].plot(frames, [h["charts/success_rate"] for h in history], label="team success (stochastic policy)")
     # The robust stage logs each observer's accuracy on every rollout before it trains on it.
     for key in sorted({k for h in history for k in h if k.endswith("/final_accuracy")}):

@@ -1,0 +1,165 @@
+"""Ours with an adapting hiding weight, from a followers-only imitation, over seeds (the experiment of #14).
+
+    python benchmarks/adaptive_hiding.py [--seeds 0,1,2] [--segments 5] [--frames 2000000] [--target 0.2]
+                                         [--rate 0.1] [--lambda-start 10] [--adversary scalable_lstm]
+                                         [--out runs/adaptive] [--threads 1] [--plot FILE.png] [--json]
+
+For each seed: ``leaderid train imitate --clone followers`` (the leader's head left blank), then
+``--segments`` runs of ``leaderid train ours --hiding-target ACC``, each from the previous one's
+checkpoint and its last λ_μ (``hiding.json``), so that λ_μ starts high (the leader learns to hide
+before it learns to lead) and then follows the adversary's accuracy on the training rollouts.
+
+Resumable: a step whose folder holds its ``checkpoint.pt`` is skipped, an unfinished one is started
+again, so running the same command after an interruption goes on where it stopped, and running it
+once more when every seed is done only prints the table. Run one process per seed to use several
+cores (``--seeds 0`` / ``--seeds 1`` ...), then once with every seed for the table.
+
+The table, per seed and segment: the stage test's success (1000 episodes per goal set, n = 6 and
+zero-shot n = 12; the paper's region / the goal at the top), the frozen adversary's accuracy
+(``leaderid adversary evaluate``, 1000 episodes per goal set, cached in ``adversary_eval.json``) and
+λ_μ at the segment's end; and the same adversary on the bundled Naive MARL, the target's reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+GOAL_SETS = ("region", "top")
+
+
+def run(cmd: list[str], log: Path) -> None:
+    print("$ " + shlex.join(cmd), flush=True)
+    with log.open("w") as fh:
+        done = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, check=False)
+    if done.returncode:
+        sys.exit(f"failed (rc {done.returncode}); its log: {log}. Run the same command again to resume.")
+
+
+def finished(folder: Path) -> bool:
+    return (folder / "checkpoint.pt").is_file() and (folder / "metrics.json").is_file()
+
+
+def restart(folder: Path) -> None:
+    """An unfinished step's folder is cleared so that the step starts again from its beginning."""
+    if folder.exists():
+        for path in sorted(folder.rglob("*"), reverse=True):
+            path.unlink() if path.is_file() or path.is_symlink() else path.rmdir()
+        folder.rmdir()
+
+
+def train_seed(args: argparse.Namespace, seed: int) -> None:
+    root = args.out / f"seed{seed}"
+    root.mkdir(parents=True, exist_ok=True)
+    threads = ["--threads", str(args.threads)]
+    imit = root / "imitate"
+    if not finished(imit):
+        restart(imit)
+        run(["leaderid", "train", "imitate", "--clone", "followers", "--seed", str(seed), "--out", str(imit), *threads],
+            root / "imitate.log")
+    init, lam = imit / "checkpoint.pt", args.lambda_start
+    for k in range(1, args.segments + 1):
+        seg = root / f"segment{k}"
+        if not finished(seg):
+            restart(seg)
+            run(["leaderid", "train", "ours", "--init", str(init), "--adversary", args.adversary,
+                 "--lambda-mu", f"{lam:.6g}", "--hiding-target", f"{args.target:g}", "--lambda-rate", f"{args.rate:g}",
+                 "--frames", str(args.frames), "--value-warmup", "10", "--seed", str(seed), "--out", str(seg), *threads],
+                root / f"segment{k}.log")
+        init, lam = seg / "checkpoint.pt", json.loads((seg / "hiding.json").read_text())["lambda_final"]
+
+
+def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path) -> dict[str, float]:
+    if cache.is_file():
+        return json.loads(cache.read_text())
+    acc = {}
+    for gs in GOAL_SETS:
+        cmd = ["leaderid", "adversary", "evaluate", "--model", args.adversary, "--controller", controller,
+               "--episodes", "1000", "--threads", str(args.threads), "--json", *(["--goal-at-top"] if gs == "top" else [])]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+        acc[gs] = json.loads(out)["accuracy"]
+    cache.write_text(json.dumps(acc, indent=2))
+    return acc
+
+
+def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
+    rows: dict[str, dict] = {}
+    for seed in seeds:
+        for k in range(1, args.segments + 1):
+            seg = args.out / f"seed{seed}" / f"segment{k}"
+            if not finished(seg):
+                continue
+            ev = json.loads((seg / "metrics.json").read_text())["eval"]
+            rows[f"seed {seed}, {k * args.frames / 1e6:g}M"] = {
+                "seed": seed, "frames": k * args.frames,
+                **{f"success_n{n}_{gs}": ev[f"n{n}_{gs}"]["success_rate"] for n in (6, 12) for gs in GOAL_SETS},
+                **{f"adversary_{gs}": a for gs, a in adversary_accuracy(args, str(seg / "checkpoint.pt"),
+                                                                        seg / "adversary_eval.json").items()},
+                "lambda_final": json.loads((seg / "hiding.json").read_text())["lambda_final"]}
+    naive = adversary_accuracy(args, "naive", args.out / "naive_adversary_eval.json")
+    rows["bundled Naive MARL"] = {f"adversary_{gs}": a for gs, a in naive.items()}
+    return rows
+
+
+def plot(rows: dict[str, dict], path: Path) -> Path:
+    from training.figures import pyplot, save_figure
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
+    seeds = sorted({r["seed"] for r in rows.values() if "seed" in r})
+    for i, seed in enumerate(seeds):
+        mine = [r for r in rows.values() if r.get("seed") == seed]
+        x = [r["frames"] / 1e6 for r in mine]
+        for ax, key in zip(axes, ("success_n6", "success_n12", "adversary"), strict=True):
+            for gs, ls in (("region", "-"), ("top", "--")):
+                ax.plot(x, [r[f"{key}_{gs}"] for r in mine], ls, marker="o", ms=3, color=f"C{i}", label=f"seed {seed}, {gs}")
+    for ax, title, line in zip(axes, ("success, n = 6", "success, n = 12 (zero-shot)", "frozen adversary's accuracy"),
+                               (0.95, 0.8, 0.35), strict=True):
+        ax.axhline(line, color="0.6", lw=0.8)
+        ax.set_title(title)
+        ax.set_xlabel("frames (millions)")
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].legend(fontsize=7)
+    return save_figure(fig, path, dpi=120)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--segments", type=int, default=5)
+    p.add_argument("--frames", type=int, default=2_000_000, help="frames per segment")
+    p.add_argument("--target", type=float, default=0.2, help="the adversary accuracy λ_μ steers to (--hiding-target)")
+    p.add_argument("--rate", type=float, default=0.1, help="--lambda-rate")
+    p.add_argument("--lambda-start", type=float, default=10.0)
+    p.add_argument("--adversary", default="scalable_lstm")
+    p.add_argument("--out", type=Path, default=Path("runs/adaptive"))
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--plot", type=Path, default=None)
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    for seed in seeds:
+        train_seed(args, seed)
+    rows = table(args, seeds)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print("| run | n = 6 region / top | n = 12 region / top | adversary region / top | λ_μ at the end |")
+        print("|---|---|---|---|---|")
+        for name, r in rows.items():
+            if "seed" not in r:
+                print(f"| {name} | | | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | |")
+                continue
+            print(f"| {name} | {r['success_n6_region']:.3f} / {r['success_n6_top']:.3f} | {r['success_n12_region']:.3f} / "
+                  f"{r['success_n12_top']:.3f} | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | {r['lambda_final']:.2f} |")
+    if args.plot is not None:
+        print(f"wrote {plot(rows, args.plot)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
