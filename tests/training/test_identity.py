@@ -97,3 +97,20 @@ def test_a_hiding_target_raises_lambda_while_the_leader_is_found_and_lowers_it_w
         HidingTarget(1.5)
     with pytest.raises(ValueError, match="outside the hiding target's range"):
         IdentityHidingReward(found, lam=30.0, target=target)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--lambda-range", "5,1"], "expected LOW,HIGH with 0 < LOW <= HIGH"),
+    (["--hiding-target", "1.5"], "strictly between 0 and 1"),
+    (["--hiding-target", "0.2", "--lambda-mu", "30"], "outside the hiding target's range"),
+])
+def test_a_bad_hiding_target_on_the_command_line_is_a_clear_error_before_training(argv, message, capsys, tmp_path):
+    from app import cli
+
+    try:  # argparse's checks exit, the stage's raise ValueError that the CLI prints: rc 2 either way
+        rc = cli.main(["train", "ours", "--out", str(tmp_path / "run"), *argv])
+    except SystemExit as stop:
+        rc = stop.code
+    assert rc == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # nothing was started
