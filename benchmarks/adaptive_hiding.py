@@ -1,6 +1,6 @@
 """Ours with an adapting hiding weight, from a followers-only imitation, over seeds (the experiment of #14).
 
-    python benchmarks/adaptive_hiding.py [--seeds 0,1,2] [--segments 5] [--frames 2000000] [--target 0.2]
+    python benchmarks/adaptive_hiding.py [--seeds 0,1,2] [--method ours|naive] [--segments 5] [--frames 2000000] [--target 0.2]
                                          [--rate 0.1] [--lambda-start 10] [--adversary scalable_lstm]
                                          [--out runs/adaptive] [--threads 1] [--plot FILE.png] [--json]
 
@@ -8,6 +8,8 @@ For each seed: ``leaderid train imitate --clone followers`` (the leader's head l
 ``--segments`` runs of ``leaderid train ours --hiding-target ACC``, each from the previous one's
 checkpoint and its last λ_μ (``hiding.json``), so that λ_μ starts high (the leader learns to hide
 before it learns to lead) and then follows the adversary's accuracy on the training rollouts.
+``--method naive`` trains Naive MARL the same way (the same imitation, segments and frames, no
+hiding reward): the fair reference at Ours' budget. The table lists every chain it finds.
 
 Resumable: a step whose folder holds its ``checkpoint.pt`` is skipped, an unfinished one is started
 again, so running the same command after an interruption goes on where it stopped, and running it
@@ -30,6 +32,8 @@ import sys
 from pathlib import Path
 
 GOAL_SETS = ("region", "top")
+FOLDER = {"ours": "segment", "naive": "naive"}
+"""Each method's segment folders, SEED/FOLDER1 .. SEED/FOLDERk."""
 
 
 def run(cmd: list[str], log: Path) -> None:
@@ -63,14 +67,16 @@ def train_seed(args: argparse.Namespace, seed: int) -> None:
             root / "imitate.log")
     init, lam = imit / "checkpoint.pt", args.lambda_start
     for k in range(1, args.segments + 1):
-        seg = root / f"segment{k}"
+        seg = root / f"{FOLDER[args.method]}{k}"
         if not finished(seg):
             restart(seg)
-            run(["leaderid", "train", "ours", "--init", str(init), "--adversary", args.adversary,
-                 "--lambda-mu", f"{lam:.6g}", "--hiding-target", f"{args.target:g}", "--lambda-rate", f"{args.rate:g}",
-                 "--frames", str(args.frames), "--value-warmup", "10", "--seed", str(seed), "--out", str(seg), *threads],
-                root / f"segment{k}.log")
-        init, lam = seg / "checkpoint.pt", json.loads((seg / "hiding.json").read_text())["lambda_final"]
+            hiding = ["--adversary", args.adversary, "--lambda-mu", f"{lam:.6g}", "--hiding-target", f"{args.target:g}",
+                      "--lambda-rate", f"{args.rate:g}"] if args.method == "ours" else []
+            run(["leaderid", "train", args.method, "--init", str(init), *hiding, "--frames", str(args.frames),
+                 "--value-warmup", "10", "--seed", str(seed), "--out", str(seg), *threads], root / f"{seg.name}.log")
+        init = seg / "checkpoint.pt"
+        if args.method == "ours":
+            lam = json.loads((seg / "hiding.json").read_text())["lambda_final"]
 
 
 def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path) -> dict[str, float]:
@@ -88,18 +94,19 @@ def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path) -
 
 def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
     rows: dict[str, dict] = {}
-    for seed in seeds:
+    for method, seed in ((m, s) for m in FOLDER for s in seeds):
         for k in range(1, args.segments + 1):
-            seg = args.out / f"seed{seed}" / f"segment{k}"
+            seg = args.out / f"seed{seed}" / f"{FOLDER[method]}{k}"
             if not finished(seg):
                 continue
             ev = json.loads((seg / "metrics.json").read_text())["eval"]
-            rows[f"seed {seed}, {k * args.frames / 1e6:g}M"] = {
-                "seed": seed, "frames": k * args.frames,
+            hiding = seg / "hiding.json"
+            rows[f"{method} seed {seed}, {k * args.frames / 1e6:g}M"] = {
+                "method": method, "seed": seed, "frames": k * args.frames,
                 **{f"success_n{n}_{gs}": ev[f"n{n}_{gs}"]["success_rate"] for n in (6, 12) for gs in GOAL_SETS},
                 **{f"adversary_{gs}": a for gs, a in adversary_accuracy(args, str(seg / "checkpoint.pt"),
                                                                         seg / "adversary_eval.json").items()},
-                "lambda_final": json.loads((seg / "hiding.json").read_text())["lambda_final"]}
+                "lambda_final": json.loads(hiding.read_text())["lambda_final"] if hiding.is_file() else None}
     naive = adversary_accuracy(args, "naive", args.out / "naive_adversary_eval.json")
     rows["bundled Naive MARL"] = {f"adversary_{gs}": a for gs, a in naive.items()}
     return rows
@@ -110,13 +117,14 @@ def plot(rows: dict[str, dict], path: Path) -> Path:
 
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
-    seeds = sorted({r["seed"] for r in rows.values() if "seed" in r})
-    for i, seed in enumerate(seeds):
-        mine = [r for r in rows.values() if r.get("seed") == seed]
+    runs = sorted({(r["method"], r["seed"]) for r in rows.values() if "seed" in r})
+    for i, (method, seed) in enumerate(runs):
+        mine = [r for r in rows.values() if (r.get("method"), r.get("seed")) == (method, seed)]
         x = [r["frames"] / 1e6 for r in mine]
         for ax, key in zip(axes, ("success_n6", "success_n12", "adversary"), strict=True):
             for gs, ls in (("region", "-"), ("top", "--")):
-                ax.plot(x, [r[f"{key}_{gs}"] for r in mine], ls, marker="o", ms=3, color=f"C{i}", label=f"seed {seed}, {gs}")
+                ax.plot(x, [r[f"{key}_{gs}"] for r in mine], ls, marker="o" if method == "ours" else "x", ms=3,
+                        color=f"C{i}", label=f"{method} seed {seed}, {gs}")
     for ax, title, line in zip(axes, ("success, n = 6", "success, n = 12 (zero-shot)", "frozen adversary's accuracy"),
                                (0.95, 0.8, 0.35), strict=True):
         ax.axhline(line, color="0.6", lw=0.8)
@@ -130,6 +138,8 @@ def plot(rows: dict[str, dict], path: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--method", choices=tuple(FOLDER), default="ours",
+                   help="the chain to train: Ours with the adapting λ_μ, or Naive MARL from the same start, same frames")
     p.add_argument("--segments", type=int, default=5)
     p.add_argument("--frames", type=int, default=2_000_000, help="frames per segment")
     p.add_argument("--target", type=float, default=0.2, help="the adversary accuracy λ_μ steers to (--hiding-target)")
@@ -155,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"| {name} | | | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | |")
                 continue
             print(f"| {name} | {r['success_n6_region']:.3f} / {r['success_n6_top']:.3f} | {r['success_n12_region']:.3f} / "
-                  f"{r['success_n12_top']:.3f} | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | {r['lambda_final']:.2f} |")
+                  f"{r['success_n12_top']:.3f} | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | "
+                  f"{'' if r['lambda_final'] is None else format(r['lambda_final'], '.2f')} |")
     if args.plot is not None:
         print(f"wrote {plot(rows, args.plot)}")
     return 0
