@@ -3,6 +3,7 @@
     python benchmarks/adaptive_hiding.py [--seeds 0,1,2] [--method ours|naive] [--segments 5] [--frames 2000000] [--target 0.2]
                                          [--rate 0.1] [--lambda-start 10] [--adversary scalable_lstm]
                                          [--out runs/adaptive] [--threads 1] [--plot FILE.png] [--json]
+                                         [--write DIR]
 
 For each seed: ``leaderid train imitate --clone followers`` (the leader's head left blank), then
 ``--segments`` runs of ``leaderid train ours --hiding-target ACC``, each from the previous one's
@@ -150,26 +151,39 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--plot", type=Path, default=None)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--write", type=Path, default=None, metavar="DIR",
+                   help="also write the table (table.json with the command, commit and package versions; table.md) "
+                        "and the plot (adaptive_hiding.png) into DIR")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     for seed in seeds:
         train_seed(args, seed)
     rows = table(args, seeds)
-    if args.json:
-        print(json.dumps(rows, indent=2))
-    else:
-        print("| run | n = 6 region / top | n = 12 region / top | adversary region / top | λ_μ at the end |")
-        print("|---|---|---|---|---|")
-        for name, r in rows.items():
-            if "seed" not in r:
-                print(f"| {name} | | | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | |")
-                continue
-            print(f"| {name} | {r['success_n6_region']:.3f} / {r['success_n6_top']:.3f} | {r['success_n12_region']:.3f} / "
-                  f"{r['success_n12_top']:.3f} | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | "
-                  f"{'' if r['lambda_final'] is None else format(r['lambda_final'], '.2f')} |")
+    text = markdown(rows)
+    print(json.dumps(rows, indent=2) if args.json else text, end="" if not args.json else "\n")
     if args.plot is not None:
         print(f"wrote {plot(rows, args.plot)}")
+    if args.write is not None:
+        from training.provenance import provenance
+
+        args.write.mkdir(parents=True, exist_ok=True)
+        (args.write / "table.json").write_text(json.dumps({"provenance": provenance(), "rows": rows}, indent=2) + "\n")
+        (args.write / "table.md").write_text(text)
+        print(f"wrote {args.write / 'table.json'}, {args.write / 'table.md'} and {plot(rows, args.write / 'adaptive_hiding.png')}")
     return 0
+
+
+def markdown(rows: dict[str, dict]) -> str:
+    lines = ["| run | n = 6 region / top | n = 12 region / top | adversary region / top | λ_μ at the end |",
+             "|---|---|---|---|---|"]
+    for name, r in rows.items():
+        if "seed" not in r:
+            lines.append(f"| {name} | | | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | |")
+            continue
+        lam = "" if r["lambda_final"] is None else format(r["lambda_final"], ".2f")
+        lines.append(f"| {name} | {r['success_n6_region']:.3f} / {r['success_n6_top']:.3f} | {r['success_n12_region']:.3f} / "
+                     f"{r['success_n12_top']:.3f} | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | {lam} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
