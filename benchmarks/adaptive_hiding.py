@@ -3,7 +3,7 @@
     python benchmarks/adaptive_hiding.py [--seeds 0,1,2] [--method ours|naive] [--segments 5] [--frames 2000000] [--target 0.2]
                                          [--rate 0.1] [--lambda-start 10] [--adversary scalable_lstm]
                                          [--out runs/adaptive] [--threads 1] [--plot FILE.png] [--json]
-                                         [--write DIR]
+                                         [--observe] [--write DIR]
 
 For each seed: ``leaderid train imitate --clone followers`` (the leader's head left blank), then
 ``--segments`` runs of ``leaderid train ours --hiding-target ACC``, each from the previous one's
@@ -21,6 +21,8 @@ The table, per seed and segment: the stage test's success (1000 episodes per goa
 zero-shot n = 12; the paper's region / the goal at the top), the frozen adversary's accuracy
 (``leaderid adversary evaluate``, 1000 episodes per goal set, cached in ``adversary_eval.json``) and
 λ_μ at the segment's end; and the same adversary on the bundled Naive MARL, the target's reference.
+``--observe`` adds, for each chain's last segment, observers trained afresh on its own episodes
+(``leaderid observe --observer all``, 1000 training and 1000 test episodes, 30 epochs at most).
 """
 
 from __future__ import annotations
@@ -93,6 +95,23 @@ def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path) -
     return acc
 
 
+def fresh_observers(args: argparse.Namespace, controller: str, folder: Path) -> dict[str, float]:
+    """``leaderid observe --observer all`` (a Scalable-LSTM and a SetObserver trained afresh on the team's own
+    episodes, the evaluation's settings) on both goal sets, cached in ``observe_region.json`` / ``observe_top.json``."""
+    acc = {}
+    for gs in GOAL_SETS:
+        cache = folder / f"observe_{gs}.json"
+        if not cache.is_file():
+            cmd = ["leaderid", "observe", "--controller", controller, "--observer", "all", "--train-episodes", "1000",
+                   "--test-episodes", "1000", "--max-epochs", "30", "--threads", str(args.threads), "--json",
+                   *(["--goal-at-top"] if gs == "top" else [])]
+            print("$ " + shlex.join(cmd), flush=True)
+            cache.write_text(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+        for name, o in json.loads(cache.read_text())["observers"].items():
+            acc[f"fresh_{name}_{gs}"] = o["accuracy"]
+    return acc
+
+
 def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
     rows: dict[str, dict] = {}
     for method, seed in ((m, s) for m in FOLDER for s in seeds):
@@ -108,6 +127,8 @@ def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
                 **{f"adversary_{gs}": a for gs, a in adversary_accuracy(args, str(seg / "checkpoint.pt"),
                                                                         seg / "adversary_eval.json").items()},
                 "lambda_final": json.loads(hiding.read_text())["lambda_final"] if hiding.is_file() else None}
+            if args.observe and k == args.segments:
+                rows[next(reversed(rows))].update(fresh_observers(args, str(seg / "checkpoint.pt"), seg))
     naive = adversary_accuracy(args, "naive", args.out / "naive_adversary_eval.json")
     rows["bundled Naive MARL"] = {f"adversary_{gs}": a for gs, a in naive.items()}
     return rows
@@ -151,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--plot", type=Path, default=None)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--observe", action="store_true",
+                   help="also train fresh observers (leaderid observe --observer all) on each chain's last segment")
     p.add_argument("--write", type=Path, default=None, metavar="DIR",
                    help="also write the table (table.json with the command, commit and package versions; table.md) "
                         "and the plot (adaptive_hiding.png) into DIR")
@@ -174,15 +197,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def markdown(rows: dict[str, dict]) -> str:
-    lines = ["| run | n = 6 region / top | n = 12 region / top | adversary region / top | λ_μ at the end |",
-             "|---|---|---|---|---|"]
+    def pair(r: dict, key: str) -> str:
+        return f"{r[key + '_region']:.3f} / {r[key + '_top']:.3f}" if key + "_region" in r else ""
+
+    lines = ["| run | n = 6 region / top | n = 12 region / top | frozen adversary region / top | λ_μ at the end "
+             "| fresh Scalable-LSTM | fresh SetObserver |", "|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
-        if "seed" not in r:
-            lines.append(f"| {name} | | | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | |")
-            continue
-        lam = "" if r["lambda_final"] is None else format(r["lambda_final"], ".2f")
-        lines.append(f"| {name} | {r['success_n6_region']:.3f} / {r['success_n6_top']:.3f} | {r['success_n12_region']:.3f} / "
-                     f"{r['success_n12_top']:.3f} | {r['adversary_region']:.3f} / {r['adversary_top']:.3f} | {lam} |")
+        lam = "" if r.get("lambda_final") is None else format(r["lambda_final"], ".2f")
+        lines.append(f"| {name} | {pair(r, 'success_n6')} | {pair(r, 'success_n12')} | {pair(r, 'adversary')} | {lam} "
+                     f"| {pair(r, 'fresh_scalable_lstm')} | {pair(r, 'fresh_set_observer')} |")
     return "\n".join(lines) + "\n"
 
 
