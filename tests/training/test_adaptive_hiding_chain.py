@@ -50,7 +50,7 @@ def test_a_chain_skips_what_finished_restarts_what_did_not_and_carries_lambda(tm
     assert calls[0][calls[0].index("--lambda-mu") + 1] == "3.25"  # segment 1's last λ_μ
     assert calls[1][calls[1].index("--lambda-mu") + 1] == "6.5"  # segment 2's
     assert not (out / "seed0" / "segment2" / "tb").exists()  # the unfinished run's files are gone
-    rows = mod.table(argparse.Namespace(out=out, segments=3, frames=2_000_000, adversary="x", threads=1), [0])
+    rows = mod.table(argparse.Namespace(out=out, segments=3, frames=2_000_000, adversary="x", threads=1, observe=False), [0])
     assert [k for k in rows] == ["ours seed 0, 2M", "ours seed 0, 4M", "ours seed 0, 6M", "bundled Naive MARL"]
     assert rows["ours seed 0, 2M"]["success_n6_top"] == 0.5 and rows["ours seed 0, 6M"]["lambda_final"] == 13.0
     calls.clear()
