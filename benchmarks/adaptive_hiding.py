@@ -73,7 +73,7 @@ def train_seed(args: argparse.Namespace, seed: int) -> None:
         seg = root / f"{FOLDER[args.method]}{k}"
         if not finished(seg):
             restart(seg)
-            hiding = ["--adversary", args.adversary, "--lambda-mu", f"{lam:.6g}", "--hiding-target", f"{args.target:g}",
+            hiding = ["--adversary", adversary(args, seed), "--lambda-mu", f"{lam:.6g}", "--hiding-target", f"{args.target:g}",
                       "--lambda-rate", f"{args.rate:g}"] if args.method == "ours" else []
             run(["leaderid", "train", args.method, "--init", str(init), *hiding, "--frames", str(args.frames),
                  "--value-warmup", "10", "--seed", str(seed), "--out", str(seg), *threads], root / f"{seg.name}.log")
@@ -82,12 +82,17 @@ def train_seed(args: argparse.Namespace, seed: int) -> None:
             lam = json.loads((seg / "hiding.json").read_text())["lambda_final"]
 
 
-def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path) -> dict[str, float]:
+def adversary(args: argparse.Namespace, seed: int) -> str:
+    """The frozen adversary of a seed's chain: ``--adversary`` with ``{seed}`` filled in."""
+    return args.adversary.replace("{seed}", str(seed))
+
+
+def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path, seed: int) -> dict[str, float]:
     if cache.is_file():
         return json.loads(cache.read_text())
     acc = {}
     for gs in GOAL_SETS:
-        cmd = ["leaderid", "adversary", "evaluate", "--model", args.adversary, "--controller", controller,
+        cmd = ["leaderid", "adversary", "evaluate", "--model", adversary(args, seed), "--controller", controller,
                "--episodes", "1000", "--threads", str(args.threads), "--json", *(["--goal-at-top"] if gs == "top" else [])]
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
         acc[gs] = json.loads(out)["accuracy"]
@@ -125,12 +130,15 @@ def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
                 "method": method, "seed": seed, "frames": k * args.frames,
                 **{f"success_n{n}_{gs}": ev[f"n{n}_{gs}"]["success_rate"] for n in (6, 12) for gs in GOAL_SETS},
                 **{f"adversary_{gs}": a for gs, a in adversary_accuracy(args, str(seg / "checkpoint.pt"),
-                                                                        seg / "adversary_eval.json").items()},
+                                                                        seg / "adversary_eval.json", seed).items()},
                 "lambda_final": json.loads(hiding.read_text())["lambda_final"] if hiding.is_file() else None}
             if args.observe and k == args.segments:
                 rows[next(reversed(rows))].update(fresh_observers(args, str(seg / "checkpoint.pt"), seg))
-    naive = adversary_accuracy(args, "naive", args.out / "naive_adversary_eval.json")
-    rows["bundled Naive MARL"] = {f"adversary_{gs}": a for gs, a in naive.items()}
+    for seed in seeds if "{seed}" in args.adversary else seeds[:1]:
+        name = "bundled Naive MARL" + (f" (seed {seed}'s adversary)" if "{seed}" in args.adversary else "")
+        naive = adversary_accuracy(args, "naive", args.out / f"naive_adversary_eval{'_' + str(seed) if '{seed}' in args.adversary else ''}.json",
+                                   seed)
+        rows[name] = {f"adversary_{gs}": a for gs, a in naive.items()}
     return rows
 
 
@@ -167,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target", type=float, default=0.2, help="the adversary accuracy λ_μ steers to (--hiding-target)")
     p.add_argument("--rate", type=float, default=0.1, help="--lambda-rate")
     p.add_argument("--lambda-start", type=float, default=10.0)
-    p.add_argument("--adversary", default="scalable_lstm")
+    p.add_argument("--adversary", default="scalable_lstm",
+                   help="the frozen adversary: a name or checkpoint, {seed} replaced by each chain's seed (default: the bundled one)")
     p.add_argument("--out", type=Path, default=Path("runs/adaptive"))
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--plot", type=Path, default=None)

@@ -42,7 +42,7 @@ def test_a_chain_skips_what_finished_restarts_what_did_not_and_carries_lambda(tm
         _finish(seg, float(cmd[cmd.index("--lambda-mu") + 1]) * 2, 0.9)
 
     monkeypatch.setattr(mod, "run", fake_run)
-    monkeypatch.setattr(mod, "adversary_accuracy", lambda args, controller, cache: json.loads(cache.read_text())
+    monkeypatch.setattr(mod, "adversary_accuracy", lambda args, controller, cache, seed: json.loads(cache.read_text())
                         if cache.is_file() else {"region": 0.99, "top": 1.0})
     assert mod.main(["--seeds", "0", "--segments", "3", "--out", str(out)]) == 0
     assert [c[c.index("--out") + 1] for c in calls] == [str(out / "seed0" / "segment2"), str(out / "seed0" / "segment3")]
