@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shlex
 import subprocess
 import sys
@@ -87,6 +88,13 @@ def adversary(args: argparse.Namespace, seed: int) -> str:
     return args.adversary.replace("{seed}", str(seed))
 
 
+def cache_name(args: argparse.Namespace, stem: str, seed: int) -> str:
+    """A cache file per adversary: ``STEM.json`` for the default one, ``STEM_<its path as a name>.json`` otherwise."""
+    if args.adversary == "scalable_lstm":
+        return f"{stem}.json"
+    return f"{stem}_{re.sub(r'[^A-Za-z0-9]+', '_', adversary(args, seed)).strip('_')}.json"
+
+
 def adversary_accuracy(args: argparse.Namespace, controller: str, cache: Path, seed: int) -> dict[str, float]:
     if cache.is_file():
         return json.loads(cache.read_text())
@@ -130,14 +138,14 @@ def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
                 "method": method, "seed": seed, "frames": k * args.frames,
                 **{f"success_n{n}_{gs}": ev[f"n{n}_{gs}"]["success_rate"] for n in (6, 12) for gs in GOAL_SETS},
                 **{f"adversary_{gs}": a for gs, a in adversary_accuracy(args, str(seg / "checkpoint.pt"),
-                                                                        seg / "adversary_eval.json", seed).items()},
+                                                                        seg / cache_name(args, "adversary_eval", seed),
+                                                                        seed).items()},
                 "lambda_final": json.loads(hiding.read_text())["lambda_final"] if hiding.is_file() else None}
             if args.observe and k == args.segments:
                 rows[next(reversed(rows))].update(fresh_observers(args, str(seg / "checkpoint.pt"), seg))
     for seed in seeds if "{seed}" in args.adversary else seeds[:1]:
         name = "bundled Naive MARL" + (f" (seed {seed}'s adversary)" if "{seed}" in args.adversary else "")
-        naive = adversary_accuracy(args, "naive", args.out / f"naive_adversary_eval{'_' + str(seed) if '{seed}' in args.adversary else ''}.json",
-                                   seed)
+        naive = adversary_accuracy(args, "naive", args.out / cache_name(args, "naive_adversary_eval", seed), seed)
         rows[name] = {f"adversary_{gs}": a for gs, a in naive.items()}
     return rows
 
