@@ -81,8 +81,8 @@ def _identity_arguments(p: argparse.ArgumentParser, algo: str) -> None:
     p.add_argument("--hiding-target", type=float, default=None, metavar="ACC",
                    help="adapt λ_μ after every rollout (starting from --lambda-mu) so that the adversary names the "
                         "leader at the last step of about ACC of the training episodes (default: λ_μ fixed)")
-    p.add_argument("--lambda-rate", type=float, default=0.2,
-                   help="with --hiding-target: log λ_μ moves by this × (accuracy − ACC) per rollout (default 0.2)")
+    p.add_argument("--lambda-rate", type=float, default=0.1,
+                   help="with --hiding-target: log λ_μ moves by this × (accuracy − ACC) per rollout (default 0.1)")
     p.add_argument("--lambda-range", type=_lambda_range, default=(1.0, 20.0), metavar="LOW,HIGH",
                    help="with --hiding-target: the bounds of λ_μ (default 1,20)")
     p.set_defaults(algo=algo)

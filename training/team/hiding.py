@@ -19,7 +19,8 @@ from sim.display import leader_slots, to_display
 from training.adversary.train import adversary_loss
 from training.team.ppo import Rollout
 
-__all__ = ["SIGNALS", "adversary_logits", "hiding_reward_from_logits", "identity_hiding_reward", "final_accuracy", "HidingTarget", "IdentityHidingReward", "AdversaryCoTrainer"]
+__all__ = ["SIGNALS", "adversary_logits", "hiding_reward_from_logits", "identity_hiding_reward", "final_accuracy",
+           "HidingTarget", "IdentityHidingReward", "AdversaryCoTrainer"]
 
 SIGNALS = ("indicator", "prob")
 """``identity_hiding_reward``'s ``signal``: the paper's indicator first (the default)."""
@@ -81,7 +82,8 @@ class HidingTarget:
     gets the weight back once the leader has learned to hide."""
 
     accuracy: float
-    rate: float = 0.2
+    rate: float = 0.1
+    """(0.1: the rate measured in README's three-seed chain, benchmarks/adaptive_hiding.py.)"""
     low: float = 1.0
     high: float = 20.0
 
