@@ -31,6 +31,7 @@ import argparse
 import json
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -55,9 +56,7 @@ def finished(folder: Path) -> bool:
 def restart(folder: Path) -> None:
     """An unfinished step's folder is cleared so that the step starts again from its beginning."""
     if folder.exists():
-        for path in sorted(folder.rglob("*"), reverse=True):
-            path.unlink() if path.is_file() or path.is_symlink() else path.rmdir()
-        folder.rmdir()
+        shutil.rmtree(folder)
 
 
 def train_seed(args: argparse.Namespace, seed: int) -> None:
@@ -134,7 +133,7 @@ def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
                 continue
             ev = json.loads((seg / "metrics.json").read_text())["eval"]
             hiding = seg / "hiding.json"
-            rows[f"{method} seed {seed}, {k * args.frames / 1e6:g}M"] = {
+            row = rows[f"{method} seed {seed}, {k * args.frames / 1e6:g}M"] = {
                 "method": method, "seed": seed, "frames": k * args.frames,
                 **{f"success_n{n}_{gs}": ev[f"n{n}_{gs}"]["success_rate"] for n in (6, 12) for gs in GOAL_SETS},
                 **{f"adversary_{gs}": a for gs, a in adversary_accuracy(args, str(seg / "checkpoint.pt"),
@@ -142,9 +141,10 @@ def table(args: argparse.Namespace, seeds: list[int]) -> dict[str, dict]:
                                                                         seed).items()},
                 "lambda_final": json.loads(hiding.read_text())["lambda_final"] if hiding.is_file() else None}
             if args.observe and k == args.segments:
-                rows[next(reversed(rows))].update(fresh_observers(args, str(seg / "checkpoint.pt"), seg))
-    for seed in seeds if "{seed}" in args.adversary else seeds[:1]:
-        name = "bundled Naive MARL" + (f" (seed {seed}'s adversary)" if "{seed}" in args.adversary else "")
+                row.update(fresh_observers(args, str(seg / "checkpoint.pt"), seg))
+    per_seed = "{seed}" in args.adversary
+    for seed in seeds if per_seed else seeds[:1]:
+        name = "bundled Naive MARL" + (f" (seed {seed}'s adversary)" if per_seed else "")
         naive = adversary_accuracy(args, "naive", args.out / cache_name(args, "naive_adversary_eval", seed), seed)
         rows[name] = {f"adversary_{gs}": a for gs, a in naive.items()}
     return rows
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         train_seed(args, seed)
     rows = table(args, seeds)
     text = markdown(rows)
-    print(json.dumps(rows, indent=2) if args.json else text, end="" if not args.json else "\n")
+    print(json.dumps(rows, indent=2) if args.json else text.rstrip("\n"))
     if args.plot is not None:
         print(f"wrote {plot(rows, args.plot)}")
     if args.write is not None:
