@@ -1,5 +1,7 @@
 """``leaderid train all``: every stage of the paper into one run folder, resumable.
 
+    RUN/imitation/    (budgets with ``imitation``) the followers fitted to a teacher: where Naive MARL,
+                      Ours and Co-trained start (``training.pipeline.segments``)
     RUN/naive/        stage 1: PPO on the task reward (Naive MARL)
     RUN/adversary/    stage 2: Scalable-LSTM trained on Naive MARL episodes (frozen afterwards)
     RUN/ours/         stage 3: PPO on task reward + λ_μ·μ_t from the frozen adversary
@@ -11,7 +13,9 @@
     RUN/evaluation/   task metrics and the adversaries' accuracy on every method and the oracle, on both
                       goal sets (the paper's region and the goal at the top; ``training.pipeline.evaluation``)
 
-Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A stage that
+Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A budget
+with ``lrs`` trains Naive MARL, Ours and Co-trained in segments (``RUN/<stage>/segmentK/``), each
+resumable on its own. A stage that
 finished wrote ``RUN/<stage>/stage.json`` (with the command, commit and package versions that made
 it); running the command again skips it, so an interrupted pipeline picks up at the stage it was in.
 A stage being run holds ``RUN/<stage>/.claim`` (its process id): a second ``train all`` on the same
@@ -22,7 +26,6 @@ two processes (one torch thread each) use both cores of a small machine.
 from __future__ import annotations
 
 import contextlib
-import copy
 import json
 import os
 import socket
@@ -33,6 +36,7 @@ from typing import Any
 
 import torch
 
+from training.pipeline.segments import stage_cotrained, stage_imitation, stage_naive, stage_ours
 from training.processes import pid_alive
 
 __all__ = ["Budget", "BUDGETS", "run_pipeline", "METHODS"]
@@ -80,6 +84,17 @@ class Budget:
     """λ_μ of Ours: the weight of the identity-hiding reward beside the task reward (the paper's 1)."""
     cotrained_hiding_weight: float = 1.0
     """λ_μ of Co-trained."""
+    ours_hiding_target: float | None = None
+    """With a value, Ours' λ_μ (starting at ``ours_hiding_weight``) adapts so that the frozen adversary names
+    the leader at the last step of at most this share of the training episodes (``HidingTarget``)."""
+    imitation: dict | None = None
+    """Settings of an imitation stage (``ImitationConfig`` other than its defaults; ``clone`` is
+    ``followers`` unless given) from which Naive MARL, Ours and Co-trained all start; None: fresh weights."""
+    lrs: tuple[float, ...] = ()
+    """One learning rate per PPO segment of ``frames`` frames (``training.pipeline.segments``), for Naive
+    MARL, Ours and Co-trained alike; empty: one run at PPOConfig's learning rate."""
+    naive_segments: int = 0
+    """Naive MARL trains the first this many segments of ``lrs`` (0: all of them)."""
 
 
 BUDGETS = {
@@ -96,6 +111,16 @@ BUDGETS = {
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
+    # The bundled set (issue 14's fair chain): every learned method from the same followers-only
+    # imitation, in 2M-frame segments whose learning rate drops to 3e-4 after the second (a restarted
+    # 1e-3 on a converged Naive MARL collapsed it; 3e-4 gave every Naive task target at 6M on two
+    # seeds), Ours with λ_μ adapting to a frozen-adversary accuracy of 0.2 (from 10). Naive MARL stops
+    # at 6M, where it met its targets; Ours and Co-trained run 10M. Robust and the GA as in "default".
+    "bundled": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
+                      adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
+                      observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0,
+                      ours_hiding_target=0.2, imitation={"clone": "followers"}, lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4),
+                      naive_segments=3),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
@@ -121,13 +146,6 @@ def _ppo_config(budget: Budget, seed: int, threads: int, blind_followers: bool =
     # top_goal_share, fp32 and every other setting: PPOConfig's defaults, the same for every method.
     return PPOConfig(frames=budget.frames, n_envs=budget.n_envs, seed=seed, threads=threads,
                      followers_know_leader=not blind_followers)
-
-
-def stage_naive(run: Path, budget: Budget, seed: int, threads: int) -> dict[str, Any]:
-    from training.team.stage import run_ppo_stage
-
-    _, metrics = run_ppo_stage("naive", _ppo_config(budget, seed, threads), str(run / "naive"), budget.eval_episodes)
-    return {"checkpoint": "naive/checkpoint.pt", "metrics": metrics}
 
 
 def _adv_config(budget: Budget, seed: int):
@@ -162,32 +180,6 @@ def stage_table(run: Path, budget: Budget, seed: int) -> dict[str, Any]:
                       seed=seed, epochs=budget.table_epochs, scale=budget.table_scale)
     summary = write_table(run / "table", cfg)
     return {"table": "table/table.md", "rows": summary["rows"]}
-
-
-def stage_ours(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
-    from training.adversary.networks import load_adversary
-    from training.team.hiding import IdentityHidingReward
-    from training.team.stage import run_ppo_stage
-
-    adversary = load_adversary(run / "adversary" / "checkpoint.pt")
-    _, metrics = run_ppo_stage("ours", _ppo_config(budget, seed, threads), str(run / "ours"), budget.eval_episodes,
-                               extra_reward=IdentityHidingReward(adversary, lam=lam))
-    return {"checkpoint": "ours/checkpoint.pt", "hiding_weight": lam, "metrics": metrics}
-
-
-def stage_cotrained(run: Path, budget: Budget, seed: int, threads: int, lam: float = 1.0) -> dict[str, Any]:
-    from training.adversary.networks import load_adversary, save_adversary
-    from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
-    from training.team.stage import run_ppo_stage
-
-    adversary = copy.deepcopy(load_adversary(run / "adversary" / "checkpoint.pt"))
-    cotrainer = AdversaryCoTrainer(adversary, seed=seed)
-    _, metrics = run_ppo_stage("cotrained", _ppo_config(budget, seed, threads), str(run / "cotrained"), budget.eval_episodes,
-                               extra_reward=IdentityHidingReward(adversary, lam=lam), on_update=cotrainer)
-    save_adversary(run / "cotrained" / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
-    (run / "cotrained" / "adversary_history.json").write_text(json.dumps(cotrainer.history))
-    return {"checkpoint": "cotrained/checkpoint.pt", "adversary": "cotrained/adversary.pt", "hiding_weight": lam,
-            "metrics": metrics}
 
 
 def stage_robust(run: Path, budget: Budget, seed: int, threads: int, robust: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -255,7 +247,7 @@ def stage_evaluation(run: Path, budget: Budget, seed: int, methods: tuple[str, .
     return {m: {gs: json.loads((folder / f"{m}.{gs}.json").read_text()) for gs in EVAL_GOAL_SETS} for m in everything}
 
 
-STAGES = ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")
+STAGES = ("imitation", "naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")
 POLL_S = 5.0
 """Seconds between looks at stages another process is running."""
 
@@ -263,8 +255,10 @@ POLL_S = 5.0
 def _needs(stage: str, budget: Budget) -> tuple[str, ...]:
     """Stages that must be finished before ``stage`` starts (the evaluation needs the frozen adversary
     for every unit and waits per method for the rest)."""
-    needs = {"adversary": ("naive",), "ours": ("adversary",), "cotrained": ("adversary",), "table": ("naive",),
+    needs = {"naive": ("imitation",), "adversary": ("naive",), "ours": ("adversary",), "cotrained": ("adversary",), "table": ("naive",),
              "evaluation": ("adversary",)}
+    if budget.imitation is None:
+        needs.pop("naive")
     if stage == "robust" and (budget.robust or {}).get("init") == "naive":
         return ("naive",)
     return needs.get(stage, ())
@@ -319,6 +313,8 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"unknown stage {stop_after!r} for --stop-after; choose one of {', '.join(STAGES)}")
     skipped = {name for name, skip in (("zheng", skip_zheng), ("robust", skip_robust)) if skip}
+    if BUDGETS.get(budget_name) is not None and BUDGETS[budget_name].imitation is None:
+        skipped.add("imitation")
     if stop_after in skipped:
         raise ValueError(f"--stop-after {stop_after} names a stage that --skip-{stop_after} leaves out")
     budget = BUDGETS[budget_name]
@@ -337,11 +333,13 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     if threads:
         torch.set_num_threads(threads)
     methods = tuple(m for m in METHODS if m not in skipped)
+    ppo = _ppo_config(budget, seed, threads)
     stages = [
-        ("naive", lambda: stage_naive(run, budget, seed, threads)),
+        ("imitation", lambda: stage_imitation(run, budget, seed, threads)),
+        ("naive", lambda: stage_naive(run, budget, ppo)),
         ("adversary", lambda: stage_adversary(run, budget, seed)),
-        ("ours", lambda: stage_ours(run, budget, seed, threads, lam=budget.ours_hiding_weight)),
-        ("cotrained", lambda: stage_cotrained(run, budget, seed, threads, lam=budget.cotrained_hiding_weight)),
+        ("ours", lambda: stage_ours(run, budget, ppo)),
+        ("cotrained", lambda: stage_cotrained(run, budget, ppo)),
         ("robust", lambda: stage_robust(run, budget, seed, threads)),
         ("zheng", lambda: stage_zheng(run, budget, seed)),
         ("table", lambda: stage_table(run, budget, seed)),

@@ -73,6 +73,7 @@ def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int
     metrics["eval"] = evaluate_policy(PolicyController(result.policy, name=algo), eval_episodes)
     save_policy(run_dir / "checkpoint.pt", result.policy, cfg, algo, metrics)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    (run_dir / "history.json").write_text(json.dumps(result.history, default=float))  # a chain of segments draws them all
     plot_learning_curve(result.history, run_dir / "learning_curve.png", f"{algo}: PPO, {metrics['frames']:,} frames")
     log.info("done: %s", json.dumps(metrics))
     return run_dir, metrics

@@ -1,0 +1,70 @@
+"""``train all`` with an imitation stage and PPO segments (the bundled budget's chain), on a tiny budget."""
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from training.pipeline import train_all
+from training.pipeline.segments import INIT_VALUE_WARMUP, segment_dirs
+
+
+def _chain_budget():
+    return dataclasses.replace(
+        train_all.BUDGETS["smoke"], imitation={"episodes": 20, "rounds": 1, "round_episodes": 10, "epochs": 1},
+        lrs=(1e-3, 3e-4), naive_segments=1, ours_hiding_target=0.2, ours_hiding_weight=10.0)
+
+
+def _state(path):
+    return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+
+
+def test_segment_dirs(tmp_path):
+    assert segment_dirs(tmp_path, ()) == [(tmp_path, None)]
+    assert segment_dirs(tmp_path, (1e-3, 3e-4, 3e-4), count=2) == [(tmp_path / "segment1", 1e-3), (tmp_path / "segment2", 3e-4)]
+
+
+@pytest.mark.slow
+def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
+    monkeypatch.setitem(train_all.BUDGETS, "chain", _chain_budget())
+    run = train_all.run_pipeline(tmp_path / "run", "chain", seed=0, threads=1, skip_zheng=True, skip_robust=True,
+                                 stop_after="cotrained")
+    imitation = run / "imitation" / "checkpoint.pt"
+    assert json.loads((run / "imitation" / "stage.json").read_text())["result"]["metrics"]["eval"]
+    # Naive MARL: its one segment starts from the imitated followers (value heads warmed up first).
+    naive = json.loads((run / "naive" / "segment1" / "segment.json").read_text())
+    assert naive["start"] == str(imitation) and naive["lr"] == 1e-3
+    assert not (run / "naive" / "segment2").exists()
+    assert json.loads((run / "naive" / "segment1" / "config.json").read_text())["value_warmup"] == INIT_VALUE_WARMUP
+    # Ours: two segments, the second from the first's checkpoint at the second learning rate, and
+    # from the λ_μ the first one ended with; the stage's files are the last segment's.
+    ours = run / "ours"
+    first, second = (json.loads((ours / f"segment{i}" / "segment.json").read_text()) for i in (1, 2))
+    assert first["start"] == str(imitation) and second["start"] == str(ours / "segment1" / "checkpoint.pt")
+    assert json.loads((ours / "segment2" / "config.json").read_text())["lr"] == 3e-4
+    assert first["hiding"]["lambda_start"] == 10.0
+    assert second["hiding"]["lambda_start"] == first["hiding"]["lambda_final"] != 10.0  # the target moved it
+    assert (ours / "checkpoint.pt").read_bytes() == (ours / "segment2" / "checkpoint.pt").read_bytes()
+    result = json.loads((ours / "stage.json").read_text())["result"]
+    assert result["metrics"]["frames"] == first["frames"] + second["frames"]
+    assert result["hiding_weight"] == second["hiding"]["lambda_final"]
+    assert (ours / "learning_curve.png").stat().st_size > 5_000
+    # The followers' imitated weights are where the chain started: segment 1 moved them, not replaced them.
+    imitated, seg1 = _state(imitation), _state(ours / "segment1" / "checkpoint.pt")
+    common = [k for k in imitated if k in seg1 and imitated[k].shape == seg1[k].shape]
+    assert common and max(float((imitated[k] - seg1[k]).abs().max()) for k in common) < 1.0
+    # Co-trained: the second segment goes on with the adversary the first one ended with.
+    co = run / "cotrained"
+    assert (co / "adversary.pt").read_bytes() == (co / "segment2" / "adversary.pt").read_bytes()
+    history = json.loads((co / "adversary_history.json").read_text())
+    assert len(history) == sum(len(json.loads((co / f"segment{i}" / "adversary_history.json").read_text())) for i in (1, 2))
+    # Resuming: a finished segment is kept, an unfinished one is trained again.
+    kept = (ours / "segment1" / "checkpoint.pt").stat().st_mtime_ns
+    (ours / "stage.json").unlink()
+    (ours / "segment2" / "segment.json").unlink()
+    (ours / "segment2" / "stray").write_text("left by a killed process")
+    train_all.run_pipeline(run, "chain", seed=0, threads=1, skip_zheng=True, skip_robust=True, stop_after="ours")
+    assert (ours / "segment1" / "checkpoint.pt").stat().st_mtime_ns == kept
+    assert (ours / "segment2" / "segment.json").is_file() and not (ours / "segment2" / "stray").exists()
+    assert (ours / "stage.json").is_file()

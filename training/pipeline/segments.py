@@ -1,0 +1,184 @@
+"""A PPO stage of ``leaderid train all`` as a chain of segments, each from the previous one's kept weights.
+
+A budget with one learning rate per segment (``Budget.lrs``) trains each learned method in segments of
+``Budget.frames`` frames: ``RUN/<stage>/segment1/``, ``segment2/``, ... Each segment is a complete PPO
+run (its own learning-rate anneal, checkpoint selection, metrics and learning curve) that starts from
+the previous segment's checkpoint, or from the imitation stage's for the first one. A segment that
+finished wrote ``segment.json``; an interrupted stage skips those and clears the unfinished one, so a
+long stage picks up at the segment it was in. When the chain is done, the last segment's checkpoint
+and metrics are copied to ``RUN/<stage>/`` (where every later stage reads them) with the learning
+curve of the whole chain.
+
+A budget without ``lrs`` trains one run directly into ``RUN/<stage>/``, as before segments existed.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from training.team.ppo import PPOConfig
+
+__all__ = ["INIT_VALUE_WARMUP", "run_segments", "segment_dirs"]
+
+INIT_VALUE_WARMUP = 10
+"""Updates that train only the value heads when a segment starts from other weights (as in the
+measured chains of ``benchmarks/adaptive_hiding.py``: an imitated policy has no value heads, and a
+later segment's fresh optimiser should not move the policy on a stale value estimate)."""
+
+TrainOne = Callable[[Path, PPOConfig, Any, Path | None], dict]
+"""(segment folder, its PPO config, the policy to start from or None, the previous segment or None) → metrics."""
+
+
+def segment_dirs(stage_dir: Path, lrs: tuple[float, ...], count: int = 0) -> list[tuple[Path, float | None]]:
+    """The folders and learning rates of a stage's segments (the first ``count`` of ``lrs``; 0: all).
+    No ``lrs``: one run in ``stage_dir`` at the PPO config's own learning rate."""
+    if not lrs:
+        return [(stage_dir, None)]
+    lrs = lrs[:count] if count else lrs
+    return [(stage_dir / f"segment{i}", lr) for i, lr in enumerate(lrs, 1)]
+
+
+def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: Path | None, train_one: TrainOne,
+                 count: int = 0) -> dict[str, Any]:
+    """Train the stage's segments that are not finished and return the stage's metrics (the last
+    segment's, with every segment's summary under ``segments`` and ``frames`` / ``train_seconds`` of
+    the whole chain)."""
+    from training.team.stage import initial_policy, plot_learning_curve
+
+    segments = segment_dirs(stage_dir, lrs, count)
+    if len(segments) == 1 and segments[0][0] == stage_dir:  # no segments: one run, as always
+        warm = INIT_VALUE_WARMUP if init is not None else cfg.value_warmup
+        return train_one(stage_dir, replace(cfg, value_warmup=warm), initial_policy(None if init is None else str(init)), None)
+    previous: Path | None = None
+    for i, (folder, lr) in enumerate(segments, 1):
+        marker = folder / "segment.json"
+        if not marker.is_file():
+            if folder.exists():  # an interrupted segment: start it again
+                shutil.rmtree(folder)
+            start = previous / "checkpoint.pt" if previous is not None else init
+            seg_cfg = replace(cfg, lr=lr, value_warmup=INIT_VALUE_WARMUP if start is not None else cfg.value_warmup)
+            print(f"  {stage_dir.name}: segment {i}/{len(segments)} (lr {lr:g}, from {start or 'fresh weights'})", flush=True)
+            t0 = time.perf_counter()
+            metrics = train_one(folder, seg_cfg, initial_policy(None if start is None else str(start)), previous)
+            info = {"segment": i, "lr": lr, "start": None if start is None else str(start),
+                    "seconds": round(time.perf_counter() - t0, 1), "frames": metrics["frames"], "eval": metrics.get("eval")}
+            hiding = folder / "hiding.json"
+            if hiding.is_file():
+                info["hiding"] = json.loads(hiding.read_text())
+            marker.write_text(json.dumps(info, indent=2, default=float))
+        previous = folder
+    infos = [json.loads((folder / "segment.json").read_text()) for folder, _ in segments]
+    for name in ("checkpoint.pt", "metrics.json", "hiding.json", "adversary.pt"):
+        if (previous / name).is_file():
+            shutil.copy(previous / name, stage_dir / name)
+    history, offset = [], 0
+    for folder, _ in segments:
+        rows = json.loads((folder / "history.json").read_text())
+        history += [{**row, "frames": row["frames"] + offset} for row in rows]
+        offset += rows[-1]["frames"] if rows else 0
+    metrics = json.loads((previous / "metrics.json").read_text())
+    metrics.update(frames=sum(s["frames"] for s in infos), train_seconds=round(sum(s["seconds"] for s in infos), 1),
+                   segments=infos)
+    plot_learning_curve(history, stage_dir / "learning_curve.png",
+                        f"{stage_dir.name}: PPO, {metrics['frames']:,} frames in {len(segments)} segments")
+    return metrics
+
+
+def _start(run: Path, budget) -> Path | None:
+    return run / "imitation" / "checkpoint.pt" if budget.imitation is not None else None
+
+
+def stage_imitation(run: Path, budget, seed: int, threads: int) -> dict[str, Any]:
+    """The weights every PPO method of the run starts from: the followers fitted to a teacher
+    (``training.team.imitation``, ``clone = "followers"`` unless the budget says otherwise)."""
+    from training.team.imitation import ImitationConfig, run_imitation
+
+    cfg = ImitationConfig(**{"clone": "followers", **budget.imitation, "seed": seed, "threads": threads})
+    _, metrics = run_imitation(cfg, str(run / "imitation"), budget.eval_episodes)
+    return {"checkpoint": "imitation/checkpoint.pt", "metrics": metrics}
+
+
+def stage_naive(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
+    from training.team.stage import run_ppo_stage
+
+    def train_one(folder, seg_cfg, policy, previous):
+        return run_ppo_stage("naive", seg_cfg, str(folder), budget.eval_episodes, policy=policy)[1]
+
+    metrics = run_segments(run / "naive", cfg, budget.lrs, _start(run, budget), train_one, count=budget.naive_segments)
+    return {"checkpoint": "naive/checkpoint.pt", "metrics": metrics}
+
+
+def _hiding_target(budget):
+    from training.team.hiding import HidingTarget
+
+    return None if budget.ours_hiding_target is None else HidingTarget(budget.ours_hiding_target)
+
+
+def stage_ours(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
+    """PPO on task reward + λ_μ·μ_t from the frozen stage-2 adversary; with ``Budget.ours_hiding_target``
+    λ_μ adapts (``training.team.hiding.HidingTarget``), each segment starting from the last one's λ_μ."""
+    from training.adversary.networks import load_adversary
+    from training.team.hiding import IdentityHidingReward
+    from training.team.stage import run_ppo_stage
+
+    adversary = load_adversary(run / "adversary" / "checkpoint.pt")
+    target = _hiding_target(budget)
+
+    def train_one(folder, seg_cfg, policy, previous):
+        lam = budget.ours_hiding_weight
+        if previous is not None and target is not None:
+            lam = json.loads((previous / "hiding.json").read_text())["lambda_final"]
+        hiding = IdentityHidingReward(adversary, lam=lam, target=target)
+        metrics = run_ppo_stage("ours", seg_cfg, str(folder), budget.eval_episodes, extra_reward=hiding,
+                                on_update=hiding.on_update, policy=policy)[1]
+        (folder / "hiding.json").write_text(json.dumps({"lambda_start": lam, "lambda_final": hiding.lam,
+                                                        "target": budget.ours_hiding_target}, indent=2))
+        return metrics
+
+    metrics = run_segments(run / "ours", cfg, budget.lrs, _start(run, budget), train_one)
+    hiding = json.loads((run / "ours" / "hiding.json").read_text())
+    return {"checkpoint": "ours/checkpoint.pt", "hiding_weight": hiding["lambda_final"], "hiding": hiding,
+            "metrics": metrics}
+
+
+def stage_cotrained(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
+    """As Ours at a fixed λ_μ while the adversary takes Adam steps after every PPO update; each segment
+    goes on with the adversary the previous one ended with (its optimiser state starts afresh)."""
+    from training.adversary.networks import load_adversary, save_adversary
+    from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
+    from training.team.stage import run_ppo_stage
+
+    lam = budget.cotrained_hiding_weight
+    histories: list[list] = []
+
+    def train_one(folder, seg_cfg, policy, previous):
+        source = previous / "adversary.pt" if previous is not None else run / "adversary" / "checkpoint.pt"
+        adversary = copy.deepcopy(load_adversary(source))  # it learns: never the cached object
+        cotrainer = AdversaryCoTrainer(adversary, seed=seg_cfg.seed)
+        hiding = IdentityHidingReward(adversary, lam=lam)
+
+        def on_update(update, ro):
+            cotrainer(update, ro)
+            return hiding.on_update(update, ro)
+
+        metrics = run_ppo_stage("cotrained", seg_cfg, str(folder), budget.eval_episodes, extra_reward=hiding,
+                                on_update=on_update, policy=policy)[1]
+        save_adversary(folder / "adversary.pt", adversary, metrics={"history": cotrainer.history[-5:]})
+        (folder / "adversary_history.json").write_text(json.dumps(cotrainer.history))
+        return metrics
+
+    stage_dir = run / "cotrained"
+    metrics = run_segments(stage_dir, cfg, budget.lrs, _start(run, budget), train_one)
+    for folder, _ in segment_dirs(stage_dir, budget.lrs):
+        histories += json.loads((folder / "adversary_history.json").read_text())
+    if budget.lrs:
+        (stage_dir / "adversary_history.json").write_text(json.dumps(histories))
+    return {"checkpoint": "cotrained/checkpoint.pt", "adversary": "cotrained/adversary.pt", "hiding_weight": lam,
+            "metrics": metrics}
