@@ -156,8 +156,9 @@ def zheng_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def all_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--budget", default="default", choices=["default", "paper", "smoke"],
-                   help="default: the README's; paper: 1e6 PPO frames and 200 adversary epochs; smoke: a couple of minutes")
+    p.add_argument("--budget", default="default", choices=["default", "bundled", "paper", "smoke"],
+                   help="default: the README's; bundled: the bundled set's chain (every learned method from one followers-only "
+                        "imitation, in 2M-frame segments); paper: 1e6 PPO frames and 200 adversary epochs; smoke: a couple of minutes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run folder (default runs/goal__all__{seed}__{budget})")
     p.add_argument("--threads", type=int, default=0, help="torch threads (1 when sharing the CPU)")
@@ -165,7 +166,7 @@ def all_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--skip-robust", action="store_true",
                    help="leave out the robust stage (issue 15's method): the chain of the paper's four methods")
     p.add_argument("--stop-after", default=None, metavar="STAGE",
-                   help="stop once this stage is done (naive, adversary, ours, cotrained, robust, zheng, table, evaluation); "
+                   help="stop once this stage is done (imitation, naive, adversary, ours, cotrained, robust, zheng, table, evaluation); "
                         "the same command without it resumes")
     p.add_argument("--processes", type=int, default=1,
                    help="processes sharing the run folder (default 1): each takes the stages no other one holds; "
