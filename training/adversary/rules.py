@@ -45,8 +45,8 @@ def most_approached(pos: np.ndarray) -> np.ndarray:
     """The agent the others move towards the most: for each agent ``i``, the part of every other agent
     ``j``'s velocity that points at ``i`` (``v_j · (p_i − p_j) / |p_i − p_j|``), summed over the steps
     and the others. A team whose followers close on their leader gives it away to this rule even when
-    the leader itself moves like a follower. (``benchmarks/pull.py``; not yet one of ``OBSERVERS``,
-    whose figures the bundled evaluation holds.)"""
+    the leader itself moves like a follower (``benchmarks/pull.py``; one of ``OBSERVERS`` from the
+    bundled set trained with ``--budget bundled`` on; earlier evaluations have no figure for it)."""
     p, vel = pos[:, :-1], np.diff(pos, axis=1)  # (E, T, n, 2)
     towards = p[:, :, :, None, :] - p[:, :, None, :, :]  # [e, t, i, j] = p_i − p_j
     unit = towards / (np.linalg.norm(towards, axis=-1, keepdims=True) + 1e-9)  # 0 where j = i
@@ -58,6 +58,7 @@ OBSERVERS = {
     "moves_first": moves_first,
     "longest_path": fastest,
     "early_and_on_course": closest_to_centroid_heading,
+    "most_approached": most_approached,
 }
 
 
