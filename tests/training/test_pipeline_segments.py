@@ -29,8 +29,14 @@ def test_segment_dirs(tmp_path):
 def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     monkeypatch.setitem(train_all.BUDGETS, "chain", _chain_budget())
     run = train_all.run_pipeline(tmp_path / "run", "chain", seed=0, threads=1, skip_zheng=True, skip_robust=True,
-                                 stop_after="cotrained")
+                                 stop_after="imitation")
     imitation = run / "imitation" / "checkpoint.pt"
+    # Mark the imitated weights (the tiny imitation barely moves its seed's fresh weights, which a
+    # stage that forgot its start would also begin from): every later stage must start from these.
+    payload = torch.load(imitation, map_location="cpu", weights_only=True)
+    payload["state_dict"] = {k: v + 0.5 if v.is_floating_point() else v for k, v in payload["state_dict"].items()}
+    torch.save(payload, imitation)
+    run = train_all.run_pipeline(run, "chain", seed=0, threads=1, skip_zheng=True, skip_robust=True, stop_after="cotrained")
     assert json.loads((run / "imitation" / "stage.json").read_text())["result"]["metrics"]["eval"]
     # Naive MARL: its one segment starts from the imitated followers (value heads warmed up first).
     naive = json.loads((run / "naive" / "segment1" / "segment.json").read_text())
@@ -50,10 +56,18 @@ def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     assert result["metrics"]["frames"] == first["frames"] + second["frames"]
     assert result["hiding_weight"] == second["hiding"]["lambda_final"]
     assert (ours / "learning_curve.png").stat().st_size > 5_000
-    # The followers' imitated weights are where the chain started: segment 1 moved them, not replaced them.
+    # The (marked) imitated weights are where the chain started: segment 1 is far nearer them than fresh ones.
+    from training.team.policy import TeamPolicy
+
     imitated, seg1 = _state(imitation), _state(ours / "segment1" / "checkpoint.pt")
-    common = [k for k in imitated if k in seg1 and imitated[k].shape == seg1[k].shape]
-    assert common and max(float((imitated[k] - seg1[k]).abs().max()) for k in common) < 1.0
+    torch.manual_seed(0)
+    fresh = TeamPolicy().state_dict()
+    common = [k for k in imitated if k in seg1 and k in fresh and imitated[k].shape == seg1[k].shape]
+
+    def distance(a, b):
+        return sum(float((a[k].float() - b[k].float()).norm()) for k in common)
+
+    assert common and distance(imitated, seg1) < 0.2 * distance(imitated, fresh)
     # Co-trained: the second segment goes on with the adversary the first one ended with.
     co = run / "cotrained"
     assert (co / "adversary.pt").read_bytes() == (co / "segment2" / "adversary.pt").read_bytes()
