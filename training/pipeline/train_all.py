@@ -113,14 +113,16 @@ BUDGETS = {
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
     # The bundled set (issue 14's fair chain): every learned method from the same followers-only
     # imitation, in 2M-frame segments whose learning rate drops to 3e-4 after the second (a restarted
-    # 1e-3 on a converged Naive MARL collapsed it; 3e-4 gave every Naive task target at 6M on two
-    # seeds), Ours with λ_μ adapting to a frozen-adversary accuracy of 0.2 (from 10). Naive MARL stops
-    # at 6M, where it met its targets; Ours and Co-trained run 10M. Robust and the GA as in "default".
+    # 1e-3 on a converged Naive MARL collapsed it in an earlier chain), Ours with λ_μ adapting to a
+    # frozen-adversary accuracy of 0.2 (from 10). Naive MARL converges in its first segment and lost
+    # by going on (seed 0, this chain with naive_segments=3: 0.976 / 0.937 at 2M, 0.883 / 0.910 at 6M;
+    # benchmarks/results/bundled_chain/), so it stops at 2M, the default budget's frames; Ours and
+    # Co-trained, whose hiding term costs the task first, run 10M. Robust and the GA as in "default".
     "bundled": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0,
                       ours_hiding_target=0.2, imitation={"clone": "followers"}, lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4),
-                      naive_segments=3),
+                      naive_segments=1),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
