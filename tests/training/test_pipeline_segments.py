@@ -82,3 +82,26 @@ def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     assert (ours / "segment1" / "checkpoint.pt").stat().st_mtime_ns == kept
     assert (ours / "segment2" / "segment.json").is_file() and not (ours / "segment2" / "stray").exists()
     assert (ours / "stage.json").is_file()
+
+
+def test_a_resumed_chain_is_timed_by_its_segments_and_its_last_start(tmp_path):
+    """A segmented stage resumed after some segments finished counts every segment's seconds, and the
+    wall clock (last start → evaluation done) counts the processes of that start only."""
+    from training.report.markdown import load_run
+
+    run = tmp_path / "run"
+
+    def marker(stage, **info):
+        (run / stage).mkdir(parents=True)
+        (run / stage / "stage.json").write_text(json.dumps({"stage": stage, "result": {}, **info}))
+
+    run.mkdir()
+    (run / "pipeline.json").write_text(json.dumps({"budget_name": "bundled", "budget": {}, "seed": 0, "started_at": 1000.0}))
+    marker("robust", seconds=500.0, process=1, finished_at=900.0)  # before the restart
+    marker("naive", seconds=1.0, process=3, finished_at=1001.0,
+           result={"metrics": {"segments": [{"seconds": 600.0}, {"seconds": 450.5}]}})
+    marker("ours", seconds=700.0, process=4, finished_at=1800.0)
+    marker("evaluation", seconds=200.0, process=3, finished_at=2000.0)
+    info = load_run(run)
+    assert info["stages"]["naive"]["seconds"] == 1050.5 and info["stages"]["robust"]["seconds"] == 500.0
+    assert info["wall"] == {"seconds": 1000.0, "processes": 2}

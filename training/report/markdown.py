@@ -43,6 +43,14 @@ from training.report.tables import (
 __all__ = ["write_report", "load_run"]
 
 
+def _stage_seconds(info: dict[str, Any]) -> float:
+    """A stage's seconds: its marker's (the wall clock of the process that finished it), or for a
+    stage trained in segments (``training.pipeline.segments``) the segments' sum where that is more
+    (a stage resumed after some segments finished is timed by its marker from the resumption only)."""
+    segments = info.get("result", {}).get("metrics", {}).get("segments") or []
+    return max(info["seconds"], round(sum(s["seconds"] for s in segments), 1))
+
+
 def load_run(run: Path) -> dict[str, Any]:
     """A finished pipeline folder as one dict: budget, seed, evaluation, Table I rows, stage seconds."""
     marker = run / "evaluation" / "stage.json"
@@ -55,13 +63,13 @@ def load_run(run: Path) -> dict[str, Any]:
     for name in STAGES:
         if (run / name / "stage.json").is_file():
             infos[name] = json.loads((run / name / "stage.json").read_text())
-            stages[name] = {"seconds": infos[name]["seconds"], "provenance": infos[name].get("provenance")}
+            stages[name] = {"seconds": _stage_seconds(infos[name]), "provenance": infos[name].get("provenance")}
     table = run / "table" / "summary.json"
     # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
     # evaluation, and how many processes shared the stages; runs made before the times were written
     # into the files have only the files' modification times (which a copy without -a resets).
-    processes = {info.get("process") for info in infos.values()}
     started = pipeline.get("started_at", (run / "pipeline.json").stat().st_mtime)
+    processes = {info.get("process") for info in infos.values() if info.get("finished_at", started) >= started}
     wall = infos["evaluation"].get("finished_at", marker.stat().st_mtime) - started
     # Checkpoint selection of each PPO stage (``training.team.ppo``): runs trained before it have none.
     selection = {name: infos[name]["result"]["metrics"]["selection"] for name in ("naive", "ours", "cotrained", "robust")
