@@ -163,10 +163,14 @@ def test_skip_robust_leaves_the_stage_and_its_evaluation_out(tmp_path):
     (dest / "metrics.json").write_text(json.dumps({"budget_name": "smoke", "seed": 0, "evaluation": same}))
     metrics = bundle_timing(run, dest, readmes=())
     assert metrics["timing_runs"][0]["same_figures"] is False
-    bundled = {"seed": 0, "stages": {**timed["stages"], "robust": {"seconds": 7.0}}, "evaluation": {},
-               "wall": {"seconds": 9.0, "processes": 1}}
+    # A bundled run of another budget with an imitation stage: the timed chain's label names its budget
+    # and only the --skip-* flags it ran with (there is no --skip-imitation).
+    bundled = {"seed": 0, "budget_name": "bundled", "stages": {"imitation": {"seconds": 3.0}, **timed["stages"],
+                                                                "robust": {"seconds": 7.0}},
+               "evaluation": {}, "wall": {"seconds": 9.0, "processes": 1}}
     lines = _timings_block(metrics, bundled).splitlines()
-    assert lines[0] == "| stage | bundled run (seed 0) | seed 0, `--skip-robust` |"
+    assert lines[0] == "| stage | bundled run (budget `bundled`, seed 0) | budget `smoke`, seed 0, `--skip-robust` |"
+    assert "| imitation | 3 s | — |" in lines
     assert [r for r in lines if r.startswith("| robust |")] == ["| robust | 7 s | — |"]
     units = sum(row["seconds"] for by_gs in timed["evaluation"].values() for row in by_gs.values())
     cpu = (sum(v["seconds"] for k, v in timed["stages"].items() if k != "evaluation") + units) / 60

@@ -44,11 +44,11 @@ def _frontier_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
 def _timings_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
     """The bundled run's stage times, and beside them every other chain timed with ``bundle --timing``."""
     others = metrics.get("timing_runs", [])
-    runs = [{**run, "label": f"bundled run (seed {run['seed']})"}]
+    runs = [{**run, "label": f"bundled run (budget `{run.get('budget_name', '?')}`, seed {run['seed']})"}]
     notes = []
     for t in others:
-        left_out = [s for s in run["stages"] if s not in t["stages"]]
-        label = f"seed {t['seed']}" + "".join(f", `--skip-{s}`" for s in left_out)
+        left_out = [s for s in ("zheng", "robust") if s in run["stages"] and s not in t["stages"]]  # the --skip-* flags
+        label = f"budget `{t.get('budget_name', '?')}`, seed {t['seed']}" + "".join(f", `--skip-{s}`" for s in left_out)
         runs.append({**t, "label": label})
         cpu = t.get("cpu") or {}
         same = {True: "every figure of its evaluation equals the bundled run's", False: "its figures differ from the "
