@@ -315,3 +315,26 @@ def test_bundle_frontier_from_bundled_metrics(tmp_path):
     assert any(line.startswith("| Oracle") for line in block.splitlines())
     with pytest.raises(ValueError, match="not a `leaderid sweep` folder"):
         bundle_frontier(tmp_path / "nowhere", dest, (readme,))
+
+
+def test_a_chain_from_an_imitation_is_not_merged_into_the_sweeps_point_of_the_same_lambda():
+    """The bundled budget's Naive MARL / Ours start from an imitation and train in segments: the sweep's
+    from-scratch point of the same method, λ and seed must not stand in for them (nor they for it)."""
+    from training.report.frontier import merge_points
+
+    obs = {"scalable_lstm": {"accuracy": 0.9}, "set_observer": {"accuracy": 0.99}}
+    row = {"task": {"success_rate": 0.97}, "observe": obs}
+    swept = [{"method": m, "settings": s, "seed": 0, "goal_sets": {"top": {"task": {"success_rate": 0.9},
+                                                                         "observe": {"observers": obs}}}}
+             for m, s in (("naive", {}), ("ours", {"hiding_weight": 10.0}))]
+    evaluation = {"naive": {"top": row}, "ours": {"top": row}}
+    scratch = {"budget_name": "default", "seed": 0, "evaluation": evaluation, "budget": {"ours_hiding_weight": 10.0}}
+    assert merge_points(swept, [scratch]) == swept  # the same settings and seed: the sweep's figures
+    chain = {**scratch, "budget_name": "bundled",
+             "budget": {"ours_hiding_weight": 10.0, "ours_hiding_target": 0.2, "imitation": {"clone": "followers"},
+                        "lrs": [1e-3, 3e-4]}}
+    merged = merge_points(swept, [chain])
+    assert len(merged) == 4
+    added = {p["method"]: p["settings"] for p in merged[2:]}
+    assert added == {"naive": {"chain": "bundled"}, "ours": {"hiding_weight": 10.0, "chain": "bundled", "hiding_target": 0.2}}
+    assert all(p["goal_sets"]["top"]["task"]["success_rate"] == 0.97 for p in merged[2:])

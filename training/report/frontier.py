@@ -37,6 +37,12 @@ def pipeline_points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             settings = ({} if m == "naive"
                         else {"hiding_weight": float(r["budget"].get(f"{m}_hiding_weight", 1.0))}
                         if m in ("ours", "cotrained") else dict(r["budget"].get("robust") or {}))
+            budget = r["budget"]
+            if m in ("naive", "ours", "cotrained") and (budget.get("imitation") or budget.get("lrs")):
+                # A chain from an imitation in segments is not the sweep's from-scratch point of that λ.
+                settings["chain"] = r.get("budget_name", "?")
+                if m == "ours" and budget.get("ours_hiding_target") is not None:
+                    settings["hiding_target"] = budget["ours_hiding_target"]
             goal_sets = {gs: {"task": row["task"], "observe": {"observers": row["observe"]},
                               "zero_shot_n12": row.get("zero_shot_n12")}
                          for gs, row in by_gs.items() if "observe" in row}
@@ -51,7 +57,7 @@ def _settings_key(settings: dict[str, Any]) -> str:
 
 
 _SHORT = {"hiding_weight=": "λ=", "observer_steps=": "steps=", "reset_every=": "reset=", "warmup_steps=": "warmup=",
-          "blind_followers=True": "blind followers", "reward=": ""}
+          "blind_followers=True": "blind followers", "reward=": "", "chain=": "", "hiding_target=": "target "}
 
 
 def _short(settings: str) -> str:

@@ -188,8 +188,8 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
         lines += [f"![{name}]({name})", ""]
     lines += ["## Hand-made rules", "", *rules_table(evals), ""]
     if any(r["selection"] for r in runs):
-        lines += ["## Checkpoint selection", "", "Each PPO stage kept the weights of the validation with the best mean "
-                  "greedy success (n = 6, both goal sets, validation seeds of their own) over the last part of "
+        lines += ["## Checkpoint selection", "", "Each PPO stage (of a stage trained in segments, its last segment) "
+                  "kept the weights of the validation with the best mean greedy success (n = 6, both goal sets, validation seeds of their own) over the last part of "
                   "training; the last validation is the weights training ended with.", "", *selection_table(runs), ""]
     lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"
