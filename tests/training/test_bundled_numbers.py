@@ -37,7 +37,10 @@ def test_bundled_artifacts_are_the_ones_recorded():
         return f"leaderid {rest}" if first.endswith("app/cli.py") else command
 
     assert leaderid(metrics["made_by"]["command"]).startswith("leaderid bundle")
-    for stage in ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation"):
+    stages = ("naive", "adversary", "ours", "cotrained", "robust", "zheng", "table", "evaluation")
+    if metrics["budget"].get("imitation"):  # the chain's start for every learned method: part of the one command
+        stages = ("imitation", *stages)
+    for stage in stages:
         assert leaderid(metrics["stages"][stage]["provenance"]["command"]).startswith("leaderid train all"), stage
 
 
