@@ -142,13 +142,17 @@ def test_skip_robust_leaves_the_stage_and_its_evaluation_out(tmp_path):
 
     dest = tmp_path / "bundled"
     dest.mkdir()
-    (dest / "metrics.json").write_text(json.dumps({"budget_name": "default", "seed": 0}))
-    with pytest.raises(ValueError, match="time a chain of the bundled budget"):
-        bundle_timing(run, dest, readmes=())
-    (dest / "metrics.json").write_text(json.dumps({"budget_name": "smoke", "seed": 0}))
+    # A chain of another budget than the bundled run's is timed beside it (each column names its budget);
+    # one of the same budget and stages replaces it, one of another budget does not.
+    other = {"budget_name": "default", "stages": {"naive": {"seconds": 1.0}, "ours": {"seconds": 1.0}}, "seed": 0}
+    (dest / "metrics.json").write_text(json.dumps({"budget_name": "bundled", "seed": 0, "timing_runs": [other]}))
     bundle_timing(run, dest, readmes=())
     metrics = bundle_timing(run, dest, readmes=())  # the same chain timed again replaces the first
-    assert len(metrics["timing_runs"]) == 1 and sorted(dest.iterdir()) == [dest / "metrics.json"]
+    assert [t["budget_name"] for t in metrics["timing_runs"]] == ["default", "smoke"]
+    assert sorted(dest.iterdir()) == [dest / "metrics.json"]
+    (dest / "metrics.json").write_text(json.dumps({"budget_name": "smoke", "seed": 0}))
+    metrics = bundle_timing(run, dest, readmes=())
+    assert len(metrics["timing_runs"]) == 1
     timed = metrics["timing_runs"][0]
     assert "robust" not in timed["stages"] and timed["wall"]["processes"] == 1
     assert timed["command"] is not None and timed["evaluation"]["naive"]["top"]["seconds"] > 0

@@ -123,16 +123,13 @@ def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Pa
     """Record the stage times of another finished `train all` folder (a chain with other stages, e.g.
     ``--skip-robust``) in the bundled ``metrics.json`` beside the bundled run's, and render the READMEs'
     timings table with a column for it. Only times are kept: its teams are not bundled. A timed run
-    with the same stages as one recorded before replaces it."""
+    with the same budget and stages as one recorded before replaces it."""
     from training.provenance import provenance
     from training.report.markdown import load_run
 
     run, dest = Path(run), Path(dest)
     info = load_run(run)
-    metrics = bundled_metrics(dest)
-    if info["budget_name"] != metrics.get("budget_name"):
-        raise ValueError(f"{run} ran budget {info['budget_name']!r}, the bundled run {metrics.get('budget_name')!r}: "
-                         "time a chain of the bundled budget")
+    metrics = bundled_metrics(dest)  # a chain of any budget: the timings table labels each column by its budget
     # The command typed: with --processes P its second process runs a command of its own (without
     # --processes), so take the stage provenance that names --processes where there is one.
     made = [v.get("provenance") or {} for v in info["stages"].values()]
@@ -145,7 +142,8 @@ def bundle_timing(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Pa
              "figures": {m: {gs: _digest(row) for gs, row in by_gs.items()} for m, by_gs in info["evaluation"].items()},
              "made_by": provenance()}
     entry = _compare(entry, metrics.get("evaluation"))
-    kept = [t for t in metrics.get("timing_runs", []) if sorted(t["stages"]) != sorted(entry["stages"])]
+    kept = [t for t in metrics.get("timing_runs", [])
+            if (t.get("budget_name"), sorted(t["stages"])) != (entry["budget_name"], sorted(entry["stages"]))]
     metrics["timing_runs"] = kept + [entry]
     _save(metrics, dest, readmes)
     return metrics

@@ -61,7 +61,8 @@ def _timings_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
 def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
     """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.pipeline.bundle``)."""
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
-           "seed": metrics["seed"], **({"wall": metrics["wall"]} if "wall" in metrics else {})}
+           "seed": metrics["seed"], "budget_name": metrics.get("budget_name", "?"),
+           **({"wall": metrics["wall"]} if "wall" in metrics else {})}
     stage_of = {"naive.pt": "naive", "ours.pt": "ours", "cotrained.pt": "cotrained", "robust.pt": "robust",
                 "scalable_lstm.pt": "adversary",
                 "zheng.json": "zheng"}
