@@ -24,7 +24,7 @@ def test_readme_tables_equal_the_committed_metrics():
         seen |= blocks
         assert render_readme(text, metrics) == text, f"{readme}: a generated table differs from metrics.json; " \
                                                      "run `leaderid bundle RUN_DIR` instead of editing it"
-    assert {"comparison", "table1", "timings"} <= seen
+    assert {"comparison", "table1", "timings", "segments"} <= seen
 
 
 def test_bundled_artifacts_are_the_ones_recorded():

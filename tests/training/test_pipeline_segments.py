@@ -105,3 +105,19 @@ def test_a_resumed_chain_is_timed_by_its_segments_and_its_last_start(tmp_path):
     info = load_run(run)
     assert info["stages"]["naive"]["seconds"] == 1050.5 and info["stages"]["robust"]["seconds"] == 500.0
     assert info["wall"] == {"seconds": 1000.0, "processes": 2}
+
+
+def test_segments_table_counts_frames_and_shows_lambda_only_where_it_adapted():
+    from training.report.tables import segments_table
+
+    ev = {f"n{n}_{gs}": {"success_rate": 0.5 + 0.1 * i} for i, (n, gs) in
+          enumerate((n, gs) for n in (6, 12) for gs in ("region", "top"))}
+    stages = {"naive": {"seconds": 1.0},  # one run, no segments: no rows
+              "ours": {"seconds": 2.0, "segments": [
+                  {"segment": 1, "lr": 1e-3, "seconds": 10.0, "frames": 2_000_000, "eval": ev,
+                   "hiding": {"lambda_start": 10.0, "lambda_final": 3.14159}},
+                  {"segment": 2, "lr": 3e-4, "seconds": 12.0, "frames": 2_000_000, "eval": {}}]}}
+    lines = segments_table(stages)
+    assert lines[2] == "| Ours | 1 | 0.001 | 2M | 10.00 → 3.14 | 0.500 / 0.600 | 0.700 / 0.800 | 10 |"
+    assert lines[3] == "| Ours | 2 | 0.0003 | 4M | — | — / — | — / — | 12 |"
+    assert segments_table({"naive": {"seconds": 1.0}}) == []

@@ -33,6 +33,7 @@ from training.report.tables import (
     findings,
     methods_in,
     rules_table,
+    segments_table,
     selection_table,
     table_one,
     table_one_findings,
@@ -64,6 +65,10 @@ def load_run(run: Path) -> dict[str, Any]:
         if (run / name / "stage.json").is_file():
             infos[name] = json.loads((run / name / "stage.json").read_text())
             stages[name] = {"seconds": _stage_seconds(infos[name]), "provenance": infos[name].get("provenance")}
+            segments = infos[name].get("result", {}).get("metrics", {}).get("segments")
+            if segments:  # a stage trained in segments: each one's learning rate, λ_μ, stage test and time
+                stages[name]["segments"] = [{k: seg.get(k) for k in ("segment", "lr", "start", "seconds", "frames",
+                                                                     "eval", "hiding")} for seg in segments]
     table = run / "table" / "summary.json"
     # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
     # evaluation, and how many processes shared the stages; runs made before the times were written
@@ -191,6 +196,11 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
         lines += ["## Checkpoint selection", "", "Each PPO stage (of a stage trained in segments, its last segment) "
                   "kept the weights of the validation with the best mean greedy success (n = 6, both goal sets, validation seeds of their own) over the last part of "
                   "training; the last validation is the weights training ended with.", "", *selection_table(runs), ""]
+    for r in runs:
+        table = segments_table(r["stages"])
+        if table:
+            lines += [f"## Segments (seed {r['seed']})", "", "Each segment's own stage test (1000 episodes per goal set "
+                      "and team size) at the weights it kept; the next segment starts from them.", "", *table, ""]
     lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))

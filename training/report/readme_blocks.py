@@ -12,6 +12,7 @@ from training.report.frontier import frontier_findings, frontier_table, merge_po
 from training.report.tables import (
     comparison_table,
     findings,
+    segments_table,
     table_one,
     table_one_findings,
     timings,
@@ -82,5 +83,6 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
         "findings": "\n".join(findings([run["evaluation"]])),
         "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
         "timings": _timings_block(metrics, run),
+        "segments": "\n".join(segments_table(metrics["stages"])) or "(the bundled run trained no stage in segments)",
         "frontier": _frontier_block(metrics, run) if metrics.get("frontier") else "(no sweep bundled)",
     }

@@ -10,7 +10,7 @@ import numpy as np
 from training.intervals import mean_t_interval
 
 __all__ = ["NAMES", "GOAL_SETS", "ci95", "cell", "methods_in", "values_at", "best_rule", "comparison_table", "selection_table",
-           "table_one", "table_one_findings", "findings", "timings", "rules_table"]
+           "table_one", "table_one_findings", "findings", "timings", "rules_table", "segments_table"]
 
 NAMES = {"oracle": "Oracle (all agents told the goal)", "scripted_pd": "Scripted PD", "zheng": "Zheng et al.",
          "naive": "Naive MARL", "ours": "Ours", "cotrained": "Co-trained", "robust": "Robust"}
@@ -144,6 +144,25 @@ def selection_table(runs: list[dict]) -> list[str]:
             lines.append(f"| {r['seed']} | {stage} | {sel['kept_update']} | {kept['region']:.3f} / {kept['top']:.3f} | "
                          f"{last['update']}: {last['region']:.3f} / {last['top']:.3f} |")
     return lines
+
+
+def segments_table(stages: dict[str, Any]) -> list[str]:
+    """Each segment of the stages trained in segments (``training.pipeline.segments``): its learning
+    rate, the frames in all at its end, λ_μ where it adapted, and its stage test (n = 6 and zero-shot
+    n = 12, success on the paper's region / with the goal at the top). Empty when no stage has segments."""
+    lines = ["| stage | segment | lr | frames in all | λ_μ (start → end) | n = 6 success (region / top) | "
+             "n = 12 zero-shot (region / top) | seconds |", "|---|---|---|---|---|---|---|---|"]
+    for stage, info in stages.items():
+        frames = 0
+        for seg in info.get("segments") or []:
+            frames += seg["frames"]
+            ev, hiding = seg.get("eval") or {}, seg.get("hiding") or {}
+            lam = f"{hiding['lambda_start']:.2f} → {hiding['lambda_final']:.2f}" if hiding else "—"
+            pair = [" / ".join(f"{ev[f'n{n}_{gs}']['success_rate']:.3f}" if f"n{n}_{gs}" in ev else "—"
+                               for gs in ("region", "top")) for n in (6, 12)]
+            lines.append(f"| {NAMES.get(stage, stage)} | {seg['segment']} | {seg['lr']:g} | {frames / 1e6:g}M | {lam} | "
+                         f"{pair[0]} | {pair[1]} | {seg['seconds']:,.0f} |")
+    return lines if len(lines) > 2 else []
 
 
 def _unit_seconds(run: dict) -> list[float]:
