@@ -20,6 +20,9 @@ def test_readme_tables_equal_the_committed_metrics():
     for readme in README_FILES:
         text = readme.read_text()
         blocks = {m.group("name") for m in BLOCK.finditer(text)}
+        # A marker the renderer does not match (e.g. an end marker straight after the start) is a
+        # block left as typed: every start marker must be one it renders.
+        assert text.count("<!-- generated: ") == len(list(BLOCK.finditer(text))), f"{readme}: a malformed block marker"
         assert blocks, f"{readme} has no generated block"
         seen |= blocks
         assert render_readme(text, metrics) == text, f"{readme}: a generated table differs from metrics.json; " \
