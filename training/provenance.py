@@ -11,7 +11,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-__all__ = ["provenance", "git_commit", "cpu"]
+__all__ = ["provenance", "git_commit", "pin_commit", "cpu"]
 
 _ROOT = Path(__file__).resolve().parent.parent
 _PACKAGES = ("leaderid", "torch", "numpy", "scipy")
@@ -28,6 +28,19 @@ def git_commit() -> str:
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
+
+
+_PINNED: str | None = None
+
+
+def pin_commit() -> str:
+    """Take this process's commit now, at its start, for every provenance it writes later: a long run
+    whose checkout moves on meanwhile (a commit during a training chain) ran the code it started with,
+    not the commit its last stage finished under. A second call keeps the first commit."""
+    global _PINNED
+    if _PINNED is None:
+        _PINNED = git_commit()
+    return _PINNED
 
 
 def _version(name: str) -> str:
@@ -59,5 +72,5 @@ def provenance(command: list[str] | None = None) -> dict[str, Any]:
     argv = list(sys.argv if command is None else command)
     if argv and (Path(argv[0]).name in ("leaderid", "__main__.py") or Path(argv[0]).parts[-2:] == ("app", "cli.py")):
         argv[0] = "leaderid"  # the entry point, `python -m app.cli` and `python app/cli.py` are one command
-    return {"command": shlex.join(argv), "commit": git_commit(), "python": platform.python_version(),
+    return {"command": shlex.join(argv), "commit": _PINNED or git_commit(), "python": platform.python_version(),
             "packages": {p: _version(p) for p in _PACKAGES}, "machine": platform.machine(), "cpu": cpu()}

@@ -322,6 +322,9 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
     budget = BUDGETS[budget_name]
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
+    from training.provenance import pin_commit
+
+    pin_commit()  # every stage this process finishes records the commit it started from
     # started_at: the wall clock's start (the report's wall-clock row), written by every start, so
     # that copying the folder, which resets file times, keeps it.
     meta = {"budget_name": budget_name, "budget": asdict(budget), "seed": seed, "started_at": time.time()}

@@ -53,10 +53,12 @@ def plot_learning_curve(history: list[dict], path: Path, title: str) -> Path:
 def run_ppo_stage(algo: str, cfg: PPOConfig, out: str | None, eval_episodes: int, extra_reward=None,
                   on_update=None, policy=None) -> tuple[Path, dict]:
     """Train, save the checkpoint, curve and metrics into the run folder; return (folder, metrics)."""
+    from training.provenance import pin_commit
     from training.runs import ScalarLogger, make_run_dir, run_logger, write_config
     from training.team.policy import PolicyController
     from training.team.ppo import save_policy, train_ppo
 
+    pin_commit()  # the checkpoint's provenance names the commit training started from
     run_dir = make_run_dir("goal", algo, cfg.seed, out)
     write_config(run_dir, cfg)
     log = run_logger(run_dir)
