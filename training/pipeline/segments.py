@@ -121,18 +121,20 @@ def _hiding_target(budget):
     return None if budget.ours_hiding_target is None else HidingTarget(budget.ours_hiding_target)
 
 
-def stage_ours(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
-    """PPO on task reward + λ_μ·μ_t from the frozen stage-2 adversary; with ``Budget.ours_hiding_target``
-    λ_μ adapts (``training.team.hiding.HidingTarget``), each segment starting from the last one's λ_μ."""
+def stage_ours(run: Path, budget, cfg: PPOConfig, lam: float | None = None) -> dict[str, Any]:
+    """PPO on task reward + λ_μ·μ_t from the frozen stage-2 adversary (λ_μ: ``lam``, else the budget's);
+    with ``Budget.ours_hiding_target`` λ_μ adapts (``training.team.hiding.HidingTarget``), each segment
+    starting from the last one's λ_μ."""
     from training.adversary.networks import load_adversary
     from training.team.hiding import IdentityHidingReward
     from training.team.stage import run_ppo_stage
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
     target = _hiding_target(budget)
+    start_lam = lam
 
     def train_one(folder, seg_cfg, policy, previous):
-        lam = budget.ours_hiding_weight
+        lam = budget.ours_hiding_weight if start_lam is None else start_lam
         if previous is not None and target is not None:
             lam = json.loads((previous / "hiding.json").read_text())["lambda_final"]
         hiding = IdentityHidingReward(adversary, lam=lam, target=target)
@@ -148,14 +150,14 @@ def stage_ours(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
             "metrics": metrics}
 
 
-def stage_cotrained(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
-    """As Ours at a fixed λ_μ while the adversary takes Adam steps after every PPO update; each segment
+def stage_cotrained(run: Path, budget, cfg: PPOConfig, lam: float | None = None) -> dict[str, Any]:
+    """As Ours at a fixed λ_μ (``lam``, else the budget's) while the adversary takes Adam steps after every PPO update; each segment
     goes on with the adversary the previous one ended with (its optimiser state starts afresh)."""
     from training.adversary.networks import load_adversary, save_adversary
     from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
     from training.team.stage import run_ppo_stage
 
-    lam = budget.cotrained_hiding_weight
+    lam = budget.cotrained_hiding_weight if lam is None else lam
     histories: list[list] = []
 
     def train_one(folder, seg_cfg, policy, previous):

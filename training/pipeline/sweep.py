@@ -64,7 +64,7 @@ def _ensure_shared(base: Path, stages: tuple[str, ...], budget_name: str, seed: 
     from training.pipeline import train_all as pipeline
 
     budget = pipeline.BUDGETS[budget_name]
-    fns = {"naive": lambda: pipeline.stage_naive(base, budget, seed, threads),
+    fns = {"naive": lambda: pipeline.stage_naive(base, budget, pipeline._ppo_config(budget, seed, threads)),
            "adversary": lambda: pipeline.stage_adversary(base, budget, seed)}
     for name in ("naive", "adversary"):
         wanted = name in stages or (name == "naive" and "adversary" in stages)
@@ -135,13 +135,13 @@ def _train(folder: Path, point: Point, budget, threads: int) -> dict[str, Any]:
     from training.pipeline import train_all as pipeline
 
     s = point.settings
+    cfg = pipeline._ppo_config(budget, point.seed, threads)
     if point.method == "naive":
-        return pipeline.stage_naive(folder, budget, point.seed, threads)
+        return pipeline.stage_naive(folder, budget, cfg)
     if point.method == "ours":
-        return pipeline.stage_ours(folder, budget, point.seed, threads,
-                                   lam=float(s.get("hiding_weight", budget.ours_hiding_weight)))
+        return pipeline.stage_ours(folder, budget, cfg, lam=float(s.get("hiding_weight", budget.ours_hiding_weight)))
     if point.method == "cotrained":
-        return pipeline.stage_cotrained(folder, budget, point.seed, threads,
+        return pipeline.stage_cotrained(folder, budget, cfg,
                                         lam=float(s.get("hiding_weight", budget.cotrained_hiding_weight)))
     return pipeline.stage_robust(folder, budget, point.seed, threads, robust=s)
 

@@ -334,6 +334,8 @@ def run_pipeline(out: str | Path, budget_name: str = "default", seed: int = 0, t
         if prev.get("budget_name") != budget_name or prev.get("seed") != seed:
             raise ValueError(f"{run} holds a pipeline with budget {prev.get('budget_name')!r} and seed {prev.get('seed')}; "
                              f"resume it with those, or give another --out")
+        if _done(run / "evaluation") is not None and "started_at" in prev:
+            meta["started_at"] = prev["started_at"]  # a finished chain started again does nothing: its start stays
     old.write_text(json.dumps(meta, indent=2))
     if threads:
         torch.set_num_threads(threads)

@@ -206,7 +206,8 @@ def timings(runs: list[dict]) -> list[str]:
                          + " | ".join(unit_range(r) for r in runs) + " |")
     lines.append("| **CPU work** (the stages, the evaluation's units summed) | "
                  + " | ".join(f"{_cpu_seconds(r) / 60:.1f} min" for r in runs) + " |")
-    if all("wall" in r for r in runs):  # runs bundled before the wall clock was recorded have none
+    # Runs bundled before the wall clock was recorded have none; a start that finished no stage has no processes.
+    if all(r.get("wall", {}).get("processes") for r in runs):
         lines.append("| **wall clock** (last start → evaluation done) | " + " | ".join(
             f"{r['wall']['seconds'] / 60:.1f} min, {r['wall']['processes']} process(es); CPU work / processes "
             f"{_cpu_seconds(r) / r['wall']['processes'] / 60:.1f} min" for r in runs) + " |")
