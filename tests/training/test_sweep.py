@@ -47,6 +47,7 @@ def test_sweep_file_grid_and_errors(tmp_path):
     assert spec.points[0].label == "robust_hiding_weight=0.5_reward=prob__seed0"
     bad = {
         'budget = "huge"\n[[points]]\nmethod = "naive"\n': "budget must be one of",
+        'budget = "bundled"\n[[points]]\nmethod = "naive"\n': "a sweep trains from scratch: use one of smoke, default, paper",
         '[[points]]\nmethod = "magic"\n': "method must be one of",
         '[[points]]\nmethod = "robust"\nhiding_wieght = 1.0\n': "unknown robust setting",
         '[[points]]\nmethod = "naive"\nhiding_weight = 1.0\n': "takes no settings",

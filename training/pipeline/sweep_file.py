@@ -72,6 +72,10 @@ def parse_sweep(text: str, path: Path) -> SweepSpec:
     budget = data.get("budget", "default")
     if budget not in BUDGETS:
         raise ValueError(f"{path}: budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    if BUDGETS[budget].imitation is not None or BUDGETS[budget].lrs:
+        scratch = ", ".join(k for k, v in BUDGETS.items() if v.imitation is None and not v.lrs)
+        raise ValueError(f"{path}: budget {budget!r} starts from an imitation stage in segments, which a sweep point "
+                         f"does not run; a sweep trains from scratch: use one of {scratch}")
     seeds = data.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
         raise ValueError(f"{path}: seeds must be a non-empty list of non-negative integers, got {seeds!r}")
