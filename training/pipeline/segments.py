@@ -131,10 +131,10 @@ def stage_ours(run: Path, budget, cfg: PPOConfig, lam: float | None = None) -> d
 
     adversary = load_adversary(run / "adversary" / "checkpoint.pt")
     target = _hiding_target(budget)
-    start_lam = lam
+    first_lam = budget.ours_hiding_weight if lam is None else lam
 
     def train_one(folder, seg_cfg, policy, previous):
-        lam = budget.ours_hiding_weight if start_lam is None else start_lam
+        lam = first_lam
         if previous is not None and target is not None:
             lam = json.loads((previous / "hiding.json").read_text())["lambda_final"]
         hiding = IdentityHidingReward(adversary, lam=lam, target=target)
@@ -151,8 +151,9 @@ def stage_ours(run: Path, budget, cfg: PPOConfig, lam: float | None = None) -> d
 
 
 def stage_cotrained(run: Path, budget, cfg: PPOConfig, lam: float | None = None) -> dict[str, Any]:
-    """As Ours at a fixed λ_μ (``lam``, else the budget's) while the adversary takes Adam steps after every PPO update; each segment
-    goes on with the adversary the previous one ended with (its optimiser state starts afresh)."""
+    """As Ours at a fixed λ_μ (``lam``, else the budget's) while the adversary takes Adam steps after every
+    PPO update; each segment goes on with the adversary the previous one ended with (its optimiser state
+    starts afresh)."""
     from training.adversary.networks import load_adversary, save_adversary
     from training.team.hiding import AdversaryCoTrainer, IdentityHidingReward
     from training.team.stage import run_ppo_stage

@@ -194,13 +194,15 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
     lines += ["## Hand-made rules", "", *rules_table(evals), ""]
     if any(r["selection"] for r in runs):
         lines += ["## Checkpoint selection", "", "Each PPO stage (of a stage trained in segments, its last segment) "
-                  "kept the weights of the validation with the best mean greedy success (n = 6, both goal sets, validation seeds of their own) over the last part of "
-                  "training; the last validation is the weights training ended with.", "", *selection_table(runs), ""]
+                  "kept the weights of the validation with the best mean greedy success (n = 6, both goal sets, "
+                  "validation seeds of their own) over the last part of training; the last validation is the weights "
+                  "training ended with.", "", *selection_table(runs), ""]
     for r in runs:
         table = segments_table(r["stages"])
         if table:
-            lines += [f"## Segments (seed {r['seed']})", "", "Each segment's own stage test (1000 episodes per goal set "
-                      "and team size) at the weights it kept; the next segment starts from them.", "", *table, ""]
+            lines += [f"## Segments (seed {r['seed']})", "", f"Each segment's own stage test ({r['budget']['eval_episodes']} "
+                      "episodes per goal set and team size) at the weights it kept; the next segment starts from them.",
+                      "", *table, ""]
     lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
