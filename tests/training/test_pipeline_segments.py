@@ -8,12 +8,13 @@ import torch
 
 from training.pipeline import train_all
 from training.pipeline.segments import INIT_VALUE_WARMUP, segment_dirs
+from training.team.ppo import PPOConfig
 
 
 def _chain_budget():
     return dataclasses.replace(
         train_all.BUDGETS["smoke"], imitation={"episodes": 20, "rounds": 1, "round_episodes": 10, "epochs": 1},
-        lrs=(1e-3, 3e-4), naive_segments=1, ours_hiding_target=0.2, ours_hiding_weight=10.0)
+        lrs=(1e-3, 3e-4), naive_lrs=(1e-3,), ours_hiding_target=0.2, ours_hiding_weight=10.0)
 
 
 def _state(path):
@@ -22,7 +23,7 @@ def _state(path):
 
 def test_segment_dirs(tmp_path):
     assert segment_dirs(tmp_path, ()) == [(tmp_path, None)]
-    assert segment_dirs(tmp_path, (1e-3, 3e-4, 3e-4), count=2) == [(tmp_path / "segment1", 1e-3), (tmp_path / "segment2", 3e-4)]
+    assert segment_dirs(tmp_path, (1e-3, 3e-4)) == [(tmp_path / "segment1", 1e-3), (tmp_path / "segment2", 3e-4)]
 
 
 @pytest.mark.slow
@@ -44,17 +45,21 @@ def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     assert not (run / "naive" / "segment2").exists()
     assert json.loads((run / "naive" / "segment1" / "config.json").read_text())["value_warmup"] == INIT_VALUE_WARMUP
     # Ours: two segments, the second from the first's checkpoint at the second learning rate, and
-    # from the λ_μ the first one ended with; the stage's files are the last segment's.
+    # from the λ_μ the first one ended with; the stage's files are those of the segment that validated best.
     ours = run / "ours"
     first, second = (json.loads((ours / f"segment{i}" / "segment.json").read_text()) for i in (1, 2))
     assert first["start"] == str(imitation) and second["start"] == str(ours / "segment1" / "checkpoint.pt")
     assert json.loads((ours / "segment2" / "config.json").read_text())["lr"] == 3e-4
     assert first["hiding"]["lambda_start"] == 10.0
     assert second["hiding"]["lambda_start"] == first["hiding"]["lambda_final"] != 10.0  # the target moved it
-    assert (ours / "checkpoint.pt").read_bytes() == (ours / "segment2" / "checkpoint.pt").read_bytes()
     result = json.loads((ours / "stage.json").read_text())["result"]
+    scores = [json.loads((ours / f"segment{i}" / "metrics.json").read_text())["selection"]["kept_mean_success"] for i in (1, 2)]
+    kept = 1 if scores[0] > scores[1] else 2
+    assert result["metrics"]["kept_segment"] == kept
+    assert [s["validation"] for s in result["metrics"]["segments"]] == scores
+    assert (ours / "checkpoint.pt").read_bytes() == (ours / f"segment{kept}" / "checkpoint.pt").read_bytes()
     assert result["metrics"]["frames"] == first["frames"] + second["frames"]
-    assert result["hiding_weight"] == second["hiding"]["lambda_final"]
+    assert result["hiding_weight"] == (first, second)[kept - 1]["hiding"]["lambda_final"]
     assert (ours / "learning_curve.png").stat().st_size > 5_000
     # The (marked) imitated weights are where the chain started: segment 1 is far nearer them than fresh ones.
     from training.team.policy import TeamPolicy
@@ -70,7 +75,9 @@ def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     assert common and distance(imitated, seg1) < 0.2 * distance(imitated, fresh)
     # Co-trained: the second segment goes on with the adversary the first one ended with.
     co = run / "cotrained"
-    assert (co / "adversary.pt").read_bytes() == (co / "segment2" / "adversary.pt").read_bytes()
+    co_kept = json.loads((co / "stage.json").read_text())["result"]["metrics"]["kept_segment"]
+    assert (co / "adversary.pt").read_bytes() == (co / f"segment{co_kept}" / "adversary.pt").read_bytes()
+    assert (co / "checkpoint.pt").read_bytes() == (co / f"segment{co_kept}" / "checkpoint.pt").read_bytes()
     history = json.loads((co / "adversary_history.json").read_text())
     assert len(history) == sum(len(json.loads((co / f"segment{i}" / "adversary_history.json").read_text())) for i in (1, 2))
     # Resuming: a finished segment is kept, an unfinished one is trained again.
@@ -118,6 +125,48 @@ def test_segments_table_counts_frames_and_shows_lambda_only_where_it_adapted():
                    "hiding": {"lambda_start": 10.0, "lambda_final": 3.14159}},
                   {"segment": 2, "lr": 3e-4, "seconds": 12.0, "frames": 2_000_000, "eval": {}}]}}
     lines = segments_table(stages)
-    assert lines[2] == "| Ours | 1 | 0.001 | 2M | 10.00 → 3.14 | 0.500 / 0.600 | 0.700 / 0.800 | 10 |"
-    assert lines[3] == "| Ours | 2 | 0.0003 | 4M | — | — / — | — / — | 12 |"
+    assert lines[2] == "| Ours | 1 | 0.001 | 2M | 10.00 → 3.14 | — | 0.500 / 0.600 | 0.700 / 0.800 | 10 |"
+    assert lines[3] == "| Ours | **2** | 0.0003 | 4M | — | — | — / — | — / — | 12 |"  # an older chain: its last one kept
+    stages["ours"]["kept_segment"] = 1
+    stages["ours"]["segments"][0]["validation"] = 0.9125
+    lines = segments_table(stages)
+    assert lines[2].startswith("| Ours | **1** | 0.001 | 2M | 10.00 → 3.14 | 0.912 |") and lines[3].startswith("| Ours | 2 |")
     assert segments_table({"naive": {"seconds": 1.0}}) == []
+
+
+def test_the_stage_keeps_its_best_validated_segment(tmp_path, monkeypatch):
+    """Whatever order the validations come in, the stage's checkpoint and metrics are the segment's
+    whose checkpoint selection validated best (the later one on a tie), and every segment is listed."""
+    from training.pipeline import segments as seg
+    from training.team import stage
+
+    monkeypatch.setattr(stage, "initial_policy", lambda path: path)
+    monkeypatch.setattr(stage, "plot_learning_curve", lambda history, path, title: path)
+    for scores, kept in (((0.90, 0.95, 0.93), 2), ((0.97, 0.95, 0.93), 1), ((0.90, 0.93, 0.93), 3)):
+        stage_dir = tmp_path / "_".join(map(str, scores))
+        starts = []
+
+        def train_one(folder, cfg, policy, previous, scores=scores, starts=starts):
+            i = int(folder.name.removeprefix("segment"))
+            starts.append(policy)
+            folder.mkdir(parents=True)
+            (folder / "checkpoint.pt").write_text(f"weights {i}")
+            (folder / "history.json").write_text(json.dumps([{"frames": 10}]))
+            metrics = {"frames": 10, "eval": {"i": i}, "selection": {"kept_mean_success": scores[i - 1]}}
+            (folder / "metrics.json").write_text(json.dumps(metrics))
+            return metrics
+
+        metrics = seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4, 3e-4), None, train_one)
+        assert metrics["kept_segment"] == kept and metrics["eval"] == {"i": kept} and metrics["frames"] == 30
+        assert [s["validation"] for s in metrics["segments"]] == list(scores)
+        assert (stage_dir / "checkpoint.pt").read_text() == f"weights {kept}"
+        # each segment still starts from the one before it, kept or not
+        assert starts == [None, str(stage_dir / "segment1" / "checkpoint.pt"), str(stage_dir / "segment2" / "checkpoint.pt")]
+
+
+def test_a_segment_without_checkpoint_selection_is_refused(tmp_path):
+    from training.pipeline.segments import validated
+
+    (tmp_path / "metrics.json").write_text(json.dumps({"frames": 10}))
+    with pytest.raises(ValueError, match="select_episodes > 0"):
+        validated(tmp_path)

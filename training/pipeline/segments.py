@@ -5,9 +5,11 @@ A budget with one learning rate per segment (``Budget.lrs``) trains each learned
 run (its own learning-rate anneal, checkpoint selection, metrics and learning curve) that starts from
 the previous segment's checkpoint, or from the imitation stage's for the first one. A segment that
 finished wrote ``segment.json``; an interrupted stage skips those and clears the unfinished one, so a
-long stage picks up at the segment it was in. When the chain is done, the last segment's checkpoint
-and metrics are copied to ``RUN/<stage>/`` (where every later stage reads them) with the learning
-curve of the whole chain.
+long stage picks up at the segment it was in. When the chain is done, the checkpoint and metrics of
+the segment whose checkpoint selection validated best (``kept_mean_success``, the rule that picks the
+weights inside a segment, on the same validation episodes; the later segment on a tie) are copied to
+``RUN/<stage>/`` (where every later stage reads them) with the learning curve of the whole chain. The
+test episodes take no part in it: each segment's stage test is only reported.
 
 A budget without ``lrs`` trains one run directly into ``RUN/<stage>/``, as before segments existed.
 """
@@ -36,23 +38,31 @@ TrainOne = Callable[[Path, PPOConfig, Any, Path | None], dict]
 """(segment folder, its PPO config, the policy to start from or None, the previous segment or None) → metrics."""
 
 
-def segment_dirs(stage_dir: Path, lrs: tuple[float, ...], count: int = 0) -> list[tuple[Path, float | None]]:
-    """The folders and learning rates of a stage's segments (the first ``count`` of ``lrs``; 0: all).
-    No ``lrs``: one run in ``stage_dir`` at the PPO config's own learning rate."""
+def segment_dirs(stage_dir: Path, lrs: tuple[float, ...]) -> list[tuple[Path, float | None]]:
+    """The folders and learning rates of a stage's segments. No ``lrs``: one run in ``stage_dir`` at
+    the PPO config's own learning rate."""
     if not lrs:
         return [(stage_dir, None)]
-    lrs = lrs[:count] if count else lrs
     return [(stage_dir / f"segment{i}", lr) for i, lr in enumerate(lrs, 1)]
 
 
-def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: Path | None, train_one: TrainOne,
-                 count: int = 0) -> dict[str, Any]:
-    """Train the stage's segments that are not finished and return the stage's metrics (the last
-    segment's, with every segment's summary under ``segments`` and ``frames`` / ``train_seconds`` of
-    the whole chain)."""
+def validated(folder: Path) -> float:
+    """A finished segment's best validation success (its checkpoint selection's ``kept_mean_success``)."""
+    selection = json.loads((folder / "metrics.json").read_text()).get("selection")
+    if not selection:
+        raise ValueError(f"{folder}: the segment kept no checkpoint selection, so segments cannot be compared; "
+                         "train segments with PPOConfig.select_episodes > 0")
+    return float(selection["kept_mean_success"])
+
+
+def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: Path | None,
+                 train_one: TrainOne) -> dict[str, Any]:
+    """Train the stage's segments that are not finished and return the stage's metrics (the kept
+    segment's, with every segment's summary under ``segments``, the kept one's number under
+    ``kept_segment``, and ``frames`` / ``train_seconds`` of the whole chain)."""
     from training.team.stage import initial_policy, plot_learning_curve
 
-    segments = segment_dirs(stage_dir, lrs, count)
+    segments = segment_dirs(stage_dir, lrs)
     if len(segments) == 1 and segments[0][0] == stage_dir:  # no segments: one run, as always
         warm = INIT_VALUE_WARMUP if init is not None else cfg.value_warmup
         return train_one(stage_dir, replace(cfg, value_warmup=warm), initial_policy(None if init is None else str(init)), None)
@@ -75,17 +85,22 @@ def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: 
             marker.write_text(json.dumps(info, indent=2, default=float))
         previous = folder
     infos = [json.loads((folder / "segment.json").read_text()) for folder, _ in segments]
-    for name in ("checkpoint.pt", "metrics.json", "hiding.json", "adversary.pt"):
-        if (previous / name).is_file():
-            shutil.copy(previous / name, stage_dir / name)
+    scores = [validated(folder) for folder, _ in segments]
+    kept = max(range(len(segments)), key=lambda i: (scores[i], i))
+    for info, score in zip(infos, scores, strict=True):
+        info["validation"] = score
+    chosen = segments[kept][0]
+    for name in ("checkpoint.pt", "metrics.json", "hiding.json", "adversary.pt"):  # λ_μ, adversary: the kept one's
+        if (chosen / name).is_file():
+            shutil.copy(chosen / name, stage_dir / name)
     history, offset = [], 0
     for folder, _ in segments:
         rows = json.loads((folder / "history.json").read_text())
         history += [{**row, "frames": row["frames"] + offset} for row in rows]
         offset += rows[-1]["frames"] if rows else 0
-    metrics = json.loads((previous / "metrics.json").read_text())
+    metrics = json.loads((chosen / "metrics.json").read_text())
     metrics.update(frames=sum(s["frames"] for s in infos), train_seconds=round(sum(s["seconds"] for s in infos), 1),
-                   segments=infos)
+                   segments=infos, kept_segment=kept + 1)
     plot_learning_curve(history, stage_dir / "learning_curve.png",
                         f"{stage_dir.name}: PPO, {metrics['frames']:,} frames in {len(segments)} segments")
     return metrics
@@ -111,7 +126,7 @@ def stage_naive(run: Path, budget, cfg: PPOConfig) -> dict[str, Any]:
     def train_one(folder, seg_cfg, policy, previous):
         return run_ppo_stage("naive", seg_cfg, str(folder), budget.eval_episodes, policy=policy)[1]
 
-    metrics = run_segments(run / "naive", cfg, budget.lrs, _start(run, budget), train_one, count=budget.naive_segments)
+    metrics = run_segments(run / "naive", cfg, budget.naive_lrs or budget.lrs, _start(run, budget), train_one)
     return {"checkpoint": "naive/checkpoint.pt", "metrics": metrics}
 
 

@@ -15,7 +15,7 @@
 
 Every learned or tuned stage trains on the one goal distribution of ``training.goals``. A budget
 with ``lrs`` trains Naive MARL, Ours and Co-trained in segments (``RUN/<stage>/segmentK/``), each
-resumable on its own. A stage that
+resumable on its own, and keeps the segment that validated best. A stage that
 finished wrote ``RUN/<stage>/stage.json`` (with the command, commit and package versions that made
 it); running the command again skips it, so an interrupted pipeline picks up at the stage it was in.
 A stage being run holds ``RUN/<stage>/.claim`` (its process id): a second ``train all`` on the same
@@ -93,8 +93,8 @@ class Budget:
     lrs: tuple[float, ...] = ()
     """One learning rate per PPO segment of ``frames`` frames (``training.pipeline.segments``), for Naive
     MARL, Ours and Co-trained alike; empty: one run at PPOConfig's learning rate."""
-    naive_segments: int = 0
-    """Naive MARL trains the first this many segments of ``lrs`` (0: all of them)."""
+    naive_lrs: tuple[float, ...] = ()
+    """Naive MARL's own segment learning rates, where they differ from ``lrs`` (empty: ``lrs``)."""
 
 
 BUDGETS = {
@@ -114,15 +114,18 @@ BUDGETS = {
     # The bundled set (issue 14's fair chain): every learned method from the same followers-only
     # imitation, in 2M-frame segments whose learning rate drops to 3e-4 after the second (a restarted
     # 1e-3 on a converged Naive MARL collapsed it in an earlier chain), Ours with λ_μ adapting to a
-    # frozen-adversary accuracy of 0.2 (from 10). Naive MARL converges in its first segment and lost
-    # by going on (seed 0, this chain with naive_segments=3: 0.976 / 0.937 at 2M, 0.883 / 0.910 at 6M;
-    # benchmarks/results/bundled_chain/), so it stops at 2M, the default budget's frames; Ours and
-    # Co-trained, whose hiding term costs the task first, run 10M. Robust and the GA as in "default".
+    # frozen-adversary accuracy of 0.2 (from 10); each stage keeps its best-validated segment. Naive
+    # MARL converges in its first segment and a second at 1e-3 lost it the task (seed 0, this chain
+    # with three 1e-3, 1e-3, 3e-4 segments: 0.976 / 0.937 at 2M, 0.883 / 0.910 at 6M;
+    # benchmarks/results/bundled_chain/), so its second segment is at 3e-4 (a 3e-4 segment after two
+    # took the other chains' Naive MARL over 0.95 at the top: benchmarks/results/adaptive_hiding/
+    # naive_segment3_lr3e-4); Ours and Co-trained, whose hiding term costs the task first, run 12M
+    # (the 5-segment chain was still climbing at 10M). Robust and the GA as in "default".
     "bundled": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0,
-                      ours_hiding_target=0.2, imitation={"clone": "followers"}, lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4),
-                      naive_segments=1),
+                      ours_hiding_target=0.2, imitation={"clone": "followers"},
+                      lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4, 3e-4), naive_lrs=(1e-3, 3e-4)),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }

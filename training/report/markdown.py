@@ -65,10 +65,13 @@ def load_run(run: Path) -> dict[str, Any]:
         if (run / name / "stage.json").is_file():
             infos[name] = json.loads((run / name / "stage.json").read_text())
             stages[name] = {"seconds": _stage_seconds(infos[name]), "provenance": infos[name].get("provenance")}
-            segments = infos[name].get("result", {}).get("metrics", {}).get("segments")
-            if segments:  # a stage trained in segments: each one's learning rate, λ_μ, stage test and time
+            stage_metrics = infos[name].get("result", {}).get("metrics", {})
+            segments = stage_metrics.get("segments")
+            if segments:  # a stage trained in segments: each one's learning rate, λ_μ, validation, stage test and time
                 stages[name]["segments"] = [{k: seg.get(k) for k in ("segment", "lr", "start", "seconds", "frames",
-                                                                     "eval", "hiding")} for seg in segments]
+                                                                     "eval", "hiding", "validation")} for seg in segments]
+                # chains trained before a stage kept its best-validated segment kept their last one
+                stages[name]["kept_segment"] = stage_metrics.get("kept_segment", len(segments))
     table = run / "table" / "summary.json"
     # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
     # evaluation, and how many processes shared the stages; runs made before the times were written
@@ -193,7 +196,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
         lines += [f"![{name}]({name})", ""]
     lines += ["## Hand-made rules", "", *rules_table(evals), ""]
     if any(r["selection"] for r in runs):
-        lines += ["## Checkpoint selection", "", "Each PPO stage (of a stage trained in segments, its last segment) "
+        lines += ["## Checkpoint selection", "", "Each PPO stage (of a stage trained in segments, the segment it kept) "
                   "kept the weights of the validation with the best mean greedy success (n = 6, both goal sets, "
                   "validation seeds of their own) over the last part of training; the last validation is the weights "
                   "training ended with.", "", *selection_table(runs), ""]
@@ -201,7 +204,9 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
         table = segments_table(r["stages"])
         if table:
             lines += [f"## Segments (seed {r['seed']})", "", f"Each segment's own stage test ({r['budget']['eval_episodes']} "
-                      "episodes per goal set and team size) at the weights it kept; the next segment starts from them.",
+                      "episodes per goal set and team size) at the weights it kept; the next segment starts from them. "
+                      "The stage keeps the segment (**bold**) whose checkpoint selection validated best (mean "
+                      "greedy success, n = 6, both goal sets, on the validation episodes, not the test's).",
                       "", *table, ""]
     lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"

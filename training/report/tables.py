@@ -148,20 +148,25 @@ def selection_table(runs: list[dict]) -> list[str]:
 
 def segments_table(stages: dict[str, Any]) -> list[str]:
     """Each segment of the stages trained in segments (``training.pipeline.segments``): its learning
-    rate, the frames in all at its end, λ_μ where it adapted, and its stage test (n = 6 and zero-shot
-    n = 12, success on the paper's region / with the goal at the top). Empty when no stage has segments."""
-    lines = ["| stage | segment | lr | frames in all | λ_μ (start → end) | n = 6 success (region / top) | "
-             "n = 12 zero-shot (region / top) | seconds |", "|---|---|---|---|---|---|---|---|"]
+    rate, the frames in all at its end, λ_μ where it adapted, its validation (the checkpoint selection's
+    best mean success; the segment the stage kept in bold) and its stage test (n = 6 and zero-shot n = 12,
+    success on the paper's region / with the goal at the top). Empty when no stage has segments."""
+    lines = ["| stage | segment | lr | frames in all | λ_μ (start → end) | validation | n = 6 success (region / top) | "
+             "n = 12 zero-shot (region / top) | seconds |", "|---|---|---|---|---|---|---|---|---|"]
     for stage, info in stages.items():
         frames = 0
-        for seg in info.get("segments") or []:
+        segments = info.get("segments") or []
+        kept = info.get("kept_segment", len(segments))
+        for seg in segments:
             frames += seg["frames"]
             ev, hiding = seg.get("eval") or {}, seg.get("hiding") or {}
             lam = f"{hiding['lambda_start']:.2f} → {hiding['lambda_final']:.2f}" if hiding else "—"
             pair = [" / ".join(f"{ev[f'n{n}_{gs}']['success_rate']:.3f}" if f"n{n}_{gs}" in ev else "—"
                                for gs in ("region", "top")) for n in (6, 12)]
-            lines.append(f"| {NAMES.get(stage, stage)} | {seg['segment']} | {seg['lr']:g} | {frames / 1e6:g}M | {lam} | "
-                         f"{pair[0]} | {pair[1]} | {seg['seconds']:,.0f} |")
+            number = f"**{seg['segment']}**" if seg["segment"] == kept else str(seg["segment"])
+            validation = "—" if seg.get("validation") is None else f"{seg['validation']:.3f}"
+            lines.append(f"| {NAMES.get(stage, stage)} | {number} | {seg['lr']:g} | {frames / 1e6:g}M | {lam} | "
+                         f"{validation} | {pair[0]} | {pair[1]} | {seg['seconds']:,.0f} |")
     return lines if len(lines) > 2 else []
 
 
