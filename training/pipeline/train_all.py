@@ -119,13 +119,13 @@ BUDGETS = {
     # with three 1e-3, 1e-3, 3e-4 segments: 0.976 / 0.937 at 2M, 0.883 / 0.910 at 6M;
     # benchmarks/results/bundled_chain/), so its second segment is at 3e-4 (a 3e-4 segment after two
     # took the other chains' Naive MARL over 0.95 at the top: benchmarks/results/adaptive_hiding/
-    # naive_segment3_lr3e-4); Ours and Co-trained, whose hiding term costs the task first, run 12M
+    # naive_segment3_lr3e-4); Ours and Co-trained, whose hiding term costs the task first, run 14M
     # (the 5-segment chain was still climbing at 10M). Robust and the GA as in "default".
     "bundled": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0,
                       ours_hiding_target=0.2, imitation={"clone": "followers"},
-                      lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4, 3e-4), naive_lrs=(1e-3, 3e-4)),
+                      lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4, 3e-4, 3e-4), naive_lrs=(1e-3, 3e-4)),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
