@@ -19,6 +19,7 @@ how conditions are then made and named is ``app.study.conditions``.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -102,6 +103,13 @@ class Assignment(StrictModel):
 class Consent(StrictModel):
     version: str = Field(min_length=1, max_length=64)
     text: str = Field(min_length=1)
+
+    @property
+    def paragraphs(self) -> list[str]:
+        """The text as the consent page shows it: a blank line ends a paragraph and a single line break
+        is the study file's wrapping (a TOML text wrapped at any width reads as running prose)."""
+        blocks = re.split(r"\n[ \t]*\n", self.text.strip())
+        return [" ".join(line.strip() for line in block.splitlines() if line.strip()) for block in blocks if block.strip()]
 
 
 class ComprehensionQuestion(StrictModel):

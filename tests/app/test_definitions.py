@@ -98,3 +98,14 @@ def test_a_manifest_from_before_catch_stimuli_still_loads(fake_set: Path, tmp_pa
 def test_missing_manifest(tmp_path: Path) -> None:
     with pytest.raises(ManifestError, match="manifest.json: no stimulus manifest there"):
         load_stimulus_set(tmp_path)
+
+
+def test_consent_text_reads_as_paragraphs_not_as_the_files_wrapping() -> None:
+    """A blank line ends a paragraph; a single line break (the TOML's wrapping) is a space."""
+    from app.study.definition import Consent
+
+    consent = Consent(version="1", text="\nFirst line wrapped\n  here.\n\n \t\nSecond <b>one</b>.\n\n\n")
+    assert consent.paragraphs == ["First line wrapped here.", "Second <b>one</b>."]
+    default = load_study_definition(DEFAULT_STUDY_FILE).consent
+    assert len(default.paragraphs) > 3 and not any("\n" in p for p in default.paragraphs)
+    assert any("moving together and, for each one" in p for p in default.paragraphs)

@@ -153,6 +153,14 @@ def test_wrong_comprehension_answer_keeps_participant_on_instructions(env: Env) 
         assert s.scalars(select(Participant)).one().comprehension_attempts == 2
 
 
+def test_consent_page_shows_the_text_in_paragraphs_escaped(env: Env) -> None:
+    person = Person(env.client.app)
+    person.start_direct()
+    page = person.get("/consent")
+    assert page.status_code == 200
+    assert '<div class="consent-text">\n    <p>Test consent &lt;b&gt;text&lt;/b&gt;.</p>\n  </div>' in page.text
+
+
 def test_declining_consent_keeps_nothing(env: Env) -> None:
     person = Person(env.client.app)
     person.start_direct()
