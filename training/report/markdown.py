@@ -70,8 +70,8 @@ def load_run(run: Path) -> dict[str, Any]:
             if segments:  # a stage trained in segments: each one's learning rate, λ_μ, validation, stage test and time
                 stages[name]["segments"] = [{k: seg.get(k) for k in ("segment", "lr", "start", "seconds", "frames",
                                                                      "eval", "hiding", "validation")} for seg in segments]
-                # chains trained before a stage kept its best-validated segment kept their last one
-                stages[name]["kept_segment"] = stage_metrics.get("kept_segment", len(segments))
+                if "kept_segment" in stage_metrics:  # chains from before it kept their last (segments_table)
+                    stages[name]["kept_segment"] = stage_metrics["kept_segment"]
     table = run / "table" / "summary.json"
     # Wall clock of the last `train all` start (each start writes pipeline.json) to the end of the
     # evaluation, and how many processes shared the stages; runs made before the times were written
