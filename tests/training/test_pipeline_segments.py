@@ -53,10 +53,15 @@ def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     assert first["hiding"]["lambda_start"] == 10.0
     assert second["hiding"]["lambda_start"] == first["hiding"]["lambda_final"] != 10.0  # the target moved it
     result = json.loads((ours / "stage.json").read_text())["result"]
-    scores = [json.loads((ours / f"segment{i}" / "metrics.json").read_text())["selection"]["kept_mean_success"] for i in (1, 2)]
-    kept = 1 if scores[0] > scores[1] else 2
+    validations = [json.loads((ours / f"segment{i}" / "metrics.json").read_text())["selection"]["kept_mean_success"]
+                   for i in (1, 2)]
+    assert [s["validation"] for s in result["metrics"]["segments"]] == validations
+    # each segment's weights measured again on the segment-choice episodes; the better one kept
+    choices = [json.loads((ours / f"segment{i}" / "segment.json").read_text())["choice"] for i in (1, 2)]
+    assert all(c["seed"] == 56_000 and c["episodes_per_goal_set"] == 1000 and 0 <= c["region"] <= 1 for c in choices)
+    assert [s["choice"] for s in result["metrics"]["segments"]] == choices
+    kept = 1 if choices[0]["mean"] > choices[1]["mean"] else 2
     assert result["metrics"]["kept_segment"] == kept
-    assert [s["validation"] for s in result["metrics"]["segments"]] == scores
     assert (ours / "checkpoint.pt").read_bytes() == (ours / f"segment{kept}" / "checkpoint.pt").read_bytes()
     assert result["metrics"]["frames"] == first["frames"] + second["frames"]
     assert result["hiding_weight"] == (first, second)[kept - 1]["hiding"]["lambda_final"]
@@ -125,48 +130,89 @@ def test_segments_table_counts_frames_and_shows_lambda_only_where_it_adapted():
                    "hiding": {"lambda_start": 10.0, "lambda_final": 3.14159}},
                   {"segment": 2, "lr": 3e-4, "seconds": 12.0, "frames": 2_000_000, "eval": {}}]}}
     lines = segments_table(stages)
-    assert lines[2] == "| Ours | 1 | 0.001 | 2M | 10.00 → 3.14 | — | 0.500 / 0.600 | 0.700 / 0.800 | 10 |"
-    assert lines[3] == "| Ours | **2** | 0.0003 | 4M | — | — | — / — | — / — | 12 |"  # an older chain: its last one kept
+    assert lines[2] == "| Ours | 1 | 0.001 | 2M | 10.00 → 3.14 | — | — | 0.500 / 0.600 | 0.700 / 0.800 | 10 |"
+    assert lines[3] == "| Ours | **2** | 0.0003 | 4M | — | — | — | — / — | — / — | 12 |"  # an older chain: its last one kept
     stages["ours"]["kept_segment"] = 1
     stages["ours"]["segments"][0]["validation"] = 0.9125
+    stages["ours"]["segments"][0]["choice"] = {"region": 0.9614, "top": 0.95, "mean": 0.9557}
     lines = segments_table(stages)
-    assert lines[2].startswith("| Ours | **1** | 0.001 | 2M | 10.00 → 3.14 | 0.912 |") and lines[3].startswith("| Ours | 2 |")
+    assert lines[2].startswith("| Ours | **1** | 0.001 | 2M | 10.00 → 3.14 | 0.912 | 0.961 / 0.950 |")
+    assert lines[3].startswith("| Ours | 2 |")
     assert segments_table({"naive": {"seconds": 1.0}}) == []
 
 
-def test_the_stage_keeps_its_best_validated_segment(tmp_path, monkeypatch):
-    """Whatever order the validations come in, the stage's checkpoint and metrics are the segment's
-    whose checkpoint selection validated best (the later one on a tie), and every segment is listed."""
-    from training.pipeline import segments as seg
+def _fake_segments(monkeypatch, validations):
+    """A ``train_one`` that writes a segment's files, with the given checkpoint-selection validations."""
     from training.team import stage
 
     monkeypatch.setattr(stage, "initial_policy", lambda path: path)
     monkeypatch.setattr(stage, "plot_learning_curve", lambda history, path, title: path)
-    for scores, kept in (((0.90, 0.95, 0.93), 2), ((0.97, 0.95, 0.93), 1), ((0.90, 0.93, 0.93), 3)):
-        stage_dir = tmp_path / "_".join(map(str, scores))
-        starts = []
+    starts = []
 
-        def train_one(folder, cfg, policy, previous, scores=scores, starts=starts):
+    def train_one(folder, cfg, policy, previous):
+        i = int(folder.name.removeprefix("segment"))
+        starts.append(policy)
+        folder.mkdir(parents=True)
+        (folder / "checkpoint.pt").write_text(f"weights {i}")
+        (folder / "history.json").write_text(json.dumps([{"frames": 10}]))
+        metrics = {"frames": 10, "eval": {"i": i}, "selection": {"kept_mean_success": validations[i - 1]}}
+        (folder / "metrics.json").write_text(json.dumps(metrics))
+        return metrics
+
+    return train_one, starts
+
+
+def test_the_stage_keeps_the_segment_that_succeeds_best_on_the_choice_episodes(tmp_path, monkeypatch):
+    """Whatever order the choice scores come in, the stage's checkpoint and metrics are the segment's
+    with the best mean success on the segment-choice episodes (the later one on a tie), not the one
+    whose checkpoint selection peaked highest; every segment is listed with both."""
+    from training.pipeline import segments as seg
+
+    validations = (0.99, 0.90, 0.91)  # the first segment's selection peaked highest: it must not decide
+    for choices, kept in (((0.90, 0.95, 0.93), 2), ((0.97, 0.95, 0.93), 1), ((0.90, 0.93, 0.93), 3)):
+        stage_dir = tmp_path / "_".join(map(str, choices))
+        train_one, starts = _fake_segments(monkeypatch, validations)
+        measured = []
+
+        def score(folder, choices=choices, measured=measured):
             i = int(folder.name.removeprefix("segment"))
-            starts.append(policy)
-            folder.mkdir(parents=True)
-            (folder / "checkpoint.pt").write_text(f"weights {i}")
-            (folder / "history.json").write_text(json.dumps([{"frames": 10}]))
-            metrics = {"frames": 10, "eval": {"i": i}, "selection": {"kept_mean_success": scores[i - 1]}}
-            (folder / "metrics.json").write_text(json.dumps(metrics))
-            return metrics
+            measured.append(i)
+            return {"region": choices[i - 1] + 0.01, "top": choices[i - 1] - 0.01, "mean": choices[i - 1]}
 
-        metrics = seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4, 3e-4), None, train_one)
+        metrics = seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4, 3e-4), None, train_one, score=score)
         assert metrics["kept_segment"] == kept and metrics["eval"] == {"i": kept} and metrics["frames"] == 30
-        assert [s["validation"] for s in metrics["segments"]] == list(scores)
+        assert [s["validation"] for s in metrics["segments"]] == list(validations)
+        assert [s["choice"]["mean"] for s in metrics["segments"]] == list(choices)
         assert (stage_dir / "checkpoint.pt").read_text() == f"weights {kept}"
         # each segment still starts from the one before it, kept or not
         assert starts == [None, str(stage_dir / "segment1" / "checkpoint.pt"), str(stage_dir / "segment2" / "checkpoint.pt")]
+        # measured once each: the choice is stored with the segment, and a resumed stage reads it back
+        again = seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4, 3e-4), None, train_one, score=score)
+        assert measured == [1, 2, 3] and again["kept_segment"] == kept
 
 
-def test_a_segment_without_checkpoint_selection_is_refused(tmp_path):
-    from training.pipeline.segments import validated
+def test_a_chain_from_before_the_choice_is_measured_when_resumed(tmp_path, monkeypatch):
+    """Segments that finished before the choice existed (no ``choice`` in segment.json) are measured
+    when the stage is run again, and nothing is trained again."""
+    from training.pipeline import segments as seg
+
+    train_one, starts = _fake_segments(monkeypatch, (0.9, 0.9))
+    stage_dir = tmp_path / "naive"
+    seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4), None, train_one,
+                     score=lambda folder: {"region": 0.5, "top": 0.5, "mean": 0.5})
+    for i in (1, 2):
+        marker = stage_dir / f"segment{i}" / "segment.json"
+        marker.write_text(json.dumps({k: v for k, v in json.loads(marker.read_text()).items() if k != "choice"}))
+    metrics = seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4), None, train_one,
+                               score=lambda folder: {"region": 1.0, "top": 0.9, "mean": 0.95 - 0.1 * (folder.name == "segment2")})
+    assert len(starts) == 2 and metrics["kept_segment"] == 1
+    assert json.loads((stage_dir / "segment2" / "segment.json").read_text())["choice"]["mean"] == pytest.approx(0.85)
+
+
+def test_segment_validation_and_choice_without_their_files(tmp_path):
+    from training.pipeline.segments import choice_success, validated
 
     (tmp_path / "metrics.json").write_text(json.dumps({"frames": 10}))
-    with pytest.raises(ValueError, match="select_episodes > 0"):
-        validated(tmp_path)
+    assert validated(tmp_path) is None  # trained without checkpoint selection: reported as such
+    with pytest.raises(ValueError, match="saved no checkpoint.pt"):
+        choice_success(tmp_path, 6)

@@ -5,11 +5,15 @@ A budget with one learning rate per segment (``Budget.lrs``) trains each learned
 run (its own learning-rate anneal, checkpoint selection, metrics and learning curve) that starts from
 the previous segment's checkpoint, or from the imitation stage's for the first one. A segment that
 finished wrote ``segment.json``; an interrupted stage skips those and clears the unfinished one, so a
-long stage picks up at the segment it was in. When the chain is done, the checkpoint and metrics of
-the segment whose checkpoint selection validated best (``kept_mean_success``, the rule that picks the
-weights inside a segment, on the same validation episodes; the later segment on a tie) are copied to
-``RUN/<stage>/`` (where every later stage reads them) with the learning curve of the whole chain. The
-test episodes take no part in it: each segment's stage test is only reported.
+long stage picks up at the segment it was in. Each finished segment's kept weights are then measured
+once more, greedy, on segment-choice episodes of their own (``CHOICE_EPISODES`` per goal set, seed
+``CHOICE_SEED``: neither the checkpoint selection inside a segment nor any test uses them). When the
+chain is done, the checkpoint and metrics of the segment with the best mean success there (the later
+segment on a tie) are copied to ``RUN/<stage>/`` (where every later stage reads them) with the
+learning curve of the whole chain. Comparing the segments on the checkpoint selection's own best
+validation instead would favour the segment whose validations were noisiest (its maximum is biased
+upwards; a fresh measurement of each segment's choice is not). The test episodes take no part in
+either: each segment's stage test is only reported.
 
 A budget without ``lrs`` trains one run directly into ``RUN/<stage>/``, as before segments existed.
 """
@@ -27,7 +31,7 @@ from typing import Any
 
 from training.team.ppo import PPOConfig
 
-__all__ = ["INIT_VALUE_WARMUP", "run_segments", "segment_dirs"]
+__all__ = ["INIT_VALUE_WARMUP", "choice_success", "run_segments", "segment_dirs"]
 
 INIT_VALUE_WARMUP = 10
 """Updates that train only the value heads when a segment starts from other weights (as in the
@@ -36,6 +40,8 @@ later segment's fresh optimiser should not move the policy on a stale value esti
 
 TrainOne = Callable[[Path, PPOConfig, Any, Path | None], dict]
 """(segment folder, its PPO config, the policy to start from or None, the previous segment or None) → metrics."""
+Score = Callable[[Path], dict[str, float]]
+"""A finished segment's folder → its success on the segment-choice episodes (``region``, ``top``, ``mean``)."""
 
 
 def segment_dirs(stage_dir: Path, lrs: tuple[float, ...]) -> list[tuple[Path, float | None]]:
@@ -46,21 +52,36 @@ def segment_dirs(stage_dir: Path, lrs: tuple[float, ...]) -> list[tuple[Path, fl
     return [(stage_dir / f"segment{i}", lr) for i, lr in enumerate(lrs, 1)]
 
 
-def validated(folder: Path) -> float:
-    """A finished segment's best validation success (its checkpoint selection's ``kept_mean_success``)."""
+def validated(folder: Path) -> float | None:
+    """A finished segment's best validation success (its checkpoint selection's ``kept_mean_success``,
+    reported beside the choice; None for a segment trained without checkpoint selection)."""
     selection = json.loads((folder / "metrics.json").read_text()).get("selection")
-    if not selection:
-        raise ValueError(f"{folder}: the segment kept no checkpoint selection, so segments cannot be compared; "
-                         "train segments with PPOConfig.select_episodes > 0")
-    return float(selection["kept_mean_success"])
+    return float(selection["kept_mean_success"]) if selection else None
+
+
+def choice_success(folder: Path, n_agents: int) -> dict[str, float]:
+    """Greedy success of a finished segment's checkpoint on the segment-choice episodes."""
+    from training.team.selection import CHOICE_EPISODES, CHOICE_SEED, success_on
+    from training.team.stage import initial_policy
+
+    checkpoint = folder / "checkpoint.pt"
+    if not checkpoint.is_file():
+        raise ValueError(f"{folder}: the segment saved no checkpoint.pt, so it cannot be compared with the others; "
+                         "train it again (delete its segment.json and run the same command)")
+    success = success_on(initial_policy(str(checkpoint)), n_agents, CHOICE_EPISODES, CHOICE_SEED)
+    return {**success, "mean": sum(success.values()) / len(success), "episodes_per_goal_set": CHOICE_EPISODES,
+            "seed": CHOICE_SEED}
 
 
 def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: Path | None,
-                 train_one: TrainOne) -> dict[str, Any]:
+                 train_one: TrainOne, score: Score | None = None) -> dict[str, Any]:
     """Train the stage's segments that are not finished and return the stage's metrics (the kept
     segment's, with every segment's summary under ``segments``, the kept one's number under
-    ``kept_segment``, and ``frames`` / ``train_seconds`` of the whole chain)."""
+    ``kept_segment``, and ``frames`` / ``train_seconds`` of the whole chain). ``score`` measures a
+    finished segment for the choice (default: ``choice_success`` at the config's team size)."""
     from training.team.stage import initial_policy, plot_learning_curve
+
+    score = score or (lambda folder: choice_success(folder, cfg.n_agents))
 
     segments = segment_dirs(stage_dir, lrs)
     if len(segments) == 1 and segments[0][0] == stage_dir:  # no segments: one run, as always
@@ -83,12 +104,15 @@ def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: 
             if hiding.is_file():
                 info["hiding"] = json.loads(hiding.read_text())
             marker.write_text(json.dumps(info, indent=2, default=float))
+        info = json.loads(marker.read_text())
+        if "choice" not in info:  # measured once, after the segment (a chain from before the choice: now)
+            info["choice"] = score(folder)
+            marker.write_text(json.dumps(info, indent=2, default=float))
         previous = folder
     infos = [json.loads((folder / "segment.json").read_text()) for folder, _ in segments]
-    scores = [validated(folder) for folder, _ in segments]
-    kept = max(range(len(segments)), key=lambda i: (scores[i], i))
-    for info, score in zip(infos, scores, strict=True):
-        info["validation"] = score
+    for info, (folder, _) in zip(infos, segments, strict=True):
+        info["validation"] = validated(folder)
+    kept = max(range(len(segments)), key=lambda i: (infos[i]["choice"]["mean"], i))
     chosen = segments[kept][0]
     for name in ("checkpoint.pt", "metrics.json", "hiding.json", "adversary.pt"):  # λ_μ, adversary: the kept one's
         if (chosen / name).is_file():

@@ -69,7 +69,8 @@ def load_run(run: Path) -> dict[str, Any]:
             segments = stage_metrics.get("segments")
             if segments:  # a stage trained in segments: each one's learning rate, λ_μ, validation, stage test and time
                 stages[name]["segments"] = [{k: seg.get(k) for k in ("segment", "lr", "start", "seconds", "frames",
-                                                                     "eval", "hiding", "validation")} for seg in segments]
+                                                                     "eval", "hiding", "validation", "choice")}
+                                            for seg in segments]
                 if "kept_segment" in stage_metrics:  # chains from before it kept their last (segments_table)
                     stages[name]["kept_segment"] = stage_metrics["kept_segment"]
     table = run / "table" / "summary.json"

@@ -149,10 +149,12 @@ def selection_table(runs: list[dict]) -> list[str]:
 def segments_table(stages: dict[str, Any]) -> list[str]:
     """Each segment of the stages trained in segments (``training.pipeline.segments``): its learning
     rate, the frames in all at its end, λ_μ where it adapted, its validation (the checkpoint selection's
-    best mean success; the segment the stage kept in bold) and its stage test (n = 6 and zero-shot n = 12,
-    success on the paper's region / with the goal at the top). Empty when no stage has segments."""
-    lines = ["| stage | segment | lr | frames in all | λ_μ (start → end) | validation | n = 6 success (region / top) | "
-             "n = 12 zero-shot (region / top) | seconds |", "|---|---|---|---|---|---|---|---|---|"]
+    best mean success), its success on the segment-choice episodes (region / top; the segment the stage
+    kept, the best mean there, in bold) and its stage test (n = 6 and zero-shot n = 12, success on the
+    paper's region / with the goal at the top). Empty when no stage has segments."""
+    lines = ["| stage | segment | lr | frames in all | λ_μ (start → end) | validation | choice (region / top) | "
+             "n = 6 success (region / top) | n = 12 zero-shot (region / top) | seconds |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for stage, info in stages.items():
         frames = 0
         segments = info.get("segments") or []
@@ -165,8 +167,10 @@ def segments_table(stages: dict[str, Any]) -> list[str]:
                                for gs in ("region", "top")) for n in (6, 12)]
             number = f"**{seg['segment']}**" if seg["segment"] == kept else str(seg["segment"])
             validation = "—" if seg.get("validation") is None else f"{seg['validation']:.3f}"
+            choice = seg.get("choice")
+            choice = "—" if not choice else f"{choice['region']:.3f} / {choice['top']:.3f}"
             lines.append(f"| {NAMES.get(stage, stage)} | {number} | {seg['lr']:g} | {frames / 1e6:g}M | {lam} | "
-                         f"{validation} | {pair[0]} | {pair[1]} | {seg['seconds']:,.0f} |")
+                         f"{validation} | {choice} | {pair[0]} | {pair[1]} | {seg['seconds']:,.0f} |")
     return lines if len(lines) > 2 else []
 
 

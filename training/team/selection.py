@@ -11,24 +11,34 @@ if TYPE_CHECKING:
 PPOConfig = Any
 """A ``training.team.ppo.PPOConfig`` (that module imports this one): its ``n_agents``, ``updates`` and ``select_*``."""
 
-__all__ = ["VALIDATION_SEED", "validate", "Selection"]
+__all__ = ["VALIDATION_SEED", "CHOICE_SEED", "CHOICE_EPISODES", "validate", "success_on", "Selection"]
 
 VALIDATION_SEED = 55_000
 """Seed of the checkpoint-selection episodes (+1 with the goal at the top); no test set uses it."""
+CHOICE_SEED = 56_000
+"""Seed of the episodes that compare a stage's segments (``training.pipeline.segments``; +1 with the goal
+at the top): neither the checkpoint selection that picked each segment's weights nor any test set uses
+them, so the comparison is not biased towards the segment whose validations were noisiest."""
+CHOICE_EPISODES = 1000
+"""Episodes per goal set of that comparison."""
 
 
-def validate(policy: TeamPolicy, cfg: PPOConfig) -> dict[str, float]:
-    """Greedy success on ``cfg.select_episodes`` validation episodes per goal set."""
+def success_on(policy: TeamPolicy, n_agents: int, episodes: int, seed: int) -> dict[str, float]:
+    """Greedy success of ``policy`` on ``episodes`` episodes per goal set (seed ``seed``, +1 at the top)."""
     from sim.rollout import episode_metrics, rollout
     from training.goals import EVAL_GOAL_SETS, eval_scenario
     from training.team.policy import PolicyController
 
     ctrl = PolicyController(policy)
-    out = {gs: episode_metrics(rollout(ctrl, eval_scenario(cfg.n_agents, gs), cfg.select_episodes,
-                                       VALIDATION_SEED + int(top)))["success_rate"]
+    out = {gs: episode_metrics(rollout(ctrl, eval_scenario(n_agents, gs), episodes, seed + int(top)))["success_rate"]
            for gs, top in EVAL_GOAL_SETS.items()}
     policy.train()
     return out
+
+
+def validate(policy: TeamPolicy, cfg: PPOConfig) -> dict[str, float]:
+    """Greedy success on ``cfg.select_episodes`` validation episodes per goal set."""
+    return success_on(policy, cfg.n_agents, cfg.select_episodes, VALIDATION_SEED)
 
 
 class Selection:
