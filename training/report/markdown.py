@@ -206,8 +206,10 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
         if table:
             lines += [f"## Segments (seed {r['seed']})", "", f"Each segment's own stage test ({r['budget']['eval_episodes']} "
                       "episodes per goal set and team size) at the weights it kept; the next segment starts from them. "
-                      "The stage keeps the segment (**bold**) whose checkpoint selection validated best (mean "
-                      "greedy success, n = 6, both goal sets, on the validation episodes, not the test's).",
+                      "Validation: the best of the segment's checkpoint selection. Choice: its kept weights measured "
+                      "once more on segment-choice episodes of their own (greedy, n = 6, 1000 per goal set); the stage "
+                      "keeps the segment (**bold**) with the best mean success there (neither uses the test's episodes; "
+                      "a chain from before the choice kept the best validation).",
                       "", *table, ""]
     lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"
