@@ -88,9 +88,12 @@ def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: 
         warm = INIT_VALUE_WARMUP if init is not None else cfg.value_warmup
         return train_one(stage_dir, replace(cfg, value_warmup=warm), initial_policy(None if init is None else str(init)), None)
     previous: Path | None = None
+    infos: list[dict[str, Any]] = []
     for i, (folder, lr) in enumerate(segments, 1):
         marker = folder / "segment.json"
-        if not marker.is_file():
+        if marker.is_file():
+            info = json.loads(marker.read_text())
+        else:
             if folder.exists():  # an interrupted segment: start it again
                 shutil.rmtree(folder)
             start = previous / "checkpoint.pt" if previous is not None else init
@@ -103,15 +106,12 @@ def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: 
             hiding = folder / "hiding.json"
             if hiding.is_file():
                 info["hiding"] = json.loads(hiding.read_text())
-            marker.write_text(json.dumps(info, indent=2, default=float))
-        info = json.loads(marker.read_text())
+            marker.write_text(json.dumps(info, indent=2, default=float))  # the training is kept if what follows is cut short
         if "choice" not in info:  # measured once, after the segment (a chain from before the choice: now)
             info["choice"] = score(folder)
             marker.write_text(json.dumps(info, indent=2, default=float))
+        infos.append({**info, "validation": validated(folder)})
         previous = folder
-    infos = [json.loads((folder / "segment.json").read_text()) for folder, _ in segments]
-    for info, (folder, _) in zip(infos, segments, strict=True):
-        info["validation"] = validated(folder)
     kept = max(range(len(segments)), key=lambda i: (infos[i]["choice"]["mean"], i))
     chosen = segments[kept][0]
     for name in ("checkpoint.pt", "metrics.json", "hiding.json", "adversary.pt"):  # λ_μ, adversary: the kept one's
