@@ -122,12 +122,15 @@ BUDGETS = {
     # segment after two took the other chains' Naive MARL over 0.95 at the top:
     # benchmarks/results/adaptive_hiding/naive_segment3_lr3e-4); Ours and Co-trained, whose hiding
     # term costs the task first, run 14M (the 5-segment chain was still climbing at 10M). Robust and
-    # the GA as in "default".
+    # the GA as in "default". Co-trained at λ_μ = 0.5: at the paper's 1 the chain of 38a27a2 left it
+    # at 0.956 / 0.916 (none of its seven segments reached 0.95 at the top on the choice episodes, and
+    # they fell after the third, while its adversary kept learning).
     "bundled": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0,
                       ours_hiding_target=0.2, imitation={"clone": "followers"},
-                      lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4, 3e-4, 3e-4), naive_lrs=(1e-3, 3e-4, 3e-4, 3e-4)),
+                      lrs=(1e-3, 1e-3, 3e-4, 3e-4, 3e-4, 3e-4, 3e-4), naive_lrs=(1e-3, 3e-4, 3e-4, 3e-4),
+                      cotrained_hiding_weight=0.5),
     "paper": Budget(frames=1_000_000, n_envs=400, adversary_train=1000, adversary_test=500, adversary_epochs=200,
                     adversary_batch=20, zheng_generations=300, eval_episodes=1000),
 }
