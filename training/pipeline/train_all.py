@@ -111,20 +111,17 @@ BUDGETS = {
     "default": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0),
-    # The bundled set (issue 14's fair chain): every learned method from the same followers-only
-    # imitation, in 2M-frame segments whose learning rate drops to 3e-4 after the second (a restarted
-    # 1e-3 on a converged Naive MARL collapsed it in an earlier chain), Ours with λ_μ adapting to a
-    # frozen-adversary accuracy of 0.2 (from 10); each stage keeps the segment that succeeds best on
-    # segment-choice episodes of its own. Naive MARL converges in its first segment and a second at
-    # 1e-3 lost it the task (seed 0, this chain with three 1e-3, 1e-3, 3e-4 segments: 0.976 / 0.937 at
-    # 2M, 0.883 / 0.910 at 6M; benchmarks/results/bundled_chain/), so its three later segments are at 3e-4
-    # (the seven-segment chain's second, 3e-4: 0.977 / 0.940, still short of 0.95 at the top; a 3e-4
-    # segment after two took the other chains' Naive MARL over 0.95 at the top:
-    # benchmarks/results/adaptive_hiding/naive_segment3_lr3e-4); Ours and Co-trained, whose hiding
-    # term costs the task first, run 14M (the 5-segment chain was still climbing at 10M). Robust and
-    # the GA as in "default". Co-trained at λ_μ = 0.5: at the paper's 1 the chain of 38a27a2 left it
-    # at 0.956 / 0.916 (none of its seven segments reached 0.95 at the top on the choice episodes, and
-    # they fell after the third, while its adversary kept learning).
+    # The bundled set (issue 14's fair chain): every learned method from the same followers-only imitation, in
+    # 2M-frame segments whose learning rate drops to 3e-4 after the second (a restarted 1e-3 on a converged Naive
+    # MARL collapsed it in an earlier chain), Ours with λ_μ adapting to a frozen-adversary accuracy of 0.2 (from
+    # 10); each stage keeps the segment that succeeds best on segment-choice episodes of its own. Naive MARL
+    # converges in its first segment and a second at 1e-3 lost it the task (seed 0, three 1e-3, 1e-3, 3e-4
+    # segments: 0.976 / 0.937 at 2M, 0.883 / 0.910 at 6M; benchmarks/results/bundled_chain/), so its three later
+    # segments are at 3e-4 (a 3e-4 segment after two took the other chains' Naive MARL over 0.95 at the top:
+    # benchmarks/results/adaptive_hiding/naive_segment3_lr3e-4); Ours and Co-trained, whose hiding term costs the
+    # task first, run 14M (the 5-segment chain was still climbing at 10M). Co-trained at λ_μ = 0.5: at the
+    # paper's 1 the chain of 38a27a2 left it at 0.956 / 0.916 (no segment reached 0.95 at the top on the choice
+    # episodes). Robust and the GA as in "default".
     "bundled": Budget(frames=2_000_000, n_envs=400, adversary_train=4000, adversary_test=500, adversary_epochs=200,
                       adversary_batch=50, zheng_generations=300, eval_episodes=1000, adversary_mirror=True,
                       observe_test=1000, observe_epochs=30, robust={"hiding_weight": 10.0}, ours_hiding_weight=10.0,
