@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from training.pipeline import train_all
-from training.pipeline.segments import INIT_VALUE_WARMUP, segment_dirs
+from training.pipeline.segments import INIT_VALUE_WARMUP, choice_rank, segment_dirs
 from training.team.ppo import PPOConfig
 
 
@@ -60,7 +60,7 @@ def test_chain_from_imitation_in_segments_resumes(tmp_path, monkeypatch):
     choices = [json.loads((ours / f"segment{i}" / "segment.json").read_text())["choice"] for i in (1, 2)]
     assert all(c["seed"] == 56_000 and c["episodes_per_goal_set"] == 1000 and 0 <= c["region"] <= 1 for c in choices)
     assert [s["choice"] for s in result["metrics"]["segments"]] == choices
-    kept = 1 if choices[0]["mean"] > choices[1]["mean"] else 2
+    kept = 1 if choice_rank(choices[0]) > choice_rank(choices[1]) else 2
     assert result["metrics"]["kept_segment"] == kept
     assert (ours / "checkpoint.pt").read_bytes() == (ours / f"segment{kept}" / "checkpoint.pt").read_bytes()
     assert result["metrics"]["frames"] == first["frames"] + second["frames"]
@@ -164,8 +164,8 @@ def _fake_segments(monkeypatch, validations):
 
 def test_the_stage_keeps_the_segment_that_succeeds_best_on_the_choice_episodes(tmp_path, monkeypatch):
     """Whatever order the choice scores come in, the stage's checkpoint and metrics are the segment's
-    with the best mean success on the segment-choice episodes (the later one on a tie), not the one
-    whose checkpoint selection peaked highest; every segment is listed with both."""
+    whose worse goal set succeeds best on the segment-choice episodes (then the better mean, then the
+    later one), not the one whose checkpoint selection peaked highest; every segment is listed with both."""
     from training.pipeline import segments as seg
 
     validations = (0.99, 0.90, 0.91)  # the first segment's selection peaked highest: it must not decide
@@ -189,6 +189,25 @@ def test_the_stage_keeps_the_segment_that_succeeds_best_on_the_choice_episodes(t
         # measured once each: the choice is stored with the segment, and a resumed stage reads it back
         again = seg.run_segments(stage_dir, PPOConfig(), (1e-3, 3e-4, 3e-4), None, train_one, score=score)
         assert measured == [1, 2, 3] and again["kept_segment"] == kept
+
+
+def test_the_worse_goal_set_decides_not_the_mean(tmp_path, monkeypatch):
+    """A segment whose mean is higher because one goal set rose while the other fell loses to one
+    that does better on its worse goal set; equal worse sets fall to the mean, then to the later one."""
+    from training.pipeline import segments as seg
+
+    cases = {"mean_hides_a_loss": (((0.99, 0.91), (0.95, 0.94)), 2),
+             "tie_on_worse_set": (((0.96, 0.93), (0.93, 0.93)), 1),
+             "full_tie": (((0.95, 0.93), (0.93, 0.95)), 2)}
+    for name, (choices, kept) in cases.items():
+        train_one, _ = _fake_segments(monkeypatch, (0.9, 0.9))
+
+        def score(folder, choices=choices):
+            region, top = choices[int(folder.name.removeprefix("segment")) - 1]
+            return {"region": region, "top": top, "mean": (region + top) / 2}
+
+        metrics = seg.run_segments(tmp_path / name, PPOConfig(), (1e-3, 3e-4), None, train_one, score=score)
+        assert metrics["kept_segment"] == kept, name
 
 
 def test_a_chain_from_before_the_choice_is_measured_when_resumed(tmp_path, monkeypatch):

@@ -8,12 +8,13 @@ finished wrote ``segment.json``; an interrupted stage skips those and clears the
 long stage picks up at the segment it was in. Each finished segment's kept weights are then measured
 once more, greedy, on segment-choice episodes of their own (``CHOICE_EPISODES`` per goal set, seed
 ``CHOICE_SEED``: neither the checkpoint selection inside a segment nor any test uses them). When the
-chain is done, the checkpoint and metrics of the segment with the best mean success there (the later
-segment on a tie) are copied to ``RUN/<stage>/`` (where every later stage reads them) with the
+chain is done, the checkpoint and metrics of the segment whose worse goal set succeeds best there
+(``choice_rank``: its mean, then the later segment, breaks a tie) are copied to ``RUN/<stage>/`` (where every later stage reads them) with the
 learning curve of the whole chain. Comparing the segments on the checkpoint selection's own best
 validation instead would favour the segment whose validations were noisiest (its maximum is biased
-upwards; a fresh measurement of each segment's choice is not). The test episodes take no part in
-either: each segment's stage test is only reported.
+upwards; a fresh measurement of each segment's choice is not). The worse goal set, not the mean,
+decides because every target asks for success on each goal set: a mean lets one set's gain hide the
+other's loss. The test episodes take no part in either: each segment's stage test is only reported.
 
 A budget without ``lrs`` trains one run directly into ``RUN/<stage>/``, as before segments existed.
 """
@@ -31,7 +32,7 @@ from typing import Any
 
 from training.team.ppo import PPOConfig
 
-__all__ = ["INIT_VALUE_WARMUP", "choice_success", "run_segments", "segment_dirs"]
+__all__ = ["INIT_VALUE_WARMUP", "choice_rank", "choice_success", "run_segments", "segment_dirs"]
 
 INIT_VALUE_WARMUP = 10
 """Updates that train only the value heads when a segment starts from other weights (as in the
@@ -73,6 +74,13 @@ def choice_success(folder: Path, n_agents: int) -> dict[str, float]:
             "seed": CHOICE_SEED}
 
 
+def choice_rank(choice: dict[str, float]) -> tuple[float, float]:
+    """How a segment's choice ranks: its worse goal set's success, then its mean."""
+    from training.goals import EVAL_GOAL_SETS
+
+    return min(choice[gs] for gs in EVAL_GOAL_SETS), choice["mean"]
+
+
 def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: Path | None,
                  train_one: TrainOne, score: Score | None = None) -> dict[str, Any]:
     """Train the stage's segments that are not finished and return the stage's metrics (the kept
@@ -112,7 +120,7 @@ def run_segments(stage_dir: Path, cfg: PPOConfig, lrs: tuple[float, ...], init: 
             marker.write_text(json.dumps(info, indent=2, default=float))
         infos.append({**info, "validation": validated(folder)})
         previous = folder
-    kept = max(range(len(segments)), key=lambda i: (infos[i]["choice"]["mean"], i))
+    kept = max(range(len(segments)), key=lambda i: (*choice_rank(infos[i]["choice"]), i))
     chosen = segments[kept][0]
     for name in ("checkpoint.pt", "metrics.json", "hiding.json", "adversary.pt"):  # λ_μ, adversary: the kept one's
         if (chosen / name).is_file():

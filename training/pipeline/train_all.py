@@ -114,7 +114,7 @@ BUDGETS = {
     # The bundled set (issue 14's fair chain): every learned method from the same followers-only imitation, in
     # 2M-frame segments whose learning rate drops to 3e-4 after the second (a restarted 1e-3 on a converged Naive
     # MARL collapsed it in an earlier chain), Ours with λ_μ adapting to a frozen-adversary accuracy of 0.2 (from
-    # 10); each stage keeps the segment that succeeds best on segment-choice episodes of its own. Naive MARL
+    # 10); each stage keeps the segment whose worse goal set does best on choice episodes of its own. Naive MARL
     # converges in its first segment and a second at 1e-3 lost it the task (seed 0, three 1e-3, 1e-3, 3e-4
     # segments: 0.976 / 0.937 at 2M, 0.883 / 0.910 at 6M; benchmarks/results/bundled_chain/), so its three later
     # segments are at 3e-4 (a 3e-4 segment after two took the other chains' Naive MARL over 0.95 at the top:
