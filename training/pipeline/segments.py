@@ -9,8 +9,8 @@ long stage picks up at the segment it was in. Each finished segment's kept weigh
 once more, greedy, on segment-choice episodes of their own (``CHOICE_EPISODES`` per goal set, seed
 ``CHOICE_SEED``: neither the checkpoint selection inside a segment nor any test uses them). When the
 chain is done, the checkpoint and metrics of the segment whose worse goal set succeeds best there
-(``choice_rank``: its mean, then the later segment, breaks a tie) are copied to ``RUN/<stage>/`` (where every later stage reads them) with the
-learning curve of the whole chain. Comparing the segments on the checkpoint selection's own best
+(``choice_rank``: its mean, then the later segment, breaks a tie) are copied to ``RUN/<stage>/``
+(where every later stage reads them) with the learning curve of the whole chain. Comparing the segments on the checkpoint selection's own best
 validation instead would favour the segment whose validations were noisiest (its maximum is biased
 upwards; a fresh measurement of each segment's choice is not). The worse goal set, not the mean,
 decides because every target asks for success on each goal set: a mean lets one set's gain hide the

@@ -208,9 +208,8 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
                       "episodes per goal set and team size) at the weights it kept; the next segment starts from them. "
                       "Validation: the best of the segment's checkpoint selection. Choice: its kept weights measured "
                       "once more on segment-choice episodes of their own (greedy, n = 6, 1000 per goal set); the stage "
-                      "keeps the segment (**bold**) whose worse goal set succeeds best there, then the better mean (neither "
-                      "uses the test's episodes; "
-                      "a chain from before the choice kept the best validation).",
+                      "keeps the segment (**bold**) whose worse goal set succeeds best there, then the better mean "
+                      "(neither uses the test's episodes; a chain from before the choice kept the best validation).",
                       "", *table, ""]
     lines += ["## Time per stage", "", *timings(runs), ""]
     path = out_dir / "report.md"

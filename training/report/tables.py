@@ -150,8 +150,8 @@ def segments_table(stages: dict[str, Any]) -> list[str]:
     """Each segment of the stages trained in segments (``training.pipeline.segments``): its learning
     rate, the frames in all at its end, λ_μ where it adapted, its validation (the checkpoint selection's
     best mean success), its success on the segment-choice episodes (region / top; the segment the stage
-    kept, the best on its worse goal set there, in bold) and its stage test (n = 6 and zero-shot n = 12, success on the
-    paper's region / with the goal at the top). Empty when no stage has segments."""
+    kept, the best on its worse goal set there, in bold) and its stage test (n = 6 and zero-shot n = 12,
+    success on the paper's region / with the goal at the top). Empty when no stage has segments."""
     lines = ["| stage | segment | lr | frames in all | λ_μ (start → end) | validation | choice (region / top) | "
              "n = 6 success (region / top) | n = 12 zero-shot (region / top) | seconds |",
              "|---|---|---|---|---|---|---|---|---|---|"]
