@@ -1,0 +1,51 @@
+# The documentation site: `pip install -e ".[docs]" && mkdocs build --strict` (.ci/run does both).
+# Diátaxis layout; add ONE nav line per page, and only for a file that exists under docs/.
+site_name: leaderid
+site_description: Hiding the leader of a multi-robot team — simulator, training and a human-study site
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.indexes
+    - navigation.sections
+    - content.code.copy
+    - search.suggest
+markdown_extensions:
+  - admonition
+  - attr_list
+  - def_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.superfences
+  - pymdownx.highlight
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            show_source: false
+            docstring_style: sphinx
+            show_root_heading: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+nav:
+  - Home: index.md
+  - Tutorial:
+      - tutorial/index.md
+  - How-to guides:
+      - how-to/index.md
+  - Reference:
+      - reference/index.md
+  - Explanation:
+      - explanation/index.md
+  - Results:
+      - results/index.md
