@@ -49,3 +49,12 @@ nav:
       - explanation/index.md
   - Results:
       - results/index.md
+      - results/methods.md
+      - results/bundled-chain.md
+      - results/shortfalls.md
+      - results/frontier.md
+      - results/observers.md
+      - results/whitebox.md
+      - results/table1.md
+      - results/timings.md
+      - results/benchmarks.md

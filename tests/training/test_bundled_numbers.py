@@ -7,7 +7,10 @@ from training.pipeline.bundle import (
     ARTIFACTS,
     BLOCK,
     BUNDLED,
+    DOCS_FIGURES,
+    DOCS_RESULTS,
     README_FILES,
+    ROOT,
     bundled_metrics,
     render_readme,
     sha256,
@@ -15,19 +18,30 @@ from training.pipeline.bundle import (
 
 
 def test_readme_tables_equal_the_committed_metrics():
+    """The READMEs and the documentation's results pages (``docs/results/*.md``) hold the blocks."""
     metrics = bundled_metrics()
     seen = set()
+    assert {ROOT / "README.md", BUNDLED / "README.md"} <= set(README_FILES)
+    pages = sorted(DOCS_RESULTS.glob("*.md"))
+    assert pages and set(pages) <= set(README_FILES), "every results page is one `leaderid bundle` renders"
     for readme in README_FILES:
         text = readme.read_text()
         blocks = {m.group("name") for m in BLOCK.finditer(text)}
         # A marker the renderer does not match (e.g. an end marker straight after the start) is a
         # block left as typed: every start marker must be one it renders.
         assert text.count("<!-- generated: ") == len(list(BLOCK.finditer(text))), f"{readme}: a malformed block marker"
-        assert blocks, f"{readme} has no generated block"
+        assert blocks or readme in pages, f"{readme} has no generated block"
         seen |= blocks
         assert render_readme(text, metrics) == text, f"{readme}: a generated table differs from metrics.json; " \
                                                      "run `leaderid bundle RUN_DIR` instead of editing it"
-    assert {"comparison", "table1", "timings", "segments"} <= seen
+    assert {"comparison", "findings", "table1", "timings", "segments", "frontier", "artifacts"} <= seen
+
+
+def test_the_results_pages_show_the_bundled_figures():
+    """The site serves only docs/: the frontier figure there is the bundled one, copied by the renderer."""
+    for name, source in DOCS_FIGURES.items():
+        assert (DOCS_RESULTS / "figures" / name).read_bytes() == source.read_bytes(), \
+            f"docs/results/figures/{name} is stale: run `leaderid bundle --readmes-only`"
 
 
 def test_bundled_artifacts_are_the_ones_recorded():

@@ -2,11 +2,11 @@
 
 Copies every controller, the stage-2 Scalable-LSTM and the Zheng genome, writes the report and Table I
 beside them, writes ``metrics.json`` (the evaluation, Table I rows, stage times and each stage's
-provenance, plus the provenance of this command) and renders the generated blocks of README.md and
-``training/bundled/README.md`` from that file. Nothing here is edited by hand; run the chain again to
+provenance, plus the provenance of this command) and renders the generated blocks of README.md,
+``training/bundled/README.md`` and the results pages ``docs/results/*.md`` from that file. Nothing here is edited by hand; run the chain again to
 change it.
 
-A generated block in a README looks like::
+A generated block in a README or a results page looks like::
 
     <!-- generated: comparison (leaderid bundle; do not edit) -->
     ...
@@ -23,11 +23,16 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["bundle_run", "bundle_frontier", "bundle_timing", "render_readme", "bundled_metrics", "sha256", "README_FILES",
-           "BLOCK", "ARTIFACTS"]
+           "BLOCK", "ARTIFACTS", "DOCS_RESULTS", "DOCS_FIGURES", "ROOT", "copy_docs_figures",
+           "rerender_readmes"]
 
 ROOT = Path(__file__).resolve().parents[2]
 BUNDLED = Path(__file__).resolve().parents[1] / "bundled"
-README_FILES = (ROOT / "README.md", BUNDLED / "README.md")
+DOCS_RESULTS = ROOT / "docs" / "results"
+# Every file with generated blocks: the two READMEs and the documentation site's results pages.
+README_FILES = (ROOT / "README.md", BUNDLED / "README.md", *sorted(DOCS_RESULTS.glob("*.md")))
+# Figures the results pages show: the site serves only docs/, so the renderer copies them there.
+DOCS_FIGURES = {"frontier.png": BUNDLED / "figures" / "report" / "frontier.png"}
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) \(leaderid bundle; do not edit\) -->\n)(?P<body>.*?)"
                    r"(\n<!-- end generated: (?P=name) -->)", re.S)
 ARTIFACTS = {"naive.pt": "naive/checkpoint.pt", "ours.pt": "ours/checkpoint.pt", "cotrained.pt": "cotrained/checkpoint.pt",
@@ -219,6 +224,8 @@ def _save(metrics: dict[str, Any], dest: Path, readmes: tuple[Path, ...]) -> Non
     for readme in readmes:
         if readme.is_file():
             readme.write_text(render_readme(readme.read_text(), metrics))
+    if readmes == README_FILES:
+        copy_docs_figures()
 
 
 def rerender_readmes(dest: Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> list[Path]:
@@ -230,6 +237,22 @@ def rerender_readmes(dest: Path = BUNDLED, readmes: tuple[Path, ...] = README_FI
         if readme.is_file():
             readme.write_text(render_readme(readme.read_text(), metrics))
             done.append(readme)
+    if readmes == README_FILES:
+        done += copy_docs_figures()
+    return done
+
+
+def copy_docs_figures(figures: Path = DOCS_RESULTS / "figures") -> list[Path]:
+    """Copy the bundled figures the results pages show into ``docs/results/figures/`` (when the
+    docs are there: an installed package has none)."""
+    if not DOCS_RESULTS.is_dir():
+        return []
+    figures.mkdir(exist_ok=True)
+    done = []
+    for name, source in DOCS_FIGURES.items():
+        if source.is_file():
+            shutil.copy(source, figures / name)
+            done.append(figures / name)
     return done
 
 
