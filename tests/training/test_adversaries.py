@@ -223,3 +223,21 @@ def test_bundled_scalable_lstm_loads_by_name():
     assert isinstance(model, ScalableLSTM) and model.num_params() == 936 and not model.training
     assert model.metrics["controller"] == "naive"
     assert model(positions(2, 51, 3)).shape == (2, 51, 3)
+
+
+@pytest.mark.parametrize("keep", ["val_loss", "val_accuracy", "last"])
+def test_keep_chooses_which_epochs_weights_come_back(keep):
+    train = synthetic_episodes(60, steps=5, seed=0)
+    cfg = TrainConfig(model="scalable_lstm", epochs=6, patience=6, lr=1e-2, seed=0, keep=keep)
+    result = train_adversary(train, cfg, progress=False)
+    history = result.history
+    expected = {"last": len(history) - 1,
+                "val_loss": min(range(len(history)), key=lambda i: history[i]["losses/val"]),
+                "val_accuracy": max(range(len(history)), key=lambda i: (history[i]["charts/val_accuracy"], -i))}[keep]
+    assert result.metrics["kept_epoch"] == expected
+    assert result.metrics["best_epoch"] == min(range(len(history)), key=lambda i: history[i]["losses/val"])
+
+
+def test_an_unknown_keep_is_refused():
+    with pytest.raises(ValueError, match="keep must be one of"):
+        train_adversary(synthetic_episodes(10, steps=5, seed=0), TrainConfig(keep="best"), progress=False)

@@ -63,6 +63,10 @@ class TrainConfig:
     permute_slots: bool = False
     """Augment: shuffle the agent slots of every episode (labels follow); slot order carries no
     information, so this only helps the fixed-slot models (LSTM, CNN); Scalable-LSTM is equivariant."""
+    keep: str = "val_loss"
+    """Which epoch's weights training returns: ``val_loss`` (the lowest validation loss, every step
+    counted), ``val_accuracy`` (the highest final-step validation accuracy) or ``last`` (the last epoch
+    run). ``benchmarks/table1_gaps.py`` measures what the choice does to Table I."""
     step_weights: str = "uniform"
     """Cross-entropy weight of each predicted step: ``uniform`` (the paper) or ``linear`` (step t
     weighs t, mean 1: the late steps, where the leader can be told apart, count more). Early
@@ -78,6 +82,7 @@ class TrainResult:
 
 
 STEP_WEIGHTS = ("uniform", "linear")
+KEEP = ("val_loss", "val_accuracy", "last")
 
 
 def adversary_loss(logits: torch.Tensor, leader: torch.Tensor, step_weights: str = "uniform") -> torch.Tensor:
@@ -161,6 +166,8 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
         raise ValueError(f"cannot train adversary {cfg.model!r}; choose scalable_lstm, lstm, cnn or set_observer")
     if cfg.epochs < 1 or cfg.batch_size < 1:
         raise ValueError(f"epochs and batch size must be >= 1, got {cfg.epochs} and {cfg.batch_size}")
+    if cfg.keep not in KEEP:
+        raise ValueError(f"keep must be one of {', '.join(KEEP)}, got {cfg.keep!r}")
     if cfg.step_weights not in STEP_WEIGHTS:
         raise ValueError(f"step_weights must be one of {', '.join(STEP_WEIGHTS)}, got {cfg.step_weights!r}")
     positions, leader = as_tensors(train)
@@ -187,6 +194,7 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
 
     best = {"val_loss": float("inf"), "epoch": -1}
     best_state = copy.deepcopy(model.state_dict())
+    kept_accuracy, kept_epoch = -1.0, -1
     history: list[dict[str, float]] = []
     t0 = time.perf_counter()
     bar = tqdm(range(cfg.epochs), desc=f"adversary {cfg.model}", disable=not progress, unit="epoch")
@@ -222,14 +230,23 @@ def train_adversary(train: Episodes, cfg: TrainConfig, *, run_dir: Path | None =
             scalars.log(epoch, {k: v for k, v in row.items() if k != "epoch"})
         if val["loss"] < best["val_loss"] - 1e-5:
             best = {"val_loss": val["loss"], "val_accuracy": val["accuracy"], "epoch": epoch}
+            if cfg.keep == "val_loss":
+                best_state = copy.deepcopy(model.state_dict())
+        if cfg.keep == "val_accuracy" and val["accuracy"] > kept_accuracy:
+            kept_accuracy, kept_epoch = val["accuracy"], epoch
             best_state = copy.deepcopy(model.state_dict())
         bar.set_postfix(loss=f"{row['losses/train']:.3f}", val_acc=f"{val['accuracy']:.3f}", best=best["epoch"])
         if epoch - best["epoch"] >= cfg.patience:
             break
+    if cfg.keep == "last":
+        best_state, kept_epoch = model.state_dict(), len(history) - 1
+    elif cfg.keep == "val_loss":
+        kept_epoch = best["epoch"]
     model.load_state_dict(best_state)
     model.eval()
     metrics: dict[str, Any] = {
         "model": cfg.model, "params": model.num_params(), "epochs_run": len(history), "best_epoch": best["epoch"],
+        "kept_epoch": kept_epoch,
         # Capacity check: a model that cannot fit its own training split is short of capacity or
         # optimisation, not of data.
         "train_accuracy": evaluate_adversary(model, (tr_x, tr_y))["accuracy"],
