@@ -18,164 +18,74 @@ how conditions are then made and named is ``app.study.conditions``.
 
 from __future__ import annotations
 
-import math
-import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from app.study.conditions import (
-    FACTORS,
-    ClutterLevel,
-    ConditionSpec,
-    Factors,
-    StrictModel,
-    condition_name,
+from app.study.conditions import FACTORS, ConditionSpec, Factors, StrictModel, condition_name
+from app.study.parts import (
+    Assignment,
+    Completion,
+    ComprehensionQuestion,
+    Confidence,
+    Consent,
+    Question,
+    ScoreRule,
+    VideoSpec,
 )
 
-__all__ = ["StudyDefinition", "ScoreRule", "load_study_definition"]
+__all__ = ["Consent", "ScoreRule", "StudyDefinition", "load_study_definition"]
 
 SLUG_PATTERN = r"^[a-z0-9][a-z0-9-]{0,62}$"
 
 
-class VideoSpec(StrictModel):
-    seconds: float = Field(5.0, gt=0, le=60)
-    fps: int = Field(30, ge=1, le=120)
-    size: int = Field(480, ge=32, le=2048)
-    # MP4/H.264 plays in every browser participants use; WebM/VP9 too only when a study asks for
-    # it (it doubles the videos to build before the first start).
-    formats: tuple[Literal["webm", "mp4"], ...] = Field(("mp4",), min_length=1)
-    # Distractor shapes drawn into the videos (the same ones in a stimulus's question and review
-    # video); "none" is the authors' protocol.
-    clutter: ClutterLevel = "none"
-
-
-class ScoreRule(StrictModel):
-    """Points for a correct answer from the time left on the countdown; a wrong answer scores 0.
-
-    ``rounding="ceil"`` is the authors' countdown in whole seconds: the counter starts at
-    ``max_points`` and drops by ``max_points / seconds`` at each whole second of video watched, so
-    stopping at 0.4 s gives 100 and at 4.6 s gives 20 (5-s video), and 0 once the video has ended.
-    ``"floor"`` counts only whole seconds still ahead; ``"exact"`` is proportional to the time left.
-    ``grace_seconds`` is how far the browser's reported stop may run ahead of the server's own clock
-    (network and video start-up) before the server's clock is used instead.
-    """
-
-    max_points: int = Field(100, ge=1, le=10_000)
-    rounding: Literal["ceil", "floor", "exact"] = "ceil"
-    grace_seconds: float = Field(1.0, ge=0, le=10)
-
-    def points(self, correct: bool, time_left: float, seconds: float) -> int:
-        if not correct:
-            return 0
-        left = min(max(time_left, 0.0), seconds)
-        per_second = self.max_points / seconds
-        if self.rounding == "exact":
-            return int(round(per_second * left))
-        # Tolerate float noise so that 4.0000001 s watched still counts as 4 s.
-        whole = math.floor(left + 1e-6) if self.rounding == "floor" else math.ceil(left - 1e-6)
-        return int(round(per_second * max(whole, 0)))
-
-
-class Confidence(StrictModel):
-    min: int = 0
-    max: int = 100
-    start: int = 50
-    label: str = "How sure are you?"
-    # The authors' protocol takes the slider as it is (Submit works at the start value); with
-    # require_move the participant must move it first. Whether it was moved is stored either way.
-    require_move: bool = False
-
-    @model_validator(mode="after")
-    def _ordered(self) -> Confidence:
-        if not self.min <= self.start <= self.max or self.min >= self.max:
-            raise ValueError("confidence needs min < max and min <= start <= max")
-        return self
-
-
-class Assignment(StrictModel):
-    participants_per_condition: int | None = Field(30, ge=1)
-    active_minutes: float = Field(30.0, gt=0)
-
-
-class Consent(StrictModel):
-    version: str = Field(min_length=1, max_length=64)
-    text: str = Field(min_length=1)
-
-    @property
-    def paragraphs(self) -> list[str]:
-        """The text as the consent page shows it: a blank line ends a paragraph and a single line break
-        is the study file's wrapping (a TOML text wrapped at any width reads as running prose)."""
-        blocks = re.split(r"\n[ \t]*\n", self.text.strip())
-        return [" ".join(line.strip() for line in block.splitlines() if line.strip()) for block in blocks if block.strip()]
-
-
-class ComprehensionQuestion(StrictModel):
-    key: str = Field(pattern=r"^[a-z0-9_]{1,32}$")
-    question: str
-    options: tuple[str, ...] = Field(min_length=2)
-    answer: int = Field(ge=0)
-
-    @model_validator(mode="after")
-    def _answer_in_range(self) -> ComprehensionQuestion:
-        if self.answer >= len(self.options):
-            raise ValueError(f"comprehension question {self.key!r}: answer {self.answer} is not an "
-                             f"index of its {len(self.options)} options")
-        return self
-
-
-class Question(StrictModel):
-    key: str = Field(pattern=r"^[a-z0-9_]{1,32}$")
-    question: str
-    required: bool = True
-    max_length: int = Field(2000, ge=1, le=20_000)
-
-
-class Completion(StrictModel):
-    """The code shown at the end: a random code per participant (MTurk, direct), and the Prolific
-    study's fixed completion code for the Prolific redirect (set it from Prolific's study page)."""
-
-    prefix: str = Field("", max_length=16)
-    length: int = Field(10, ge=6, le=32)
-    prolific_code: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
-
-
 class StudyDefinition(StrictModel):
-    name: str = Field(pattern=SLUG_PATTERN)
-    title: str = Field(min_length=1, max_length=200)
-    description: str = "Watch short videos of a robot team and guess which robot is the leader."
-    conditions: Literal["auto"] | tuple[str, ...] = "auto"
-    demos: int = Field(3, ge=0, le=20)
-    trials: int = Field(50, ge=1, le=500)
-    design: Literal["between", "within"] = "between"
-    # Within subjects: scored videos per condition block (one block per condition).
-    trials_per_block: int | None = Field(None, ge=1, le=500)
-    # Scored videos per condition to draw each participant's ``trials`` from (None: exactly
-    # ``trials``, the same videos for everyone in a condition, in a shuffled order). A larger pool
-    # means two participants share only part of their videos, so a list of answers passed on is
-    # of little use; the stimulus set must hold ``pool`` trial videos per condition.
-    pool: int | None = Field(None, ge=1, le=5000)
-    n_agents: int = Field(6, ge=2, le=20)
-    # Attention checks: this many extra scored videos whose leader is unmistakable (only it moves),
-    # mixed in among the scored ones at random places (within subjects: across the blocks, each
-    # shown with the settings of the block it falls in); reported apart from the conditions.
-    catch_trials: int = Field(0, ge=0, le=50)
-    # Exclude a participant who fails (answers wrongly) at least this many catch trials; default
-    # 1 when there are catch trials; 0 never excludes (the catch results are still reported).
-    exclude_if_catch_failed: int | None = Field(None, ge=0)
-    seed: int | None = Field(None, ge=0)  # None: a secret random seed (app.study.seeds)
-    stimuli: Path | None = None
+    name: str = Field(pattern=SLUG_PATTERN, description="URL slug of the study: /study/NAME.")
+    title: str = Field(min_length=1, max_length=200, description="Title on the study's pages.")
+    description: str = Field("Watch short videos of a robot team and guess which robot is the leader.",
+                             description="One-line description on the landing page.")
+    conditions: Literal["auto"] | tuple[str, ...] = Field(
+        "auto", description="The algorithms (controllers) shown, a list of names; \"auto\": those "
+        "of the authors' study (scripted_pd, zheng, naive, ours) that are bundled.")
+    demos: int = Field(3, ge=0, le=20, description="Practice videos before the scored ones (not "
+                       "scored into totals).")
+    trials: int = Field(50, ge=1, le=500, description="Scored videos per participant (between "
+                        "subjects; a within-subjects study sets trials_per_block instead).")
+    design: Literal["between", "within"] = Field(
+        "between", description="between: one condition per participant (the authors' protocol); "
+        "within: every condition, one block each, in a counterbalanced order.")
+    trials_per_block: int | None = Field(None, ge=1, le=500, description="Within subjects: scored "
+                                         "videos per condition block (one block per condition).")
+    # A larger pool means two participants share only part of their videos, so a list of answers
+    # passed on is of little use.
+    pool: int | None = Field(None, ge=1, le=5000, description="Scored videos per condition to draw "
+                             "each participant's trials from (unset: exactly trials, the same for "
+                             "everyone in a condition, shuffled).")
+    n_agents: int = Field(6, ge=2, le=20, description="Robots in each video (the team size).")
+    catch_trials: int = Field(0, ge=0, le=50, description="Attention checks: extra scored videos in "
+                              "which only the leader moves, mixed in at random places and reported "
+                              "apart (catch.csv).")
+    exclude_if_catch_failed: int | None = Field(
+        None, ge=0, description="Exclude a participant who fails at least this many catch trials "
+        "(unset: 1 when there are catch trials; 0: never exclude).")
+    seed: int | None = Field(None, ge=0, description="Seed of the stimulus episodes (unset: a secret "
+                             "random seed, kept in DATA_DIR/secrets.json; anyone who knows the seed "
+                             "can compute every leader).")
+    stimuli: Path | None = Field(None, description="An existing stimulus set (folder with "
+                                 "manifest.json), relative to the study file; unset: "
+                                 "DATA_DIR/stimuli/NAME.")
     video: VideoSpec = VideoSpec()
-    # Factors crossed with the algorithms (app.study.conditions); empty: a condition is an algorithm.
     factors: Factors = Factors()
     score: ScoreRule = ScoreRule()
     confidence: Confidence = Confidence()
     assignment: Assignment = Assignment()
     consent: Consent
-    comprehension: tuple[ComprehensionQuestion, ...] = ()
-    questionnaire: tuple[Question, ...] = Field(min_length=1)
+    comprehension: tuple[ComprehensionQuestion, ...] = Field(
+        (), description="Questions on the task a participant must answer right before starting.")
+    questionnaire: tuple[Question, ...] = Field(min_length=1, description="The end questionnaire "
+                                                "(at least one question).")
     completion: Completion = Completion()
 
     @field_validator("conditions")
