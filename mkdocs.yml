@@ -45,6 +45,12 @@ nav:
       - how-to/index.md
   - Reference:
       - reference/index.md
+      - reference/cli.md
+      - reference/study-file.md
+      - reference/settings.md
+      - reference/exports.md
+      - reference/participant-api.md
+      - reference/python-sim.md
   - Explanation:
       - explanation/index.md
   - Results:

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from app import commands as site
+from app.docs_reference import commands as docs
 from app.researcher import commands as researcher
 from sim import commands as simulator
 from training.commands import adversary, results, rollouts, train
@@ -109,6 +110,9 @@ TREE: tuple[Group | Command, ...] = (
             researcher.mturk_bonus_arguments, researcher.mturk_bonus),
     Command("mturk block-repeat", "grant the study's took-part qualification to all its workers",
             researcher.mturk_study_arguments, researcher.mturk_block_repeat),
+    Group("docs", "the documentation site's generated pages", "DOCS_COMMAND"),
+    Command("docs reference", "write docs/reference/ from the code (--check: name the stale pages)",
+            docs.reference_arguments, docs.reference),
 )
 
 
