@@ -59,7 +59,7 @@ def ensure_stimuli(definition: StudyDefinition, settings: Settings, progress: bo
             print(f"Warning: study {definition.name!r} gives seed = {seed}; anyone who can read "
                   f"the study file can recompute its leaders. Remove it for a secret seed.")
         # With [factors], every combination's videos (and catch videos) with its own settings.
-        specs = definition.condition_specs(algorithms) if definition.factors.varied else None
+        specs = definition.video_specs(algorithms) if definition.factors.varied else None
         build_stimulus_set(
             root, algorithms, demos=definition.demos,
             trials=definition.pool_for(definition.condition_count(len(algorithms))),

@@ -45,6 +45,13 @@ def _videos(site: Site, study: StudyContext, trial_token: str, kind: str, file_t
 def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token: str) -> TrialOut:
     stimulus = view.stimulus
     stopped = T.stop_score(study, view.trial)
+    mode = T.trial_mode(study, stimulus)
+    probe = None
+    if mode == "probe":
+        from app.probe.look import question_look
+
+        probe = {"socket": f"/study/{study.slug}/api/trials/{view.trial.token}/probe",
+                 "look": question_look(study.definition.video.size)}
     return TrialOut(
         token=view.trial.token, position=view.trial.position, is_demo=view.trial.is_demo,
         number=view.number, of=view.of, block=view.block, blocks=view.blocks,
@@ -57,7 +64,7 @@ def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token
         seconds=study.seconds_for(stimulus.condition_id), elapsed=T.elapsed_seconds(view.trial, site.now()),
         stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time,
         stop_points=stopped.score if stopped else None,
-        stop_clamped=stopped.clamped if stopped else False)
+        stop_clamped=stopped.clamped if stopped else False, mode=mode, probe=probe)
 
 
 def _state(site: Site, session: Session, study: StudyContext, participant, view=None,  # noqa: ANN001
@@ -128,12 +135,20 @@ async def answer(slug: str, body: AnswerIn, request: Request, trial_token: str =
               token: str) -> AnswerOut:
         result = T.submit_answer(session, study, participant, trial_token, body, site.now())
         stored = result.answer
-        return AnswerOut(
+        probe = T.trial_mode(study, result.stimulus) == "probe"
+        return probe, AnswerOut(
             token=trial_token, replayed=result.replayed, is_demo=stored.is_demo,
             choice=stored.choice_label, leader=stored.leader_label, correct=stored.correct,
             score=stored.score, clamped=stored.clamped, confidence=stored.confidence, total_score=result.progress.score,
             answered=result.progress.answered, total=result.progress.total,
-            review=_videos(site, study, trial_token, "review", result.stimulus.review_token,
-                           result.stimulus.formats, token),
+            review=VideoUrls() if probe else _videos(
+                site, study, trial_token, "review", result.stimulus.review_token,
+                result.stimulus.formats, token),
+            replay=f"/study/{slug}/api/trials/{trial_token}/replay" if probe else None,
             next_stage=result.next_stage, next_url=stage_url(slug, result.next_stage))
-    return await _as_participant(request, site, slug, store, check_csrf=True, csrf=x_csrf_token)
+    probe, out = await _as_participant(request, site, slug, store, check_csrf=True, csrf=x_csrf_token)
+    if probe:
+        # The run stops where it is (if it was never stopped), its record is saved before the
+        # page can ask for the review, and it leaves memory.
+        request.app.state.probe.forget(trial_token)
+    return out

@@ -63,6 +63,9 @@ class TrialOut(BaseModel):
     stop_points: int | None = Field(None, description="after a stop: the points a right answer "
                                     "scores (the server's clock included)")
     stop_clamped: bool = False
+    mode: str = Field("watch", description="watch: play the video; probe: open the probe socket")
+    probe: dict | None = Field(None, description="a probe trial: its socket's path and what the "
+                               "canvas draws with (app.probe.look)")
 
 
 class StopOut(BaseModel):
@@ -100,5 +103,6 @@ class AnswerOut(BaseModel):
     answered: int
     total: int
     review: VideoUrls
+    replay: str | None = Field(None, description="a probe trial: the review replay's address")
     next_stage: str
     next_url: str

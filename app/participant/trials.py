@@ -21,7 +21,18 @@ from app.storage.models import Answer, Participant, Stimulus, Trial
 from app.study.store import StudyContext
 
 __all__ = ["AnswerResult", "TrialView", "current_trial", "elapsed_seconds", "record_stop",
-           "stop_score", "submit_answer"]
+           "stop_score", "submit_answer", "trial_mode"]
+
+PROBE_STOP_HERE = ("A probe trial is stopped on its page (the Stop button or the space bar), "
+                   "not through this address; reload the page.")
+
+
+def trial_mode(study: StudyContext, stimulus: Stimulus) -> str:
+    """``watch`` (a video) or ``probe`` (run live, ``app.probe``): the mode of the stimulus's condition."""
+    try:
+        return study.spec(stimulus.condition_id).mode
+    except KeyError:
+        return "watch"
 
 
 @dataclass(frozen=True)
@@ -106,9 +117,13 @@ def _owned_trial(session: Session, participant: Participant, token: str) -> Tria
 
 
 def record_stop(session: Session, study: StudyContext, participant: Participant, token: str,
-                video_time: float, client_ms: float | None, now: datetime) -> Trial:
-    """The space press: the first one per trial is kept (its server time bounds the score)."""
+                video_time: float, client_ms: float | None, now: datetime, *,
+                probe: bool = False) -> Trial:
+    """The space press: the first one per trial is kept (its server time bounds the score). A
+    probe trial's stop comes from its socket (``probe``), with the server's own step time."""
     trial = _owned_trial(session, participant, token)
+    if (trial_mode(study, trial.stimulus) == "probe") != probe:
+        raise Conflict(PROBE_STOP_HERE if not probe else "This trial is not a probe trial.")
     if trial.answer is not None:
         raise Conflict(Msg.ALREADY_ANSWERED)
     if trial.issued_at is None:
@@ -161,9 +176,11 @@ def submit_answer(session: Session, study: StudyContext, participant: Participan
         raise Conflict(Msg.KEY_REUSED)
     if trial.issued_at is None:
         raise Conflict(Msg.NOT_ISSUED)
-    _validate(study, stimulus, body)
+    probe = trial_mode(study, stimulus) == "probe"
+    _validate(study, stimulus, body.model_copy(update={"video_time": None}) if probe else body)
     video_time = body.video_time
-    if video_time is None and trial.stop_video_time is not None:
+    if probe or (video_time is None and trial.stop_video_time is not None):
+        # A probe trial's time is the server's step at the stop (None: it ran to its end).
         video_time = trial.stop_video_time
     scored = score_answer(study.definition.score, study.seconds_for(stimulus.condition_id),
                           choice=body.choice,

@@ -8,6 +8,7 @@ functions so that the site starts without torch until a researcher asks for the 
   --goal-at-top --seed SEED --n-agents N``);
 - ``scalable_lstm_probabilities(positions)``: the bundled Scalable-LSTM's probability of each agent
   being the leader at every frame, from the frames seen so far;
+- ``team_controller(algorithm)``: a team's controller, for the probe trials that run it live;
 - ``bundled_metrics_file()``: where the bundled artifacts' ``metrics.json`` is (for the study
   bundle of ``leaderid export --bundle``).
 """
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ADVERSARY", "RolledEpisode", "bundled_metrics_file", "reroll_episode",
-           "scalable_lstm_probabilities"]
+           "scalable_lstm_probabilities", "team_controller"]
 
 ADVERSARY = "scalable_lstm"
 
@@ -50,6 +51,12 @@ def _controller(algorithm: str) -> Any:
     from training.controllers import load_controller
 
     return load_controller(algorithm)
+
+
+def team_controller(algorithm: str) -> Any:
+    """The team's controller by name (``training.controllers.load_controller``; loaded once per
+    process): what the probe trials run live (``app.probe``)."""
+    return _controller(algorithm)
 
 
 @lru_cache(maxsize=1)

@@ -19,6 +19,11 @@ n_agents, clutter, seconds, joined by ``/``: ``ours/12-agents``, ``ours/high-clu
 ``ours/no-clutter/10s`` (``condition_specs``). The name is what the database, the monitor and
 every export call the condition; the exports add its algorithm, n_agents, clutter and seconds
 in columns of their own.
+
+``mode`` (``watch`` or ``probe``) is a factor too (``[factors] mode = ["watch", "probe"]``, named
+last: ``ours/probe``), or study-wide (``mode = "probe"``). It changes how a trial is shown, not
+its episodes: a probe condition runs live the episodes its watch twin's videos show (the stimulus
+set's condition named without the mode, ``ConditionSpec.video``).
 """
 
 from __future__ import annotations
@@ -29,10 +34,14 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-__all__ = ["FACTORS", "ClutterLevel", "ConditionSpec", "Factors", "StrictModel", "condition_name"]
+__all__ = ["FACTORS", "ClutterLevel", "ConditionSpec", "Factors", "StrictModel", "TrialMode",
+           "condition_name"]
 
-FACTORS = ("n_agents", "clutter", "seconds")
+FACTORS = ("n_agents", "clutter", "seconds", "mode")
 ClutterLevel = Literal["none", "medium", "high"]
+TrialMode = Literal["watch", "probe"]
+"""``watch``: the videos (the paper's trials); ``probe``: the team runs live on the server and the
+participant pushes it with a probe disc (``app.probe``)."""
 
 
 class StrictModel(BaseModel):
@@ -50,16 +59,31 @@ class ConditionSpec:
     n_agents: int
     clutter: str
     seconds: float
+    mode: str = "watch"
+    # The name of the stimulus set's condition whose episodes this one uses: the name without
+    # the mode (a probe condition runs the same episodes live that its watch twin shows).
+    video_name: str = ""
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "algorithm": self.algorithm, "n_agents": self.n_agents,
-                "clutter": self.clutter, "seconds": float(self.seconds)}
+        out = {"name": self.name, "algorithm": self.algorithm, "n_agents": self.n_agents,
+               "clutter": self.clutter, "seconds": float(self.seconds)}
+        if self.mode != "watch":  # watch conditions keep the dicts (and fingerprints) they had
+            out["mode"] = self.mode
+            out["video_name"] = self.video_name or self.name
+        return out
+
+    @property
+    def video(self) -> ConditionSpec:
+        """The condition of the stimulus set that holds this one's episodes (mode left out)."""
+        return ConditionSpec(self.video_name or self.name, self.algorithm, self.n_agents,
+                             self.clutter, self.seconds)
 
     @staticmethod
     def from_dict(raw: dict[str, Any]) -> ConditionSpec:
         return ConditionSpec(name=str(raw["name"]), algorithm=str(raw["algorithm"]),
                              n_agents=int(raw["n_agents"]), clutter=str(raw["clutter"]),
-                             seconds=float(raw["seconds"]))
+                             seconds=float(raw["seconds"]), mode=str(raw.get("mode", "watch")),
+                             video_name=str(raw.get("video_name", "")))
 
 
 _CLUTTER_WORD = {"none": "no-clutter", "medium": "medium-clutter", "high": "high-clutter"}
@@ -75,6 +99,8 @@ def condition_name(algorithm: str, levels: dict[str, Any]) -> str:
         parts.append(_CLUTTER_WORD[levels["clutter"]])
     if "seconds" in levels:
         parts.append(f"{float(levels['seconds']):g}s")
+    if "mode" in levels:
+        parts.append(str(levels["mode"]))
     return "/".join(parts)
 
 
@@ -83,7 +109,7 @@ def _distinct_levels(name: str, values: tuple[Any, ...] | None) -> tuple[Any, ..
         return None
     if len(values) < 2:
         raise ValueError(f"a factor needs at least two levels (one level is a study-wide "
-                         f"setting: set {'[video] ' if name != 'n_agents' else ''}{name} instead)")
+                         f"setting: set {'' if name in ('n_agents', 'mode') else '[video] '}{name} instead)")
     seen: set[Any] = set()
     for value in values:
         if value in seen:
@@ -98,6 +124,7 @@ class Factors(StrictModel):
     n_agents: tuple[Annotated[int, Field(ge=2, le=20)], ...] | None = None
     clutter: tuple[ClutterLevel, ...] | None = None
     seconds: tuple[Annotated[float, Field(gt=0, le=60)], ...] | None = None
+    mode: tuple[TrialMode, ...] | None = None
 
     @model_validator(mode="before")
     @classmethod
@@ -110,7 +137,7 @@ class Factors(StrictModel):
                     f"vary are {', '.join(FACTORS)} (the algorithms are the conditions list)")
         return data
 
-    @field_validator("n_agents", "clutter", "seconds")
+    @field_validator("n_agents", "clutter", "seconds", "mode")
     @classmethod
     def _levels(cls, value: tuple[Any, ...] | None, info: Any) -> tuple[Any, ...] | None:
         value = _distinct_levels(info.field_name, value)
@@ -123,7 +150,7 @@ class Factors(StrictModel):
 
     @property
     def varied(self) -> dict[str, tuple[Any, ...]]:
-        """The listed factors and their levels, in the order n_agents, clutter, seconds."""
+        """The listed factors and their levels, in the order n_agents, clutter, seconds, mode."""
         return {f: getattr(self, f) for f in FACTORS if getattr(self, f) is not None}
 
     @property

@@ -24,7 +24,14 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from app.study.conditions import FACTORS, ConditionSpec, Factors, StrictModel, condition_name
+from app.study.conditions import (
+    FACTORS,
+    ConditionSpec,
+    Factors,
+    StrictModel,
+    TrialMode,
+    condition_name,
+)
 from app.study.parts import (
     Assignment,
     Completion,
@@ -64,6 +71,9 @@ class StudyDefinition(StrictModel):
                              "each participant's trials from (unset: exactly trials, the same for "
                              "everyone in a condition, shuffled).")
     n_agents: int = Field(6, ge=2, le=20, description="Robots in each video (the team size).")
+    mode: TrialMode = Field("watch", description="watch: the videos; probe: the team runs live on "
+                            "the server and the participant pushes it with a probe disc before "
+                            "naming the leader (a [factors] mode crosses the two).")
     catch_trials: int = Field(0, ge=0, le=50, description="Attention checks: extra scored videos in "
                               "which only the leader moves, mixed in at random places and reported "
                               "apart (catch.csv).")
@@ -113,12 +123,41 @@ class StudyDefinition(StrictModel):
         specs = []
         for algorithm in algorithms:
             for combo in combos:
+                shown = {k: v for k, v in combo.items() if k != "mode"}
                 specs.append(ConditionSpec(
                     name=condition_name(algorithm, combo), algorithm=algorithm,
                     n_agents=int(combo.get("n_agents", self.n_agents)),
                     clutter=str(combo.get("clutter", self.video.clutter)),
-                    seconds=float(combo.get("seconds", self.video.seconds))))
+                    seconds=float(combo.get("seconds", self.video.seconds)),
+                    mode=str(combo.get("mode", self.mode)),
+                    video_name=condition_name(algorithm, shown)))
         return tuple(specs)
+
+    def video_specs(self, algorithms: tuple[str, ...] | list[str]) -> tuple[ConditionSpec, ...] | None:
+        """The conditions the stimulus set is built for: ``condition_specs`` without the mode
+        (watch and probe twins share their episodes); None when no other factor varies (a plain set)."""
+        if not any(f != "mode" for f in self.factors.varied):
+            return None
+        seen: dict[str, ConditionSpec] = {}
+        for spec in self.condition_specs(algorithms):
+            seen.setdefault(spec.video.name, spec.video)
+        return tuple(seen.values())
+
+    @property
+    def has_probe(self) -> bool:
+        return self.mode == "probe" or "probe" in (self.factors.mode or ())
+
+    @model_validator(mode="after")
+    def _probe(self) -> StudyDefinition:
+        if not self.has_probe:
+            return self
+        if self.video.clutter != "none" or (self.factors.clutter and set(self.factors.clutter) != {"none"}):
+            raise ValueError("mode: probe trials draw the arena without distractor shapes; a study "
+                             "with probe trials keeps clutter = \"none\"")
+        if self.catch_trials:
+            raise ValueError("catch_trials: probe trials have no catch trials yet; set "
+                             "catch_trials = 0 in a study with probe trials")
+        return self
 
     @model_validator(mode="after")
     def _design(self) -> StudyDefinition:
@@ -221,8 +260,9 @@ def load_study_definition(path: str | Path) -> StudyDefinition:
     if isinstance(factors, dict):
         # Checked on the file, not the model: a stored snapshot holds every setting.
         video = data.get("video") if isinstance(data.get("video"), dict) else {}
-        both = [f"{'' if f == 'n_agents' else 'video.'}{f}" for f in FACTORS
-                if f in factors and (f in data if f == "n_agents" else f in video)]
+        top = ("n_agents", "mode")
+        both = [f"{'' if f in top else 'video.'}{f}" for f in FACTORS
+                if f in factors and (f in data if f in top else f in video)]
         if both:
             raise ValueError(f"{path}: factors: {', '.join(both)} is set study-wide and listed in "
                              f"[factors]; a factor's levels are in [factors] only (remove the "

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +54,12 @@ class StudyContext:
         raise KeyError(condition_id)
 
     def spec_named(self, name: str) -> ConditionSpec | None:
-        return next((s for s in self.specs if s.name == name), None)
+        # Called for every exported answer row: a dict, not a scan.
+        by_name = self.__dict__.get("_specs_by_name")
+        if by_name is None:
+            by_name = {s.name: s for s in self.specs}
+            object.__setattr__(self, "_specs_by_name", by_name)
+        return by_name.get(name)
 
     def seconds_for(self, condition_id: int) -> float:
         """Length of the videos of a condition (the score's countdown runs over it)."""
@@ -142,8 +147,12 @@ def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tup
     if not definition.factors.varied:
         # Plain conditions: the set-wide length (the set is what the videos are).
         return tuple(ConditionSpec(a, a, definition.n_agents, definition.video.clutter,
-                                   stimuli.seconds) for a in algorithms)
+                                   stimuli.seconds, mode=definition.mode, video_name=a)
+                     for a in algorithms)
     specs = definition.condition_specs(algorithms)
+    if definition.video_specs(algorithms) is None:
+        # Only the mode varies: a plain set holds every condition's episodes (by algorithm).
+        return tuple(replace(s, seconds=stimuli.seconds) for s in specs)
     if not stimuli.has_factors:
         raise ValueError(
             f"study {definition.name!r} crosses its algorithms with [factors] "
@@ -154,16 +163,16 @@ def resolve_conditions(definition: StudyDefinition, stimuli: StimulusSet) -> tup
         if len(spec.name) > 64:
             raise ValueError(f"study {definition.name!r}: condition name {spec.name!r} is longer "
                              f"than 64 characters; use shorter algorithm names")
-        have = held.get(spec.name)
+        have = held.get(spec.video.name)
         if have is None:
             raise ValueError(
                 f"study {definition.name!r}: the stimulus set at {stimuli.root} has no videos for "
                 f"condition {spec.name} (it has {', '.join(held)}); rebuild it (remove the "
                 f"folder) or change the study's conditions or [factors]")
-        if ConditionSpec.from_dict(have) != spec:
+        if ConditionSpec.from_dict(have) != spec.video:
             raise ValueError(
                 f"study {definition.name!r}: condition {spec.name}: the stimulus set at "
-                f"{stimuli.root} rendered it with {have}, the study wants {spec.as_dict()}; "
+                f"{stimuli.root} rendered it with {have}, the study wants {spec.video.as_dict()}; "
                 f"rebuild it (remove the folder)")
     return specs
 
@@ -172,9 +181,9 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet,
           specs: tuple[ConditionSpec, ...]) -> dict[str, Any]:
     chosen = {}
     conditions = tuple(s.name for s in specs)
-    for algorithm in conditions:
-        demos = stimuli.of(algorithm, "demo")
-        trials = stimuli.of(algorithm, "trial")
+    for algorithm, spec in zip(conditions, specs, strict=True):
+        demos = stimuli.of(spec.video.name, "demo")
+        trials = stimuli.of(spec.video.name, "trial")
         pool = definition.pool_for(len(conditions))
         if len(demos) < definition.demos or len(trials) < pool:
             needs = f"{pool} (pool)" if definition.pool is not None else str(pool)
@@ -216,6 +225,8 @@ def _plan(definition: StudyDefinition, stimuli: StimulusSet,
         plan["clutter"] = stimuli.clutter
     if definition.factors.varied:  # plans of plain conditions keep their fingerprints
         plan["factors"] = [s.as_dict() for s in specs]
+    if definition.mode != "watch":  # watch plans keep their fingerprints
+        plan["mode"] = definition.mode
     if definition.design == "within":  # between-subjects plans keep their fingerprints
         plan["design"] = {"design": "within", "trials_per_block": definition.trials_per_block}
     return plan
@@ -273,20 +284,25 @@ def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusS
         session.add(study)
         session.flush()
     by_key = {e.key: e for e in stimuli.entries}
-    for position, algorithm in enumerate(conditions):
+    for position, (algorithm, spec) in enumerate(zip(conditions, specs, strict=True)):
         condition = Condition(study_id=study.id, algorithm=algorithm, position=position)
         session.add(condition)
         session.flush()
+        # A probe condition beside its watch twin names the same episodes under keys and tokens
+        # of its own (the twin holds the originals; no media file answers to the probe row's).
+        twin = spec.mode == "probe" and any(o.mode == "watch" and o.video.name == spec.video.name
+                                            for o in specs)
+        mark = _probe_variant if twin else str
         for key in plan["stimuli"][algorithm]:
             entry = by_key[key]
             session.add(Stimulus(
-                study_id=study.id, condition_id=condition.id, stimulus_key=entry.key,
+                study_id=study.id, condition_id=condition.id, stimulus_key=mark(entry.key),
                 role=entry.role, index=entry.index, leader_label=entry.leader_label,
                 labels=list(entry.labels), n_agents=entry.n_agents, seed=entry.seed,
                 success=entry.success,
-                question_token=entry.token(next(iter(entry.question.values()))),
-                review_token=entry.token(next(iter(entry.review.values()))),
-                poster_token=entry.token(entry.poster), formats=list(stimuli.formats)))
+                question_token=mark(entry.token(next(iter(entry.question.values())))),
+                review_token=mark(entry.token(next(iter(entry.review.values())))),
+                poster_token=mark(entry.token(entry.poster)), formats=list(stimuli.formats)))
     # Catch stimuli of a plain set belong to no condition; their rows hang on the first one (a
     # stimulus row needs one) and every catch trial counts under the condition of the participant
     # (between subjects) or of the block it is shown in (within). A study with factors has catch
@@ -309,6 +325,11 @@ def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusS
     session.flush()
     session.refresh(study)
     return study
+
+
+def _probe_variant(value: str) -> str:
+    """A probe row's key or token: derived from the original, never equal to one."""
+    return hashlib.sha256(f"probe:{value}".encode()).hexdigest()[:len(value)]
 
 
 class StudyRegistry:

@@ -17,6 +17,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.participant import api, media, pages
 from app.participant.entry import DEV_SUBMIT_HOSTS, submit_hosts
 from app.paths import STATIC_DIR, require_dir
+from app.probe import socket as probe_socket
+from app.probe.loop import ProbeLoop
 from app.researcher import landing as researcher
 from app.researcher import study_pages as research
 from app.settings import Settings, get_settings
@@ -96,6 +98,8 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.include_router(research.router)  # study monitor and exports (sign-in required)
     app.state.researcher_help = lambda base: researcher.help_text(app.state.site, base)
     static = require_dir(STATIC_DIR, "static")
+    app.include_router(probe_socket.router)  # probe trials' socket and review replay
+    app.state.probe = ProbeLoop(settings.data_dir)  # this process's loop of live probe trials
     app.mount("/static", StaticFiles(directory=str(static)), name="static")
 
     @app.get("/favicon.ico", include_in_schema=False)
