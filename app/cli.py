@@ -17,6 +17,7 @@ from typing import NamedTuple
 from app import commands as site
 from app.docs_reference import commands as docs
 from app.researcher import commands as researcher
+from app.researcher.prolific import commands as prolific
 from sim import commands as simulator
 from training.commands import adversary, results, rollouts, train
 from training.render import commands as render
@@ -98,7 +99,7 @@ TREE: tuple[Group | Command, ...] = (
     Command("migrate", "bring the study database to the latest schema", site.migrate_arguments, site.migrate),
     Command("export", "write a study's CSV files, data dictionary and plots (or a bundle of them)",
             researcher.export_arguments, researcher.export),
-    Group("mturk", "MTurk HITs of a study: create-hit, list, approve, bonus, block-repeat", "ACTION",
+    Group("mturk", "MTurk HITs of a study: create-hit, list, review, approve, bonus, block-repeat", "ACTION",
           researcher.mturk_arguments),
     Command("mturk create-hit", "post an ExternalQuestion HIT",
             researcher.mturk_create_hit_arguments, researcher.mturk_create_hit),
@@ -106,10 +107,30 @@ TREE: tuple[Group | Command, ...] = (
             researcher.mturk_study_arguments, researcher.mturk_list),
     Command("mturk approve", "approve submitted assignments the database confirms",
             researcher.mturk_approve_arguments, researcher.mturk_approve),
-    Command("mturk bonus", "pay bonuses (a retry never pays twice)",
+    Command("mturk review", "reconcile the assignments with the site (table and CSV), as prolific review",
+            researcher.mturk_review_arguments, researcher.mturk_review),
+    Command("mturk bonus", "pay bonuses from the paid score, recorded so none is paid twice "
+                           "(dry run without --pay)",
             researcher.mturk_bonus_arguments, researcher.mturk_bonus),
     Command("mturk block-repeat", "grant the study's took-part qualification to all its workers",
             researcher.mturk_study_arguments, researcher.mturk_block_repeat),
+    Group("prolific", "the study on Prolific: create, publish, pause, resume, stop, status, review, "
+                      "approve, bonus", "ACTION", prolific.group_arguments),
+    Command("prolific create", "make the study's draft on Prolific (--dry-run prints its JSON)",
+            prolific.create_arguments, prolific.create),
+    Command("prolific publish", "publish the draft", prolific.study_arguments, prolific.transition),
+    Command("prolific pause", "pause the study", prolific.study_arguments, prolific.transition),
+    Command("prolific resume", "start a paused study again", prolific.study_arguments, prolific.transition),
+    Command("prolific stop", "stop the study for good", prolific.study_arguments, prolific.transition),
+    Command("prolific status", "Prolific's counts beside the site's own; places to add",
+            prolific.study_arguments, prolific.status),
+    Command("prolific review", "reconcile every submission with the site (table and CSV)",
+            prolific.review_arguments, prolific.review),
+    Command("prolific approve", "approve the reconciled submissions (dry run without --pay)",
+            prolific.approve_arguments, prolific.approve),
+    Command("prolific bonus", "bonuses from the paid score, recorded so none is paid twice "
+                              "(dry run without --pay)",
+            prolific.bonus_arguments, prolific.bonus),
     Group("docs", "the documentation site's generated pages", "DOCS_COMMAND"),
     Command("docs reference", "write docs/reference/ from the code (--check: name the stale pages)",
             docs.reference_arguments, docs.reference),

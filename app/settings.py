@@ -56,6 +56,11 @@ class Settings(BaseSettings):
     turk_submit_hosts: list[str] = Field(
         default_factory=lambda: ["www.mturk.com", "workersandbox.mturk.com"])
     public_url: str | None = None
+    # Prolific's researcher API (``leaderid prolific …``): the token from PROLIFIC_TOKEN, the base
+    # URL from LEADERID_PROLIFIC_API_URL (tests point it at a local fake of the API).
+    prolific_token: SecretStr | None = Field(
+        default=None, validation_alias=AliasChoices("PROLIFIC_TOKEN", "LEADERID_PROLIFIC_TOKEN"))
+    prolific_api_url: str = "https://api.prolific.com"
     db_pool_size: int = 20
     # Bodies larger than this get 413; new sessions per address and window (0: no limit); see
     # app/web/limits.py.

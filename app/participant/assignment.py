@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 from app.errors import Msg, StudyFull
 from app.participant.blocks import order_rows
 from app.security import new_token
-from app.storage.models import Participant, ParticipantStatus, Stimulus, Study, Trial
+from app.storage.models import Answer, Participant, ParticipantStatus, Stimulus, Study, Trial
 from app.study.store import StudyContext
 
 __all__ = ["assign_condition", "condition_fill", "lock_study", "order_fill", "order_of"]
@@ -41,13 +41,24 @@ def _active_counts(session: Session, study: StudyContext, column, now: datetime)
     """(value of ``column``, participants) for completed participants and in-progress ones active
     since the assignment window began, grouped by ``column`` (a condition id or an order row)."""
     since = now - timedelta(minutes=study.definition.assignment.active_minutes)
-    return session.execute(
-        select(column, func.count())
-        .where(Participant.study_id == study.id, column.is_not(None),
-               or_(Participant.status == ParticipantStatus.COMPLETED,
-                   and_(Participant.status == ParticipantStatus.IN_PROGRESS,
-                        Participant.last_seen_at >= since)))
-        .group_by(column)).all()
+    query = (select(column, func.count())
+             .where(Participant.study_id == study.id, column.is_not(None),
+                    or_(Participant.status == ParticipantStatus.COMPLETED,
+                        and_(Participant.status == ParticipantStatus.IN_PROGRESS,
+                             Participant.last_seen_at >= since))))
+    rule = study.definition.catch_rule
+    if study.definition.assignment.replace_excluded and rule:
+        # Completed participants the catch-trial rule excludes (records.excluded_by_catch: at
+        # least ``rule`` wrong catch answers) leave their place to someone else.
+        excluded = (select(Answer.participant_id)
+                    .join(Trial, Trial.id == Answer.trial_id)
+                    .join(Stimulus, Stimulus.id == Trial.stimulus_id)
+                    .where(Stimulus.study_id == study.id, Stimulus.role == "catch",
+                           Answer.correct.is_(False))
+                    .group_by(Answer.participant_id).having(func.count() >= rule))
+        query = query.where(or_(Participant.status != ParticipantStatus.COMPLETED,
+                                Participant.id.not_in(excluded)))
+    return session.execute(query.group_by(column)).all()
 
 
 def condition_fill(session: Session, study: StudyContext, now: datetime) -> dict[int, int]:

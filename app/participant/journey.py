@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session
 from app.errors import Conflict, Forbidden, Gone, Invalid, Msg, StudyFull, Unauthenticated
 from app.participant.assignment import assign_condition, has_room, is_assigned
 from app.participant.entry import EntryParams
+from app.participant.scoring import paid_score_sum
 from app.security import hash_token, new_public_id, new_session_token, same
 from app.storage.models import Answer, Participant, ParticipantStatus, Trial, WorkerIdentity
 from app.study.store import StudyContext
@@ -68,7 +69,7 @@ class Progress:
     answered: int
     total: int
     demos_total: int
-    score: int        # points of the scored (non-demo) trials
+    score: int        # the paid score (scoring.PAID_SCORE): every non-demo answer, catch included
     max_score: int
 
 
@@ -194,7 +195,7 @@ def start_direct(session: Session, study: StudyContext, now: datetime) -> tuple[
 
 def progress(session: Session, study: StudyContext, participant: Participant) -> Progress:
     answered, score = session.execute(
-        select(func.count(Answer.id), func.coalesce(func.sum(Answer.score).filter(~Answer.is_demo), 0))
+        select(func.count(Answer.id), paid_score_sum(Answer))  # the paid score (see scoring.PAID_SCORE)
         .where(Answer.participant_id == participant.id)).one()
     return Progress(answered=int(answered), total=study.total_trials,
                     demos_total=study.definition.demos, score=int(score),

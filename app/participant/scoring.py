@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
 from app.study.definition import ScoreRule
 
-__all__ = ["MIN_HUMAN_SECONDS", "Scored", "score_answer"]
+__all__ = ["MIN_HUMAN_SECONDS", "PAID_SCORE", "Scored", "counts_for_pay", "paid_score_sum", "paid_scores",
+           "score_answer"]
 
 # An answer received this soon after the trial was issued cannot come from someone who watched it.
 MIN_HUMAN_SECONDS = 0.5
@@ -55,3 +57,39 @@ def score_answer(rule: ScoreRule, seconds: float, *, choice: int, leader: int,
         server_elapsed_ms=elapsed * 1000.0,
         server_stop_elapsed_ms=None if stop_elapsed is None else stop_elapsed * 1000.0,
     )
+
+
+# ------------------------------------------------------------------------------ the paid score
+
+PAID_SCORE = ("Sum of the points of every scored answer, catch trials included, demos left out: "
+              "the running total the participant saw during the task and on the end page, and "
+              "the score `leaderid prolific bonus` and `leaderid mturk bonus` pay by (--per-point). "
+              "Catch trials look and score like any other video to the participant, so leaving "
+              "them out would pay less than the total they were shown.")
+
+
+def counts_for_pay(is_demo: bool) -> bool:
+    """Whether an answer's points are in the paid score (see ``PAID_SCORE``)."""
+    return not is_demo
+
+
+def paid_score_sum(answer: Any) -> Any:
+    """The paid score as a SQL aggregate over ``answer`` (the Answer model or an alias)."""
+    from sqlalchemy import func
+
+    return func.coalesce(func.sum(answer.score).filter(answer.is_demo.is_(False)), 0)
+
+
+def paid_scores(session: Any, participant_ids: list[int]) -> dict[int, int]:
+    """Each participant's paid score (0 without answers), read in one query."""
+    from sqlalchemy import select
+
+    from app.storage.models import Answer
+
+    if not participant_ids:
+        return {}
+    rows = session.execute(select(Answer.participant_id, paid_score_sum(Answer))
+                           .where(Answer.participant_id.in_(participant_ids))
+                           .group_by(Answer.participant_id)).all()
+    found = {int(pid): int(total) for pid, total in rows}
+    return {pid: found.get(pid, 0) for pid in participant_ids}

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from app.participant.scoring import PAID_SCORE
 from app.researcher.gee import GEE_MODEL
 from app.researcher.tables import Column, ms_column, seconds_column
 from app.study.store import StudyContext
@@ -132,8 +133,11 @@ PARTICIPANT_COLUMNS = [
     Column("scored_answers", "integer", "answers", "Stored scored answers."),
     Column("correct", "integer", "answers", "Correct scored answers."),
     Column("accuracy", "float", "proportion 0-1", "correct / scored_answers."),
-    Column("total_score", "integer", "points", "Sum of the scored answers' points."),
+    Column("total_score", "integer", "points", "Sum of the scored answers' points, catch trials "
+           "left out (the research measure; summary.csv's mean_total_score). What is paid is "
+           "paid_score."),
     Column("mean_score", "float", "points", "total_score / scored_answers."),
+    Column("paid_score", "integer", "points", "The paid score: " + PAID_SCORE),
     Column("mean_confidence", "float", "slider 0-100", "Mean confidence over scored answers."),
     Column("too_fast_answers", "integer", "answers", "Answers flagged too_fast (demo + scored)."),
     Column("blind_answers", "integer", "answers", "Scored answers given before the video could show "

@@ -217,8 +217,8 @@ def mturk_approve(args: argparse.Namespace) -> int:
 
     with _study(args.study) as (_, session, study):
         client, views = _views(args, session, study)
-        done, skipped = approve(client, views, args.assignment, args.feedback, args.dry_run)
-    verb = "would approve" if args.dry_run else "approved"
+        done, skipped = approve(client, views, args.assignment, args.feedback, not args.pay)
+    verb = "approved" if args.pay else "would approve"
     print(f"{verb} {len(done)} assignment(s) on {_where(args)}")
     for a in done:
         print(f"  {verb} {a}")
@@ -227,33 +227,62 @@ def mturk_approve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mturk_reconciled(args: argparse.Namespace, settings: Any, db: Any, study: Any) -> tuple:
+    """(client, reconciled rows, assignment → worker) of the study's assignments; each
+    participant's assignment status is kept for the monitor."""
+    from app.researcher.mturk import list_assignments
+    from app.researcher.mturk_review import reconcile_assignments
+    from app.researcher.reconcile import record_statuses
+    from app.researcher.recruitment import record_snapshot, status_counts
+    from app.storage.models import utcnow
+
+    client = _client(args)
+    with db.write() as session:
+        views = list_assignments(client, session, study)
+        rows = reconcile_assignments(session, study, settings.secret(), views)
+        record_statuses(session, study, rows, utcnow(), platform="mturk")
+        record_snapshot(session, study, "mturk", {"endpoint": _where(args), "counts": status_counts(
+            [{"status": v.status} for v in views])})
+    return client, rows, {v.assignment_id: v.worker_id for v in views}
+
+
+def mturk_review(args: argparse.Namespace) -> int:
+    from app.researcher.prolific.commands import _site
+    from app.researcher.reconcile import print_table, write_csv
+
+    with _site(args.study) as (settings, db, study, _):
+        _, rows, _ = _mturk_reconciled(args, settings, db, study)
+    print(f"assignments of study {study.slug!r} on {_where(args)}")
+    print_table(rows)
+    print(f"wrote {write_csv(rows, Path(args.csv or f'{study.slug}-mturk-review.csv'))}")
+    return 0
+
+
 def mturk_bonus(args: argparse.Namespace) -> int:
-    from app.researcher.mturk import send_bonuses
-    from app.researcher.mturk_hit import parse_money
+    from app.researcher.ledger import parse_rate
+    from app.researcher.mturk_review import pay_recorded
+    from app.researcher.prolific.commands import _site
 
-    amount = parse_money(args.amount, "--amount") if args.amount else None
-    per_point = None
-    if args.per_point:
-        from decimal import Decimal, InvalidOperation
-
-        try:
-            per_point = Decimal(args.per_point)
-        except InvalidOperation:
-            raise ValueError(f"--per-point {args.per_point!r} is not a number of dollars") from None
-        if per_point <= 0:
-            raise ValueError("--per-point must be more than 0")
-    with _study(args.study) as (_, session, study):
-        client, views = _views(args, session, study)
-        paid, skipped = send_bonuses(client, study, views, reason=args.reason, amount=amount,
-                                     per_point=per_point, only=args.assignment, batch=args.batch,
-                                     dry_run=args.dry_run)
-    verb = "would pay" if args.dry_run else "paid"
-    total = sum((v for _, v in paid), start=0)
-    print(f"{verb} {len(paid)} bonus(es), ${total} in all, on {_where(args)} (batch {args.batch!r})")
-    for a, v in paid:
+    amount = parse_rate(args.amount, "--amount") if args.amount else None
+    per_point = parse_rate(args.per_point, "--per-point") if args.per_point else None
+    with _site(args.study) as (settings, db, study, _):
+        client, rows, workers = _mturk_reconciled(args, settings, db, study)
+        if args.assignment:
+            rows = [r for r in rows if r.recipient in set(args.assignment)]
+        run = pay_recorded(client, db, study, rows, workers, reason=args.reason, amount=amount,
+                           per_point=per_point, label=args.batch, pay=args.pay)
+    verb = "paid" if args.pay else "would pay"
+    shown = run.sent if args.pay else [(o.recipient, o.amount) for o in run.new]
+    print(f"{verb} {len(shown)} bonus(es), ${sum((v for _, v in shown), start=0)} in all, on "
+          f"{_where(args)} (round {args.batch!r}; recorded in the database)")
+    for a, v in shown:
         print(f"  {verb} ${v} to {a}")
-    for line in skipped:
+    for a in run.already:
+        print(f"  {a}: MTurk already holds its bonus; recorded as paid, not sent again")
+    for line in run.skipped:
         print(f"  skipped {line}")
+    if not args.pay:
+        print("dry run: no money moved; --pay pays these bonuses")
     return 0
 
 
@@ -331,7 +360,8 @@ def mturk_approve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--assignment", action="append", default=[], metavar="ID",
                    help="approve exactly these (repeat); default: every verified completion")
     p.add_argument("--feedback", help="message to the workers")
-    p.add_argument("--dry-run", action="store_true", help="show what would be approved")
+    p.add_argument("--pay", action="store_true",
+                   help="approve them, which pays their reward (without it: show what would be approved)")
 
 
 def mturk_bonus_arguments(p: argparse.ArgumentParser) -> None:
@@ -341,7 +371,12 @@ def mturk_bonus_arguments(p: argparse.ArgumentParser) -> None:
     how.add_argument("--per-point", help="dollars per point of the worker's score, e.g. 0.001")
     p.add_argument("--reason", required=True, help="shown to the worker")
     p.add_argument("--assignment", action="append", default=[], metavar="ID",
-                   help="pay exactly these (repeat); default: every verified completion")
+                   help="only these (repeat), if verified; default: every verified completion")
     p.add_argument("--batch", type=_batch, default="1",
                    help="label of this round of bonuses; an assignment is paid once per label")
-    p.add_argument("--dry-run", action="store_true", help="show what would be paid")
+    p.add_argument("--pay", action="store_true", help="pay (without it: show what would be paid)")
+
+
+def mturk_review_arguments(p: argparse.ArgumentParser) -> None:
+    mturk_study_arguments(p)
+    p.add_argument("--csv", metavar="FILE", help="where to write the table (default NAME-mturk-review.csv)")

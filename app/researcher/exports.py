@@ -39,6 +39,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.participant.assignment import order_of
+from app.participant.scoring import counts_for_pay
 from app.researcher.columns import (
     PARTICIPANT_COLUMNS,
     TRIAL_COLUMNS,
@@ -52,6 +53,7 @@ from app.researcher.records import (
     binomial_tail,
     condition_of,
     derived_status,
+    excluded_by_catch,
     is_blind,
     is_catch,
     is_scored,
@@ -124,7 +126,7 @@ def _participants_table(study: StudyContext, people: Sequence[Participant], per_
         caught = [a for a in answers if is_catch(a)]
         failed = sum(not a.correct for a in caught)
         exclusion = (f"failed {failed} of {n_catch} catch trials (exclude_if_catch_failed = {rule})"
-                     if rule and failed >= rule else "")
+                     if excluded_by_catch(failed, rule) else "")
         if exclusion:
             excluded.add(p.id)
         total = sum(a.score for a in scored)
@@ -146,7 +148,9 @@ def _participants_table(study: StudyContext, people: Sequence[Participant], per_
             (p.completed_at - p.created_at).total_seconds() if p.completed_at else None,
             len(answers), len(answers) - len(scored), len(scored), correct,
             correct / len(scored) if scored else None, total,
-            total / len(scored) if scored else None, _mean([a.confidence for a in scored]),
+            total / len(scored) if scored else None,
+            sum(a.score for a in answers if counts_for_pay(a.is_demo)),
+            _mean([a.confidence for a in scored]),
             sum(a.too_fast for a in answers), len(blind), blind_correct, blind_p, bool(reasons),
             ";".join(reasons), len(caught), failed, bool(exclusion), exclusion,
             *[q.get(c.name[2:]) for c in questions]])

@@ -27,6 +27,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.participant.scoring import paid_scores
 from app.researcher.mturk_hit import (
     CODE_FIELD,
     HitSpec,
@@ -37,7 +38,7 @@ from app.researcher.mturk_hit import (
     submitted_fields,
     worker_link,
 )
-from app.storage.models import Answer, Participant, ParticipantStatus, WorkerIdentity
+from app.storage.models import Participant, ParticipantStatus, WorkerIdentity
 from app.study.store import StudyContext
 
 __all__ = ["SANDBOX_ENDPOINT", "AssignmentView", "MTurkError", "approve", "block_repeat",
@@ -176,9 +177,8 @@ def _participants_by_assignment(session: Session, study: StudyContext) -> dict[s
 
 
 def _score(session: Session, participant: Participant) -> int:
-    scores = session.scalars(select(Answer.score).where(
-        Answer.participant_id == participant.id, Answer.is_demo.is_(False))).all()
-    return int(sum(scores))
+    """The paid score (app.participant.scoring.PAID_SCORE)."""
+    return paid_scores(session, [participant.id])[participant.id]
 
 
 def list_assignments(client: Any, session: Session, study: StudyContext,

@@ -27,8 +27,8 @@ from app.storage.models import (
 from app.study.store import StudyContext
 from training.render.manifest import CATCH_CONTROLLER
 
-__all__ = ["ABANDONED", "CATCH_ALGORITHM", "answer_rows", "binomial_tail", "condition_of",
-           "derived_status", "in_sample", "is_blind", "is_catch", "is_scored", "manifest_path_of",
+__all__ = ["ABANDONED", "CATCH_ALGORITHM", "answer_rows", "binomial_tail", "catch_failures", "condition_of",
+           "derived_status", "excluded_by_catch", "in_sample", "is_blind", "is_catch", "is_scored", "manifest_path_of",
            "phase_of"]
 
 ABANDONED = "abandoned"
@@ -68,6 +68,13 @@ def binomial_tail(k: int, n: int, p: float) -> float:
     from scipy.stats import binom
 
     return min(1.0, float(binom.sf(k - 1, n, p)))
+
+
+def excluded_by_catch(failed: int, rule: int) -> bool:
+    """The catch-trial rule: ``failed`` wrong catch answers exclude a participant when the study's
+    rule (``exclude_if_catch_failed``; 0: never) is at most that many. One definition for the
+    exports, the assignment's ``replace_excluded`` and the platforms' reviews."""
+    return rule > 0 and failed >= rule
 
 
 def is_catch(answer: Any) -> bool:
@@ -120,6 +127,16 @@ def answer_rows(session: Session, study: StudyContext) -> list[Any]:
         .join(Condition, condition_id == Condition.id)
         .where(Participant.study_id == study.id)
         .order_by(*order)).all()
+
+
+def catch_failures(session: Session, study: StudyContext) -> dict[int, int]:
+    """Wrong catch answers per participant pk (participants without one are left out)."""
+    rows = session.execute(
+        select(Answer.participant_id, func.count())
+        .join(Trial, Trial.id == Answer.trial_id).join(Stimulus, Stimulus.id == Trial.stimulus_id)
+        .where(Stimulus.study_id == study.id, Stimulus.role == "catch", Answer.correct.is_(False))
+        .group_by(Answer.participant_id)).all()
+    return {int(pid): int(n) for pid, n in rows}
 
 
 def manifest_path_of(session: Session, study: StudyContext) -> Path:

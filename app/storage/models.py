@@ -31,6 +31,8 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 __all__ = [
     "Answer",
     "Base",
+    "BonusBatch",
+    "BonusPayment",
     "Condition",
     "Participant",
     "ParticipantStatus",
@@ -89,6 +91,10 @@ class Study(Base):
     definition: Mapped[dict[str, Any]] = mapped_column(JSON)
     manifest_path: Mapped[str] = mapped_column(Text)
     is_open: Mapped[bool] = mapped_column(Boolean, default=True)
+    # The study's draft/published study on Prolific (``leaderid prolific create``), and what the
+    # platforms last said about recruitment (``app.researcher.recruitment``): places and counts.
+    prolific_study_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    recruitment: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow, server_default=func.now())
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow,
                                                  server_default=func.now())
@@ -201,8 +207,59 @@ class WorkerIdentity(Base):
     prolific_study_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
     prolific_session_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow, server_default=func.now())
+    # The submission's (Prolific) or assignment's (MTurk) status as last fetched from the platform.
+    platform_status: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    platform_checked_at: Mapped[datetime | None] = mapped_column(nullable=True)
 
     participant: Mapped[Participant] = relationship(back_populates="identity")
+
+
+class BonusBatch(Base):
+    """One bonus batch of a study on a platform: written before any money moves and after.
+
+    ``state``: ``created`` (recorded; on Prolific, ``external_id`` is the bulk bonus payment once
+    Prolific made it), ``paying`` (the pay request was sent; its outcome is checked before
+    anything else happens, never sent again), ``paid``. A batch belongs to a round (``label``);
+    a participant gets at most one bonus per round (``BonusPayment``'s unique key), so a rerun,
+    or a run after a crash, finishes the recorded batch instead of paying anyone again."""
+
+    __tablename__ = "bonus_batches"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    platform: Mapped[str] = mapped_column(String(16))     # "prolific" | "mturk"
+    label: Mapped[str] = mapped_column(String(64))
+    state: Mapped[str] = mapped_column(String(16))        # "created" | "paying" | "paid"
+    external_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    total_cents: Mapped[int] = mapped_column(Integer)     # the bonuses, without platform fees
+    charged_cents: Mapped[int | None] = mapped_column(Integer, nullable=True)  # as the platform said
+    created_at: Mapped[datetime] = mapped_column(default=utcnow, server_default=func.now())
+    pay_requested_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    paid_at: Mapped[datetime | None] = mapped_column(nullable=True)
+
+    payments: Mapped[list[BonusPayment]] = relationship(back_populates="batch", order_by="BonusPayment.id")
+
+
+class BonusPayment(Base):
+    """One participant's bonus in a batch; ``recipient`` is the platform's id it is paid to (the
+    Prolific submission = SESSION_ID, the MTurk assignment)."""
+
+    __tablename__ = "bonus_payments"
+    __table_args__ = (UniqueConstraint("study_id", "platform", "label", "recipient"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    batch_id: Mapped[int] = mapped_column(ForeignKey("bonus_batches.id", ondelete="CASCADE"), index=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"))
+    platform: Mapped[str] = mapped_column(String(16))
+    label: Mapped[str] = mapped_column(String(64))
+    participant_id: Mapped[int | None] = mapped_column(
+        ForeignKey("participants.id", ondelete="SET NULL"), nullable=True)
+    recipient: Mapped[str] = mapped_column(String(128))
+    amount_cents: Mapped[int] = mapped_column(Integer)
+    score: Mapped[int | None] = mapped_column(Integer, nullable=True)  # the paid score it came from
+    paid_at: Mapped[datetime | None] = mapped_column(nullable=True)
+
+    batch: Mapped[BonusBatch] = relationship(back_populates="payments")
 
 
 class Trial(Base):

@@ -275,3 +275,45 @@ def test_block_repeat_and_cli(roomy_env: Env, monkeypatch: pytest.MonkeyPatch, c
         assert "no study 'nope'" in capsys.readouterr().err
     finally:
         get_settings.cache_clear()
+
+
+def test_review_and_bonuses_recorded_in_the_ledger(roomy_env: Env) -> None:
+    from app.researcher import mturk_review
+    from app.storage.models import BonusBatch, BonusPayment
+
+    good = complete_on_mturk(roomy_env, "WGOOD", "AGOOD")
+    listed = [assignment("AGOOD", "WGOOD", good), assignment("AUNKNOWN", "WSTRANGER", "X")]
+    c = client()
+    with Stubber(c) as stub, roomy_env.db.read() as session:
+        stub_listing(stub, listed)
+        views = mturk.list_assignments(c, session, roomy_env.study)
+        rows = mturk_review.reconcile_assignments(session, roomy_env.study, "secret", views)
+    assert [r.verdict for r in rows] == ["approve", "no_data"]
+    assert rows[0].paid_score == views[0].score
+    workers = {v.assignment_id: v.worker_id for v in views}
+    kwargs = dict(reason="Your score", amount=Decimal("0.75"), per_point=None, label="2")
+    # Without --pay nothing is sent and nothing recorded.
+    run = mturk_review.pay_recorded(client(), roomy_env.db, roomy_env.study, rows, workers,
+                                    pay=False, **kwargs)
+    assert [o.recipient for o in run.new] == ["AGOOD"] and run.sent == []
+    with roomy_env.db.read() as session:
+        assert session.scalar(select(BonusBatch.id)) is None
+    c = client()
+    sent = captured(c, "SendBonus")
+    with Stubber(c) as stub:
+        stub.add_response("send_bonus", {}, None)
+        run = mturk_review.pay_recorded(c, roomy_env.db, roomy_env.study, rows, workers, pay=True, **kwargs)
+        stub.assert_no_pending_responses()
+    assert run.sent == [("AGOOD", Decimal("0.75"))]
+    assert sent[0]["UniqueRequestToken"] == mturk_hit.request_token("test-study", "bonus", "AGOOD", "2")
+    with roomy_env.db.read() as session:
+        batch = session.scalars(select(BonusBatch)).one()
+        payment = session.scalars(select(BonusPayment)).one()
+        assert (batch.platform, batch.state, batch.total_cents) == ("mturk", "paid", 75)
+        assert (payment.recipient, payment.amount_cents, payment.paid_at is not None) == ("AGOOD", 75, True)
+    # Again: the ledger holds the round's payment, so MTurk is not called at all.
+    c = client()
+    with Stubber(c) as stub:
+        run = mturk_review.pay_recorded(c, roomy_env.db, roomy_env.study, rows, workers, pay=True, **kwargs)
+        stub.assert_no_pending_responses()
+    assert run.new == [] and run.sent == []
