@@ -209,7 +209,9 @@ def test_frontier_table_and_figure_from_results(tmp_path):
     lines = frontier_table(results, [])
     rows = [line for line in lines[2:]]
     assert len(rows) == 2
-    assert "| Robust | hiding_weight=1.0 | goal at top | 0, 1, 2 | 0.900 ± 0.000 | 0.750 ± 0.635 (2 of 3 seeds) | 0.610 ± 0.025 |" in rows[0]
+    # Each cell: the mean ± its 95 % t-interval, then each seed's own figure ("—" where a seed has none).
+    assert ("| Robust | hiding_weight=1.0 | goal at top | 0, 1, 2 | 0.900 ± 0.000 (0.900 / 0.900 / 0.900) | "
+            "0.750 ± 0.635 (0.700 / 0.800 / —) (2 of 3 seeds) | 0.610 ± 0.025 (0.600 / 0.610 / 0.620) |") in rows[0]
     assert "| 0.500 | — | 0.300 |" in rows[1]
     assert "| 0.660 ± " in rows[0]  # best observer: the SetObserver, 0.05 above
     assert rows[0].endswith("| — |")  # no training observers recorded for these points

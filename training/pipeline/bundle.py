@@ -22,7 +22,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bundle_run", "bundle_frontier", "bundle_timing", "render_readme", "bundled_metrics", "sha256", "README_FILES",
+__all__ = ["bundle_run", "bundle_seed", "bundle_frontier", "bundle_timing", "render_readme", "bundled_metrics", "sha256", "README_FILES",
            "BLOCK", "ARTIFACTS", "DOCS_RESULTS", "DOCS_FIGURES", "ROOT", "copy_docs_figures",
            "rerender_readmes"]
 
@@ -85,8 +85,43 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
     if "timing_runs" in before:  # other chains timed (bundle --timing), compared with this run's figures
         metrics["timing_runs"] = [_compare(t, metrics["evaluation"], before.get("evaluation"))
                                   for t in before["timing_runs"]]
+    from training.report.seeds import load_seeds, save_seeds
+
+    # The bundled run is one seed of the chain (_render_all writes its entry into the seed store); a
+    # run of another budget is a new recipe, whose other seeds are still to be trained.
+    store = load_seeds(dest / "seeds.json")
+    if store.get("budget") not in (None, metrics["budget"]):
+        save_seeds({**store, "seeds": {}, "budget": None, "budget_name": None}, dest / "seeds.json")
     _save(metrics, dest, readmes)
     return metrics
+
+
+def bundle_seed(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> dict[str, Any]:
+    """``leaderid bundle RUN_DIR --seed-only``: add (or replace) another seed's entry in the seed store
+    ``seeds.json`` from a finished `train all` folder of the same chain, and render the tables over
+    seeds again. The bundled controllers, ``metrics.json`` and the report stay the bundled seed's."""
+    from training.provenance import provenance
+    from training.report.markdown import load_run
+    from training.report.seeds import add_seed, load_seeds, save_seeds, seed_entry
+
+    made_by = provenance()
+    run, dest = Path(run), Path(dest)
+    info = load_run(run)
+    metrics = bundled_metrics(dest)
+    if info["seed"] == metrics["seed"]:
+        raise ValueError(f"{run} is seed {info['seed']}, the bundled seed: its entry comes from the bundled run "
+                         f"(`leaderid bundle {run}` bundles it); --seed-only is for the other seeds")
+    if info["budget"] != metrics["budget"]:
+        differ = sorted(k for k in set(info["budget"]) | set(metrics["budget"])
+                        if info["budget"].get(k) != metrics["budget"].get(k))
+        raise ValueError(f"{run} was trained with budget {info['budget_name']!r}, not the bundled chain's "
+                         f"{metrics['budget_name']!r} (differs in {', '.join(differ)}); train the seed with "
+                         f"`leaderid train all --budget {metrics['budget_name']} --seed {info['seed']}`")
+    store = add_seed(load_seeds(dest / "seeds.json"), seed_entry({**info, "run": str(run)}, made_by),
+                     metrics["budget_name"], metrics["budget"])
+    save_seeds(store, dest / "seeds.json")
+    _render_all(metrics, dest, readmes)  # which also writes the bundled seed's entry where it is missing
+    return load_seeds(dest / "seeds.json")
 
 
 FRONTIER_HEADING = "## Hiding–task frontier"
@@ -203,11 +238,12 @@ def splice_section(text: str, section: str) -> str:
     return text[:at] + section.rstrip("\n") + "\n\n" + text[at:]
 
 
-def render_readme(text: str, metrics: dict[str, Any]) -> str:
-    """``text`` with every generated block replaced by the one rendered from ``metrics``."""
+def render_readme(text: str, metrics: dict[str, Any], store: dict[str, Any] | None = None) -> str:
+    """``text`` with every generated block replaced by the one rendered from ``metrics`` and the seed
+    store (default: the committed ``training/bundled/seeds.json``)."""
     from training.report.readme_blocks import readme_blocks
 
-    blocks = readme_blocks(metrics)
+    blocks = readme_blocks(metrics, store)
 
     def sub(match: re.Match) -> str:
         name = match.group("name")
@@ -221,25 +257,33 @@ def render_readme(text: str, metrics: dict[str, Any]) -> str:
 def _save(metrics: dict[str, Any], dest: Path, readmes: tuple[Path, ...]) -> None:
     """Write ``metrics.json`` and render the READMEs' generated blocks from it."""
     (dest / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    _render_all(metrics, dest, readmes)
+
+
+def _render_all(metrics: dict[str, Any], dest: Path, readmes: tuple[Path, ...]) -> list[Path]:
+    """Render every generated block of ``readmes`` from ``metrics`` and ``dest``'s seed store."""
+    from training.report.seeds import add_seed, load_seeds, save_seeds, seed_entry
+
+    # The bundled seed's entry is always the one metrics.json gives (written by the same `leaderid bundle`).
+    store = load_seeds(dest / "seeds.json")
+    synced = add_seed(store, seed_entry(metrics, metrics.get("made_by")), metrics.get("budget_name"), metrics.get("budget"))
+    if synced != store or not (dest / "seeds.json").is_file():
+        save_seeds(synced, dest / "seeds.json")
+    store = synced
+    done = []
     for readme in readmes:
         if readme.is_file():
-            readme.write_text(render_readme(readme.read_text(), metrics))
+            readme.write_text(render_readme(readme.read_text(), metrics, store))
+            done.append(readme)
     if readmes == README_FILES:
-        copy_docs_figures()
+        done += copy_docs_figures()
+    return done
 
 
 def rerender_readmes(dest: Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> list[Path]:
     """Render the READMEs' generated blocks again from the committed ``metrics.json`` (after a change
     to how a block is written); no artifact changes."""
-    metrics = bundled_metrics(dest)
-    done = []
-    for readme in readmes:
-        if readme.is_file():
-            readme.write_text(render_readme(readme.read_text(), metrics))
-            done.append(readme)
-    if readmes == README_FILES:
-        done += copy_docs_figures()
-    return done
+    return _render_all(bundled_metrics(dest), dest, readmes)
 
 
 def copy_docs_figures(figures: Path = DOCS_RESULTS / "figures") -> list[Path]:

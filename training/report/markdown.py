@@ -2,7 +2,8 @@
 
 Each RUN_DIR is one ``leaderid train all`` folder (one training seed). Every table shows both goal
 sets (the paper's region and the goal at the top) and the oracle as the physical reference row;
-with several folders, cells are the mean ± a 95 % t-interval across seeds (``training.report.tables``;
+with several folders, cells are the mean ± a 95 % t-interval across seeds with each seed's figure beside it
+(``training.report.seed_tables``, ``training.report.tables``;
 the frontier section: ``training.report.frontier``).
 
 Normalisation (the paper plots both rewards "normalized between 0 and 1" without saying how):
@@ -24,12 +25,13 @@ from typing import Any
 import numpy as np
 
 from training.figures import pyplot, save_figure
+from training.report import seed_tables
 from training.report.frontier import frontier_section
+from training.report.seeds import seed_entry
 from training.report.tables import (
     GOAL_SETS,
     NAMES,
     ci95,
-    comparison_table,
     findings,
     methods_in,
     rules_table,
@@ -143,6 +145,17 @@ def _snapshots(run: Path, out: Path, seed: int) -> list[str]:
     return written
 
 
+def _comparison(runs: list[dict[str, Any]], paths: list[Path]) -> list[str]:
+    """The comparison over the runs' seeds (mean ± 95 % t-interval, each seed's figure beside it), the
+    fresh observers at the final step and at step 20, and the targets judged per seed and on the means."""
+    entries = [seed_entry({**r, "run": str(p)}) for r, p in zip(runs, paths, strict=True)]
+    caption = seed_tables.seeds_caption(entries)
+    return [caption, "", *seed_tables.seeds_list(entries), "", *seed_tables.comparison_table(entries), "",
+            "### Fresh observers at the final step and at step 20", "", *seed_tables.observers_table(entries), "",
+            "### The targets of the fair comparison", "", "Judged on the means over the seeds and on every seed.", "",
+            *seed_tables.targets_table(entries), ""]
+
+
 def write_report(run_dirs: list[str | Path], out: str | Path | None = None, sweep: str | Path | None = None) -> Path:
     """``report.md`` and its figures for these runs into ``out`` (default: the first run's ``report/``)."""
     paths = [Path(r) for r in run_dirs]
@@ -166,7 +179,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
              "leader (`training/adversary/whitebox.py`, greedy execution; the bound on any adapting observer); "
              "best hand-made rule: the most accurate of the rules in `training/adversary/rules.py`. Chance is "
              "1/6 ≈ 0.167.", "",
-             "## Comparison", "", *comparison_table(evals), "", "### What the numbers say", "", *findings(evals), ""]
+             "## Comparison", "", *_comparison(runs, paths), "### What the numbers say", "", *findings(evals), ""]
     for gs in GOAL_SETS:
         _bar_figure(evals, gs, out_dir / f"rewards_{gs}.png")
         lines += [f"![rewards, {GOAL_SETS[gs]}](rewards_{gs}.png)", ""]
@@ -176,8 +189,12 @@ def write_report(run_dirs: list[str | Path], out: str | Path | None = None, swee
     lines += ["### Success in the paper's region by goal height", "",
               "The same test episodes as the table above; in brackets the number of episodes in each band.", "",
               *success_by_goal_height(paths[0], methods_in(evals), budget["eval_episodes"], seeds[0]), ""]
-    lines += ["## Table I: leader identification (stage 2), Naive MARL", "", *table_one(runs[0]["table"]), "",
-              *table_one_findings(runs[0]["table"]), ""]
+    lines += ["## Table I: leader identification (stage 2), Naive MARL", ""]
+    if len(runs) > 1:
+        entries = [seed_entry(r) for r in runs]
+        lines += [seed_tables.seeds_caption(entries), "", *seed_tables.table_one_over_seeds(entries), "",
+                  f"Seed {runs[0]['seed']} in full:", ""]
+    lines += [*table_one(runs[0]["table"]), "", *table_one_findings(runs[0]["table"]), ""]
     table_dir = paths[0] / "table"
     if (table_dir / "table.md").is_file():
         lines += ["Every team and the zero-shot team sizes: `table.md` beside this report.", ""]

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from training.report import seed_tables
 from training.report.frontier import frontier_findings, frontier_table, merge_points
+from training.report.seeds import load_seeds, seed_entry, store_entries
 from training.report.tables import (
-    comparison_table,
     findings,
     segments_table,
     table_one,
@@ -59,8 +60,29 @@ def _timings_block(metrics: dict[str, Any], run: dict[str, Any]) -> str:
     return "\n".join(timings(runs) + ([""] + notes if notes else []))
 
 
-def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
-    """Markdown blocks for the READMEs from ``training/bundled/metrics.json`` (see ``training.pipeline.bundle``)."""
+def seed_entries(metrics: dict[str, Any], store: dict[str, Any]) -> list[dict[str, Any]]:
+    """The seeds the comparison tables are over: the store's, with the bundled seed's entry as
+    ``metrics.json`` has it (the store's copy of it, written by the same ``leaderid bundle``, is the same)."""
+    bundled = seed_entry(metrics)
+    others = [e for e in store_entries(store) if e["seed"] != bundled["seed"]]
+    return sorted([bundled, *others], key=lambda e: e["seed"])
+
+
+def _over_seeds(entries: list[dict[str, Any]], table: list[str]) -> str:
+    return seed_tables.seeds_caption(entries) + "\n\n" + "\n".join(table)
+
+
+def _table1_block(entries: list[dict[str, Any]], metrics: dict[str, Any]) -> str:
+    rows = metrics["table"]
+    return (_over_seeds(entries, seed_tables.table_one_over_seeds(entries)) + "\n\n"
+            + f"The bundled seed's (seed {metrics['seed']}) runs in full, on its Naive MARL:\n\n"
+            + "\n".join(table_one(rows) + [""] + table_one_findings(rows)))
+
+
+def readme_blocks(metrics: dict[str, Any], store: dict[str, Any] | None = None) -> dict[str, str]:
+    """Markdown blocks for the READMEs and the results pages from ``training/bundled/metrics.json`` and
+    the seed store ``training/bundled/seeds.json`` (see ``training.pipeline.bundle``)."""
+    entries = seed_entries(metrics, load_seeds() if store is None else store)
     run = {"evaluation": metrics["evaluation"], "table": metrics["table"], "stages": metrics["stages"],
            "seed": metrics["seed"], "budget_name": metrics.get("budget_name", "?"),
            **({"wall": metrics["wall"]} if "wall" in metrics else {})}
@@ -79,9 +101,14 @@ def readme_blocks(metrics: dict[str, Any]) -> dict[str, str]:
                                            f"`{made.get('commit', '?')[:12]}` from `leaderid train all` in `{metrics.get('run', '?')}` "
                                            f"(budget `{metrics.get('budget_name', '?')}`, seed {metrics.get('seed', '?')}); "
                                            f"torch {made.get('packages', {}).get('torch', '?')}.",
-        "comparison": "\n".join(comparison_table([run["evaluation"]])),
+        "seeds": _over_seeds(entries, seed_tables.seeds_list(entries) + [""] * (len(entries) > 1)
+                             + seed_tables.seed_position(entries, metrics["seed"])),
+        "headline": _over_seeds(entries, seed_tables.headline_table(entries)),
+        "comparison": _over_seeds(entries, seed_tables.comparison_table(entries)),
+        "observers": _over_seeds(entries, seed_tables.observers_table(entries)),
+        "targets": "\n".join(seed_tables.targets_table(entries)),
         "findings": "\n".join(findings([run["evaluation"]])),
-        "table1": "\n".join(table_one(run["table"]) + [""] + table_one_findings(run["table"])),
+        "table1": _table1_block(entries, metrics),
         "timings": _timings_block(metrics, run),
         "segments": "\n".join(segments_table(metrics["stages"])) or "(the bundled run trained no stage in segments)",
         "frontier": _frontier_block(metrics, run) if metrics.get("frontier") else "(no sweep bundled)",

@@ -9,7 +9,7 @@ import numpy as np
 
 from training.intervals import mean_t_interval
 
-__all__ = ["NAMES", "GOAL_SETS", "ci95", "cell", "methods_in", "values_at", "best_rule", "comparison_table", "selection_table",
+__all__ = ["NAMES", "GOAL_SETS", "ci95", "cell", "methods_in", "values_at", "best_rule", "selection_table",
            "table_one", "table_one_findings", "findings", "timings", "rules_table", "segments_table"]
 
 NAMES = {"oracle": "Oracle (all agents told the goal)", "scripted_pd": "Scripted PD", "zheng": "Zheng et al.",
@@ -27,13 +27,18 @@ def ci95(values: list[float]) -> tuple[float, float]:
     return mean, half
 
 
-def cell(values: list[float], digits: int = 3) -> str:
-    """A table cell: the mean of the values given (None left out), ± the half-width for several."""
-    values = [v for v in values if v is not None]
-    if not values:
+def cell(values: list[float | None], digits: int = 3) -> str:
+    """A table cell over seeds: the mean of the values given (None left out), ± the half-width of its
+    95 % t-interval for several, and then each seed's own figure in brackets (None as "—"); one value
+    alone as it is."""
+    have = [v for v in values if v is not None]
+    if not have:
         return "—"
-    mean, half = ci95(values)
-    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if len(values) > 1 else "")
+    mean, half = ci95(have)
+    if len(values) == 1:
+        return f"{mean:.{digits}f}"
+    text = f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if len(have) > 1 else "")
+    return text + " (" + " / ".join("—" if v is None else f"{v:.{digits}f}" for v in values) + ")"
 
 
 def methods_in(evals: list[dict]) -> list[str]:
@@ -57,36 +62,6 @@ def best_rule(row: dict[str, Any]) -> tuple[str, float]:
     """The hand-made observer that finds this team's leader most often (name, accuracy)."""
     name = max(row["observers"], key=row["observers"].get)
     return name, row["observers"][name]
-
-
-def comparison_table(evals: list[dict]) -> list[str]:
-    """The headline table: success and hiding, both goal sets, one row per method and the oracle.
-
-    The white-box column (``training.adversary.whitebox``, learned teams only: the observer that knows
-    the team's follower head, the bound on any adapting observer of it) is there when an evaluation
-    measured it (evaluations before it was added did not)."""
-    methods = methods_in(evals)
-    whitebox = any(values_at(evals, m, gs, "whitebox", "accuracy") for m in methods for gs in GOAL_SETS)
-    header = ["method", "goal set", "success", "strict success", "leader at goal", "task reward",
-              "success n = 12 (zero-shot)", "frozen adversary", "fresh Scalable-LSTM", "fresh SetObserver",
-              *(["white-box (knows the follower head)"] if whitebox else []), "best hand-made rule"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for m in methods:
-        for gs, gs_name in GOAL_SETS.items():
-            rules = [best_rule(e[m][gs]) for e in evals if m in e]
-            rule = cell([acc for _, acc in rules]) + (f" ({rules[0][0]})" if rules else "")
-            cells = [NAMES[m], gs_name, cell(values_at(evals, m, gs, "task", "success_rate")),
-                     cell(values_at(evals, m, gs, "task", "strict_success_rate")),
-                     cell(values_at(evals, m, gs, "task", "leader_at_goal_rate")),
-                     cell(values_at(evals, m, gs, "task", "task_reward"), 1),
-                     cell(values_at(evals, m, gs, "zero_shot_n12", "success_rate")),
-                     cell(values_at(evals, m, gs, "frozen_adversary_accuracy")),
-                     cell(values_at(evals, m, gs, "observe", "scalable_lstm", "accuracy")),
-                     cell(values_at(evals, m, gs, "observe", "set_observer", "accuracy"))]
-            if whitebox:
-                cells.append(cell(values_at(evals, m, gs, "whitebox", "accuracy")))
-            lines.append("| " + " | ".join([*cells, rule]) + " |")
-    return lines
 
 
 def table_one(rows: list[dict[str, Any]], controller_prefix: str | None = None) -> list[str]:
