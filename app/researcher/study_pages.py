@@ -61,6 +61,13 @@ DIFFERENCE = Query(None, max_length=200,
                    description="accuracy difference to detect, in percentage points (e.g. 10)")
 
 
+async def _recruitment(site: Site, slug: str) -> list:
+    """The recruitment panel: what the platforms last said, as the prolific/mturk commands left it."""
+    from app.researcher.recruitment import recruitment_panel
+
+    return await site.read(lambda session: recruitment_panel(session, site.study(session, slug), site.secret))
+
+
 @router.get("/studies/{slug}", name="researcher_study")
 async def study_page(slug: str, request: Request, a: str | None = POWER_A,
                      b: str | None = POWER_B, difference: str | None = DIFFERENCE,
@@ -82,7 +89,7 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
         "study": None, "participant": None, "m": monitor, "statuses": STATUSES, "links": links,
         "prolific_code": code,
         "files": (*FILES, *WITHIN_FILES) if monitor.study.within else FILES, "slug": slug, "power": power,
-        "power_level": POWER, "power_alpha": ALPHA},
+        "power_level": POWER, "power_alpha": ALPHA, "recruitment": await _recruitment(site, slug)},
         422 if power.bad_input else 200)
 
 

@@ -23,6 +23,7 @@ from app.storage.models import BonusBatch, BonusPayment, Study, WorkerIdentity
 from tests.app.fake_prolific import TOKEN, FakeProlific, fake_prolific
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person, leaders, wrong_label
+from tests.app.researcher_client import signed_in
 from tests.app.study_env import Env, build_env
 
 PUBLIC = "https://study.example.org"
@@ -238,6 +239,14 @@ def test_whole_study_review_approve_bonus_pay_twice(site: Env, fake: FakeProlifi
     # status: Prolific's counts beside the site's; the long rejection message rejects the one.
     code, out, _ = run(capsys, "status")
     assert "Prolific APPROVED" in out and "site     excluded           1" in out
+    # The monitor's recruitment panel shows what the commands fetched and paid.
+    page = signed_in(site.client.app).get("/researcher/studies/test-study").text
+    panel = page[page.index('id="recruitment-prolific"'):]
+    assert '<span id="places-prolific">6</span>' in panel
+    assert '<span id="approved-prolific">2</span>' in panel
+    paid = sum(expected.values())
+    assert f'<span id="bonuses-paid-prolific">{paid // 100}.{paid % 100:02d}</span> to {len(expected)}' in panel
+    assert panel.count("<td>APPROVED</td>") == 2 and "AWAITING REVIEW" in panel
     message = "Your answers failed the attention checks of this study, " * 3
     assert run(capsys, "review", "--reject-failed-checks", "--message", message)[0] == 0
     assert fake.submissions[failed]["status"] == "REJECTED"
