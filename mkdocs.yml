@@ -43,6 +43,7 @@ nav:
       - tutorial/index.md
   - How-to guides:
       - how-to/index.md
+      - how-to/deploy.md
   - Reference:
       - reference/index.md
       - reference/cli.md

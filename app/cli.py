@@ -97,6 +97,9 @@ TREE: tuple[Group | Command, ...] = (
     Command("serve", "run the study site (migrates, builds the default study's videos if missing)",
             site.serve_arguments, site.serve),
     Command("migrate", "bring the study database to the latest schema", site.migrate_arguments, site.migrate),
+    Command("doctor", "check a production configuration (secrets, HTTPS, database, Redis, videos, "
+                      "disk, clock) and say what to fix",
+            site.doctor_arguments, site.doctor),
     Command("export", "write a study's CSV files, data dictionary and plots (or a bundle of them)",
             researcher.export_arguments, researcher.export),
     Group("mturk", "MTurk HITs of a study: create-hit, list, review, approve, bonus, block-repeat", "ACTION",

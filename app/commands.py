@@ -1,4 +1,5 @@
-"""``leaderid serve`` (the study site) and ``leaderid migrate``: arguments and handlers; app/cli.py declares the tree."""
+"""``leaderid serve`` (the study site), ``leaderid migrate`` and ``leaderid doctor``: arguments and
+handlers; app/cli.py declares the tree."""
 
 from __future__ import annotations
 
@@ -27,6 +28,15 @@ def migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def doctor(args: argparse.Namespace) -> int:
+    from app.doctor import check, report
+
+    findings = check(workers=args.workers, study_files=[Path(p) for p in args.study] or None,
+                     min_free_gb=args.min_free_gb, max_clock_skew_s=args.max_clock_skew)
+    print(report(findings))
+    return 0 if all(f.ok for f in findings) else 1
+
+
 def serve_arguments(p: argparse.ArgumentParser) -> None:
     p.description = ("Migrate the database, build missing stimulus sets, start the study site and "
                      "print its links. Settings: LEADERID_DATA_DIR (default ./data), DATABASE_URL "
@@ -51,3 +61,21 @@ def serve_arguments(p: argparse.ArgumentParser) -> None:
 
 def migrate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--revision", default="head", help="target revision (default head)")
+
+
+def doctor_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Check this machine's production configuration (the environment the service "
+                     "gets: secrets, LEADERID_PUBLIC_URL, the database and its migrations, Redis, "
+                     "the studies' videos, free disk, the clock) and print what to fix. Exit "
+                     "status 1 when anything needs fixing.")
+    p.add_argument("--workers", type=int, default=1,
+                   help="the --workers the site is served with (more than 1 needs PostgreSQL "
+                        "and LEADERID_REDIS_URL; default 1)")
+    p.add_argument("--study", action="append", default=[], metavar="FILE",
+                   help="study definition to check; repeat for several; default: "
+                        "LEADERID_STUDY_FILES or the bundled study")
+    p.add_argument("--min-free-gb", type=float, default=1.0,
+                   help="free disk space the data folder needs, in GB (default 1)")
+    p.add_argument("--max-clock-skew", type=float, default=2.0, metavar="SECONDS",
+                   help="how far this machine's clock may be from the database server's "
+                        "(default 2)")

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from urllib.parse import urlencode
 
+from app.participant.entry import PROLIFIC_KEYS
 from app.settings import Settings
 from app.storage.db import Database
 from app.storage.migrate import upgrade
@@ -116,7 +117,12 @@ def links(base: str, definition: StudyDefinition) -> dict[str, str]:
                        "turkSubmitTo": "https://workersandbox.mturk.com"})
     prolific = urlencode({"PROLIFIC_PID": secrets.token_hex(12), "STUDY_ID": "test",
                           "SESSION_ID": secrets.token_hex(6)})
+    # What the researcher gives Prolific as the study URL: Prolific replaces each {{%KEY%}} with
+    # the participant's, study's and session's ids. (The test link above has made-up ids: given
+    # to Prolific, every participant would arrive as the same made-up person.)
+    placeholders = "&".join(f"{key}={{{{%{key}%}}}}" for key in PROLIFIC_KEYS)
     return {"participant": study, "mturk": f"{study}?{mturk}", "prolific": f"{study}?{prolific}",
+            "prolific_study_url": f"{study}?{placeholders}",
             "mturk_preview": f"{study}?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=TESTHIT"}
 
 
@@ -198,6 +204,14 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
         print(f"  MTurk test link  : {found['mturk']}", file=out)
         print(f"  MTurk preview    : {found['mturk_preview']}", file=out)
         print(f"  Prolific test    : {found['prolific']}", file=out)
+        print("                     (a test link with made-up ids: open it yourself; never give "
+              "it to Prolific)", file=out)
+        print(f"  Prolific study URL (give Prolific this one; it fills in each {{{{%…%}}}}):\n"
+              f"                     {found['prolific_study_url']}", file=out)
+        code = definition.completion.prolific_code
+        print(f"  Prolific code    : {code} (the end page sends Prolific participants back with it)"
+              if code else "  Prolific code    : none; set [completion] prolific_code to your "
+              "Prolific study's completion code, or its participants get no way back", file=out)
     app = create_app(settings, db)
     print(f"\n{app.state.researcher_help(base)}", file=out)
     if warning:

@@ -9,13 +9,14 @@ given explicitly (at least 32 characters each); the generated development ones a
 
 from __future__ import annotations
 
+import json
 import secrets
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, Field, SecretStr, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from app.paths import DEFAULT_STUDY_FILE
 
@@ -47,13 +48,15 @@ class Settings(BaseSettings):
         default=None, validation_alias=AliasChoices("DATABASE_URL", "LEADERID_DATABASE_URL"))
     secret_key: SecretStr | None = None
     researcher_token: SecretStr | None = None
-    study_files: list[Path] = Field(default_factory=lambda: [DEFAULT_STUDY_FILE])
+    # Lists (these two) are a JSON list or a plain comma-separated list: the plain form means the
+    # same to systemd's EnvironmentFile= and to a shell, where the quotes of JSON get lost.
+    study_files: Annotated[list[Path], NoDecode] = Field(default_factory=lambda: [DEFAULT_STUDY_FILE])
     # None: Secure cookies exactly when the request came over HTTPS (behind a proxy, run uvicorn
     # with --proxy-headers so the scheme is right).
     cookie_secure: bool | None = None
     # MTurk hosts a completion form may be posted to; development also accepts any http(s) host so a
     # local test link works.
-    turk_submit_hosts: list[str] = Field(
+    turk_submit_hosts: Annotated[list[str], NoDecode] = Field(
         default_factory=lambda: ["www.mturk.com", "workersandbox.mturk.com"])
     public_url: str | None = None
     # Prolific's researcher API (``leaderid prolific …``): the token from PROLIFIC_TOKEN, the base
@@ -80,6 +83,20 @@ class Settings(BaseSettings):
     # request is mostly Python under one GIL, so more at once only interleaves them: each takes
     # longer and none finishes sooner. Requests beyond this wait in arrival order.
     db_concurrency: int = Field(default=4, ge=0)
+
+    @field_validator("study_files", "turk_submit_hosts", mode="before")
+    @classmethod
+    def _list(cls, value: Any) -> Any:
+        if not isinstance(value, str):
+            return value
+        text = value.strip()
+        if text.startswith("["):
+            try:
+                return json.loads(text)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{text[:80]!r} starts like a JSON list but is not one ({exc}); "
+                                 f"write a comma-separated list instead (a,b)") from None
+        return [part.strip() for part in text.split(",") if part.strip()]
 
     @field_validator("database_url")
     @classmethod

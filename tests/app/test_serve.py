@@ -60,6 +60,9 @@ def test_prepare_builds_missing_set_from_bundled_controllers(tmp_path: Path, mon
     found = links("http://localhost:8000", definitions[0])
     assert found["participant"] == "http://localhost:8000/study/test-study"
     assert all(k in found["mturk"] for k in ("assignmentId=", "hitId=", "workerId=", "turkSubmitTo="))
+    assert found["prolific_study_url"] == (
+        "http://localhost:8000/study/test-study?PROLIFIC_PID={{%PROLIFIC_PID%}}"
+        "&STUDY_ID={{%STUDY_ID%}}&SESSION_ID={{%SESSION_ID%}}")
 
 
 def test_changed_design_after_participants_is_refused(tmp_path: Path, fake_set: Path) -> None:
@@ -97,6 +100,11 @@ def test_leaderid_serve_command(tmp_path: Path, fake_set: Path) -> None:
         assert f"Researcher page  : http://127.0.0.1:{port}/researcher" in output
         token = (tmp_path / "data" / "researcher_token").read_text().strip()
         assert f"sign in with the development token {token}" in output
+        # The URL to give Prolific has its placeholders; the test link is labelled as one.
+        assert (f"give Prolific this one; it fills in each {{{{%…%}}}}):\n                     "
+                f"http://127.0.0.1:{port}/study/test-study?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}"
+                f"&STUDY_ID={{{{%STUDY_ID%}}}}&SESSION_ID={{{{%SESSION_ID%}}}}\n") in output
+        assert "(a test link with made-up ids: open it yourself; never give it to Prolific)" in output
         mturk = re.search(r"MTurk test link  : (\S+)", output).group(1)
         response = httpx.get(mturk, follow_redirects=True, timeout=5)
         assert response.status_code == 200 and "Consent to take part" in response.text
