@@ -44,6 +44,7 @@ nav:
   - How-to guides:
       - how-to/index.md
       - how-to/deploy.md
+      - how-to/prolific.md
   - Reference:
       - reference/index.md
       - reference/cli.md
