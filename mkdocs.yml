@@ -45,6 +45,7 @@ nav:
       - how-to/index.md
       - how-to/deploy.md
       - how-to/prolific.md
+      - how-to/backup.md
   - Reference:
       - reference/index.md
       - reference/cli.md

@@ -100,6 +100,10 @@ TREE: tuple[Group | Command, ...] = (
     Command("doctor", "check a production configuration (secrets, HTTPS, database, Redis, videos, "
                       "disk, clock) and say what to fix",
             site.doctor_arguments, site.doctor),
+    Command("backup", "archive the running site: database snapshot, secrets, stimulus sets, study files",
+            site.backup_arguments, site.backup),
+    Command("restore", "restore a backup archive into an empty data folder and database",
+            site.restore_arguments, site.restore),
     Command("export", "write a study's CSV files, data dictionary and plots (or a bundle of them)",
             researcher.export_arguments, researcher.export),
     Group("mturk", "MTurk HITs of a study: create-hit, list, review, approve, bonus, block-repeat", "ACTION",

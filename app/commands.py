@@ -79,3 +79,44 @@ def doctor_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-clock-skew", type=float, default=2.0, metavar="SECONDS",
                    help="how far this machine's clock may be from the database server's "
                         "(default 2)")
+
+
+def backup(args: argparse.Namespace) -> int:
+    from app.backup.create import backup as write_backup
+    from app.settings import get_settings
+
+    write_backup(get_settings(), Path(args.out), [Path(p) for p in args.study] or None)
+    return 0
+
+
+def restore(args: argparse.Namespace) -> int:
+    from app.backup.restore import restore as restore_backup
+    from app.settings import get_settings
+
+    restore_backup(get_settings(), Path(args.archive), keep_existing=args.keep_existing_files)
+    return 0
+
+
+def backup_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Write one archive (.tar.gz with a manifest of checksums) of the site while it "
+                     "runs: a consistent snapshot of the database (SQLite's online backup, or "
+                     "pg_dump for PostgreSQL), the data folder (secrets.json, the stimulus sets) "
+                     "and the study files. Same settings as `serve` (LEADERID_DATA_DIR, "
+                     "DATABASE_URL, LEADERID_STUDY_FILES).")
+    p.add_argument("out", metavar="OUT",
+                   help="archive to write (never overwritten), or a folder to write a "
+                        "time-stamped leaderid-backup-….tar.gz in")
+    p.add_argument("--study", action="append", default=[], metavar="FILE",
+                   help="study file to include, as for `serve` (repeat; default: the bundled study "
+                        "or LEADERID_STUDY_FILES)")
+
+
+def restore_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Restore an archive of `leaderid backup` into an empty data folder "
+                     "(LEADERID_DATA_DIR) and an empty database (DATABASE_URL, or SQLite in the "
+                     "data folder). The archive is checked whole first; on any problem nothing is "
+                     "changed.")
+    p.add_argument("archive", metavar="ARCHIVE", help="the .tar.gz that `leaderid backup` wrote")
+    p.add_argument("--keep-existing-files", action="store_true",
+                   help="keep study and stimulus files outside the data folder that exist with "
+                        "other content than in the backup (default: refuse)")
