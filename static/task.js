@@ -127,6 +127,7 @@
   var state = "idle";  // idle | playing | stopped | ended | choosing | sent | feedback
   var choice = null, replays = 0, videoTime = null, answerKey = null, feedback = null, frame = 0;
   var moved = false;  // the confidence slider was moved in this trial
+  var probe = null;   // a probe trial's canvas and socket (static/probe.js)
   function updateSubmit() {
     var waiting = config.confidence.require_move && !moved;
     $("submit").disabled = waiting || state !== "choosing";
@@ -197,6 +198,7 @@
   }
   function stop() {
     if (state !== "playing") { return; }
+    if (probe) { probe.stop(); showChoices(); state = "stopped"; $("stop").disabled = true; return; }
     video.pause();
     cancelAnimationFrame(frame);
     t.space = now();
@@ -245,6 +247,9 @@
     $("conf-min").textContent = config.confidence.min;
     $("conf-max").textContent = config.confidence.max;
     $("submit").disabled = true;
+    if (probe) { probe.close(); probe = null; }
+    show(video, tr.mode !== "probe"); show($("probe-canvas"), tr.mode === "probe");
+    if (tr.mode === "probe") { probeBegin(tr); return; }
     setSources(tr.video, tr.poster, questionFailed);
     if (tr.stopped) {
       // Reloaded after the space press: the score was fixed then; go straight to the choice.
@@ -281,6 +286,19 @@
     }
   });
   video.addEventListener("ended", ended);
+  function probeBegin(tr) {
+    state = tr.stopped ? "stopped" : "idle";
+    if (tr.stopped) { videoTime = tr.stop_video_time; setBadge(tr.stop_points, "server"); showChoices(); }
+    probe = window.LeaderidProbe.open($("probe-canvas"), tr, {
+      frame: function (simTime) {
+        if (state === "idle") { state = "playing"; t.play = now(); $("stop").disabled = false; }
+        if (state === "playing") { setBadge(shownPoints(simTime, now())); }
+      },
+      stopped: function (msg) { videoTime = msg.step * 0.1; setBadge(msg.points_if_right, "server"); },
+      ended: function () { if (state === "playing" || state === "idle") { state = "playing"; ended(); show($("replay"), false); } },
+      closed: function (code, reason) { setSaving(reason || ("Closed (" + code + "); reload the page.")); }, reviewed: function () { show($("review-replay"), true); }
+    });
+  }
 
   async function submit() {
     if (state !== "choosing" || choice === null) { return; }
@@ -328,8 +346,7 @@
     show($("feedback"), true);
     show($("review-replay"), false);
     $("next").textContent = data.next_stage === "task" ? "Next video" : "Continue";
-    setSources(data.review, null);
-    video.play().catch(function () { show($("review-replay"), true); });
+    if (probe) { probe.review(data.replay); } else { setSources(data.review, null); video.play().catch(function () { show($("review-replay"), true); }); }
     $("next").focus();
   }
   async function nextTrial() {
@@ -358,6 +375,7 @@
     video.play();
   });
   $("review-replay").addEventListener("click", function () {
+    if (probe) { probe.replay(); show($("review-replay"), false); return; }
     video.currentTime = 0;
     video.play();
     show($("review-replay"), false);

@@ -33,6 +33,7 @@ from starlette.websockets import WebSocketDisconnect
 from app.errors import Conflict, Msg, NotFound, ServiceError, Unauthenticated
 from app.participant import journey as P
 from app.participant import trials as T
+from app.probe.look import review_look
 from app.probe.loop import DT, Connection, ProbeLoop
 from app.probe.storage import load_record, record_path
 from app.storage.models import Trial
@@ -217,12 +218,12 @@ async def replay(slug: str, request: Request, trial_token: str = TOKEN_PATH) -> 
             raise Conflict(NOT_PROBE)
         if trial.answer is None:
             raise Conflict("The review opens once the answer is stored.")
-        return {"slug": study.slug}
-    await site.read(read)
+        return {"size": study.definition.video.size}
+    size = (await site.read(read))["size"]
     record = load_record(record_path(site.settings.data_dir, slug, trial_token))
     if record is None:
         raise NotFound("This trial's record is missing.")
-    return {"dt": DT, "labels": record["labels"].tolist(), "leader": record["leader_label"],
+    return {"dt": DT, "look": review_look(size), "labels": record["labels"].tolist(), "leader": record["leader_label"],
             "goal": [round(float(v), 4) for v in record["goal"]],
             "robots": record["positions"].round(4).tolist(), "probe": record["probe"].round(4).tolist(),
             "targets": record["targets"].round(4).tolist()}
