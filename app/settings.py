@@ -48,14 +48,15 @@ class Settings(BaseSettings):
         default=None, validation_alias=AliasChoices("DATABASE_URL", "LEADERID_DATABASE_URL"))
     secret_key: SecretStr | None = None
     researcher_token: SecretStr | None = None
-    # Lists (these two) are a JSON list or a plain comma-separated list: the plain form means the
-    # same to systemd's EnvironmentFile= and to a shell, where the quotes of JSON get lost.
+    # The study files to serve, comma-separated (a.toml,b.toml) or a JSON list; the comma form
+    # means the same to systemd's EnvironmentFile= and to a shell, where a JSON list's quotes
+    # get lost.
     study_files: Annotated[list[Path], NoDecode] = Field(default_factory=lambda: [DEFAULT_STUDY_FILE])
     # None: Secure cookies exactly when the request came over HTTPS (behind a proxy, run uvicorn
     # with --proxy-headers so the scheme is right).
     cookie_secure: bool | None = None
-    # MTurk hosts a completion form may be posted to; development also accepts any http(s) host so a
-    # local test link works.
+    # MTurk hosts a completion form may be posted to (comma-separated or a JSON list); development
+    # also accepts any http(s) host so a local test link works.
     turk_submit_hosts: Annotated[list[str], NoDecode] = Field(
         default_factory=lambda: ["www.mturk.com", "workersandbox.mturk.com"])
     public_url: str | None = None
