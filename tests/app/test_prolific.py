@@ -15,16 +15,18 @@ from sqlalchemy import select
 
 from app.cli import main
 from app.participant.scoring import paid_scores
+from app.researcher.exports import collect
 from app.researcher.prolific import api as api_module
 from app.researcher.prolific import bonus as bonus_module
 from app.researcher.prolific.api import ProlificAPI, ProlificError
+from app.security import pseudonym
 from app.settings import get_settings
-from app.storage.models import BonusBatch, BonusPayment, Study, WorkerIdentity
+from app.storage.models import BonusBatch, BonusPayment, Participant, Study, WorkerIdentity, utcnow
 from tests.app.fake_prolific import TOKEN, FakeProlific, fake_prolific
 from tests.app.fakeset import write_fake_stimulus_set
 from tests.app.flow import Person, leaders, wrong_label
 from tests.app.researcher_client import signed_in
-from tests.app.study_env import Env, build_env
+from tests.app.study_env import Env, env_for_file, write_study_file
 
 PUBLIC = "https://study.example.org"
 SCORE = re.compile(r"You scored <strong>(\d+)</strong>")
@@ -44,17 +46,29 @@ def fake() -> Iterator[FakeProlific]:
         yield served
 
 
-@pytest.fixture
-def site(tmp_path: Path, sqlite_url: str, catch_set: Path, fake: FakeProlific,
-         monkeypatch: pytest.MonkeyPatch) -> Iterator[Env]:
-    env = build_env(tmp_path, sqlite_url, catch_set, per_condition=3, trials="3", catch_trials="2",
-                    exclude_if_catch_failed="1")
-    for key, value in {"LEADERID_DATA_DIR": str(env.settings.data_dir), "DATABASE_URL": sqlite_url,
+def open_site(tmp_path: Path, url: str, stimuli: Path, fake: FakeProlific,
+              monkeypatch: pytest.MonkeyPatch, per_condition: int = 3, replace_excluded: bool = False) -> Env:
+    """The test study (two catch trials, one failed excludes) on ``url``, the commands' settings
+    pointing at it and at the fake API."""
+    path = write_study_file(tmp_path / "study.toml", stimuli, per_condition=per_condition,
+                            trials="3", catch_trials="2", exclude_if_catch_failed="1")
+    if replace_excluded:
+        text = path.read_text().replace("active_minutes = 30", "active_minutes = 30\nreplace_excluded = true")
+        path.write_text(text)
+    env = env_for_file(tmp_path, url, path, stimuli)
+    for key, value in {"LEADERID_DATA_DIR": str(env.settings.data_dir), "DATABASE_URL": url,
                        "LEADERID_SECRET_KEY": "test-secret-key", "LEADERID_PUBLIC_URL": PUBLIC,
                        "PROLIFIC_TOKEN": TOKEN, "LEADERID_PROLIFIC_API_URL": fake.base_url}.items():
         monkeypatch.setenv(key, value)
     monkeypatch.chdir(tmp_path)
     get_settings.cache_clear()
+    return env
+
+
+@pytest.fixture
+def site(tmp_path: Path, db_url: str, catch_set: Path, fake: FakeProlific,
+         monkeypatch: pytest.MonkeyPatch) -> Iterator[Env]:
+    env = open_site(tmp_path, db_url, catch_set, fake, monkeypatch)
     with env.client:
         yield env
     get_settings.cache_clear()
@@ -190,8 +204,9 @@ def test_whole_study_review_approve_bonus_pay_twice(site: Env, fake: FakeProlifi
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(api_module, "PAGE_SIZE", 2)  # five submissions: three pages
     study_id, good, failed, liar = recruited(site, fake, capsys)
+    fake.throttle = [0]  # the first request is rate-limited: the command waits and tries again
     code, out, _ = run(capsys, "review")
-    assert code == 0 and fake.requests.count(("GET", "/api/v1/submissions/")) == 3
+    assert code == 0 and fake.requests.count(("GET", "/api/v1/submissions/")) == 3 + 1
     with open(Path("test-study-prolific-review.csv"), newline="") as handle:
         verdicts = {r["recipient"]: r["verdict"] for r in csv.DictReader(handle)}
     assert {verdicts[s] for s in good} == {"ready to approve"}
@@ -220,6 +235,12 @@ def test_whole_study_review_approve_bonus_pay_twice(site: Env, fake: FakeProlifi
                                           WorkerIdentity.participant_id)).all())
         scores = paid_scores(session, [pks[s] for s in good])
     assert {s: scores[pks[s]] for s in good} == good
+    with site.db.read() as session:
+        export = collect(session, site.study, "test-secret-key", utcnow())
+        by_pk = {pseudonym("test-secret-key", p.public_id): p.id
+                 for p in session.scalars(select(Participant))}
+    in_csv = {by_pk[r["participant_id"]]: r["paid_score"] for r in export.participants.dicts()}
+    assert {s: in_csv[pks[s]] for s in good} == good  # participants.csv paid_score = end page
     expected = {s: score for s, score in good.items() if score > 0}  # 1 cent per point
 
     code, out, _ = run(capsys, "bonus", "--per-point", "0.01")
@@ -285,3 +306,36 @@ def test_a_crash_between_steps_never_pays_twice(site: Env, fake: FakeProlific, c
     assert batches(site)[0][0] == "paid"
     with site.db.read() as session:
         assert session.scalar(select(BonusPayment.id).where(BonusPayment.paid_at.is_(None))) is None
+
+
+@pytest.mark.parametrize("replace_excluded", [False, True])
+def test_replace_excluded_frees_the_place_and_status_says_what_to_add(
+        tmp_path: Path, sqlite_url: str, catch_set: Path, fake: FakeProlific, capsys,  # noqa: ANN001
+        monkeypatch: pytest.MonkeyPatch, replace_excluded: bool) -> None:
+    env = open_site(tmp_path, sqlite_url, catch_set, fake, monkeypatch, per_condition=1,
+                    replace_excluded=replace_excluded)
+    with env.client:
+        assert run(capsys, "create", "--reward", "300", "--minutes", "20")[0] == 0
+        study_id = linked(env)
+        assert fake.studies[study_id]["total_available_places"] == 2
+        take_part(env, fake, study_id, fail_catch=True)  # excluded by the catch-trial rule
+        take_part(env, fake, study_id)
+        code, out, _ = run(capsys, "status")
+        assert "site     excluded           1" in out
+        if replace_excluded:
+            # Target 2 kept, 1 kept, both places taken: one more place is needed.
+            assert "add 1 place(s) on Prolific" in out
+        else:
+            assert "replace_excluded" not in out
+        # A third participant: a place only when the excluded one does not fill their condition.
+        if replace_excluded:
+            take_part(env, fake, study_id)
+            code, out, _ = run(capsys, "status")
+            assert "no places to add" in out
+        else:
+            sub = fake.join(study_id)
+            entry = Person(env.client.app).get("", PROLIFIC_PID=sub["participant_id"],
+                                               STUDY_ID=study_id, SESSION_ID=sub["id"])
+            assert entry.status_code == 409 and "all the participants it needs" in entry.text
+    get_settings.cache_clear()
+    env.db.dispose()
