@@ -317,3 +317,49 @@ def test_review_and_bonuses_recorded_in_the_ledger(roomy_env: Env) -> None:
         run = mturk_review.pay_recorded(c, roomy_env.db, roomy_env.study, rows, workers, pay=True, **kwargs)
         stub.assert_no_pending_responses()
     assert run.new == [] and run.sent == []
+
+
+def test_review_and_bonus_commands(roomy_env: Env, monkeypatch: pytest.MonkeyPatch, capsys,  # noqa: ANN001
+                                   tmp_path: Path) -> None:
+    from app.storage.models import BonusPayment
+
+    good = complete_on_mturk(roomy_env, "WGOOD", "AGOOD")
+    listed = [assignment("AGOOD", "WGOOD", good), assignment("AWRONG", "WGOOD2", "NOPE")]
+    c = client()
+    monkeypatch.setattr(mturk, "make_client", lambda sandbox, profile=None: c)
+    monkeypatch.setenv("LEADERID_DATA_DIR", str(roomy_env.settings.data_dir))
+    monkeypatch.setenv("DATABASE_URL", roomy_env.db.url)
+    monkeypatch.setenv("LEADERID_SECRET_KEY", "test-secret-key")
+    monkeypatch.chdir(tmp_path)
+    get_settings.cache_clear()
+    try:
+        with Stubber(c) as stub:
+            stub_listing(stub, listed)
+            assert main(["mturk", "review", "--study", "test-study", "--sandbox"]) == 0
+        out = capsys.readouterr().out
+        assert "1 ready to approve" in out and "1 no completed session on the site" in out
+        assert (tmp_path / "test-study-mturk-review.csv").is_file()
+        bonus = ["mturk", "bonus", "--study", "test-study", "--sandbox", "--amount", "0.40",
+                 "--reason", "Your score"]
+        with Stubber(c) as stub:  # without --pay: no send_bonus is stubbed, so none may happen
+            stub_listing(stub, listed)
+            assert main(bonus) == 0
+        out = capsys.readouterr().out
+        assert "would pay 1 bonus(es), $0.40" in out and "dry run" in out
+        for again in range(2):
+            with Stubber(c) as stub:
+                stub_listing(stub, listed)
+                if not again:
+                    stub.add_response("list_bonus_payments", {"NumResults": 0, "BonusPayments": []},
+                                      {"AssignmentId": "AGOOD", "MaxResults": 100})
+                    stub.add_response("send_bonus", {}, None)
+                assert main([*bonus, "--pay"]) == 0
+                stub.assert_no_pending_responses()
+            assert f"paid {0 if again else 1} bonus(es)" in capsys.readouterr().out
+        with roomy_env.db.read() as session:
+            assert session.scalars(select(BonusPayment.recipient)).all() == ["AGOOD"]
+            status = session.scalar(select(WorkerIdentity.platform_status).where(
+                WorkerIdentity.assignment_id == "AGOOD"))
+        assert status == "Submitted"
+    finally:
+        get_settings.cache_clear()
