@@ -84,6 +84,17 @@ class Settings(BaseSettings):
     # request is mostly Python under one GIL, so more at once only interleaves them: each takes
     # longer and none finishes sooner. Requests beyond this wait in arrival order.
     db_concurrency: int = Field(default=4, ge=0)
+    # The researcher's monitor is served from the last snapshot of the study (built in a worker
+    # process, app/researcher/monitor_cache.py): a view of one older than monitor_refresh_s
+    # starts a new one in the background; a view waits only for one older than
+    # monitor_max_age_s, a download for one older than export_max_age_s. Downloads run
+    # download_concurrency at a time (one more gets 503 and Retry-After).
+    monitor_refresh_s: float = Field(default=5.0, ge=0)
+    monitor_max_age_s: float = Field(default=600.0, ge=0)
+    export_max_age_s: float = Field(default=30.0, ge=0)
+    download_concurrency: int = Field(default=2, ge=1)
+    # Niceness the monitor's worker process adds to the server's (0-19): the participants first.
+    monitor_worker_nice: int = Field(default=10, ge=0, le=19)
 
     @field_validator("study_files", "turk_submit_hosts", mode="before")
     @classmethod

@@ -252,7 +252,9 @@ def plan_for_export(export: StudyExport, request: PowerRequest,
     (``exclusions``: default, whenever the study has a rule)."""
     if exclusions is None:
         exclusions = applies_exclusions(export)
-    values = accuracies_by_condition(export, exclusions)
+    # The monitor's snapshot carries the accuracies (its worker computed them from the export).
+    given = getattr(export, "participant_accuracies", None)
+    values = given(exclusions) if given is not None else accuracies_by_condition(export, exclusions)
     return plan(request.a, values[request.a], request.b, values[request.b], request.difference)
 
 

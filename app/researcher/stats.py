@@ -73,12 +73,16 @@ def t_interval(values: Sequence[float]) -> Estimate:
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
-    """Holm–Bonferroni adjusted p-values, in the input order (statsmodels' ``multipletests``)."""
-    if len(p_values) == 0:
-        return []
-    from statsmodels.stats.multitest import multipletests
-
-    return [float(p) for p in multipletests(list(p_values), alpha=1 - LEVEL, method="holm")[1]]
+    """Holm–Bonferroni adjusted p-values, in the input order (equal to statsmodels'
+    ``multipletests(method="holm")``, which runs a full garbage collection on every call)."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * float(p_values[i])))
+        adjusted[i] = running
+    return adjusted
 
 
 def compare_conditions(groups: dict[str, Sequence[float]]) -> list[TestResult]:

@@ -9,23 +9,23 @@ cookie gets 401. Nothing here changes state (GET only).
 
 from __future__ import annotations
 
-import io
-import zipfile
+from dataclasses import dataclass
+from email.utils import format_datetime
+from pathlib import Path
 from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Query, Request
-from fastapi.responses import JSONResponse
-from sqlalchemy.orm import Session
-from starlette.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
 from starlette.responses import Response
 
 from app.errors import Conflict, NotFound, Unauthenticated
-from app.researcher.exports import collect
-from app.researcher.human_vs_ai import COLUMNS as AI_COLUMNS
 from app.researcher.landing import signed_in
-from app.researcher.monitor import STATUSES, study_monitor
+from app.researcher.monitor import STATUSES
+from app.researcher.monitor_cache import Busy
 from app.researcher.power_planning import ALPHA, POWER, monitor_power
-from app.researcher.tables import Table, csv_files, data_dictionary, table_csv
+from app.researcher.progress import progress_lines
+from app.researcher.snapshot import MonitorSnapshot
+from app.study.store import StudyContext
 from app.web.site import Site, get_site
 
 __all__ = ["require_researcher", "router"]
@@ -38,6 +38,8 @@ FILES = (*CSV_FILES, "human-study.png", "human-vs-ai.csv", "human-vs-ai.png", "e
 WITHIN_FILES = ("repeated-measures.csv",)
 # Only a study with catch trials has this (their results, apart from the conditions').
 CATCH_FILES = ("catch.csv",)
+MEDIA_TYPES = {".csv": "text/csv; charset=utf-8", ".png": "image/png", ".zip": "application/zip"}
+RETRY_AFTER_S = 5
 PROLIFIC_PARAMS = "PROLIFIC_PID={{%PROLIFIC_PID%}}&STUDY_ID={{%STUDY_ID%}}&SESSION_ID={{%SESSION_ID%}}"
 
 
@@ -61,6 +63,23 @@ DIFFERENCE = Query(None, max_length=200,
                    description="accuracy difference to detect, in percentage points (e.g. 10)")
 
 
+@dataclass(frozen=True)
+class _Figures:
+    """What the power planning reads: the study, and the snapshot's accuracies."""
+
+    study: StudyContext
+    snapshot: MonitorSnapshot
+
+    def participant_accuracies(self, exclusions: bool) -> dict[str, list[float]]:
+        return self.snapshot.participant_accuracies(exclusions)
+
+
+async def _snapshot(site: Site, slug: str, max_age_s: float | None = None
+                    ) -> tuple[StudyContext, MonitorSnapshot]:
+    study = await site.read(lambda session: site.study(session, slug))
+    return study, await site.monitor.snapshot(slug, max_age_s)
+
+
 async def _recruitment(site: Site, slug: str) -> list:
     """The recruitment panel: what the platforms last said, as the prolific/mturk commands left it."""
     from app.researcher.recruitment import recruitment_panel
@@ -72,13 +91,10 @@ async def _recruitment(site: Site, slug: str) -> list:
 async def study_page(slug: str, request: Request, a: str | None = POWER_A,
                      b: str | None = POWER_B, difference: str | None = DIFFERENCE,
                      site: Site = Depends(get_site)) -> Response:
-    def run(session: Session):  # noqa: ANN202
-        return study_monitor(session, site.study(session, slug), site.secret, site.now())
-
-    monitor = await site.read(run)
-    power = await run_in_threadpool(monitor_power, monitor.export, a, b, difference)
+    study, snapshot = await _snapshot(site, slug)
+    power = monitor_power(_Figures(study, snapshot), a, b, difference)
     base = _base_url(site, request)
-    code = monitor.study.definition.completion.prolific_code
+    code = study.definition.completion.prolific_code
     links = {
         "participant": f"{base}/study/{slug}",
         "prolific": f"{base}/study/{slug}?{PROLIFIC_PARAMS}",
@@ -86,11 +102,25 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
                                 if code else None),
     }
     return site.render(request, "researcher/study.html", {
-        "study": None, "participant": None, "m": monitor, "statuses": STATUSES, "links": links,
-        "prolific_code": code,
-        "files": (*FILES, *WITHIN_FILES) if monitor.study.within else FILES, "slug": slug, "power": power,
+        "study": None, "participant": None, "m": snapshot, "s": study, "statuses": STATUSES,
+        "links": links, "prolific_code": code, "age_s": snapshot.age_s(site.now()),
+        "progress": progress_lines(study, snapshot), "refresh_s": site.settings.monitor_refresh_s,
+        "export_max_age_s": site.settings.export_max_age_s,
+        "files": (*FILES, *WITHIN_FILES) if study.within else FILES, "slug": slug, "power": power,
         "power_level": POWER, "power_alpha": ALPHA, "recruitment": await _recruitment(site, slug)},
         422 if power.bad_input else 200)
+
+
+@router.get("/api/studies/{slug}/monitor", name="researcher_monitor_json")
+async def monitor_json(slug: str, site: Site = Depends(get_site)) -> Response:
+    """The monitor's header as JSON: the snapshot's time and age, and per condition its
+    participants by status, completed / target and the live accuracy."""
+    study, snapshot = await _snapshot(site, slug)
+    return JSONResponse({
+        "study": slug, "as_of": snapshot.created_at.isoformat(),
+        "age_s": round(snapshot.age_s(site.now()), 1), "built_in_s": round(snapshot.took_s, 2),
+        "participants": snapshot.n_participants,
+        "conditions": [line.as_json() for line in progress_lines(study, snapshot)]})
 
 
 @router.get("/api/studies/{slug}/power", name="researcher_power")
@@ -99,54 +129,18 @@ async def power_json(slug: str, a: str | None = POWER_A, b: str | None = POWER_B
                      site: Site = Depends(get_site)) -> Response:
     """The monitor's power planning as JSON: 200 with ``plan`` (or ``plan: null`` and a
     ``message`` while the data cannot give one), 422 ``{"detail": ...}`` for bad input."""
-    def run(session: Session):  # noqa: ANN202
-        return collect(session, site.study(session, slug), site.secret, site.now())
-
-    export = await site.read(run)
-    power = await run_in_threadpool(monitor_power, export, a, b, difference)
+    study, snapshot = await _snapshot(site, slug)
+    power = monitor_power(_Figures(study, snapshot), a, b, difference)
     if power.bad_input:
         return JSONResponse({"detail": power.message}, status_code=422)
     return JSONResponse(power.as_json())
 
 
-def _export_bytes(site: Site, slug: str, name: str) -> tuple[bytes, str]:
-    """The bytes and media type of one download (run off the event loop)."""
-    if name in ("human-vs-ai.csv", "human-vs-ai.png"):
-        from app.researcher.human_vs_ai import human_vs_ai_png, human_vs_ai_table
-
-        with site.db.read() as session:
-            study = site.study(session, slug)
-            try:
-                table = human_vs_ai_table(session, study, site.secret)
-            except ValueError as exc:
-                raise Conflict(str(exc)) from None
-        if name.endswith(".csv"):
-            return table_csv(table).encode(), "text/csv; charset=utf-8"
-        return human_vs_ai_png(table, [a for _, a in study.conditions]), "image/png"
-    with site.db.read() as session:
-        export = collect(session, site.study(session, slug), site.secret, site.now())
-    tables = export.tables()
-    dictionary = data_dictionary([*tables, Table("human-vs-ai.csv", list(AI_COLUMNS))])
-    by_name = {t.name: t for t in [*tables, dictionary]}
-    if name in by_name:
-        return table_csv(by_name[name]).encode(), "text/csv; charset=utf-8"
-    if name in CATCH_FILES:
-        raise NotFound(f"{name} holds the results of catch trials; study {slug!r} has none "
-                       f"(catch_trials = 0).")
-    if name in WITHIN_FILES:
-        raise NotFound(f"{name} is the repeated-measures model of a within-subjects study; "
-                       f"study {slug!r} is between subjects (see condition-tests.csv).")
-    from app.researcher.plots import human_study_png
-
-    png = human_study_png(export)
-    if name == "human-study.png":
-        return png, "image/png"
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as archive:
-        for table_name, text in csv_files(tables).items():
-            archive.writestr(f"{slug}/{table_name}", text)
-        archive.writestr(f"{slug}/human-study.png", png)
-    return buf.getvalue(), "application/zip"
+def _busy() -> Response:
+    return PlainTextResponse(
+        "Two downloads are already running on this server; this one was not started so that the "
+        "participants' answers are not slowed. Try again in a few seconds.", status_code=503,
+        headers={"Retry-After": str(RETRY_AFTER_S)})
 
 
 @router.get("/studies/{slug}/export/{name}", name="researcher_export")
@@ -154,7 +148,45 @@ async def export_file(slug: str, name: str, site: Site = Depends(get_site)) -> R
     if name not in FILES and name not in WITHIN_FILES and name not in CATCH_FILES:
         raise NotFound(f"No export called {name!r}; the files are {', '.join(FILES)} (and "
                        f"{', '.join(WITHIN_FILES)} for a within-subjects study).")
-    body, media_type = await run_in_threadpool(_export_bytes, site, slug, name)
-    disposition = "inline" if media_type == "image/png" else "attachment"
-    return Response(body, media_type=media_type,
-                    headers={"Content-Disposition": f'{disposition}; filename="{slug}-{name}"'})
+    # The page's figure comes from the page's snapshot; the other files from a recent one.
+    figure = name == "human-study.png"
+    if not figure:
+        try:
+            site.monitor.take_download()
+        except Busy:
+            return _busy()
+    try:
+        if name in ("human-vs-ai.csv", "human-vs-ai.png"):
+            study = await site.read(lambda session: site.study(session, slug))
+            try:
+                body, media_type = await site.monitor.human_vs_ai(study.slug, name)
+            except ValueError as exc:
+                raise Conflict(str(exc)) from None
+            return Response(body, media_type=media_type, headers={
+                "Content-Disposition": f'{_disposition(media_type)}; filename="{slug}-{name}"'})
+        study, snapshot = await _snapshot(site, slug, None if figure else site.monitor.export_max_age_s)
+    except BaseException:
+        if not figure:
+            site.monitor.give_download()
+        raise
+    if name not in snapshot.files:
+        if not figure:
+            site.monitor.give_download()
+        if name in CATCH_FILES:
+            raise NotFound(f"{name} holds the results of catch trials; study {slug!r} has none "
+                           f"(catch_trials = 0).")
+        raise NotFound(f"{name} is the repeated-measures model of a within-subjects study; "
+                       f"study {slug!r} is between subjects (see condition-tests.csv).")
+    path = Path(snapshot.folder) / snapshot.files[name]
+    media_type = MEDIA_TYPES.get(path.suffix, "text/csv; charset=utf-8")
+    headers = {"Content-Disposition": f'{_disposition(media_type)}; filename="{slug}-{name}"',
+               "Content-Length": str(path.stat().st_size),
+               "Last-Modified": format_datetime(snapshot.created_at, usegmt=True),
+               "X-Snapshot-Age": f"{snapshot.age_s(site.now()):.1f}"}
+    if figure:
+        return FileResponse(path, media_type=media_type, headers=headers)
+    return StreamingResponse(site.monitor.stream(path), media_type=media_type, headers=headers)
+
+
+def _disposition(media_type: str) -> str:
+    return "inline" if media_type == "image/png" else "attachment"

@@ -90,6 +90,8 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app = FastAPI(title="leaderid study site", docs_url=None, redoc_url=None,
                   openapi_url="/openapi.json" if settings.is_development else None)
     app.state.site = Site.create(settings, db)
+    # The monitor's worker process (app/researcher/monitor_cache.py) ends with the app.
+    app.router.on_shutdown.append(app.state.site.monitor.close)
     errors.install(app)
     app.include_router(pages.router)
     app.include_router(api.router)

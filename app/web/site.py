@@ -19,6 +19,7 @@ from starlette.responses import Response
 
 from app.errors import Msg, NotFound
 from app.paths import STATIC_DIR, TEMPLATES_DIR
+from app.researcher.monitor_cache import MonitorCache
 from app.settings import Settings
 from app.storage.db import Database
 from app.storage.models import utcnow
@@ -51,6 +52,7 @@ class Site:
     secret: str
     entry_limiter: RateLimiter | SharedRateLimiter
     sign_in_limiter: RateLimiter | SharedRateLimiter
+    monitor: MonitorCache
     # SQLite has one writer at a time: writers queue here, in arrival order, before taking a
     # thread (a thread lock wakes waiters in no particular order, which starved some for seconds).
     # On PostgreSQL every transaction queues at a gate of ``settings.db_concurrency`` places.
@@ -70,7 +72,13 @@ class Site:
                                                settings.entry_rate_limit,
                                                settings.entry_rate_window_s, settings.redis_prefix),
                     sign_in_limiter=make_limiter(settings.redis_url, "sign-in", settings.sign_in_limit,
-                                                 settings.sign_in_window_s, settings.redis_prefix))
+                                                 settings.sign_in_window_s, settings.redis_prefix),
+                    monitor=MonitorCache(db.url, secret, settings.data_dir / "monitor",
+                                         refresh_s=settings.monitor_refresh_s,
+                                         max_age_s=settings.monitor_max_age_s,
+                                         export_max_age_s=settings.export_max_age_s,
+                                         downloads=settings.download_concurrency,
+                                         nice=settings.monitor_worker_nice))
 
     @staticmethod
     def now() -> datetime:

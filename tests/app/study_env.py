@@ -97,7 +97,10 @@ class Env:
 def make_settings(tmp: Path, url: str, study_file: Path) -> Settings:
     return Settings(_env_file=None, env="development", data_dir=tmp / "data", database_url=url,
                     secret_key="test-secret-key", researcher_token="test-researcher-token",
-                    study_files=[study_file], db_pool_size=5, db_max_overflow=5)
+                    study_files=[study_file], db_pool_size=5, db_max_overflow=5,
+                    # Every monitor view and download reads the database as of the request (the
+                    # snapshots' ageing has its own test, tests/app/test_monitor_snapshots.py).
+                    monitor_max_age_s=0, export_max_age_s=0, monitor_worker_nice=0)
 
 
 def start_refused(settings: Settings, url: str, match: str) -> None:
