@@ -41,8 +41,15 @@ nav:
   - Home: index.md
   - Tutorial:
       - tutorial/index.md
+      - tutorial/first-study.md
   - How-to guides:
       - how-to/index.md
+      - how-to/study-file.md
+      - how-to/monitor-and-export.md
+      - how-to/mturk.md
+      - how-to/train-a-team.md
+      - how-to/reproduce.md
+      - how-to/ray-sweep.md
       - how-to/deploy.md
       - how-to/prolific.md
       - how-to/backup.md
@@ -56,6 +63,9 @@ nav:
       - reference/python-sim.md
   - Explanation:
       - explanation/index.md
+      - explanation/task-and-methods.md
+      - explanation/truth-on-the-server.md
+      - explanation/limitations.md
   - Results:
       - results/index.md
       - results/methods.md

@@ -59,7 +59,8 @@ def _value(action: argparse.Action) -> str:
     if action.metavar is not None:
         return code(action.metavar if isinstance(action.metavar, str) else " ".join(action.metavar))
     kind = getattr(action.type, "__name__", None) if action.type is not None else None
-    return code(kind or action.dest.upper())
+    # A private converter (``_batch``) says nothing to a reader; its argument's name does.
+    return code(action.dest.upper() if not kind or kind.startswith(("_", "<")) else kind)
 
 
 def _default(action: argparse.Action) -> str:

@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 
 from app import cli
-from app.docs_reference.pages import PAGES, REFERENCE_DIR, render_all, stale_pages
+from app.docs_reference.pages import PAGES, REFERENCE_DIR, render_all, stale_pages, write_all
 from tests.docs.pages import ROOT
 
 
@@ -17,8 +17,9 @@ def test_committed_reference_pages_are_what_the_code_generates():
 
 
 def _copy(tmp_path: Path) -> Path:
+    """A repository root in ``tmp_path`` whose reference pages are up to date."""
     shutil.copy(ROOT / "mkdocs.yml", tmp_path / "mkdocs.yml")
-    shutil.copytree(ROOT / REFERENCE_DIR, tmp_path / REFERENCE_DIR)
+    write_all(tmp_path)
     return tmp_path
 
 
