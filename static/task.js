@@ -31,10 +31,13 @@
   // The server scores from its own clock, which starts when a video is first issued and keeps
   // running through a reload: the countdown never shows more than that clock allows (the same
   // bound as app/participant/scoring.py), and after a stop it shows the server's own figure.
+  // After a reload mid-video the server gives no grace (t.grace 0): the video resumes where
+  // its clock is, so the badge can only go down through a reload.
   function serverLeft(at) {
     if (t.issued === undefined) { return config.seconds; }
-    return config.seconds + config.score.grace_seconds - (at - t.issued) / 1000;
+    return config.seconds + t.grace - (at - t.issued) / 1000;
   }
+  function serverTime() { return Math.max((now() - t.issued) / 1000, 0); }
   function shownPoints(videoTime, at) {
     return points(Math.min(config.seconds - videoTime, serverLeft(at)));
   }
@@ -235,6 +238,7 @@
     if (tr.seconds) { config.seconds = tr.seconds; }
     t = {loaded: now()};
     t.issued = t.loaded - (tr.elapsed || 0) * 1000;
+    t.grace = tr.grace_seconds === undefined ? config.score.grace_seconds : tr.grace_seconds;
     choice = null; replays = 0; videoTime = null; answerKey = null; feedback = null; moved = false;
     $("trial-label").textContent = label(tr);
     $("total-score").textContent = score;
@@ -271,6 +275,7 @@
     state = "idle";
     setBadge(points(Math.min(config.seconds, serverLeft(now()))));
     $("stop").disabled = true;
+    if (tr.resume) { resumeAtServerClock(); }
     var started = video.play();
     if (started && started.catch) {
       started.catch(function () { $("stop").disabled = false; $("stop").textContent = "Play"; });
@@ -286,6 +291,25 @@
     }
   });
   video.addEventListener("ended", ended);
+  // A reload mid-video: play on from where the server's clock is (never earlier than what was
+  // watched before the reload, which the clock bounds), or, past the end, go to the choice.
+  function resumeAtServerClock() {
+    var shown = trial;
+    video.addEventListener("loadedmetadata", function once() {
+      video.removeEventListener("loadedmetadata", once);
+      if (trial !== shown || (state !== "idle" && state !== "playing")) { return; }
+      var duration = video.duration || config.seconds;
+      var at = serverTime();
+      if (at >= duration - 0.05) {
+        video.pause();
+        video.currentTime = duration;
+        state = "playing";
+        ended();
+        return;
+      }
+      video.currentTime = at;
+    });
+  }
   function probeBegin(tr) {
     state = tr.stopped ? "stopped" : "idle";
     if (tr.stopped) { videoTime = tr.stop_video_time; setBadge(tr.stop_points, "server"); showChoices(); }

@@ -64,7 +64,8 @@ def _trial_out(site: Site, study: StudyContext, view: T.TrialView, session_token
         seconds=study.seconds_for(stimulus.condition_id), elapsed=T.elapsed_seconds(view.trial, site.now()),
         stopped=view.trial.stopped_at is not None, stop_video_time=view.trial.stop_video_time,
         stop_points=stopped.score if stopped else None,
-        stop_clamped=stopped.clamped if stopped else False, mode=mode, probe=probe)
+        stop_clamped=stopped.clamped if stopped else False,
+        resume=T.reissued(view.trial), grace_seconds=T.grace_for(study, view.trial), mode=mode, probe=probe)
 
 
 def _state(site: Site, session: Session, study: StudyContext, participant, view=None,  # noqa: ANN001

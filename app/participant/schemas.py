@@ -63,6 +63,10 @@ class TrialOut(BaseModel):
     stop_points: int | None = Field(None, description="after a stop: the points a right answer "
                                     "scores (the server's clock included)")
     stop_clamped: bool = False
+    resume: bool = Field(False, description="issued again mid-video (a reload): play from the "
+                         "server's clock (``elapsed``), not from the start")
+    grace_seconds: float = Field(0.0, description="how far the countdown may run ahead of the "
+                                 "server's clock (the rule's grace; 0 after a reload)")
     mode: str = Field("watch", description="watch: play the video; probe: open the probe socket")
     probe: dict | None = Field(None, description="a probe trial: its socket's path and what the "
                                "canvas draws with (app.probe.look)")

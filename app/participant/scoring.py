@@ -37,14 +37,18 @@ class Scored:
 
 def score_answer(rule: ScoreRule, seconds: float, *, choice: int, leader: int,
                  reported_video_time: float | None, issued_at: datetime,
-                 stopped_at: datetime | None, received_at: datetime) -> Scored:
-    """Score one answer. ``reported_video_time`` None means the video ran to its end unstopped."""
+                 stopped_at: datetime | None, received_at: datetime,
+                 grace_seconds: float | None = None) -> Scored:
+    """Score one answer. ``reported_video_time`` None means the video ran to its end unstopped.
+    ``grace_seconds``: how far the stop may run ahead of the server's clock (default the rule's;
+    0 after a reload, see ``app.participant.trials.grace_for``)."""
     watched = seconds if reported_video_time is None else min(max(reported_video_time, 0.0), seconds)
     reported_left = seconds - watched
     elapsed = max((received_at - issued_at).total_seconds(), 0.0)
     stop_elapsed = None if stopped_at is None else max((stopped_at - issued_at).total_seconds(), 0.0)
     reference = stop_elapsed if stop_elapsed is not None else elapsed
-    allowed_left = seconds - reference + rule.grace_seconds
+    grace = rule.grace_seconds if grace_seconds is None else grace_seconds
+    allowed_left = seconds - reference + grace
     time_left = max(0.0, min(reported_left, allowed_left))
     correct = choice == leader
     return Scored(

@@ -20,8 +20,8 @@ from app.participant.scoring import Scored, score_answer
 from app.storage.models import Answer, Participant, Stimulus, Trial
 from app.study.store import StudyContext
 
-__all__ = ["AnswerResult", "TrialView", "current_trial", "elapsed_seconds", "record_stop",
-           "stop_score", "submit_answer", "trial_mode"]
+__all__ = ["AnswerResult", "TrialView", "current_trial", "elapsed_seconds", "grace_for",
+           "record_stop", "reissued", "stop_score", "submit_answer", "trial_mode"]
 
 PROBE_STOP_HERE = ("A probe trial is stopped on its page (the Stop button or the space bar), "
                    "not through this address; reload the page.")
@@ -83,6 +83,8 @@ def current_trial(session: Session, study: StudyContext, participant: Participan
         # The clock of a trial starts at its first issue; a reload shows the video again but keeps
         # the clock, so reloading cannot buy time.
         trial.issued_at = now
+    elif trial.reissued_at is None and trial.stopped_at is None:
+        trial.reissued_at = now  # the grace of the first start is spent (grace_for)
     trial.issue_count += 1
     return _view(study, trial)
 
@@ -92,6 +94,24 @@ def elapsed_seconds(trial: Trial, now: datetime) -> float:
     if trial.issued_at is None:
         return 0.0
     return max((now - trial.issued_at).total_seconds(), 0.0)
+
+
+def reissued(trial: Trial) -> bool:
+    """Whether the trial was issued again before any stop (a reload mid-video): the page then
+    resumes the video where the server's clock is, and counts without the grace."""
+    return trial.reissued_at is not None and (trial.stopped_at is None
+                                              or trial.stopped_at >= trial.reissued_at)
+
+
+def grace_for(study: StudyContext, trial: Trial) -> float:
+    """How far a stop of ``trial`` may run ahead of the server's clock. The grace covers the
+    network and the video's start after the first issue; after a reload the video resumes at the
+    server's clock, and a second grace would let a reload raise the points (a stop then would be
+    scored from up to the grace more than the participant had before). A probe trial is scored
+    by its server-side step (``app.probe``) and keeps the rule's grace."""
+    if reissued(trial) and trial_mode(study, trial.stimulus) != "probe":
+        return 0.0
+    return study.definition.score.grace_seconds
 
 
 def stop_score(study: StudyContext, trial: Trial) -> Scored | None:
@@ -104,7 +124,8 @@ def stop_score(study: StudyContext, trial: Trial) -> Scored | None:
     return score_answer(study.definition.score, study.seconds_for(trial.stimulus.condition_id),
                         choice=leader, leader=leader,
                         reported_video_time=trial.stop_video_time, issued_at=trial.issued_at,
-                        stopped_at=trial.stopped_at, received_at=trial.stopped_at)
+                        stopped_at=trial.stopped_at, received_at=trial.stopped_at,
+                        grace_seconds=grace_for(study, trial))
 
 
 def _owned_trial(session: Session, participant: Participant, token: str) -> Trial:
@@ -185,7 +206,8 @@ def submit_answer(session: Session, study: StudyContext, participant: Participan
     scored = score_answer(study.definition.score, study.seconds_for(stimulus.condition_id),
                           choice=body.choice,
                           leader=stimulus.leader_label, reported_video_time=video_time,
-                          issued_at=trial.issued_at, stopped_at=trial.stopped_at, received_at=now)
+                          issued_at=trial.issued_at, stopped_at=trial.stopped_at, received_at=now,
+                          grace_seconds=grace_for(study, trial))
     space_to_click = (body.click_ms - body.space_ms
                       if body.click_ms is not None and body.space_ms is not None else None)
     answer = Answer(

@@ -277,6 +277,9 @@ class Trial(Base):
     # 0: the practice videos; 1..k: the scored block (between subjects every scored video is in 1).
     block: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     issued_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    # First issued again before its stop (a reload mid-video): from then on the stop is scored by
+    # the server's clock alone (app.participant.trials.grace_for).
+    reissued_at: Mapped[datetime | None] = mapped_column(nullable=True)
     issue_count: Mapped[int] = mapped_column(Integer, default=0)
     stopped_at: Mapped[datetime | None] = mapped_column(nullable=True)
     stop_video_time: Mapped[float | None] = mapped_column(Float, nullable=True)
