@@ -42,11 +42,19 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="LEADERID_", env_file=".env", extra="ignore")
 
+    # development: generated secrets in the data folder, /openapi.json served, loopback only
+    # unless --dev; production (a real study): LEADERID_SECRET_KEY and LEADERID_RESEARCHER_TOKEN
+    # must be set, at least 32 characters each.
     env: Literal["development", "production"] = "development"
+    # The SQLite database (without DATABASE_URL), the stimulus sets, secrets.json and the logs.
     data_dir: Path = Path("data")
+    # PostgreSQL (postgresql://USER:PASSWORD@HOST:PORT/DB, run with the psycopg 3 driver); unset:
+    # SQLite in the data folder.
     database_url: str | None = Field(
         default=None, validation_alias=AliasChoices("DATABASE_URL", "LEADERID_DATABASE_URL"))
+    # Key of the CSRF tokens, media aliases and export pseudonyms (generated in development).
     secret_key: SecretStr | None = None
+    # The researcher sign-in token (generated in development, kept in DATA_DIR/researcher_token).
     researcher_token: SecretStr | None = None
     # The study files to serve, comma-separated (a.toml,b.toml) or a JSON list; the comma form
     # means the same to systemd's EnvironmentFile= and to a shell, where a JSON list's quotes
@@ -59,15 +67,17 @@ class Settings(BaseSettings):
     # also accepts any http(s) host so a local test link works.
     turk_submit_hosts: Annotated[list[str], NoDecode] = Field(
         default_factory=lambda: ["www.mturk.com", "workersandbox.mturk.com"])
+    # The site's public address (https://HOST): the links serve prints, and an Origin it accepts.
     public_url: str | None = None
     # Prolific's researcher API (``leaderid prolific …``): the token from PROLIFIC_TOKEN, the base
     # URL from LEADERID_PROLIFIC_API_URL (tests point it at a local fake of the API).
     prolific_token: SecretStr | None = Field(
         default=None, validation_alias=AliasChoices("PROLIFIC_TOKEN", "LEADERID_PROLIFIC_TOKEN"))
     prolific_api_url: str = "https://api.prolific.com"
+    # Database connections each server process keeps open.
     db_pool_size: int = 20
-    # Bodies larger than this get 413; new sessions per address and window (0: no limit); see
-    # app/web/limits.py.
+    # Bodies larger than max_body_bytes get 413; at most entry_rate_limit new sessions per address
+    # in entry_rate_window_s seconds (0: no limit); see app/web/limits.py.
     max_body_bytes: int = 256 * 1024
     entry_rate_limit: int = 30
     entry_rate_window_s: float = 3600.0
@@ -76,8 +86,10 @@ class Settings(BaseSettings):
     # with ``redis_prefix`` (two sites on one Redis need two prefixes).
     redis_url: str | None = None
     redis_prefix: str = Field(default="leaderid", pattern=r"^[A-Za-z0-9_.:-]{1,64}$")
+    # Connections a server process may open beyond db_pool_size at a peak.
     db_max_overflow: int = 20
-    # Wrong researcher tokens per address and window before sign-in is refused to it (0: no limit).
+    # Wrong researcher tokens per address in sign_in_window_s seconds before sign-in is refused to
+    # it (sign_in_limit; 0: no limit).
     sign_in_limit: int = Field(default=10, ge=0)
     sign_in_window_s: float = Field(default=900.0, gt=0)
     # Transactions one server process runs at once on PostgreSQL (0: no limit). The work of a

@@ -26,7 +26,8 @@ _FIELD = re.compile(r"^    ([a-z_][a-z0-9_]*)\s*:")
 
 
 def comments_above(source: str) -> dict[str, str]:
-    """Field name to the comment block right above it."""
+    """Field name to the comment block right above it; a later field of the same run (no blank
+    line between) gets the block too when the block names it."""
     lines = source.splitlines()
     comments: dict[int, str] = {}
     for tok in tokenize.generate_tokens(io.StringIO(source).readline):
@@ -34,19 +35,25 @@ def comments_above(source: str) -> dict[str, str]:
             comments[tok.start[0] - 1] = tok.string.lstrip("#").strip()
     out: dict[str, str] = {}
     current: list[str] = []
+    fresh = False  # the comment block ends right above this line
     for i, line in enumerate(lines):
         if i in comments:
             if i == 0 or (i - 1) not in comments:
                 current = []
             current.append(comments[i])
+            fresh = True
         elif not line.strip():
-            current = []
+            current, fresh = [], False
         elif match := _FIELD.match(line):
-            if current:
-                out.setdefault(match.group(1), " ".join(current))
-            current = []
+            name, text = match.group(1), " ".join(current)
+            if fresh and current:
+                out.setdefault(name, text)
+            elif current and name.lower() in text.lower():
+                # A comment above a run of settings speaks for the later ones it names.
+                out.setdefault(name, text)
+            fresh = False
         elif line.startswith("    @") or line.startswith("    def "):
-            current = []
+            current, fresh = [], False
     return out
 
 

@@ -25,3 +25,4 @@ def test_the_site_builds_strictly(tmp_path):
                          capture_output=True, text=True, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert run.returncode == 0, run.stdout + run.stderr
     assert (tmp_path / "site" / "reference" / "study-file" / "index.html").is_file()
+    assert (tmp_path / "site" / "tutorial" / "first-study" / "index.html").is_file()
