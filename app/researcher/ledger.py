@@ -15,6 +15,7 @@ from datetime import datetime
 from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
 
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
 
 from app.storage.db import Database
@@ -84,6 +85,15 @@ def record_batch(db: Database, study: StudyContext, platform: str, label: str,
                  owed: list[Owed]) -> int:
     """Write a new batch (state ``created``) with its payments, committed; returns its id. The
     unique key refuses a recipient already in the round (a second process racing this one)."""
+    try:
+        return _record(db, study, platform, label, owed)
+    except IntegrityError:
+        raise ValueError(f"another run recorded bonuses of round {label!r} for some of these "
+                         f"people at the same moment; nothing was paid by this one -- run the "
+                         f"command again to see and finish that run's batch") from None
+
+
+def _record(db: Database, study: StudyContext, platform: str, label: str, owed: list[Owed]) -> int:
     with db.write() as session:
         batch = BonusBatch(study_id=study.id, platform=platform, label=label, state=CREATED,
                            total_cents=sum(cents(o.amount) for o in owed), created_at=utcnow())

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import re
 from collections.abc import Iterator
+from decimal import Decimal
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ from sqlalchemy import select
 from app.cli import main
 from app.participant.scoring import paid_scores
 from app.researcher.exports import collect
+from app.researcher.ledger import Owed, record_batch
 from app.researcher.prolific import api as api_module
 from app.researcher.prolific import bonus as bonus_module
 from app.researcher.prolific.api import ProlificAPI, ProlificError
@@ -256,6 +258,10 @@ def test_whole_study_review_approve_bonus_pay_twice(site: Env, fake: FakeProlifi
     code, out, _ = run(capsys, "bonus", "--per-point", "0.01", "--pay")
     assert code == 0 and "paid 0 new bonus(es)" in out
     assert fake.paid_to() == expected and len(fake.pay_calls) == 1 and len(batches(site)) == 1
+    # The database itself refuses a second bonus of the round for someone (two runs racing).
+    twice = [Owed(next(iter(expected)), None, None, Decimal("1.00"))]
+    with pytest.raises(ValueError, match="at the same moment; nothing was paid"):
+        record_batch(site.db, site.study, "prolific", "score", twice)
 
     # status: Prolific's counts beside the site's; the long rejection message rejects the one.
     code, out, _ = run(capsys, "status")
