@@ -85,7 +85,7 @@ def prepare(settings: Settings, study_files: list[Path] | None = None,
     for definition in definitions:
         stimuli = ensure_stimuli(definition, settings, progress)
         with db.write() as session:
-            context = StudyContext.from_row(sync_study(session, definition, stimuli))
+            context = StudyContext.from_row(sync_study(session, definition, stimuli, settings.data_dir))
         _prepare_illustration(settings, db, context)
     return db, definitions
 

@@ -13,7 +13,7 @@ from app.researcher.tables import Column, ms_column, seconds_column
 from app.study.store import StudyContext
 
 __all__ = ["CATCH_COLUMNS", "GEE_COLUMNS", "PARTICIPANT_COLUMNS", "SUMMARY_COLUMNS", "TEST_COLUMNS",
-           "TRIAL_COLUMNS", "factor_values", "questionnaire_columns"]
+           "TRIAL_COLUMNS", "PROBE_COLUMNS", "factor_values", "questionnaire_columns"]
 
 TIME = ("datetime", "ISO 8601, UTC")
 
@@ -37,6 +37,23 @@ def factor_values(study: StudyContext, name: str, agents: bool = True) -> list[A
         return [None] * (4 if agents else 3)
     return ([spec.algorithm] + ([spec.n_agents] if agents else []) + [spec.clutter, spec.seconds])
 
+
+PROBE_COLUMNS = [
+    Column("mode", "string", "", "watch (a video) or probe (the team ran live and the participant "
+           "pushed it with a probe disc; the probe_ columns describe that run, empty for watch)."),
+    Column("probe_steps", "integer", "steps", "Simulation steps (0.1 s each) the probe trial ran "
+           "before the stop, or to its end."),
+    Column("probe_path_length", "float", "world units", "Distance the probe travelled (the arena "
+           "is 2 units wide).", digits=4),
+    Column("probe_contacts", "integer", "", "Times the probe came to touch a robot (centres "
+           "within two radii and 5 mm) that it was not touching the step before."),
+    Column("probe_touched", "string", "agent numbers", "The robots the probe touched, by number, "
+           "ascending, separated by spaces."),
+    Column("probe_pauses", "integer", "", "Times the probe trial paused because the browser's "
+           "connection dropped (each resumed at the same step)."),
+    Column("probe_record", "string", "", "The researcher's download of the trial's record "
+           "(.npz: every step's positions, the probe's targets, the team's actions)."),
+]
 
 TRIAL_COLUMNS = [
     Column("participant_id", "string", "", "Pseudonymous participant id: a keyed hash (HMAC-SHA256 under "
@@ -96,6 +113,7 @@ TRIAL_COLUMNS = [
     Column("confidence_moved", "0/1", "", "1 if the participant moved the confidence slider before "
            "submitting, 0 if it was left where it started (the study's confidence.require_move = true "
            "accepts only moved ones); empty for answers stored before this was recorded."),
+    *PROBE_COLUMNS,
 ]
 
 PARTICIPANT_COLUMNS = [

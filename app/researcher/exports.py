@@ -101,8 +101,23 @@ def _trials_table(study: StudyContext, rows: Sequence[Any], pid: Callable[[str],
             a.server_elapsed_ms, a.reported_video_time, a.reported_time_left, a.time_left_used,
             a.clamped, a.too_fast, a.space_to_click_ms, a.client_loaded_ms, a.client_play_ms,
             a.client_space_ms, a.client_click_ms, a.client_submit_ms, a.replays,
-            a.confidence_moved])
+            a.confidence_moved, *probe_values(study, spec, a.trial_token, a.public_id, position + 1, pid)])
     return trials
+
+
+def probe_values(study: StudyContext, spec: Any, token: str, public_id: str, index: int,
+                 pid: Callable[[str], str]) -> list[Any]:
+    """The ``PROBE_COLUMNS`` of one answer: its mode, and a probe trial's record summarised."""
+    mode = spec.mode if spec is not None else "watch"
+    if mode != "probe":
+        return [mode] + [None] * 6
+    from app.probe.storage import load_record, summary
+
+    path = study.probe_dir / f"{token}.npz" if study.probe_dir is not None else None
+    values = summary(load_record(path) if path is not None else None)
+    url = f"/researcher/studies/{study.slug}/probe/{pid(public_id)}/{index}.npz"
+    return [mode, values["probe_steps"], values["probe_path_length"], values["probe_contacts"],
+            values["probe_touched"], values["probe_pauses"], url]
 
 
 def _condition_order(study: StudyContext, p: Participant, algorithms: dict[int, str]) -> str | None:

@@ -104,7 +104,7 @@ def condition_of(study: StudyContext, answer: Any) -> str:
 def answer_rows(session: Session, study: StudyContext) -> list[Any]:
     """Every stored answer of the study as a plain row (no ORM objects: a full study reads in a
     fraction of the time): the ``answers`` columns by name, plus ``trial_position``,
-    ``trial_issued_at``, ``trial_stopped_at``, ``trial_issue_count``, ``stimulus_id``, ``trial_block``,
+    ``trial_issued_at``, ``trial_stopped_at``, ``trial_issue_count``, ``stimulus_id``, ``trial_block``, ``trial_token``,
     ``stimulus_key``, ``stimulus_seed``, ``n_agents``, ``public_id`` and ``algorithm``; in
     condition, participant and trial order (within subjects: participant and trial order, each
     participant's blocks together)."""
@@ -118,7 +118,8 @@ def answer_rows(session: Session, study: StudyContext) -> list[Any]:
         select(*Answer.__table__.columns, Trial.position.label("trial_position"),
                Trial.issued_at.label("trial_issued_at"), Trial.stopped_at.label("trial_stopped_at"),
                Trial.issue_count.label("trial_issue_count"), Trial.stimulus_id.label("stimulus_id"),
-               Trial.block.label("trial_block"), Stimulus.role.label("stimulus_role"),
+               Trial.block.label("trial_block"), Trial.token.label("trial_token"),
+               Stimulus.role.label("stimulus_role"),
                Stimulus.stimulus_key, Stimulus.seed.label("stimulus_seed"), Stimulus.n_agents,
                Participant.public_id, Participant.order_row, Condition.algorithm)
         .join(Trial, Answer.trial_id == Trial.id)

@@ -45,6 +45,9 @@ class StudyContext:
     is_open: bool
     # What each condition shows, in the order of ``conditions``.
     specs: tuple[ConditionSpec, ...] = ()
+    # Where the probe trials' records are (DATA_DIR/probe/<slug>; app.probe.storage); None for a
+    # study synced without the data folder (the exports then leave the probe columns empty).
+    probe_dir: Path | None = None
 
     def spec(self, condition_id: int) -> ConditionSpec:
         """The condition's algorithm, n_agents, clutter and seconds."""
@@ -121,7 +124,8 @@ class StudyContext:
         return StudyContext(
             id=study.id, slug=study.slug, definition=definition, seconds=seconds,
             formats=tuple(resolved["formats"]), conditions=conditions,
-            media_dir=Path(resolved["media_dir"]), is_open=study.is_open, specs=specs)
+            media_dir=Path(resolved["media_dir"]), is_open=study.is_open, specs=specs,
+            probe_dir=Path(resolved["probe_dir"]) if resolved.get("probe_dir") else None)
 
 
 def _algorithms(definition: StudyDefinition, stimuli: StimulusSet) -> tuple[str, ...]:
@@ -236,8 +240,10 @@ def _fingerprint(plan: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(plan, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusSet) -> Study:
-    """Create or update the study from its definition and stimulus set; returns the row."""
+def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusSet,
+               data_dir: Path | None = None) -> Study:
+    """Create or update the study from its definition and stimulus set; returns the row.
+    ``data_dir``: the site's data folder, where the probe trials' records go."""
     specs = resolve_conditions(definition, stimuli)
     conditions = tuple(s.name for s in specs)
     sizes = {e.n_agents for e in stimuli.entries if e.condition in conditions}
@@ -258,6 +264,8 @@ def sync_study(session: Session, definition: StudyDefinition, stimuli: StimulusS
                      "conditions": list(conditions),
                      "condition_specs": [s.as_dict() for s in specs]},
     }
+    if data_dir is not None:
+        snapshot["resolved"]["probe_dir"] = str((Path(data_dir) / "probe" / definition.name).resolve())
     study = session.scalar(select(Study).where(Study.slug == definition.name))
     if study is not None:
         if study.definition.get("resolved", {}).get("fingerprint") == fingerprint:

@@ -17,6 +17,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.participant import api, media, pages
 from app.participant.entry import DEV_SUBMIT_HOSTS, submit_hosts
 from app.paths import STATIC_DIR, require_dir
+from app.probe import downloads as probe_downloads
 from app.probe import socket as probe_socket
 from app.probe.loop import ProbeLoop
 from app.researcher import landing as researcher
@@ -99,6 +100,7 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.include_router(researcher.router)
     app.include_router(research.router)  # study monitor and exports (sign-in required)
     app.state.researcher_help = lambda base: researcher.help_text(app.state.site, base)
+    app.include_router(probe_downloads.router)  # a probe trial's record (researchers only)
     static = require_dir(STATIC_DIR, "static")
     app.include_router(probe_socket.router)  # probe trials' socket and review replay
     app.state.probe = ProbeLoop(settings.data_dir)  # this process's loop of live probe trials
