@@ -84,6 +84,7 @@ from training.render.manifest import (
     ROLES,
     SCHEMA_VERSION,
 )
+from training.render.padding import pad_catch_videos
 from training.render.stimulus_task import (
     ID_DOMAIN,
     StimulusTask,
@@ -266,6 +267,9 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
             if task.condition is not None:
                 entry["condition"] = task.condition
             stimuli.append(entry)
+        if catch and "mp4" in formats:
+            # Catch videos are about half the size of scored ones; see training.render.padding.
+            pad_catch_videos(media, seed, stimuli)
         manifest = {
             "format": MANIFEST_FORMAT, "schema_version": SCHEMA_VERSION, "created_by": _created_by(),
             "seed": seed, "n_agents": n_agents, "demos": demos, "trials": trials, "catch": catch,
