@@ -53,6 +53,7 @@ nav:
       - how-to/deploy.md
       - how-to/prolific.md
       - how-to/backup.md
+      - how-to/own-controller.md
   - Reference:
       - reference/index.md
       - reference/cli.md
@@ -64,6 +65,7 @@ nav:
   - Explanation:
       - explanation/index.md
       - explanation/task-and-methods.md
+      - explanation/study-site.md
       - explanation/truth-on-the-server.md
       - explanation/limitations.md
   - Results:
