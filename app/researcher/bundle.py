@@ -26,6 +26,7 @@ import io
 import json
 import os
 import platform
+import shutil
 import subprocess
 import tarfile
 import tempfile
@@ -42,7 +43,7 @@ from sqlalchemy.orm import Session
 
 from app.paths import PROJECT_DIR
 from app.researcher.results import StudyExport
-from app.researcher.tables import Column, Table, csv_files
+from app.researcher.tables import Column, Table, data_dictionary, table_csv
 from app.storage.models import Condition, Stimulus, Trial
 from app.study.definition import load_study_definition
 from app.study.store import StudyContext
@@ -250,40 +251,53 @@ def write_bundle(archive: str | Path, export: StudyExport, files: Sequence[Stimu
     study = export.study
     study_file, study_file_note = _study_file(study, study_files)
     metrics = _bundled_metrics()
-    members: dict[str, bytes] = {}
-    for name, text in csv_files(tables).items():
-        members[name] = text.encode("utf-8")
-    for name, data in (figures or {}).items():
-        members[name] = data
-    members["stimulus-manifest.json"] = manifest_path.read_bytes()
-    members["study-definition.json"] = _study_snapshot(export, study_file, study_file_note)
-    if study_file is not None:
-        members[f"study-file/{study_file.name}"] = study_file.read_bytes()
-    members["version.json"] = _json(version)
-    members["metrics.json"] = metrics.read_bytes()
-    members["README.txt"] = README.format(
-        slug=study.slug, created=export.created_at.isoformat(timespec="seconds"),
-        version=version["version"], commit=version["git_commit"] or "unknown").encode()
-    index = {
-        "format": "leaderid-study-bundle", "schema_version": 1, "study": study.slug,
-        "created_at": export.created_at.isoformat(), "participants": len(export.participants.rows),
-        "answers": len(export.trials.rows), "stimulus_files": len(stimuli.rows),
-        "code": version, "study_file": study_file.name if study_file else None,
-        "members": {name: {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
-                    for name, data in members.items()},
-    }
-    members[BUNDLE_INDEX] = _json(index)
-    root = f"{study.slug}-bundle"
+    # The CSV files go through a scratch folder one at a time and are copied into the archive
+    # from there, so the bundle of a large study never holds every file in memory at once.
     archive.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".bundle-", dir=archive.parent)
-    os.close(fd)
+    scratch = Path(tempfile.mkdtemp(prefix=".bundle-files-", dir=archive.parent))
     try:
-        _write_archive(Path(tmp), kind, root, members, export.created_at)
-        os.replace(tmp, archive)
+        members: dict[str, bytes | Path] = {}
+        for table in [*tables, data_dictionary(tables)]:
+            path = scratch / table.name
+            path.write_text(table_csv(table), encoding="utf-8")
+            members[table.name] = path
+        for name, data in (figures or {}).items():
+            members[name] = data
+        members["stimulus-manifest.json"] = manifest_path
+        members["study-definition.json"] = _study_snapshot(export, study_file, study_file_note)
+        if study_file is not None:
+            members[f"study-file/{study_file.name}"] = study_file
+        members["version.json"] = _json(version)
+        members["metrics.json"] = metrics
+        members["README.txt"] = README.format(
+            slug=study.slug, created=export.created_at.isoformat(timespec="seconds"),
+            version=version["version"], commit=version["git_commit"] or "unknown").encode()
+        index = {
+            "format": "leaderid-study-bundle", "schema_version": 1, "study": study.slug,
+            "created_at": export.created_at.isoformat(), "participants": len(export.participants.rows),
+            "answers": len(export.trials.rows), "stimulus_files": len(stimuli.rows),
+            "code": version, "study_file": study_file.name if study_file else None,
+            "members": {name: _size_and_hash(data) for name, data in members.items()},
+        }
+        members[BUNDLE_INDEX] = _json(index)
+        root = f"{study.slug}-bundle"
+        fd, tmp = tempfile.mkstemp(prefix=".bundle-", dir=archive.parent)
+        os.close(fd)
+        try:
+            _write_archive(Path(tmp), kind, root, members, export.created_at)
+            os.replace(tmp, archive)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return Bundle(path=archive, members=[f"{root}/{name}" for name in members])
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return Bundle(path=archive, members=[f"{root}/{name}" for name in members])
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _size_and_hash(data: bytes | Path) -> dict[str, Any]:
+    if isinstance(data, Path):
+        return {"bytes": data.stat().st_size, "sha256": file_sha256(data)}
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def _json(data: Any) -> bytes:
@@ -302,8 +316,9 @@ def _study_snapshot(export: StudyExport, study_file: Path | None, note: str) -> 
         "study_file": study_file.name if study_file else None, "study_file_note": note})
 
 
-def _write_archive(path: Path, kind: str, root: str, members: dict[str, bytes],
+def _write_archive(path: Path, kind: str, root: str, members: dict[str, bytes | Path],
                    when: datetime) -> None:
+    """Each member is bytes or a file, copied in blocks."""
     if kind == "zip":
         stamp = when.timetuple()[:6]
         with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as out:
@@ -311,12 +326,20 @@ def _write_archive(path: Path, kind: str, root: str, members: dict[str, bytes],
                 info = zipfile.ZipInfo(f"{root}/{name}", date_time=max(stamp, (1980, 1, 1, 0, 0, 0)))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
-                out.writestr(info, data)
+                if isinstance(data, Path):
+                    with data.open("rb") as src, out.open(info, "w") as dst:
+                        shutil.copyfileobj(src, dst, 1 << 20)
+                else:
+                    out.writestr(info, data)
         return
     with tarfile.open(path, "w:gz") as out:
         for name, data in members.items():
             info = tarfile.TarInfo(f"{root}/{name}")
-            info.size = len(data)
+            info.size = data.stat().st_size if isinstance(data, Path) else len(data)
             info.mtime = int(when.timestamp())
             info.mode = 0o644
-            out.addfile(info, io.BytesIO(data))
+            if isinstance(data, Path):
+                with data.open("rb") as src:
+                    out.addfile(info, src)
+            else:
+                out.addfile(info, io.BytesIO(data))
