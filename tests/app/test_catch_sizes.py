@@ -1,6 +1,7 @@
-"""Issue 44 §3: a catch video cannot be told apart by its size. Every catch question MP4 is padded
-(a top-level ``free`` box) to a size among its condition's scored question videos, the same size
-again on a resumed build, and the padded files still play in Chromium."""
+"""Issue 44 §3: a catch video cannot be told apart by its size. Every catch question video is
+padded (an MP4's top-level ``free`` box, a WebM's trailing ``Void`` element) to a size among its
+condition's scored question videos of that format, the same size again on a resumed build, and
+the padded files still play in Chromium."""
 
 from __future__ import annotations
 
@@ -10,22 +11,24 @@ from pathlib import Path
 import pytest
 
 from tests.app.chromium import AUTOPLAY, launch, playwright_api
-from training.render.padding import FREE, mp4_boxes, pad_mp4, padding_target
+from training.render.padding import FREE, mp4_boxes, pad_mp4, pad_webm, padding_target, webm_segment
 from training.render.stimuli import build_stimulus_set
 
 SMALL = {"demos": 0, "trials": 6, "catch": 2, "n_agents": 4, "seed": 11, "size": 96,
          "seconds": 2.0, "fps": 10, "formats": ("mp4",), "workers": 1, "progress": False}
+BOTH = {**SMALL, "formats": ("mp4", "webm")}
 CONDITIONS = [{"name": f"scripted_pd-{level}", "algorithm": "scripted_pd", "n_agents": 4,
                "clutter": level, "seconds": 2.0} for level in ("none", "high")]
 
 
-def _sizes(root: Path) -> tuple[dict[str, list[int]], dict[str, list[tuple[str, int]]]]:
-    """Per condition: the scored question MP4s' sizes, and the catch ones' (name, size)."""
+def _sizes(root: Path, fmt: str = "mp4") -> tuple[dict[str, list[int]],
+                                                  dict[str, list[tuple[str, int]]]]:
+    """Per condition: the scored question videos' sizes, and the catch ones' (name, size)."""
     manifest = json.loads((root / "manifest.json").read_text())
     scored: dict[str, list[int]] = {}
     catch: dict[str, list[tuple[str, int]]] = {}
     for s in manifest["stimuli"]:
-        name = s["files"]["question"]["mp4"]
+        name = s["files"]["question"][fmt]
         size = (root / "media" / name).stat().st_size
         place = s.get("condition", s["algorithm"])
         if s["role"] == "trial":
@@ -38,22 +41,25 @@ def _sizes(root: Path) -> tuple[dict[str, list[int]], dict[str, list[tuple[str, 
 @pytest.fixture(scope="module")
 def factor_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("padded") / "set"
-    build_stimulus_set(root, ["scripted_pd"], conditions=CONDITIONS, **SMALL)
+    build_stimulus_set(root, ["scripted_pd"], conditions=CONDITIONS, **BOTH)
     return root
 
 
-def test_catch_sizes_fall_among_their_conditions_scored_sizes(factor_set: Path) -> None:
-    scored, catch = _sizes(factor_set)
+@pytest.mark.parametrize("fmt", ["mp4", "webm"])
+def test_catch_sizes_fall_among_their_conditions_scored_sizes(factor_set: Path, fmt: str) -> None:
+    scored, catch = _sizes(factor_set, fmt)
     assert set(catch) == set(scored) == {c["name"] for c in CONDITIONS}
     for place, files in catch.items():
         low, high = min(scored[place]), max(scored[place])
         for name, size in files:
             assert low <= size <= high, f"{place}: catch {name} is {size} B, scored {low}-{high} B"
-            boxes = mp4_boxes((factor_set / "media" / name).read_bytes())
-            assert boxes[-1][0] == FREE and size in scored[place]  # padded to a scored size
+            data = (factor_set / "media" / name).read_bytes()
+            padded = (mp4_boxes(data)[-1][0] == FREE if fmt == "mp4"
+                      else webm_segment(data)[3] is not None)
+            assert padded and size in scored[place]  # padded to a scored size
     # A resumed build keeps every file as it is: the padding is drawn from the seed.
     before = {p.name: p.read_bytes() for p in (factor_set / "media").iterdir()}
-    build_stimulus_set(factor_set, ["scripted_pd"], conditions=CONDITIONS, **SMALL)
+    build_stimulus_set(factor_set, ["scripted_pd"], conditions=CONDITIONS, **BOTH)
     assert {p.name: p.read_bytes() for p in (factor_set / "media").iterdir()} == before
 
 
@@ -81,13 +87,16 @@ def test_padding_refuses_what_is_not_an_mp4(tmp_path: Path) -> None:
     bad.write_bytes(b"\x1aE\xdf\xa3 not an mp4 at all")
     with pytest.raises(ValueError, match="MP4"):
         pad_mp4(bad, 1000)
+    bad.write_bytes(b"\x00\x00\x00\x18ftypisom not a webm")
+    with pytest.raises(ValueError, match="WebM"):
+        pad_webm(bad, 1000)
 
 
 @pytest.mark.browser
 @pytest.mark.slow
 def test_padded_catch_videos_play_in_chromium(factor_set: Path) -> None:
-    _, catch = _sizes(factor_set)
-    names = [name for files in catch.values() for name, _ in files]
+    names = [name for fmt in ("mp4", "webm") for files in _sizes(factor_set, fmt)[1].values()
+             for name, _ in files]
     page_file = factor_set / "media" / "play.html"
     page_file.write_text("<!doctype html><body>" + "".join(
         f'<video id="v{i}" src="{name}" muted playsinline preload="auto"></video>'

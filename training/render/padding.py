@@ -10,7 +10,9 @@ resumed build pads to the same size again and files stay byte-identical for a se
 
 A plain set mixes the same catch stimuli into every algorithm's trials: their target is drawn
 among the scored sizes that lie within every algorithm's range (all of them if those ranges do not
-overlap). WebM catch files are left as they are (the default study serves MP4 only).
+overlap). A WebM catch file gets an EBML ``Void`` element (ID 0xEC, which every Matroska reader
+skips) as the last child of its Segment, whose size is rewritten in place; the same replacement
+of a trailing one makes it idempotent.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FREE", "mp4_boxes", "pad_catch_videos", "pad_mp4", "padding_target"]
+__all__ = ["FREE", "mp4_boxes", "pad_catch_videos", "pad_mp4", "pad_webm", "padding_target",
+           "webm_segment"]
 
 FREE = b"free"
 _PAD_DOMAIN = 9  # beside the domains of training.render.stimulus_task
@@ -67,8 +70,77 @@ def pad_mp4(path: Path, size: int) -> int:
     return len(data)
 
 
+def _vint(data: bytes, at: int, keep_marker: bool) -> tuple[int, int]:
+    """(value, length) of the EBML variable-size integer at ``at`` (an element ID keeps its marker
+    bit; a size does not)."""
+    if at >= len(data) or data[at] == 0:
+        raise ValueError(f"not a WebM file (bad EBML number at byte {at})")
+    first, length, mask = data[at], 1, 0x80
+    while not first & mask:
+        mask >>= 1
+        length += 1
+    value = first if keep_marker else first & (mask - 1)
+    for byte in data[at + 1:at + length]:
+        value = (value << 8) | byte
+    return value, length
+
+
+VOID, SEGMENT, EBML = 0xEC, 0x18538067, 0x1A45DFA3
+
+
+def webm_segment(data: bytes) -> tuple[int, int, int, int | None]:
+    """(offset of the Segment's size field, its length, where the Segment's data starts, the
+    offset of a Void that ends it or None); a ValueError if ``data`` is not such a WebM file."""
+    ident, n = _vint(data, 0, True)
+    if ident != EBML:
+        raise ValueError("not a WebM file (it does not start with an EBML header)")
+    size, m = _vint(data, n, False)
+    at = n + m + size
+    ident, n = _vint(data, at, True)
+    if ident != SEGMENT:
+        raise ValueError("not a WebM file (no Segment after the EBML header)")
+    size_at = at + n
+    size, length = _vint(data, size_at, False)
+    start = size_at + length
+    if size != (1 << (7 * length)) - 1 and start + size != len(data):
+        raise ValueError("the WebM Segment does not end the file; it cannot be padded")
+    last, child = None, start
+    while child < len(data):
+        ident, n = _vint(data, child, True)
+        size, m = _vint(data, child + n, False)
+        last = child if ident == VOID else None
+        child += n + m + size
+    return size_at, length, start, last
+
+
+def pad_webm(path: Path, size: int) -> int:
+    """Pad the WebM at ``path`` to ``size`` bytes with a trailing Void element (replacing one that
+    ends it already); returns the new size (unchanged below 9 bytes of room)."""
+    data = path.read_bytes()
+    size_at, length, start, last = webm_segment(data)
+    if last is not None:
+        data = data[:last]
+    gap = size - len(data)
+    if gap >= 9:
+        data += bytes([VOID, 0x01]) + (gap - 9).to_bytes(7, "big") + bytes(gap - 9)
+    known = _vint(data, size_at, False)[0] != (1 << (7 * length)) - 1
+    if known:
+        content = len(data) - start
+        if content >= (1 << (7 * length)) - 1:
+            raise ValueError("the padded WebM Segment's size does not fit its size field")
+        data = (data[:size_at] + ((1 << (7 * length)) | content).to_bytes(length, "big")
+                + data[start:])
+    part = path.with_name(f".{path.name}.pad")
+    part.write_bytes(data)
+    part.replace(path)
+    return len(data)
+
+
 def _unpadded_size(path: Path) -> int:
     data = path.read_bytes()
+    if path.suffix == ".webm":
+        last = webm_segment(data)[3]
+        return last if last is not None else len(data)
     boxes = mp4_boxes(data)
     kind, offset, _ = boxes[-1]
     return offset if kind == FREE and len(boxes) > 1 else len(data)
@@ -93,27 +165,28 @@ def padding_target(current: int, groups: Sequence[Sequence[int]], seed: int, key
 
 
 def pad_catch_videos(media: Path, seed: int, stimuli: Iterable[dict]) -> dict[str, int]:
-    """Pad every catch question MP4 among the manifest entries ``stimuli`` (``files``, ``role``,
+    """Pad every catch question video among the manifest entries ``stimuli`` (``files``, ``role``,
     ``index`` and, in a set with factors, ``condition``; else ``algorithm``) to the sizes of the
-    scored question MP4s of its condition; returns file name -> size after."""
+    scored question videos of its condition and format; returns file name -> size after."""
     from training.render.stimulus_task import name_key
 
     entries = list(stimuli)
-    scored: dict[str, list[int]] = {}
-    for s in entries:
-        name = s.get("files", {}).get("question", {}).get("mp4")
-        if s["role"] == "trial" and name:
-            scored.setdefault(s.get("condition", s["algorithm"]), []).append(
-                (media / name).stat().st_size)
     done: dict[str, int] = {}
-    for s in entries:
-        name = s.get("files", {}).get("question", {}).get("mp4")
-        if s["role"] != "catch" or not name:
-            continue
-        place = s.get("condition")
-        groups = [scored.get(place, [])] if place is not None else list(scored.values())
-        path = media / name
-        target = padding_target(_unpadded_size(path), groups, seed,
-                                (name_key(place or "catch"), int(s["index"])))
-        done[name] = pad_mp4(path, target)
+    for fmt, pad in (("mp4", pad_mp4), ("webm", pad_webm)):
+        scored: dict[str, list[int]] = {}
+        for s in entries:
+            name = s.get("files", {}).get("question", {}).get(fmt)
+            if s["role"] == "trial" and name:
+                scored.setdefault(s.get("condition", s["algorithm"]), []).append(
+                    (media / name).stat().st_size)
+        for s in entries:
+            name = s.get("files", {}).get("question", {}).get(fmt)
+            if s["role"] != "catch" or not name:
+                continue
+            place = s.get("condition")
+            groups = [scored.get(place, [])] if place is not None else list(scored.values())
+            path = media / name
+            target = padding_target(_unpadded_size(path), groups, seed,
+                                    (name_key(place or "catch"), int(s["index"]), len(fmt)))
+            done[name] = pad(path, target)
     return done

@@ -267,7 +267,7 @@ def build_stimulus_set(out_dir: str | Path, algorithms: str | Sequence[str], dem
             if task.condition is not None:
                 entry["condition"] = task.condition
             stimuli.append(entry)
-        if catch and "mp4" in formats:
+        if catch:
             # Catch videos are about half the size of scored ones; see training.render.padding.
             pad_catch_videos(media, seed, stimuli)
         manifest = {
