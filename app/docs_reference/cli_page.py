@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Iterator
+from types import ModuleType
 
 from app.docs_reference.markdown import GENERATED, cell, code, table
 
@@ -98,9 +99,9 @@ def _section(path: str, help_text: str, parser: argparse.ArgumentParser, is_grou
     return "\n".join(out)
 
 
-def render() -> str:
-    from app import cli
-
+def render(cli: ModuleType) -> str:
+    """The page of the CLI module ``cli`` (``app.cli``: its TREE, Group and build_parser), passed in
+    because that module imports the command that writes this page."""
     root = cli.build_parser()
     out = [GENERATED, "# Command line\n",
            "Every command of `leaderid`, in the order of `leaderid --help`, with its usage line and "

@@ -4,6 +4,7 @@ declares the tree."""
 from __future__ import annotations
 
 import argparse
+import importlib
 from pathlib import Path
 
 
@@ -20,18 +21,22 @@ def reference_arguments(p: argparse.ArgumentParser) -> None:
 def reference(args: argparse.Namespace) -> int:
     from app.docs_reference.pages import stale_pages, write_all
 
+    # The CLI page documents the tree that registers this very command: the module is looked up
+    # at run time (it is loaded, it is running this handler) rather than imported, which would
+    # make app.cli and this module import each other.
+    cli = importlib.import_module("app.cli")
     root = Path(args.root)
     if not (root / "mkdocs.yml").is_file():
         raise ValueError(f"{root.resolve()} holds no mkdocs.yml: run this in the repository root or "
                          f"pass --root DIR")
     if args.check:
-        stale = stale_pages(root)
+        stale = stale_pages(root, cli)
         for page in stale:
             print(f"stale: {page} differs from what the code generates; run `leaderid docs reference`")
         if not stale:
             print("every generated reference page is up to date")
         return 1 if stale else 0
-    written = write_all(root)
+    written = write_all(root, cli)
     for path in written:
         print(f"wrote {path}")
     if not written:

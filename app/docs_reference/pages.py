@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 from app.docs_reference import (
     api_page,
@@ -20,7 +21,8 @@ __all__ = ["PAGES", "REFERENCE_DIR", "render_all", "stale_pages", "write_all"]
 
 REFERENCE_DIR = Path("docs") / "reference"
 
-# File name under docs/reference/ -> (title, what it lists, renderer); the index lists them in this order.
+# File name under docs/reference/ -> (title, what it lists, renderer); the index lists them in this
+# order. The CLI page's renderer is given the CLI module (see render_all); the others take nothing.
 PAGES: dict[str, tuple[str, str, Callable[[], str]]] = {
     "cli.md": ("Command line", "every `leaderid` command and flag", cli_page.render),
     "study-file.md": ("Study file", "every study-file key, its bounds and the error a bad value gets",
@@ -43,19 +45,22 @@ def _index() -> str:
     return "\n".join(lines) + "\n"
 
 
-def render_all() -> dict[str, str]:
-    """File name to text of every generated page (the index included); ends in one newline."""
+def render_all(cli: ModuleType) -> dict[str, str]:
+    """File name to text of every generated page (the index included), each ending in one newline.
+    ``cli`` is ``app.cli``, handed in by the caller: that module registers the command that calls
+    this, so importing it here would close an import circle."""
     out = {"index.md": _index()}
     for name, (_, _, render) in PAGES.items():
-        out[name] = render().rstrip("\n") + "\n"
+        text = render(cli) if render is cli_page.render else render()
+        out[name] = text.rstrip("\n") + "\n"
     return out
 
 
-def write_all(root: Path) -> list[Path]:
+def write_all(root: Path, cli: ModuleType) -> list[Path]:
     folder = root / REFERENCE_DIR
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, text in render_all().items():
+    for name, text in render_all(cli).items():
         path = folder / name
         if not path.is_file() or path.read_text(encoding="utf-8") != text:
             path.write_text(text, encoding="utf-8")
@@ -63,8 +68,8 @@ def write_all(root: Path) -> list[Path]:
     return written
 
 
-def stale_pages(root: Path) -> list[str]:
+def stale_pages(root: Path, cli: ModuleType) -> list[str]:
     """Pages (relative paths) missing or different from what the code generates."""
     folder = root / REFERENCE_DIR
-    return [str(REFERENCE_DIR / name) for name, text in render_all().items()
+    return [str(REFERENCE_DIR / name) for name, text in render_all(cli).items()
             if not (folder / name).is_file() or (folder / name).read_text(encoding="utf-8") != text]

@@ -11,7 +11,7 @@ from tests.docs.pages import ROOT
 
 
 def test_committed_reference_pages_are_what_the_code_generates():
-    stale = stale_pages(ROOT)
+    stale = stale_pages(ROOT, cli)
     assert stale == [], (f"stale generated pages: {', '.join(stale)}; run `leaderid docs reference` "
                          f"and commit them")
 
@@ -19,7 +19,7 @@ def test_committed_reference_pages_are_what_the_code_generates():
 def _copy(tmp_path: Path) -> Path:
     """A repository root in ``tmp_path`` whose reference pages are up to date."""
     shutil.copy(ROOT / "mkdocs.yml", tmp_path / "mkdocs.yml")
-    write_all(tmp_path)
+    write_all(tmp_path, cli)
     return tmp_path
 
 
@@ -49,7 +49,7 @@ def test_the_reference_covers_every_command_key_setting_and_column():
     from app.docs_reference.settings_page import setting_env_names
     from app.docs_reference.study_page import study_keys
 
-    pages = render_all()
+    pages = render_all(cli)
     for entry in cli.TREE:
         assert f"## `leaderid {entry.path}`" in pages["cli.md"], entry.path
     for key in study_keys():
