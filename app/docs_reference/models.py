@@ -103,8 +103,8 @@ def field_limits(field: FieldInfo) -> dict[str, Any]:
     return limits
 
 
-_WORDS = {"gt": "> {}", "ge": "≥ {}", "lt": "< {}", "le": "≤ {}", "min_length": "at least {} long",
-          "max_length": "at most {} long", "pattern": "matches `{}`"}
+_WORDS = {"gt": "> {}", "ge": "≥ {}", "lt": "< {}", "le": "≤ {}", "min_length": "at least {} characters",
+          "max_length": "at most {} characters", "pattern": "matches `{}`"}
 
 
 def bounds(field: FieldInfo) -> str:
@@ -113,7 +113,7 @@ def bounds(field: FieldInfo) -> str:
         item = name.startswith("item_")
         text = _WORDS[name.removeprefix("item_")].format(value)
         if name in ("min_length", "max_length") and list_item(unwrap(field.annotation)[0]) is not None:
-            text = text.replace(" long", " items")
+            text = text.replace(" characters", " items")
         words.append(("each " if item else "") + text)
     return ", ".join(words)
 
