@@ -156,6 +156,12 @@ PARTICIPANT_COLUMNS = [
            "paid_score."),
     Column("mean_score", "float", "points", "total_score / scored_answers."),
     Column("paid_score", "integer", "points", "The paid score: " + PAID_SCORE),
+    Column("bonus_paid", "float", "platform currency", "Bonuses paid to the participant, from the "
+           "bonus ledger (`leaderid prolific bonus` / `leaderid mturk bonus` with --pay): Prolific "
+           "pays in the study's currency, MTurk in dollars; 0 if none."),
+    Column("bonus_unpaid", "float", "platform currency", "Bonuses recorded in a batch that is not "
+           "paid yet (a run stopped between its steps, or a payment Prolific does not show yet; "
+           "the next --pay run finishes it, never pays it twice); 0 if none."),
     Column("mean_confidence", "float", "slider 0-100", "Mean confidence over scored answers."),
     Column("too_fast_answers", "integer", "answers", "Answers flagged too_fast (demo + scored)."),
     Column("blind_answers", "integer", "answers", "Scored answers given before the video could show "

@@ -127,7 +127,8 @@ def _condition_order(study: StudyContext, p: Participant, algorithms: dict[int, 
 
 
 def _participants_table(study: StudyContext, people: Sequence[Participant], per_person: PerPerson,
-                        pid: Callable[[str], str], now: datetime) -> tuple[Table, set[int]]:
+                        pid: Callable[[str], str], now: datetime,
+                        bonuses: dict[int, tuple[float, float]] | None = None) -> tuple[Table, set[int]]:
     """``participants.csv``, and the pks of the participants the catch-trial rule excludes."""
     questions = questionnaire_columns(study)
     participants = Table("participants.csv", PARTICIPANT_COLUMNS + questions)
@@ -165,6 +166,7 @@ def _participants_table(study: StudyContext, people: Sequence[Participant], per_
             correct / len(scored) if scored else None, total,
             total / len(scored) if scored else None,
             sum(a.score for a in answers if counts_for_pay(a.is_demo)),
+            *(bonuses or {}).get(p.id, (0.0, 0.0)),
             _mean([a.confidence for a in scored]),
             sum(a.too_fast for a in answers), len(blind), blind_correct, blind_p, bool(reasons),
             ";".join(reasons), len(caught), failed, bool(exclusion), exclusion,
@@ -208,7 +210,10 @@ def collect(session: Session, study: StudyContext, secret: str, now: datetime) -
     trials = _trials_table(study, rows, pid)
     people = session.scalars(select(Participant).where(Participant.study_id == study.id)
                              .order_by(Participant.id)).all()
-    participants, excluded = _participants_table(study, people, per_person, pid, now)
+    from app.researcher.ledger import bonus_sums
+
+    participants, excluded = _participants_table(study, people, per_person, pid, now,
+                                                 bonus_sums(session, study))
     by_condition, answers_in = _by_condition(study, people, per_person)
     # Without exclusions, and (studies with catch trials) with the rule's exclusions applied.
     n_catch = study.definition.catch_trials

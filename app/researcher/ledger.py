@@ -22,7 +22,7 @@ from app.storage.db import Database
 from app.storage.models import BonusBatch, BonusPayment, utcnow
 from app.study.store import StudyContext
 
-__all__ = ["CREATED", "PAID", "PAYING", "Owed", "cents", "discard_unsent", "dollars", "open_batches",
+__all__ = ["CREATED", "PAID", "PAYING", "Owed", "bonus_sums", "cents", "discard_unsent", "dollars", "open_batches",
            "owed_amount",
            "parse_rate", "record_batch", "recorded_recipients", "set_state", "totals"]
 
@@ -151,3 +151,16 @@ def discard_unsent(db: Database, batch_id: int) -> None:
         batch = session.get(BonusBatch, batch_id)
         if batch is not None and batch.state == CREATED and batch.external_id is None:
             session.delete(batch)
+
+
+def bonus_sums(session: Session, study: StudyContext) -> dict[int, tuple[float, float]]:
+    """Per participant pk: (bonuses paid, bonuses recorded but not paid), in currency units."""
+    rows = session.execute(
+        select(BonusPayment.participant_id, BonusPayment.paid_at.is_not(None),
+               func.sum(BonusPayment.amount_cents))
+        .where(BonusPayment.study_id == study.id, BonusPayment.participant_id.is_not(None))
+        .group_by(BonusPayment.participant_id, BonusPayment.paid_at.is_not(None))).all()
+    out: dict[int, list[float]] = defaultdict(lambda: [0.0, 0.0])
+    for pk, paid, total in rows:
+        out[int(pk)][0 if paid else 1] = int(total or 0) / 100
+    return {pk: (v[0], v[1]) for pk, v in out.items()}

@@ -258,6 +258,13 @@ def test_whole_study_review_approve_bonus_pay_twice(site: Env, fake: FakeProlifi
     code, out, _ = run(capsys, "bonus", "--per-point", "0.01", "--pay")
     assert code == 0 and "paid 0 new bonus(es)" in out
     assert fake.paid_to() == expected and len(fake.pay_calls) == 1 and len(batches(site)) == 1
+    # participants.csv says what was paid to whom (from the ledger, under the pseudonym).
+    with site.db.read() as session:
+        rows = {by_pk[r["participant_id"]]: r for r in collect(
+            session, site.study, "test-secret-key", utcnow()).participants.dicts()}
+    for s, c in expected.items():
+        assert (rows[pks[s]]["bonus_paid"], rows[pks[s]]["bonus_unpaid"]) == (c / 100, 0.0)
+    assert rows[pks[failed]]["bonus_paid"] == 0.0
     # The database itself refuses a second bonus of the round for someone (two runs racing).
     twice = [Owed(next(iter(expected)), None, None, Decimal("1.00"))]
     with pytest.raises(ValueError, match="at the same moment; nothing was paid"):
