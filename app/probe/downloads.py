@@ -2,12 +2,13 @@
 
 ``/researcher/studies/{slug}/probe/{participant_id}/{trial_index}.npz``: the participant by the
 pseudonym the exports use and the trial by its ``trial_index`` (the ``probe_record`` column of
-``trials.csv`` is this address). Researchers only (the router's sign-in dependency).
+``trials.csv`` is this address). ``/researcher/probe/stats``: this process's loop figures
+(``ProbeLoop.stats``). Researchers only (the router's sign-in dependency).
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Path
+from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.responses import FileResponse
 from sqlalchemy import select
 
@@ -23,6 +24,12 @@ __all__ = ["router"]
 
 router = APIRouter(prefix="/researcher", dependencies=[Depends(require_researcher)])
 PID = Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
+
+
+@router.get("/probe/stats")
+async def probe_stats(request: Request, min_runs: int = Query(0, ge=0, le=100_000)) -> dict:
+    """This server process's probe loop: step durations, late frames, its CPU time."""
+    return request.app.state.probe.stats(min_runs)
 
 
 @router.get("/studies/{slug}/probe/{participant_id}/{trial_index}.npz")

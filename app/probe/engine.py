@@ -39,8 +39,8 @@ class ProbeRun:
     order: np.ndarray          # (n,) internal index of each robot in ``labels`` order
     leader_label: int
     goal: np.ndarray           # (2,)
-    pos: torch.Tensor          # (n + 1, 2) internal order, probe last
-    vel: torch.Tensor
+    pos: np.ndarray            # (n + 1, 2) float32, internal order, probe last
+    vel: np.ndarray
     frames: np.ndarray         # (steps + 1, n + 1, 2) float32, internal order
     targets: np.ndarray        # (steps, 2) float32: the target each step was stepped with
     actions: np.ndarray        # (steps, n) int8, internal order
@@ -89,7 +89,8 @@ def new_run(token: str, algorithm: str, n_agents: int, seed: int, steps: int,
     frames[0] = pos.numpy()
     run = ProbeRun(token=token, algorithm=algorithm, n_agents=n_agents, seed=int(seed), steps=steps,
                    labels=sorted(labels_by_slot), order=perm[by_label], leader_label=leader_label,
-                   goal=goal.numpy().astype(np.float32), pos=pos.clone(), vel=torch.zeros_like(pos),
+                   goal=goal.numpy().astype(np.float32), pos=pos.numpy().copy(),
+                   vel=np.zeros_like(pos.numpy()),
                    frames=frames, targets=np.zeros((steps, 2), dtype=np.float32),
                    actions=np.zeros((steps, n_agents), dtype=np.int8))
     run.target = frames[0, -1].copy()
@@ -113,7 +114,7 @@ def replay_into(run: ProbeRun, targets: np.ndarray) -> None:
     run.frames[:k + 1] = frames.numpy()
     run.actions[:k] = actions.numpy()
     run.targets[:k] = targets
-    run.pos, run.vel = frames[-1].clone(), vel.clone()
+    run.pos, run.vel = frames[-1].numpy().copy(), vel.numpy().copy()
     run.step = k
     run.target = targets[-1].copy()
 
@@ -154,8 +155,8 @@ class ProbeEngine:
             by_size[run.n_agents].append(run)
         for n, group in by_size.items():
             params = LeaderFollowerConfig(n_agents=n).physics
-            pos = torch.stack([r.pos for r in group])
-            vel = torch.stack([r.vel for r in group])
+            pos = torch.from_numpy(np.stack([r.pos for r in group]))
+            vel = torch.from_numpy(np.stack([r.vel for r in group]))
             goal = torch.from_numpy(np.stack([r.goal for r in group]))
             targets = clamp_target(torch.from_numpy(np.stack([r.target for r in group])), params)
             obs = team_observation(pos, vel, goal)
@@ -167,13 +168,15 @@ class ProbeEngine:
                 index = torch.tensor(rows)
                 actions[index] = team_controller(algorithm).act(obs[index]).to(torch.int64)
             pos, vel = step_worlds(pos, vel, actions, targets, params)
-            pos_np, acts_np, targets_np = pos.numpy(), actions.numpy(), targets.numpy()
+            pos_np, vel_np = pos.numpy(), vel.numpy()  # fresh arrays: rows can be kept as they are
+            acts_np, targets_np = actions.numpy(), targets.numpy()
             for i, run in enumerate(group):
-                run.targets[run.step] = targets_np[i]
-                run.actions[run.step] = acts_np[i]
-                run.step += 1
-                run.frames[run.step] = pos_np[i]
-                run.pos, run.vel = pos[i].clone(), vel[i].clone()
-                if run.step >= run.steps:
+                k = run.step
+                run.targets[k] = targets_np[i]
+                run.actions[k] = acts_np[i]
+                run.frames[k + 1] = run.pos = pos_np[i]
+                run.vel = vel_np[i]
+                run.step = k + 1
+                if k + 1 >= run.steps:
                     run.state = ENDED
         return runs

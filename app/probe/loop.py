@@ -93,6 +93,7 @@ class ProbeLoop:
         self.connections: dict[str, Connection] = {}
         self.task: asyncio.Task | None = None
         self.tick_ms: deque[float] = deque(maxlen=100_000)   # engine step durations
+        self.tick_runs: deque[int] = deque(maxlen=100_000)   # runs stepped in each
         self.frame_delay_ms: deque[float] = deque(maxlen=1_000_000)  # step done -> frame sent
         self.ticks = 0
 
@@ -203,6 +204,7 @@ class ProbeLoop:
                 self.save(run)
             return
         self.tick_ms.append((time.perf_counter() - started) * 1000.0)
+        self.tick_runs.append(len(runs))
         self.ticks += 1
         stamp = time.monotonic()
         for run in runs:
@@ -213,12 +215,19 @@ class ProbeLoop:
                 conn.push(self.message(run, "ended" if run.state == ENDED else "frame"), stamp,
                           keep=run.state == ENDED)
 
-    def stats(self) -> dict[str, float | int]:
+    def stats(self, min_runs: int = 0) -> dict[str, float | int]:
+        """Step durations (over the ticks that stepped at least ``min_runs`` runs) and the share
+        of frames sent more than 150 ms after their step, for the operator and the benchmark."""
         ticks = np.asarray(self.tick_ms, dtype=np.float64)
+        ticks = ticks[np.asarray(self.tick_runs, dtype=np.int64) >= min_runs] if ticks.size else ticks
         late = np.asarray(self.frame_delay_ms, dtype=np.float64)
-        return {"ticks": self.ticks, "tick_p50_ms": float(np.percentile(ticks, 50)) if ticks.size else 0.0,
+        return {"ticks": int(ticks.size), "running": len(self.engine.running()),
+                "tick_p50_ms": float(np.percentile(ticks, 50)) if ticks.size else 0.0,
                 "tick_p99_ms": float(np.percentile(ticks, 99)) if ticks.size else 0.0,
-                "frames": int(late.size), "frames_late_share": float((late > 150.0).mean()) if late.size else 0.0}
+                "tick_max_ms": float(ticks.max()) if ticks.size else 0.0, "frames": int(late.size),
+                "frame_delay_p99_ms": float(np.percentile(late, 99)) if late.size else 0.0,
+                "frames_late_share": float((late > 150.0).mean()) if late.size else 0.0,
+                "process_cpu_s": time.process_time()}
 
     def late(self, seconds: float) -> None:
         self.frame_delay_ms.append(seconds * 1000.0)

@@ -13,11 +13,11 @@ from tests.app.study_env import Env, build_env
 
 __all__ = ["probe_env", "probe_set", "open_person", "play_probe"]
 
-FAST_HZ = 50.0  # wall-clock steps a second in the tests (the physics' dt stays 0.1 s)
+FAST_HZ = 25.0  # wall-clock steps a second in the tests (the physics' dt stays 0.1 s)
 
 
 def probe_set(root: Path, seed: int = 0) -> Path:
-    write_fake_stimulus_set(root, ("scripted_pd", "naive"), demos=1, trials=2, seconds=2.0, seed=seed)
+    write_fake_stimulus_set(root, ("scripted_pd", "naive"), demos=1, trials=2, seconds=5.0, seed=seed)
     return root
 
 

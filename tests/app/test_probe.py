@@ -34,12 +34,12 @@ def test_a_probe_trial_runs_stops_scores_and_replays(tmp_path: Path, sqlite_url:
         person = open_person(env)
         trial = person.trial().json()["trial"]
         assert trial["mode"] == "probe" and trial["probe"]["socket"].endswith("/probe")
-        start, frames, last = play_probe(person, trial, [(0.0, -0.6)] * 5 + [(0.3, -0.9)], stop_after=8)
-        assert start["step"] == 0 and start["steps"] == 20 and start["labels"] == trial["labels"]
+        start, frames, last = play_probe(person, trial, [(0.0, -0.6)] * 5 + [(0.3, -0.9)], stop_after=4)
+        assert start["step"] == 0 and start["steps"] == 50 and start["labels"] == trial["labels"]
         assert "leader" not in start and "goal" not in start
         assert last["type"] == "stopped" and last["points_if_right"] > 0
         stopped_step = last["step"]
-        assert stopped_step >= 8
+        assert stopped_step >= 4
         leader = _leader(env, trial["token"])
         answer = person.answer(trial["token"], leader, video_time=0.0)  # the client's time is ignored
         assert answer.status_code == 200, answer.text

@@ -51,6 +51,9 @@ def test_trials_csv_has_the_probe_columns_and_the_record_downloads(tmp_path: Pat
             assert data["targets"].shape == (last["step"], 2)
             assert int(data["leader_label"]) == row["true_leader"]
         assert researcher.get(url.replace(".npz", "9.npz")).status_code == 404
+        stats = researcher.get("/researcher/probe/stats").json()
+        assert stats["ticks"] >= last["step"] and stats["frames"] >= 1
+        assert person.client.get("/researcher/probe/stats", follow_redirects=False).status_code != 200
 
 
 def test_mode_as_a_factor_crosses_watch_and_probe(tmp_path: Path, sqlite_url: str, stimuli: Path) -> None:
