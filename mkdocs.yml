@@ -53,6 +53,7 @@ nav:
       - how-to/deploy.md
       - how-to/prolific.md
       - how-to/backup.md
+      - how-to/own-controller.md
   - Reference:
       - reference/index.md
       - reference/cli.md

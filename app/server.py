@@ -83,6 +83,10 @@ def prepare(settings: Settings, study_files: list[Path] | None = None,
     if len(set(names)) != len(names):
         raise ValueError(f"two study files use the same name: {', '.join(names)}")
     for definition in definitions:
+        if definition.controllers:  # your own controllers: checked before anything is built
+            from app.study.artifacts import check_team_controllers
+
+            check_team_controllers(tuple(definition.controllers))
         stimuli = ensure_stimuli(definition, settings, progress)
         with db.write() as session:
             context = StudyContext.from_row(sync_study(session, definition, stimuli, settings.data_dir))

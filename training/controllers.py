@@ -1,7 +1,11 @@
 """Controllers by name or checkpoint path: the one place that knows which controllers exist.
 
-``load_controller("scripted_pd")``, ``load_controller("naive")`` (the bundled checkpoint) or
-``load_controller("runs/x/checkpoint.pt")``. An unknown name gives an error naming the available ones.
+``load_controller("scripted_pd")``, ``load_controller("naive")`` (the bundled checkpoint),
+``load_controller("runs/x/checkpoint.pt")``, or a researcher's own controller from outside the
+package: ``load_controller("my_team.policy:controller")``, the name of a ``leaderid.controllers``
+entry point, or a condition's short name registered for either (``training.controller_refs``);
+those are checked when loaded (``training.custom_controllers``). An unknown name gives an error
+naming the available ones.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from sim.rollout import Controller, RandomController
+from training import controller_refs as refs
 
 __all__ = ["BUNDLED_DIR", "available_controllers", "load_controller", "register_controller"]
 
@@ -73,13 +78,15 @@ _BUNDLED_FILES = {"naive": "naive.pt", "ours": "ours.pt", "cotrained": "cotraine
 
 
 def available_controllers() -> list[str]:
-    """Names that load right now (bundled artifacts that are missing are left out)."""
+    """Names that load right now (bundled artifacts that are missing are left out), then the
+    installed ``leaderid.controllers`` entry points and the registered condition names."""
     names = []
     for name in _LOADERS:
         file = _BUNDLED_FILES.get(name)
         if file is None or (BUNDLED_DIR / file).is_file():
             names.append(name)
-    return names
+    extra = refs.entry_point_names() + sorted(refs.aliases())
+    return names + [n for n in dict.fromkeys(extra) if n not in names]
 
 
 def load_checkpoint_controller(path: Path, name: str | None = None) -> Controller:
@@ -88,8 +95,32 @@ def load_checkpoint_controller(path: Path, name: str | None = None) -> Controlle
     return PolicyController.from_checkpoint(path, name=name)
 
 
+def _load_reference(reference: str, name: str) -> Controller | None:
+    """A ``module:attribute`` or entry-point controller, checked; None for anything else."""
+    from training.custom_controllers import load_custom
+
+    if refs.is_module_reference(reference):
+        return load_custom(reference, name)
+    found = refs.entry_point(reference)
+    if found is not None:
+        return load_custom(found.value, name)
+    return None
+
+
 def load_controller(name_or_path: str) -> Controller:
-    """A controller by bundled name or by path to a checkpoint (``.pt``) or genome (``.json``)."""
+    """A controller by bundled name, by path to a checkpoint (``.pt``) or genome (``.json``), by
+    ``module:attribute``, by entry-point name, or by a condition name registered for one of them."""
+    reference = refs.resolve_alias(name_or_path)
+    if reference is not None:
+        if name_or_path in _LOADERS:
+            raise ValueError(f"controller name {name_or_path!r} is bundled with leaderid, but a "
+                             f"study gives it to {reference!r}; give that one another name")
+        name, name_or_path = name_or_path, reference
+    else:
+        name = name_or_path
+    custom = _load_reference(name_or_path, name) if name_or_path not in _LOADERS else None
+    if custom is not None:
+        return custom
     if name_or_path in _LOADERS:
         if name_or_path not in available_controllers():
             raise ValueError(
@@ -104,5 +135,6 @@ def load_controller(name_or_path: str) -> Controller:
             from training.zheng.flocking import load_genome_controller
 
             return load_genome_controller(path)
-        return load_checkpoint_controller(path)
-    raise ValueError(f"unknown controller {name_or_path!r}; available: {', '.join(available_controllers())} or a checkpoint path")
+        return load_checkpoint_controller(path, name=name if name != name_or_path else None)
+    raise ValueError(f"unknown controller {name_or_path!r}; available: {', '.join(available_controllers())}, "
+                     f"a checkpoint path, or module:attribute of your own controller")

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ADVERSARY", "RolledEpisode", "bundled_metrics_file", "reroll_episode",
-           "scalable_lstm_probabilities", "team_controller"]
+__all__ = ["ADVERSARY", "RolledEpisode", "bundled_metrics_file", "check_team_controllers",
+           "reroll_episode", "scalable_lstm_probabilities", "team_controller"]
 
 ADVERSARY = "scalable_lstm"
 
@@ -51,6 +51,13 @@ def _controller(algorithm: str) -> Any:
     from training.controllers import load_controller
 
     return load_controller(algorithm)
+
+
+def check_team_controllers(names: tuple[str, ...]) -> None:
+    """Load (and so check: ``training.custom_controllers``) a study's own controllers, so that a
+    wrong one stops the start with its reason instead of failing a participant's trial later."""
+    for name in names:
+        _controller(name)
 
 
 def team_controller(algorithm: str) -> Any:

@@ -32,6 +32,7 @@ from app.study.conditions import (
     TrialMode,
     condition_name,
 )
+from app.study.controllers import check_references, normalise_conditions, register_controllers
 from app.study.parts import (
     Assignment,
     Completion,
@@ -56,6 +57,12 @@ class StudyDefinition(StrictModel):
     conditions: Literal["auto"] | tuple[str, ...] = Field(
         "auto", description="The algorithms (controllers) shown, a list of names; \"auto\": those "
         "of the authors' study (scripted_pd, zheng, naive, ours) that are bundled.")
+    controllers: dict[str, str] = Field(
+        default_factory=dict, description="Your own controllers: condition name = \"module:"
+        "attribute\" (or a leaderid.controllers entry point, or a checkpoint path). A condition "
+        "can also be given as { name = \"my-team\", controller = \"...\" } or as the reference "
+        "itself (it is then named by a slug and a short hash); the study's record keeps the full "
+        "reference (app.study.controllers).")
     demos: int = Field(3, ge=0, le=20, description="Practice videos before the scored ones (not "
                        "scored into totals).")
     trials: int = Field(50, ge=1, le=500, description="Scored videos per participant (between "
@@ -97,6 +104,16 @@ class StudyDefinition(StrictModel):
     questionnaire: tuple[Question, ...] = Field(min_length=1, description="The end questionnaire "
                                                 "(at least one question).")
     completion: Completion = Completion()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _own_controllers(cls, data: Any) -> Any:
+        return normalise_conditions(data)
+
+    @model_validator(mode="after")
+    def _register_controllers(self) -> StudyDefinition:
+        register_controllers(self.conditions, self.controllers)
+        return self
 
     @field_validator("conditions")
     @classmethod
@@ -276,6 +293,10 @@ def load_study_definition(path: str | Path) -> StudyDefinition:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in err['loc']) or 'file'}: {err['msg']}" for err in exc.errors())
         raise ValueError(f"{path}: {problems}") from None
+    try:
+        check_references(definition.controllers)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
     if definition.stimuli is not None and not definition.stimuli.is_absolute():
         definition = definition.model_copy(update={"stimuli": (path.parent / definition.stimuli)})
     return definition
