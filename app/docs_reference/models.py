@@ -65,6 +65,8 @@ def type_words(annotation: Any) -> str:
     elif literal_values(base):
         kinds = {_NAMES.get(type(v), type(v).__name__) for v in literal_values(base)}
         words = " or ".join(sorted(kinds))
+    elif typing.get_origin(base) is dict or base is dict:
+        words = "table (name = value)"
     elif (item := list_item(base)) is not None:
         words = ("list of " + ("tables" if is_model(unwrap(item)[0]) else type_words(item)))
     else:

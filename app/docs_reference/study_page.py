@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import tempfile
 import tomllib
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ from pydantic_core import PydanticUndefined
 from app.docs_reference import models as m
 from app.docs_reference.markdown import GENERATED, cell, code, table
 
-__all__ = ["RULES", "load_error", "render", "sections", "study_keys"]
+__all__ = ["RULES", "free_tables", "load_error", "render", "sections", "study_keys"]
 
 # Combinations of keys that break a rule between keys (the model's validators); the page shows
 # what each gets. A rule that stops refusing its case fails the generation, so the list is kept true.
@@ -86,6 +87,15 @@ def study_keys() -> set[str]:
         keys.update(prefix + name for name in model.model_fields
                     if not (not prefix and m.is_model(m.unwrap(model.model_fields[name].annotation)[0])))
     return keys
+
+
+def free_tables() -> set[str]:
+    """Top-level keys that are tables of the file's own names (``[controllers]``): their keys are
+    the study's, not the definition's."""
+    from app.study.definition import StudyDefinition
+
+    return {name for name, field in StudyDefinition.model_fields.items()
+            if typing.get_origin(m.unwrap(field.annotation)[0]) is dict}
 
 
 def _set(data: dict[str, Any], dotted: str, value: Any) -> None:

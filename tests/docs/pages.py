@@ -8,9 +8,10 @@ The conventions a page follows (and these helpers enforce):
 - Inline code that starts with ``leaderid `` is a command as well and is checked the same way.
   A word in capitals (``COMMAND``, ``FILE``) is a placeholder: the check of the path stops there.
 - A fenced ``toml`` block is (part of) a study file: every key in it must be a study-file key, and
-  the block, laid over the bundled default study, must load. A TOML block that is another file
-  says so with a title, e.g. ```` ```toml title="sweep.toml" ````; only titles that contain
-  ``study`` are checked then.
+  the block, laid over the bundled default study, must load (a block that names controllers of
+  the reader's own, which cannot load here, is checked for its keys only). A TOML block that is
+  another file says so with its title: ```` ```toml title="pyproject.toml" ```` or a sweep file
+  (a title with ``sweep`` in it).
 """
 
 from __future__ import annotations

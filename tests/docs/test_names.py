@@ -14,7 +14,7 @@ from typing import Any
 
 from app import cli
 from app.docs_reference.cli_page import command_options, find_parser
-from app.docs_reference.study_page import base_study, load_error, study_keys
+from app.docs_reference.study_page import base_study, free_tables, load_error, study_keys
 from tests.docs.pages import (
     SHELL,
     Block,
@@ -26,6 +26,7 @@ from tests.docs.pages import (
 )
 
 PARSER = cli.build_parser()
+FREE = free_tables()  # [controllers]: its keys are names the study file chooses
 _PLACEHOLDER = re.compile(r"^[A-Z][A-Z0-9_.:/-]*$|^<.*>$|^\.\.\.$|^…$")
 
 
@@ -104,11 +105,27 @@ def test_every_named_command_and_flag_exists():
     assert problems == [], "\n".join(problems)
 
 
+# TOML blocks that are other files than a study file, by their title.
+NOT_STUDY = re.compile(r"^pyproject\.toml$|sweep")
+
+
 def _checked_toml(block: Block) -> bool:
     if block.language != "toml":
         return False
     title = re.search(r'title="([^"]*)"', block.info)
-    return title is None or "study" in title.group(1)
+    return title is None or not NOT_STUDY.search(title.group(1))
+
+
+def _own_controllers(snippet: dict[str, Any]) -> bool:
+    """Whether the snippet names controllers of the reader's own (a package they install, a
+    checkpoint they train): those cannot load here, so only its keys are checked."""
+    from training.controllers import available_controllers
+
+    conditions = snippet.get("conditions", [])
+    named = conditions if isinstance(conditions, list) else []
+    bundled = set(available_controllers())
+    return bool(snippet.get("controllers")) or any(
+        not isinstance(c, str) or c not in bundled for c in named)
 
 
 def _keys(data: dict[str, Any], prefix: str = "") -> set[str]:
@@ -116,7 +133,7 @@ def _keys(data: dict[str, Any], prefix: str = "") -> set[str]:
     for key, value in data.items():
         dotted = prefix + key
         keys.add(dotted)
-        if isinstance(value, dict):
+        if isinstance(value, dict) and dotted not in FREE:
             keys |= _keys(value, dotted + ".")
         elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
             for item in value:
@@ -150,6 +167,8 @@ def toml_problem(text: str) -> str | None:
     unknown = sorted(_keys(snippet) - study_keys())
     if unknown:
         return f"not study-file keys: {', '.join(unknown)}"
+    if _own_controllers(snippet):
+        return None
     return load_error(overlay(base_study(), snippet))
 
 
@@ -158,6 +177,8 @@ def test_the_study_check_can_fail():
     assert toml_problem('design = "within"\ntrials_per_block = 12\nconditions = ["naive", "ours"]') is None
     assert "video.colour" in toml_problem('[video]\ncolour = "red"')
     assert "n_agents" in toml_problem("n_agents = 1")
+    assert toml_problem('conditions = ["scripted_pd", "my_team.policy:controller"]') is None
+    assert "colour" in toml_problem('conditions = ["my_team.policy:controller"]\ncolour = 1')
 
 
 def test_every_study_snippet_is_a_valid_study():

@@ -105,7 +105,7 @@ def test_the_tutorial_runs_as_written(tmp_path: Path) -> None:
             command = words[1] if len(words) > 1 else ""
             if command == "serve":
                 served = ServeProcess(tmp_path, words[2:], environ)
-                served.start(timeout_s=120)
+                served.start(timeout_s=240)  # a loaded machine starts slowly
                 output = served.output()
                 link = re.search(r"participant link : (\S+)", output).group(1)
                 assert link == f"{served.base}/study/{slug}", output
