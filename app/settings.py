@@ -103,10 +103,15 @@ class Settings(BaseSettings):
     # download_concurrency at a time (one more gets 503 and Retry-After).
     monitor_refresh_s: float = Field(default=5.0, ge=0)
     monitor_max_age_s: float = Field(default=600.0, ge=0)
-    export_max_age_s: float = Field(default=30.0, ge=0)
+    export_max_age_s: float = Field(default=120.0, ge=0)
     download_concurrency: int = Field(default=2, ge=1)
-    # Niceness the monitor's worker process adds to the server's (0-19): the participants first.
-    monitor_worker_nice: int = Field(default=10, ge=0, le=19)
+    # Niceness the monitor's worker process adds to the server's (0-19): the participants first
+    # (at 19 it gets the CPU only while the server leaves it: measured in docs/benchmarks.md).
+    monitor_worker_nice: int = Field(default=19, ge=0, le=19)
+    # Where snapshots are built: "process" (a worker process of its own); "thread" builds them on
+    # a thread of the server process, kept to compare with (benchmarks/bench_monitor.py --worker
+    # thread): the statistics then hold the GIL that the participants' answers need.
+    monitor_worker: Literal["process", "thread"] = "process"
 
     @field_validator("study_files", "turk_submit_hosts", mode="before")
     @classmethod

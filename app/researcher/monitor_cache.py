@@ -43,7 +43,8 @@ class Busy(Exception):
 
 class MonitorCache:
     def __init__(self, database_url: str, secret: str, folder: Path, *, refresh_s: float,
-                 max_age_s: float, export_max_age_s: float, downloads: int, nice: int = 10) -> None:
+                 max_age_s: float, export_max_age_s: float, downloads: int, nice: int = 19,
+                 in_thread: bool = False) -> None:
         self.database_url = database_url
         self.secret = secret
         self.folder = folder
@@ -51,16 +52,20 @@ class MonitorCache:
         self.max_age_s = max_age_s
         self.export_max_age_s = export_max_age_s
         self.nice = nice
-        self._pool: cf.ProcessPoolExecutor | None = None
+        self.in_thread = in_thread
+        self._pool: cf.Executor | None = None
         self._lock = threading.Lock()
         self._latest: dict[str, MonitorSnapshot] = {}
         self._running: dict[str, tuple[datetime, cf.Future]] = {}
         self._serial = 0
         self._downloads = threading.BoundedSemaphore(max(downloads, 1))
         self.refreshes = 0  # snapshots built by this process (the tests and the benchmark read it)
+        self.power: dict[tuple, object] = {}  # the power planning per (snapshot, form), see study_pages
 
     # ------------------------------------------------------------------ the worker process
-    def _executor(self) -> cf.ProcessPoolExecutor:
+    def _executor(self) -> cf.Executor:
+        if self._pool is None and self.in_thread:
+            self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="monitor")
         if self._pool is None:
             # spawn: a fork of a threaded server with open database connections is unsafe.
             self._pool = cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),

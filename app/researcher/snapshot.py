@@ -54,6 +54,8 @@ class MonitorSnapshot:
     accuracies: dict[bool, dict[str, list[float]]] = field(default_factory=dict)
     participants_html: str = ""
     n_participants: int = 0
+    # The power planning of the form's defaults (the page without a query), made by the worker.
+    power_default: Any = None
 
     def summary_for(self, sample: str, exclusions: str = "none") -> list[ConditionSummary]:
         return [s for s in self.summaries if s.sample == sample and s.exclusions == exclusions]
@@ -84,7 +86,7 @@ class MonitorSnapshot:
         return max((now - self.created_at).total_seconds(), 0.0)
 
 
-def worker_init(nice: int = 10) -> None:
+def worker_init(nice: int = 19) -> None:
     """The worker yields the CPU to the server process (which answers the participants)."""
     if nice:
         with contextlib.suppress(OSError):
@@ -155,7 +157,7 @@ def _write_files(export: Any, folder: Path) -> dict[str, str]:
 
 def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> MonitorSnapshot:
     """Read the study, compute everything, write the files; the monitor's figures."""
-    from app.researcher.power_planning import accuracies_by_condition
+    from app.researcher.power_planning import accuracies_by_condition, monitor_power
     from app.storage.models import utcnow
 
     started = time.perf_counter()
@@ -173,7 +175,8 @@ def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> Mo
         summaries=export.summaries, has_exclusions=export.has_exclusions, catch_rows=catch,
         contrasts=export.contrasts,
         accuracies={flag: accuracies_by_condition(export, flag) for flag in (False, True)},
-        participants_html=_participants_html(monitor), n_participants=len(monitor.participants))
+        participants_html=_participants_html(monitor), n_participants=len(monitor.participants),
+        power_default=monitor_power(export, None, None, None))
 
 
 def human_vs_ai_bytes(database_url: str, secret: str, slug: str, name: str) -> tuple[bytes, str]:

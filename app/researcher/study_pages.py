@@ -16,13 +16,14 @@ from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
 from app.errors import Conflict, NotFound, Unauthenticated
 from app.researcher.landing import signed_in
 from app.researcher.monitor import STATUSES
 from app.researcher.monitor_cache import Busy
-from app.researcher.power_planning import ALPHA, POWER, monitor_power
+from app.researcher.power_planning import ALPHA, POWER, PowerView, monitor_power
 from app.researcher.progress import progress_lines
 from app.researcher.snapshot import MonitorSnapshot
 from app.study.store import StudyContext
@@ -76,8 +77,26 @@ class _Figures:
 
 async def _snapshot(site: Site, slug: str, max_age_s: float | None = None
                     ) -> tuple[StudyContext, MonitorSnapshot]:
-    study = await site.read(lambda session: site.study(session, slug))
+    # The study's context is cached after its first read: a view needs no database read here.
+    study = site.registry.peek(slug) or await site.read(lambda session: site.study(session, slug))
     return study, await site.monitor.snapshot(slug, max_age_s)
+
+
+async def _power(site: Site, study: StudyContext, snapshot: MonitorSnapshot, a: str | None,
+                 b: str | None, difference: str | None) -> PowerView:
+    """The power planning of the snapshot for the form's fields: the defaults' came with the
+    snapshot; other forms are computed once per snapshot, on a thread (scipy's integration takes
+    tens of milliseconds under the GIL)."""
+    if a is None and b is None and difference is None and snapshot.power_default is not None:
+        return snapshot.power_default
+    key = (snapshot.folder, a, b, difference)
+    found = site.monitor.power.get(key)
+    if found is None:
+        found = await run_in_threadpool(monitor_power, _Figures(study, snapshot), a, b, difference)
+        if len(site.monitor.power) > 64:
+            site.monitor.power.clear()
+        site.monitor.power[key] = found
+    return found
 
 
 async def _recruitment(site: Site, slug: str) -> list:
@@ -92,7 +111,7 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
                      b: str | None = POWER_B, difference: str | None = DIFFERENCE,
                      site: Site = Depends(get_site)) -> Response:
     study, snapshot = await _snapshot(site, slug)
-    power = monitor_power(_Figures(study, snapshot), a, b, difference)
+    power = await _power(site, study, snapshot, a, b, difference)
     base = _base_url(site, request)
     code = study.definition.completion.prolific_code
     links = {
@@ -130,7 +149,7 @@ async def power_json(slug: str, a: str | None = POWER_A, b: str | None = POWER_B
     """The monitor's power planning as JSON: 200 with ``plan`` (or ``plan: null`` and a
     ``message`` while the data cannot give one), 422 ``{"detail": ...}`` for bad input."""
     study, snapshot = await _snapshot(site, slug)
-    power = monitor_power(_Figures(study, snapshot), a, b, difference)
+    power = await _power(site, study, snapshot, a, b, difference)
     if power.bad_input:
         return JSONResponse({"detail": power.message}, status_code=422)
     return JSONResponse(power.as_json())

@@ -78,7 +78,8 @@ class Site:
                                          max_age_s=settings.monitor_max_age_s,
                                          export_max_age_s=settings.export_max_age_s,
                                          downloads=settings.download_concurrency,
-                                         nice=settings.monitor_worker_nice))
+                                         nice=settings.monitor_worker_nice,
+                                         in_thread=settings.monitor_worker == "thread"))
 
     @staticmethod
     def now() -> datetime:
