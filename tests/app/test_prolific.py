@@ -284,6 +284,9 @@ def test_whole_study_review_approve_bonus_pay_twice(site: Env, fake: FakeProlifi
     message = "Your answers failed the attention checks of this study, " * 3
     assert run(capsys, "review", "--reject-failed-checks", "--message", message)[0] == 0
     assert fake.submissions[failed]["status"] == "REJECTED"
+    with site.db.read() as session:
+        assert session.scalar(select(WorkerIdentity.platform_status).where(
+            WorkerIdentity.prolific_session_id == failed)) == "REJECTED"
 
 
 class Crash(BaseException):

@@ -160,8 +160,13 @@ def review(args: argparse.Namespace) -> int:
             print(f"{len(failed)} submission(s) may be rejected (FAILED_CHECK); nothing is rejected "
                   f"unless you pass --reject-failed-checks --message TEXT")
         if args.reject_failed_checks:
+            from app.researcher.reconcile import record_statuses
+            from app.storage.models import utcnow
+
             for r in failed:
                 api.reject(r.recipient, message, "FAILED_CHECK")
+                with db.write() as session:  # what Prolific now says of it, for the monitor
+                    record_statuses(session, study, [_as(r, "REJECTED")], utcnow())
                 print(f"  rejected {r.recipient} (FAILED_CHECK)")
     return 0
 
