@@ -30,7 +30,6 @@ from app.researcher.ledger import (
     PAID,
     PAYING,
     Owed,
-    cents,
     discard_unsent,
     dollars,
     open_batches,
@@ -145,6 +144,3 @@ def run_bonuses(api: ProlificAPI, db: Database, study: StudyContext, prolific_id
         run.paid_batch = batch_id
     return run
 
-
-def owed_total_cents(owed: list[Owed]) -> int:
-    return sum(cents(o.amount) for o in owed)
