@@ -79,3 +79,4 @@ nav:
       - results/table1.md
       - results/timings.md
       - results/benchmarks.md
+      - results/probe.md
