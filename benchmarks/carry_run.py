@@ -83,16 +83,12 @@ def restore(src: Path, run: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="verb", required=True)
-    s = sub.add_parser("save", help="copy a run folder's resumable part into a committable folder")
-    s.add_argument("run", type=Path)
-    s.add_argument("dest", type=Path)
-    r = sub.add_parser("restore", help="put a carried run back as a run folder")
-    r.add_argument("src", type=Path)
-    r.add_argument("run", type=Path)
+    p.add_argument("verb", choices=("save", "restore"),
+                   help="save: a run folder's resumable part into a committable folder; restore: back as a run folder")
+    p.add_argument("source", type=Path, help="save: the run folder; restore: the carried folder")
+    p.add_argument("dest", type=Path, help="save: the carried folder; restore: the new run folder")
     args = p.parse_args(argv)
-    return save(args.run, args.dest) if args.verb == "save" else restore(args.src, args.run)
-
+    return save(args.source, args.dest) if args.verb == "save" else restore(args.source, args.dest)
 
 if __name__ == "__main__":
     sys.exit(main())
