@@ -30,6 +30,8 @@ AUTO_CONDITIONS = ("scripted_pd", "zheng", "naive", "ours")
 # A participant's browser is idle for several seconds between requests (watching, choosing); with
 # uvicorn's 5-s default the server would close connections just as the next request goes out.
 KEEP_ALIVE_S = 75
+# Seconds a worker process of ``--workers N`` may take to answer uvicorn's health check.
+WORKER_HEALTHCHECK_S = 60
 
 
 def default_algorithms() -> list[str]:
@@ -235,5 +237,19 @@ def serve(settings: Settings, host: str, port: int, study_files: list[Path] | No
     if settings.database_url:
         os.environ["DATABASE_URL"] = settings.database_url
     uvicorn.run("app.web.main:create_app", factory=True, host=host, port=port, workers=workers,
-                log_level="warning", proxy_headers=True, timeout_keep_alive=KEEP_ALIVE_S)
+                log_level="warning", proxy_headers=True, timeout_keep_alive=KEEP_ALIVE_S,
+                **_worker_healthcheck(uvicorn))
     return 0
+
+
+def _worker_healthcheck(uvicorn) -> dict[str, int]:  # noqa: ANN001
+    """uvicorn kills a worker that does not answer its health check within 5 s and starts
+    another. A worker still importing the app (torch among it) on a busy machine can miss that,
+    and so can each one started in its place: the site never answers, and nothing says why (the
+    restarts are logged below the warning level). Give the workers longer, where uvicorn (0.37
+    and later) lets us."""
+    import inspect
+
+    if "timeout_worker_healthcheck" in inspect.signature(uvicorn.Config).parameters:
+        return {"timeout_worker_healthcheck": WORKER_HEALTHCHECK_S}
+    return {}

@@ -52,7 +52,8 @@ from tests.app.needs import (
 from tests.app.scratch_db import create_database, drop_database
 from tests.app.study_env import write_study_file
 
-pytestmark = [pytest.mark.slow, pytest.mark.browser, pytest.mark.postgres, pytest.mark.timeout(600)]
+# Generous limits: on a shared, loaded machine the two worker processes take minutes to import.
+pytestmark = [pytest.mark.slow, pytest.mark.browser, pytest.mark.postgres, pytest.mark.timeout(900)]
 
 ROOT = Path(__file__).resolve().parents[2]
 ENTRY_LIMIT = 30  # the default: the template does not change it
@@ -95,7 +96,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory, fake_set: Path) -> Iterator[
         process_env = {"PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(folder),
                        "PYTHONPATH": str(ROOT), **env}
         served = ServeProcess(folder, service_command(app_port), process_env, port=app_port)
-        served.start(timeout_s=180)
+        served.start(timeout_s=600)
         caddy.start()
         yield SimpleNamespace(folder=folder, caddy=caddy, served=served, env=process_env,
                               db=Database(database_url), database_url=database_url,
@@ -115,6 +116,16 @@ def test_a_whole_mturk_session_in_a_cross_site_frame_through_the_proxy(stack) ->
     # Another origin: workersandbox.mturk.com (port 443) is Caddy's second site here.
     rules = f"--host-resolver-rules=MAP {MTURK_HOST}:443 127.0.0.1:{stack.caddy.mturk_port}"
     with sync_api.sync_playwright() as pw:
+        # Without the NSS database that trusts Caddy's root, Chromium refuses the site: the
+        # session below is verified against that root, not let through.
+        stranger = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                      env={"HOME": str(stack.folder / "empty-home"), "PATH": "/usr/bin:/bin"},
+                                      args=["--no-sandbox", "--disable-gpu"])
+        try:
+            with pytest.raises(sync_api.Error, match="ERR_CERT_AUTHORITY_INVALID"):
+                stranger.new_page().goto(f"{stack.caddy.base}/static/style.css")
+        finally:
+            stranger.close()
         browser = pw.chromium.launch(
             executable_path=CHROMIUM, headless=True,
             env={"HOME": str(stack.home), "PATH": "/usr/bin:/bin"},
@@ -122,7 +133,7 @@ def test_a_whole_mturk_session_in_a_cross_site_frame_through_the_proxy(stack) ->
         try:
             context = browser.new_context(viewport={"width": 1100, "height": 1000})
             page = context.new_page()
-            page.set_default_timeout(20_000)
+            page.set_default_timeout(60_000)
             errors: list[str] = []
             page.on("pageerror", lambda exc: errors.append(str(exc)))
             submitted: list[str] = []
@@ -212,7 +223,7 @@ def test_two_source_addresses_are_counted_apart_and_a_forged_header_is_not_belie
 
 def test_doctor_passes_on_the_stack(stack) -> None:  # noqa: ANN001
     result = subprocess.run([*python_command(), "doctor", "--workers", "2"], cwd=stack.folder,
-                            env=stack.env, capture_output=True, text=True, timeout=120)
+                            env=stack.env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "ready for production." in result.stdout
     assert "FAIL" not in result.stdout
