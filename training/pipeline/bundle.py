@@ -266,10 +266,12 @@ def _render_all(metrics: dict[str, Any], dest: Path, readmes: tuple[Path, ...]) 
 
     # The bundled seed's entry is always the one metrics.json gives (written by the same `leaderid bundle`).
     store = load_seeds(dest / "seeds.json")
-    synced = add_seed(store, seed_entry(metrics, metrics.get("made_by")), metrics.get("budget_name"), metrics.get("budget"))
-    if synced != store or not (dest / "seeds.json").is_file():
-        save_seeds(synced, dest / "seeds.json")
-    store = synced
+    if "evaluation" in metrics:  # a bundled set without its run's figures (only timings) has no seed to record
+        synced = add_seed(store, seed_entry(metrics, metrics.get("made_by")), metrics.get("budget_name"),
+                          metrics.get("budget"))
+        if synced != store or not (dest / "seeds.json").is_file():
+            save_seeds(synced, dest / "seeds.json")
+        store = synced
     done = []
     for readme in readmes:
         if readme.is_file():
