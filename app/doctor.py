@@ -217,6 +217,7 @@ def _redis(settings: Settings, workers: int) -> Finding:
 def _stimuli(settings: Settings, study_files: list[Path] | None) -> list[Finding]:
     from app.study.definition import load_study_definition
     from app.study.stimulus_set import load_stimulus_set
+    from app.study.store import resolve_conditions
 
     found = []
     for path in study_files or settings.study_files:
@@ -238,6 +239,12 @@ def _stimuli(settings: Settings, study_files: list[Path] | None) -> list[Finding
         except (ValueError, OSError) as exc:
             found.append(_bad(name, f"its stimulus set is damaged: {_first_line(exc)}",
                               f"delete {root} and run {PREPARE} to build it again"))
+            continue
+        try:  # the set holds videos for every condition the study names
+            resolve_conditions(definition, stimuli)
+        except ValueError as exc:
+            found.append(_bad(name, f"its stimulus set does not fit it: {_first_line(exc)}",
+                              f"correct the study file, or delete {root} and run {PREPARE}"))
             continue
         detail = f"{len(stimuli.entries)} stimuli ready at {root}"
         if definition.seed is not None:

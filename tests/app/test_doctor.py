@@ -133,6 +133,17 @@ def test_videos_not_built_fail_and_say_prepare_only(good: Path, tmp_path: Path,
     assert "run leaderid serve --prepare-only" in out
 
 
+def test_a_set_without_the_studys_conditions_fails(good: Path, tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   fake_set: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    study = write_study_file(tmp_path / "other.toml", fake_set, conditions='["ours"]')
+    monkeypatch.setenv("LEADERID_STUDY_FILES", str(study))
+    status, out = _problems(capsys)
+    assert status == 1 and "FAIL  study 'test-study': its stimulus set does not fit it" in out
+    assert "has no videos for ours" in out
+
+
 def test_several_workers_need_postgres_and_redis(good: Path, monkeypatch: pytest.MonkeyPatch,
                                                  capsys: pytest.CaptureFixture) -> None:
     status, out = _problems(capsys, "--workers", "2")
