@@ -79,4 +79,5 @@ nav:
       - results/table1.md
       - results/timings.md
       - results/benchmarks.md
+      - benchmarks.md
       - results/probe.md
