@@ -9,7 +9,6 @@ __all__ = ["RESULTS", "render_docs", "table"]
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = "benchmarks/results/monitor/results.json"
-THREAD = "benchmarks/results/monitor/thread.json"  # the same with the statistics on a thread
 PAGE = ROOT / "docs" / "benchmarks.md"
 
 # (label, key, unit, target, passes) per row of the table.
@@ -75,25 +74,31 @@ def _markdown_table(run: dict) -> list[str]:
             *("| " + " | ".join(row) + " |" for row in _rows(run))]
 
 
-def _thread_section() -> list[str]:
+def _other_runs() -> list[str]:
+    """A section for every other results file beside RESULTS (thread.json, a rerun)."""
     import json
 
-    path = ROOT / THREAD
-    if not path.is_file():
-        return []
-    run = json.loads(path.read_text())
-    return [
-        "## For comparison: the snapshots built on a thread of the server",
-        "",
-        f"`{run['command']}` ({run['finished']}, load: {run['load'] or 'not stated'}): the same "
-        "measurement with `LEADERID_MONITOR_WORKER=thread`, the statistics on a thread of the "
-        "server process that answers the participants. They are pure Python and numpy under the "
-        "GIL, so every answer waits for them in slices; this is why the site builds them in a "
-        "process of their own.",
-        "",
-        *_markdown_table(run),
-        "",
-    ]
+    lines: list[str] = []
+    for path in sorted((ROOT / RESULTS).parent.glob("*.json")):
+        if path.name == Path(RESULTS).name:
+            continue
+        run = json.loads(path.read_text())
+        thread = run.get("worker") == "thread"
+        lines += [
+            "## For comparison: the snapshots built on a thread of the server" if thread
+            else f"## Another run: {path.name}",
+            "",
+            f"`{run['command']}` ({run['finished']}, load: {run['load'] or 'not stated'}; "
+            f"results: `{path.relative_to(ROOT)}`).",
+            "",
+        ]
+        if thread:
+            lines += ["The same measurement with `LEADERID_MONITOR_WORKER=thread`: the statistics on "
+                      "a thread of the server process that answers the participants. They are pure "
+                      "Python and numpy under the GIL, so the answers wait for them in slices; this "
+                      "is why the site builds them in a process of its own.", ""]
+        lines += [*_markdown_table(run), ""]
+    return lines
 
 
 def render_docs(run: dict) -> Path:
@@ -121,7 +126,9 @@ def render_docs(run: dict) -> Path:
         f"Machine: {run['cpus']} CPU cores shared with other work: {run['load'] or 'not stated'} "
         f"(load average at the end of each run: "
         f"{', '.join(str(r['load_average']) for r in run['results'])}); niceness of the benchmark "
-        f"and its server {run['nice']}. ✓ / ✗: the target met / missed in this run.",
+        f"and its server {run['nice']}. ✓ / ✗: the target met / missed in this run. Other work "
+        "on the machine (other sessions' PostgreSQL tests share the database server) moves these "
+        "figures from run to run: compare the two phases of one run, and the runs below.",
         "",
         *_markdown_table(run),
         "",
@@ -131,7 +138,7 @@ def render_docs(run: dict) -> Path:
         "starts the next one in the background, and downloads stream the snapshot's files "
         "(`app/researcher/monitor_cache.py`).",
         "",
-        *_thread_section(),
+        *_other_runs(),
         "Other benchmarks (training, rendering, the study site alone): "
         "[Results: benchmarks](results/benchmarks.md).",
         "",
