@@ -55,6 +55,7 @@ nav:
       - how-to/backup.md
       - how-to/own-controller.md
   - Reference:
+      - how-to/probe-trials.md
       - reference/index.md
       - reference/cli.md
       - reference/study-file.md

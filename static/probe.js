@@ -151,12 +151,15 @@
     canvas.addEventListener("pointermove", point);
     document.addEventListener("keydown", keydown);
     document.addEventListener("keyup", keyup);
+    var hint = document.getElementById("probe-hint");
+    if (hint) { hint.classList.remove("hidden"); }
     sender = setInterval(send, SEND_MS);
     connect();
     raf = requestAnimationFrame(draw);
 
     function close() {
       finished = true;
+      if (hint) { hint.classList.add("hidden"); }
       clearInterval(sender); cancelAnimationFrame(raf);
       canvas.removeEventListener("pointerdown", point);
       canvas.removeEventListener("pointermove", point);
