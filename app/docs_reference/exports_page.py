@@ -52,6 +52,12 @@ def _human_vs_ai() -> list:
     return list(COLUMNS)
 
 
+def _ai_seeds() -> list:
+    from app.researcher.columns import AI_SEED_COLUMNS
+
+    return list(AI_SEED_COLUMNS)
+
+
 # (file, its columns, when it is written): in the order the export writes them.
 FILES: tuple[tuple[str, Callable[[], list], str], ...] = (
     ("trials.csv", _trials, "always"),
@@ -61,6 +67,7 @@ FILES: tuple[tuple[str, Callable[[], list], str], ...] = (
     ("repeated-measures.csv", _const("GEE_COLUMNS"), "within-subjects studies (design = \"within\")"),
     ("catch.csv", _const("CATCH_COLUMNS"), "studies with catch_trials"),
     ("human-vs-ai.csv", _human_vs_ai, "unless `leaderid export --no-ai`"),
+    ("human-vs-ai-seeds.csv", _ai_seeds, "with human-vs-ai.csv"),
     ("data-dictionary.csv", _dictionary, "always: a row for every column of every file written"),
 )
 
@@ -83,10 +90,11 @@ def _what(doc: str) -> dict[str, str]:
 
 
 def render() -> str:
-    from app.researcher import exports, human_vs_ai
+    from app.researcher import ai_seeds, exports, human_vs_ai
 
     what = _what(exports.__doc__ or "")
     what.setdefault("human-vs-ai.csv", (human_vs_ai.__doc__ or "").strip().splitlines()[0])
+    what.setdefault("human-vs-ai-seeds.csv", " ".join((ai_seeds.__doc__ or "").split("\n\n")[1].split()))
     intro = (exports.__doc__ or "").split("\n\n")
     closing = " ".join(p for p in intro if not p.lstrip().startswith(("-", "``collect", "``write")))
     out = [GENERATED, "# Export files and columns (data dictionary)\n",

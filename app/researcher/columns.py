@@ -12,7 +12,7 @@ from app.researcher.gee import GEE_MODEL
 from app.researcher.tables import Column, ms_column, seconds_column
 from app.study.store import StudyContext
 
-__all__ = ["CATCH_COLUMNS", "GEE_COLUMNS", "PARTICIPANT_COLUMNS", "SUMMARY_COLUMNS", "TEST_COLUMNS",
+__all__ = ["AI_SEED_COLUMNS", "CATCH_COLUMNS", "GEE_COLUMNS", "PARTICIPANT_COLUMNS", "SUMMARY_COLUMNS", "TEST_COLUMNS",
            "TRIAL_COLUMNS", "PROBE_COLUMNS", "factor_values", "questionnaire_columns"]
 
 TIME = ("datetime", "ISO 8601, UTC")
@@ -291,6 +291,34 @@ GEE_COLUMNS = [
     Column("working_correlation", "float", "", "The estimated exchangeable correlation between two "
            "answers of one participant."),
     Column("note", "string", "", "Why the model could not be fitted, or a warning from the fit."),
+]
+
+
+AI_SEED_COLUMNS = [
+    Column("condition", "string", "", "The condition (as in summary.csv)."),
+    Column("measure", "string", "", "'full': the model's guess from the whole video; 'at_stop': from the "
+           "frames each participant had seen at the space press (human-vs-ai.csv ai_frames_at_stop)."),
+    Column("answers", "integer", "answers", "Scored answers of the condition in human-vs-ai.csv (every stored "
+           "answer, completed participants or not, as human-vs-ai.png counts them; demos and catch trials "
+           "left out): the AI is scored on each, so that its accuracy weighs the stimuli as the people's does."),
+    Column("stimuli", "integer", "stimuli", "Distinct stimuli among those answers."),
+    Column("human_accuracy", "float", "proportion 0-1", "The people's accuracy on those answers."),
+    Column("seeds", "string", "", "The seeds of the bundled chain (`leaderid train all --seed N`) whose "
+           "stage-2 Scalable-LSTM was run, space-separated; the seed store training/bundled/seeds.json "
+           "keeps them. The bundled seed's is the model of human-vs-ai.csv."),
+    Column("n_seeds", "integer", "seeds", "How many seeds."),
+    Column("ai_accuracy_mean", "float", "proportion 0-1", "Mean over the seeds of each seed's Scalable-LSTM "
+           "accuracy on those answers (with one seed, its figure)."),
+    Column("ai_accuracy_sd", "float", "proportion 0-1", "Sample standard deviation over the seeds (empty "
+           "with one seed)."),
+    *_ci("ai_accuracy", "ai_accuracy_mean over the seeds (empty with one seed)", "proportion 0-1",
+         "t (seeds as units, n_seeds - 1 degrees of freedom)"),
+    Column("interval", "string", "", "'95% t over N seeds', or '1 seed' where there is no interval."),
+    Column("ai_accuracy_by_seed", "string", "", "Each seed's accuracy, named: 'seed 0: 0.9500; seed 1: "
+           "0.9250'."),
+    Column("human_minus_ai", "float", "proportion 0-1", "human_accuracy - ai_accuracy_mean: a difference "
+           "inside the seeds' spread (ai_accuracy_ci_low..high, or the per-seed figures) is not one the "
+           "model's training seed can be told from."),
 ]
 
 

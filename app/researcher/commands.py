@@ -73,13 +73,13 @@ def export(args: argparse.Namespace) -> int:
                              f"{load_study_definition(path).name!r}, not {args.study!r}")
     with _study(args.study) as (settings, session, study):
         export = collect(session, study, settings.secret(), utcnow())
-        ai_table = None
+        ai_table = seeds_table = None
         ai_error = None
         if not args.no_ai:
-            from app.researcher.human_vs_ai import human_vs_ai_table
+            from app.researcher.human_vs_ai import human_vs_ai_tables
 
             try:
-                ai_table = human_vs_ai_table(session, study, settings.secret(), progress=True)
+                ai_table, seeds_table = human_vs_ai_tables(session, study, settings.secret(), progress=True)
             except ValueError as exc:
                 ai_error = exc
         if bundle is not None:
@@ -88,7 +88,7 @@ def export(args: argparse.Namespace) -> int:
 
             stimulus_files = read_stimulus_files(session, study)
             manifest = manifest_path_of(session, study)
-    extra = [ai_table] if ai_table else []
+    extra = [ai_table, seeds_table] if ai_table else []
     figures: dict[str, bytes] = {}
     if not args.no_plots:
         from app.researcher.plots import human_study_png
@@ -97,7 +97,7 @@ def export(args: argparse.Namespace) -> int:
         if ai_table is not None:
             from app.researcher.human_vs_ai import human_vs_ai_png
 
-            figures["human-vs-ai.png"] = human_vs_ai_png(ai_table, [a for _, a in study.conditions])
+            figures["human-vs-ai.png"] = human_vs_ai_png(ai_table, [a for _, a in study.conditions], seeds_table)
     written = []
     if args.out is not None:
         out = Path(args.out)
@@ -138,7 +138,7 @@ def export(args: argparse.Namespace) -> int:
     for path in written:
         print(f"wrote {path}")
     if ai_error is not None:
-        raise ValueError(f"{ai_error}\nThe other files are written; human-vs-ai.csv is not. Pass "
+        raise ValueError(f"{ai_error}\nThe other files are written; human-vs-ai.csv and human-vs-ai-seeds.csv are not. Pass "
                          f"--no-ai to export without the AI comparison.")
     return 0
 
@@ -298,7 +298,7 @@ def mturk_block_repeat(args: argparse.Namespace) -> int:
 
 def export_arguments(p: argparse.ArgumentParser) -> None:
     p.description = ("Write trials.csv, participants.csv, summary.csv, condition-tests.csv, "
-                     "repeated-measures.csv (within-subjects studies), data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png "
+                     "repeated-measures.csv (within-subjects studies), data-dictionary.csv, human-study.png and (unless --no-ai) human-vs-ai.csv/.png and human-vs-ai-seeds.csv "
                      "into DIR, from the database of the settings (LEADERID_DATA_DIR, DATABASE_URL). "
                      "--bundle ARCHIVE writes them into one archive with the study's definition, "
                      "the stimulus manifest, the SHA-256 of every video and poster served, the "

@@ -10,7 +10,9 @@ different seed) is refused with the list of stimuli concerned, since the AI woul
 motion than the people did.
 
 For each answer, the model's guess is taken twice: at the frame the participant had seen when they
-pressed space (the time the score counted), and at the end of the video.
+pressed space (the time the score counted), and at the end of the video. ``human_vs_ai_tables`` adds
+``human-vs-ai-seeds.csv`` (``app.researcher.ai_seeds``): every seed's Scalable-LSTM of the bundled
+chain on each condition's stimuli, so that a human-vs-AI difference can be told from seed noise.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ from app.security import pseudonym
 from app.storage.models import Stimulus
 from app.study.store import StudyContext
 
-__all__ = ["COLUMNS", "AIPrediction", "human_vs_ai_png", "human_vs_ai_table", "predict_stimuli"]
+__all__ = ["COLUMNS", "AIPrediction", "human_vs_ai_png", "human_vs_ai_table", "human_vs_ai_tables",
+           "predict_stimuli"]
 
 GOAL_TOLERANCE = 1e-4
 
@@ -167,6 +170,21 @@ def predict_stimuli(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str],
 def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
                       progress: bool = False) -> Table:
     """``human-vs-ai.csv``: every stored answer beside the Scalable-LSTM's guesses."""
+    return _answers_table(session, study, secret, progress)[0]
+
+
+def human_vs_ai_tables(session: Session, study: StudyContext, secret: str,
+                       progress: bool = False) -> tuple[Table, Table]:
+    """``human-vs-ai.csv`` and ``human-vs-ai-seeds.csv`` (every kept seed's Scalable-LSTM)."""
+    from app.researcher.ai_seeds import seed_accuracy_table, seed_predictions
+
+    table, stimuli, algorithm_of, predictions = _answers_table(session, study, secret, progress)
+    by_seed = seed_predictions(stimuli, algorithm_of, predictions)
+    return table, seed_accuracy_table(table, [a for _, a in study.conditions], by_seed)
+
+
+def _answers_table(session: Session, study: StudyContext, secret: str,
+                   progress: bool) -> tuple[Table, list[Stimulus], dict[int, str], dict[str, AIPrediction]]:
     rows = answer_rows(session, study)
     ids = sorted({a.stimulus_id for a in rows})
     stimuli = session.scalars(select(Stimulus).where(Stimulus.id.in_(ids))).all() if ids else []
@@ -192,11 +210,14 @@ def human_vs_ai_table(session: Session, study: StudyContext, secret: str,
             stop_choice, stop_choice == a.leader_label, stop_conf, stop_p,
             full_choice, full_choice == a.leader_label, full_conf, full_p,
             a.choice_label == stop_choice])
-    return table
+    return table, list(stimuli), algorithm_of, predictions
 
 
-def human_vs_ai_png(table: Table, conditions: Iterable[str]) -> bytes:
-    """Accuracy per algorithm over scored answers: people, the AI at their stop, the AI at the end."""
+def human_vs_ai_png(table: Table, conditions: Iterable[str], seeds: Table | None = None) -> bytes:
+    """Accuracy per algorithm over scored answers: people, the AI at their stop, the AI at the end;
+    with ``seeds`` (``human-vs-ai-seeds.csv``) of two seeds or more, the mean over the seeds' models
+    with its t interval beside each AI bar."""
+    from app.researcher.ai_seeds import seed_estimates
     from app.researcher.plots import bar_panel_png
 
     names = list(conditions)
@@ -209,7 +230,14 @@ def human_vs_ai_png(table: Table, conditions: Iterable[str]) -> bytes:
             out.append(wilson(sum(mine), len(mine)))
         return out
 
-    return bar_panel_png(
-        "Who finds the leader: people vs the Scalable-LSTM\n(all scored answers, 95% Wilson intervals)",
-        names, {"people": acc("human_correct"), "AI at the participant's stop": acc("ai_correct_at_stop"),
-                "AI, whole video": acc("ai_correct_full")}, "correct answers (%)", 100.0, 100.0)
+    series = {"people": acc("human_correct"), "AI at the participant's stop": acc("ai_correct_at_stop"),
+              "AI, whole video": acc("ai_correct_full")}
+    title = "Who finds the leader: people vs the Scalable-LSTM\n(all scored answers, 95% Wilson intervals)"
+    spread = {m: seed_estimates(seeds, names, m) for m in ("at_stop", "full")} if seeds is not None else {}
+    if all(spread.get(m) for m in ("at_stop", "full")):
+        n = seeds.rows[0][seeds.header.index("n_seeds")]
+        series[f"AI at stop, mean of {n} seeds"] = spread["at_stop"]
+        series[f"AI whole video, mean of {n} seeds"] = spread["full"]
+        title = ("Who finds the leader: people vs the Scalable-LSTM\n(scored answers; 95% Wilson intervals, "
+                 "seed means: 95% t over seeds)")
+    return bar_panel_png(title, names, series, "correct answers (%)", 100.0, 100.0)

@@ -126,13 +126,16 @@ def _participants_html(monitor: Any) -> str:
 
 def _write_files(export: Any, folder: Path) -> dict[str, str]:
     """Every file of the download list into ``folder`` (each written whole, then renamed)."""
+    from app.researcher.ai_seeds import FILE as SEEDS_FILE
+    from app.researcher.columns import AI_SEED_COLUMNS
     from app.researcher.human_vs_ai import COLUMNS as AI_COLUMNS
     from app.researcher.plots import human_study_png
     from app.researcher.tables import Table, data_dictionary, table_csv
 
     folder.mkdir(parents=True, exist_ok=True)
     tables = export.tables()
-    dictionary = data_dictionary([*tables, Table("human-vs-ai.csv", list(AI_COLUMNS))])
+    dictionary = data_dictionary([*tables, Table("human-vs-ai.csv", list(AI_COLUMNS)),
+                                  Table(SEEDS_FILE, list(AI_SEED_COLUMNS))])
     files: dict[str, str] = {}
     for table in [*tables, dictionary]:
         (folder / table.name).write_text(table_csv(table), encoding="utf-8")
@@ -180,15 +183,16 @@ def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> Mo
 
 
 def human_vs_ai_bytes(database_url: str, secret: str, slug: str, name: str) -> tuple[bytes, str]:
-    """``human-vs-ai.csv`` / ``.png`` (every stimulus rolled out again: torch, in the worker);
-    a ValueError says why it cannot be made."""
-    from app.researcher.human_vs_ai import human_vs_ai_png, human_vs_ai_table
+    """``human-vs-ai.csv`` / ``human-vs-ai-seeds.csv`` / ``.png`` (every stimulus rolled out again:
+    torch, in the worker); a ValueError says why it cannot be made."""
+    from app.researcher.ai_seeds import FILE as SEEDS_FILE
+    from app.researcher.human_vs_ai import human_vs_ai_png, human_vs_ai_tables
     from app.researcher.tables import table_csv
 
     db = _database(database_url)
     with db.read() as session:
         study = _study(session, slug)
-        table = human_vs_ai_table(session, study, secret)
+        table, seeds = human_vs_ai_tables(session, study, secret)
     if name.endswith(".csv"):
-        return table_csv(table).encode(), "text/csv; charset=utf-8"
-    return human_vs_ai_png(table, [a for _, a in study.conditions]), "image/png"
+        return table_csv(seeds if name == SEEDS_FILE else table).encode(), "text/csv; charset=utf-8"
+    return human_vs_ai_png(table, [a for _, a in study.conditions], seeds), "image/png"

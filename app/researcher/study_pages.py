@@ -34,7 +34,8 @@ __all__ = ["require_researcher", "router"]
 NEED_SIGN_IN = "Researcher pages need a sign-in: open /researcher/sign-in and enter the researcher token."
 CSV_FILES = ("trials.csv", "participants.csv", "summary.csv", "condition-tests.csv",
              "data-dictionary.csv")
-FILES = (*CSV_FILES, "human-study.png", "human-vs-ai.csv", "human-vs-ai.png", "export.zip")
+AI_FILES = ("human-vs-ai.csv", "human-vs-ai-seeds.csv", "human-vs-ai.png")
+FILES = (*CSV_FILES, "human-study.png", *AI_FILES, "export.zip")
 # Only a within-subjects study has these (its repeated-measures model).
 WITHIN_FILES = ("repeated-measures.csv",)
 # Only a study with catch trials has this (their results, apart from the conditions').
@@ -175,7 +176,7 @@ async def export_file(slug: str, name: str, site: Site = Depends(get_site)) -> R
         except Busy:
             return _busy()
     try:
-        if name in ("human-vs-ai.csv", "human-vs-ai.png"):
+        if name in AI_FILES:
             study = await site.read(lambda session: site.study(session, slug))
             try:
                 body, media_type = await site.monitor.human_vs_ai(study.slug, name)

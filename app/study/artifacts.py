@@ -8,6 +8,8 @@ functions so that the site starts without torch until a researcher asks for the 
   --goal-at-top --seed SEED --n-agents N``);
 - ``scalable_lstm_probabilities(positions)``: the bundled Scalable-LSTM's probability of each agent
   being the leader at every frame, from the frames seen so far;
+- ``observer_seeds()``: every seed's stage-2 Scalable-LSTM of the bundled chain (the seed store's),
+  which ``scalable_lstm_probabilities(positions, observer=PATH)`` runs in place of the bundled one;
 - ``team_controller(algorithm)``: a team's controller, for the probe trials that run it live;
 - ``bundled_metrics_file()``: where the bundled artifacts' ``metrics.json`` is (for the study
   bundle of ``leaderid export --bundle``).
@@ -23,7 +25,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ADVERSARY", "RolledEpisode", "bundled_metrics_file", "check_team_controllers",
-           "reroll_episode", "scalable_lstm_probabilities", "team_controller"]
+           "observer_seeds", "reroll_episode", "scalable_lstm_probabilities", "team_controller"]
 
 ADVERSARY = "scalable_lstm"
 
@@ -66,11 +68,19 @@ def team_controller(algorithm: str) -> Any:
     return _controller(algorithm)
 
 
-@lru_cache(maxsize=1)
-def _adversary() -> Any:
+@lru_cache(maxsize=16)
+def _adversary(observer: str = ADVERSARY) -> Any:
     from training.adversary.networks import load_adversary
 
-    return load_adversary(ADVERSARY)
+    return load_adversary(observer)
+
+
+def observer_seeds() -> dict[int, Path]:
+    """``{seed: checkpoint}``: the Scalable-LSTM of every seed of the bundled chain that the seed store
+    keeps (``training.report.seeds.observer_files``; the bundled seed's is the bundled checkpoint)."""
+    from training.report.seeds import observer_files  # the standard library only, no torch
+
+    return observer_files()
 
 
 @lru_cache(maxsize=4096)
@@ -98,14 +108,15 @@ def reroll_episode(algorithm: str, n_agents: int, seed: int) -> RolledEpisode:
         success=bool(episode.success()[0]))
 
 
-def scalable_lstm_probabilities(positions: np.ndarray) -> np.ndarray:
-    """``(T+1, n)``: at frame t, the bundled Scalable-LSTM's probability that each display slot is
-    the leader, from frames 0..t (it predicts at every frame from the trajectory so far)."""
+def scalable_lstm_probabilities(positions: np.ndarray, observer: str | Path = ADVERSARY) -> np.ndarray:
+    """``(T+1, n)``: at frame t, the bundled Scalable-LSTM's (or the checkpoint ``observer``'s)
+    probability that each display slot is the leader, from frames 0..t (it predicts at every frame
+    from the trajectory so far)."""
     import torch
 
     if positions.ndim != 3 or positions.shape[-1] != 2:
         raise ValueError(f"positions must be (frames, agents, 2), got {positions.shape}")
-    model = _adversary()
+    model = _adversary(str(observer))
     with torch.no_grad():
         probs = model.predict_proba(torch.from_numpy(np.ascontiguousarray(positions, np.float32))[None])
     return probs[0].double().numpy()

@@ -112,13 +112,18 @@ def test_export_command(ai_env: Env, monkeypatch: pytest.MonkeyPatch, tmp_path: 
         assert "2 completed, 4 scored answers" in printed
         names = {p.name for p in out.iterdir()}
         assert {"trials.csv", "participants.csv", "summary.csv", "condition-tests.csv",
-                "data-dictionary.csv", "human-study.png", "human-vs-ai.csv", "human-vs-ai.png"} == names
+                "data-dictionary.csv", "human-study.png", "human-vs-ai.csv", "human-vs-ai.png",
+                "human-vs-ai-seeds.csv"} == names
         with (out / "data-dictionary.csv").open() as f:
             covered = {(r["file"], r["column"]) for r in csv.DictReader(f)}
         with (out / "human-vs-ai.csv").open() as f:
             reader = csv.DictReader(f)
             assert sum(1 for _ in reader) == 6
             assert {("human-vs-ai.csv", c) for c in reader.fieldnames} <= covered
+        with (out / "human-vs-ai-seeds.csv").open() as f:  # the committed store's seeds, per condition
+            reader = csv.DictReader(f)
+            assert [r["measure"] for r in reader] == ["full", "at_stop"]
+            assert {("human-vs-ai-seeds.csv", c) for c in reader.fieldnames} <= covered
         # The same pseudonyms as the site's (same secret).
         with (out / "trials.csv").open() as f, (out / "human-vs-ai.csv").open() as g:
             assert {r["participant_id"] for r in csv.DictReader(f)} == \
@@ -138,6 +143,7 @@ def test_export_command(ai_env: Env, monkeypatch: pytest.MonkeyPatch, tmp_path: 
         err = capsys.readouterr().err
         assert "refused" in err and "goal" in err and "--no-ai" in err
         assert (again / "trials.csv").is_file() and not (again / "human-vs-ai.csv").exists()
+        assert not (again / "human-vs-ai-seeds.csv").exists()
         assert main(["export", "--study", "test-study", "--out", str(again), "--no-ai"]) == 0
         assert main(["export", "--study", "missing", "--out", str(again)]) == 2
         assert "no study 'missing'" in capsys.readouterr().err

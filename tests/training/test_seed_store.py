@@ -11,7 +11,7 @@ from scipy import stats
 from training.pipeline.bundle import BUNDLED, bundle_seed, bundled_metrics, render_readme
 from training.report import seed_tables
 from training.report.readme_blocks import readme_blocks
-from training.report.seeds import load_seeds, seed_entry, store_entries
+from training.report.seeds import load_seeds, observer_files, seed_entry, store_entries
 
 
 def _entries(successes: dict[int, float | None]) -> list[dict]:
@@ -97,9 +97,16 @@ def test_table_one_over_seeds():
     assert row[5] == "no"
 
 
-def _fake_run(path, metrics, seed, budget=None):
-    """A finished `train all` folder as ``load_run`` reads it: the bundled evaluation under another seed."""
+def _fake_run(path, metrics, seed, budget=None, observer=True):
+    """A finished `train all` folder as ``load_run`` reads it: the bundled evaluation under another seed
+    (and, with ``observer``, the bundled Scalable-LSTM as its stage-2 adversary)."""
     (path / "evaluation").mkdir(parents=True)
+    if observer:
+        (path / "adversary").mkdir()
+        (path / "adversary" / "checkpoint.pt").write_bytes((BUNDLED / "scalable_lstm.pt").read_bytes())
+        (path / "adversary" / "stage.json").write_text(json.dumps({
+            "result": {}, "seconds": 1.0, "finished_at": 1.0,
+            "provenance": {"command": f"leaderid train all --seed {seed} --out {path}", "commit": "e" * 40}}))
     (path / "pipeline.json").write_text(json.dumps({"budget_name": metrics["budget_name"], "seed": seed,
                                                     "budget": budget or metrics["budget"], "started_at": 0.0}))
     evaluation = copy.deepcopy(metrics["evaluation"])
@@ -135,6 +142,29 @@ def test_seed_only_adds_a_seed_and_leaves_the_bundled_files(tmp_path):
     with pytest.raises(ValueError, match="differs in frames"):
         bundle_seed(_fake_run(tmp_path / "other", metrics, 2, {**metrics["budget"], "frames": 1}), dest, (readme,))
     assert list(load_seeds(dest / "seeds.json")["seeds"]) == ["0", "1"]
+
+
+def test_seed_only_keeps_the_seeds_observer_beside_the_store(tmp_path):
+    dest = tmp_path / "bundled"
+    dest.mkdir()
+    metrics = bundled_metrics()
+    (dest / "metrics.json").write_text(json.dumps(metrics))
+    (dest / "scalable_lstm.pt").write_bytes((BUNDLED / "scalable_lstm.pt").read_bytes())
+    with pytest.raises(ValueError, match="no stage-2 adversary"):
+        bundle_seed(_fake_run(tmp_path / "bare", metrics, 2, observer=False), dest, ())
+    run = _fake_run(tmp_path / "seed1", metrics, 1)
+    kept = bundle_seed(run, dest, ())["seeds"]["1"]["observer"]
+    assert kept["file"] == "seed_observers/scalable_lstm.seed1.pt"
+    assert (dest / kept["file"]).read_bytes() == (run / "adversary" / "checkpoint.pt").read_bytes()
+    assert kept["command"] == f"leaderid train all --seed 1 --out {run}" and kept["commit"] == "e" * 40
+    assert "observer" not in load_seeds(dest / "seeds.json")["seeds"]["0"]  # the bundled seed's is scalable_lstm.pt
+    assert observer_files(dest / "seeds.json") == {0: dest / "scalable_lstm.pt", 1: dest / kept["file"]}
+    (dest / kept["file"]).write_bytes(b"another model")
+    with pytest.raises(ValueError, match="sha256 differs.*--seed-only"):
+        observer_files(dest / "seeds.json")
+    (dest / kept["file"]).unlink()
+    with pytest.raises(ValueError, match="missing"):
+        observer_files(dest / "seeds.json")
 
 
 def test_the_committed_store_holds_the_bundled_seed_as_metrics_json_has_it():

@@ -20,8 +20,9 @@ def bundle_arguments(p: argparse.ArgumentParser) -> None:
                         "to the bundled set as it is (its fixed points from training/bundled/metrics.json)")
     p.add_argument("--seed-only", action="store_true",
                    help="RUN_DIR is another seed of the bundled chain: add (or replace) its entry in "
-                        "training/bundled/seeds.json and render the tables over seeds again; the bundled controllers, "
-                        "metrics.json and the report stay the bundled seed's")
+                        "training/bundled/seeds.json, keep its stage-2 Scalable-LSTM in training/bundled/seed_observers/ "
+                        "(for the human-vs-AI export's seed spread) and render the tables over seeds again; the bundled "
+                        "controllers, metrics.json and the report stay the bundled seed's")
     p.add_argument("--timing", default=None, metavar="RUN_DIR",
                    help="another finished `train all` folder (e.g. a --skip-robust chain): record its stage times beside "
                         "the bundled run's in metrics.json and the READMEs' timings table (its teams are not bundled)")

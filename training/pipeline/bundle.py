@@ -99,7 +99,8 @@ def bundle_run(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path,
 def bundle_seed(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path, ...] = README_FILES) -> dict[str, Any]:
     """``leaderid bundle RUN_DIR --seed-only``: add (or replace) another seed's entry in the seed store
     ``seeds.json`` from a finished `train all` folder of the same chain, and render the tables over
-    seeds again. The bundled controllers, ``metrics.json`` and the report stay the bundled seed's."""
+    seeds again; the seed's stage-2 Scalable-LSTM is kept beside the store (``_keep_observer``) for the
+    human-vs-AI export. The bundled controllers, ``metrics.json`` and the report stay the bundled seed's."""
     from training.provenance import provenance
     from training.report.markdown import load_run
     from training.report.seeds import add_seed, load_seeds, save_seeds, seed_entry
@@ -117,11 +118,31 @@ def bundle_seed(run: str | Path, dest: str | Path = BUNDLED, readmes: tuple[Path
         raise ValueError(f"{run} was trained with budget {info['budget_name']!r}, not the bundled chain's "
                          f"{metrics['budget_name']!r} (differs in {', '.join(differ)}); train the seed with "
                          f"`leaderid train all --budget {metrics['budget_name']} --seed {info['seed']}`")
-    store = add_seed(load_seeds(dest / "seeds.json"), seed_entry({**info, "run": str(run)}, made_by),
-                     metrics["budget_name"], metrics["budget"])
+    entry = {**seed_entry({**info, "run": str(run)}, made_by), "observer": _keep_observer(run, dest, info)}
+    store = add_seed(load_seeds(dest / "seeds.json"), entry, metrics["budget_name"], metrics["budget"])
     save_seeds(store, dest / "seeds.json")
     _render_all(metrics, dest, readmes)  # which also writes the bundled seed's entry where it is missing
     return load_seeds(dest / "seeds.json")
+
+
+def _keep_observer(run: Path, dest: Path, info: dict[str, Any]) -> dict[str, Any]:
+    """Copy the seed's stage-2 Scalable-LSTM beside the seed store (``training.report.seeds.observer_name``);
+    its record names the file, its hash, and the command and commit of the stage that trained it."""
+    from training.checkpoint import load_checkpoint
+    from training.report.seeds import observer_name
+
+    source = run / ARTIFACTS["scalable_lstm.pt"]
+    if not source.is_file():
+        raise ValueError(f"{run} has no stage-2 adversary ({source}); a finished `leaderid train all` folder has one")
+    model = (load_checkpoint(source, "adversary").get("config") or {}).get("model")
+    if model != "scalable_lstm":
+        raise ValueError(f"{source} is a {model!r} adversary, not the chain's Scalable-LSTM")
+    name = observer_name(info["seed"])
+    (dest / name).parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(source, dest / name)
+    made = (info.get("stages", {}).get("adversary") or {}).get("provenance") or {}
+    return {"file": name, "sha256": sha256(dest / name), "source": str(source),
+            "command": made.get("command"), "commit": made.get("commit")}
 
 
 FRONTIER_HEADING = "## Hiding–task frontier"

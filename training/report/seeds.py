@@ -7,7 +7,10 @@ the mean over seeds with an interval and each seed's figure beside it (``trainin
 Weights are not kept; the command and commit that made each seed are.
 
 ``leaderid bundle RUN_DIR`` records the bundled run's seed; ``leaderid bundle RUN_DIR --seed-only``
-adds (or replaces) another seed's entry without touching the bundled controllers.
+adds (or replaces) another seed's entry without touching the bundled controllers, and keeps that seed's
+stage-2 Scalable-LSTM (8 KB) in ``seed_observers/`` beside the store: the human-vs-AI export runs every
+seed's observer on the study's stimuli, so that a human-vs-AI difference can be told from seed noise
+(``observer_files``). The bundled seed's observer is ``scalable_lstm.pt`` itself.
 """
 
 from __future__ import annotations
@@ -16,9 +19,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SEEDS_FILE", "seed_entry", "add_seed", "load_seeds", "save_seeds", "store_entries"]
+__all__ = ["SEEDS_FILE", "OBSERVERS_DIR", "seed_entry", "add_seed", "load_seeds", "save_seeds", "store_entries",
+           "observer_files", "observer_name"]
 
 SEEDS_FILE = Path(__file__).resolve().parents[1] / "bundled" / "seeds.json"
+OBSERVERS_DIR = "seed_observers"  # beside seeds.json
 ABOUT = ("What each seed of the bundled chain measured (`leaderid bundle RUN_DIR` for the bundled seed, "
          "`leaderid bundle RUN_DIR --seed-only` for another): per method, goal set and team size the success "
          "rate, the frozen adversary's accuracy and each fresh observer's accuracy at the final step and at step 20 "
@@ -101,3 +106,32 @@ def add_seed(store: dict[str, Any], entry: dict[str, Any], budget_name: str | No
 def store_entries(store: dict[str, Any]) -> list[dict[str, Any]]:
     """The store's entries in seed order."""
     return [store["seeds"][k] for k in sorted(store.get("seeds", {}), key=int)]
+
+
+def observer_name(seed: int) -> str:
+    """Where a non-bundled seed's stage-2 Scalable-LSTM is kept, relative to the store's folder."""
+    return f"{OBSERVERS_DIR}/scalable_lstm.seed{int(seed)}.pt"
+
+
+def observer_files(path: Path = SEEDS_FILE) -> dict[int, Path]:
+    """Every seed's stage-2 Scalable-LSTM, by seed: the bundled seed's ``scalable_lstm.pt`` and each
+    stored seed's kept observer. A stored observer that is missing or not the file recorded is an
+    error (the human-vs-AI export would otherwise quietly drop a seed or run another model)."""
+    import hashlib
+
+    folder = path.parent
+    metrics = folder / "metrics.json"
+    if not metrics.is_file():
+        raise ValueError(f"{metrics} is missing; make it with `leaderid bundle RUN_DIR`")
+    found = {int(json.loads(metrics.read_text())["seed"]): folder / "scalable_lstm.pt"}
+    for entry in store_entries(load_seeds(path)):
+        kept = entry.get("observer")
+        if not kept or int(entry["seed"]) in found:
+            continue
+        file = folder / kept["file"]
+        if not file.is_file() or hashlib.sha256(file.read_bytes()).hexdigest() != kept["sha256"]:
+            raise ValueError(f"{path} names {file} as seed {entry['seed']}'s Scalable-LSTM, but it is "
+                             f"{'missing' if not file.is_file() else 'another file (sha256 differs)'}; run "
+                             f"`leaderid bundle {entry.get('run') or 'RUN_DIR'} --seed-only` again")
+        found[int(entry["seed"])] = file
+    return dict(sorted(found.items()))
