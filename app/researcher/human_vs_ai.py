@@ -238,6 +238,6 @@ def human_vs_ai_png(table: Table, conditions: Iterable[str], seeds: Table | None
         n = seeds.rows[0][seeds.header.index("n_seeds")]
         series[f"AI at stop, mean of {n} seeds"] = spread["at_stop"]
         series[f"AI whole video, mean of {n} seeds"] = spread["full"]
-        title = ("Who finds the leader: people vs the Scalable-LSTM\n(scored answers; 95% Wilson intervals, "
-                 "seed means: 95% t over seeds)")
+        title = ("Who finds the leader: people vs the Scalable-LSTM\n(scored answers, 95% Wilson intervals;\n"
+                 "seed means: 95% t intervals over the seeds)")
     return bar_panel_png(title, names, series, "correct answers (%)", 100.0, 100.0)

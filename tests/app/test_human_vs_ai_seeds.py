@@ -114,3 +114,26 @@ def test_the_committed_store_gives_the_bundled_observer() -> None:
     seeds = artifacts.observer_seeds()
     assert seeds[0] == BUNDLED_ADVERSARY
     assert all(p.is_file() for p in seeds.values())
+
+
+def test_the_monitor_serves_the_seeds_file(ai_env: Env, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The researcher page's download is the same table (built in the monitor's worker)."""
+    import csv
+    import io
+
+    from app.researcher.snapshot import human_vs_ai_bytes
+    from app.researcher.study_pages import FILES
+
+    play_two(ai_env)
+    assert FILE in FILES
+    other = synthetic_observer(tmp_path / "scalable_lstm.seed1.pt")
+    monkeypatch.setattr(artifacts, "observer_seeds", lambda: {0: BUNDLED_ADVERSARY, 1: other})
+    body, media_type = human_vs_ai_bytes(ai_env.db.url, "k", ai_env.study.slug, FILE)
+    assert media_type.startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(body.decode())))
+    assert [r["measure"] for r in rows] == ["full", "at_stop"] and {r["seeds"] for r in rows} == {"0 1"}
+    with ai_env.db.read() as session:
+        expected = human_vs_ai_tables(session, ai_env.study, "k")[1].dicts()
+    assert [float(r["ai_accuracy_mean"]) for r in rows] == pytest.approx([r["ai_accuracy_mean"] for r in expected])
+    png, kind = human_vs_ai_bytes(ai_env.db.url, "k", ai_env.study.slug, "human-vs-ai.png")
+    assert kind == "image/png" and png[:4] == b"\x89PNG"
