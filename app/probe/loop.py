@@ -100,13 +100,16 @@ class ProbeLoop:
     # ---- runs ---------------------------------------------------------------------------
     def open_run(self, slug: str, token: str, algorithm: str, n_agents: int, seed: int,
                  seconds: float, labels_by_slot: list[int], leader_label: int) -> ProbeRun:
-        """The trial's run: the live one, else the saved one re-simulated to its step, else new."""
+        """The trial's run: the live one, else the saved one re-simulated to its step (also when
+        this process holds it paused but another process of the site has run it on since), else new."""
         run = self.engine.get(token)
-        if run is not None:
+        if run is not None and run.state == RUNNING:
             return run
+        saved = load_record(record_path(self.data_dir, slug, token))
+        if run is not None and (saved is None or len(saved["targets"]) == run.step):
+            return run  # paused here, and no other process has run it on since
         steps = max(1, int(round(seconds / DT)))
         run = new_run(token, algorithm, n_agents, seed, steps, labels_by_slot, leader_label)
-        saved = load_record(record_path(self.data_dir, slug, token))
         if saved is not None:
             replay_into(run, saved["targets"])
             run.pauses = saved["pauses"]

@@ -158,3 +158,26 @@ def test_no_socket_without_the_session_or_for_a_watch_trial(tmp_path: Path, sqli
                 pytest.raises(WebSocketDisconnect) as closed:
             ws.receive_json()
         assert closed.value.code == 4403
+
+
+def test_a_trial_run_on_by_another_process_is_picked_up_from_its_record(tmp_path: Path) -> None:
+    from datetime import UTC, datetime
+
+    from app.probe.engine import RUNNING
+    from app.probe.loop import ProbeLoop
+
+    now = datetime.now(UTC)
+    first, second = ProbeLoop(tmp_path), ProbeLoop(tmp_path)  # two worker processes of one site
+    args = ("study", "tok1", "scripted_pd", 6, 11, 5.0, [3, 1, 2, 6, 5, 4], 2)
+    run = first.open_run(*args)
+    run.state = RUNNING
+    first.tick()
+    first.pause(run, now)  # the connection drops: saved at step 1
+    other = second.open_run(*args)  # the reload lands on the other process
+    assert other.step == 1
+    other.state = RUNNING
+    for _ in range(3):
+        second.tick()
+    second.pause(other, now)
+    again = first.open_run(*args)  # and back: the first process's paused copy is stale
+    assert again.step == 4 and np.array_equal(again.frames[:5], other.frames[:5])
