@@ -10,6 +10,7 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
+from starlette.websockets import WebSocketDisconnect
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from app.errors import Msg
@@ -17,7 +18,7 @@ from app.storage.models import Answer, Participant
 from app.web.limits import RateLimiter, address_key
 from tests.app.flow import Person
 from tests.app.researcher_client import signed_in
-from tests.app.route_table import PATH_VALUES, fill, routes
+from tests.app.route_table import ABSENT_HERE, PATH_VALUES, fill, routes
 from tests.app.study_env import Env
 
 # (method, path) a person may open without the researcher's sign-in. A new route is refused by
@@ -53,7 +54,8 @@ def test_every_non_public_route_needs_the_researcher_sign_in(sqlite_env: Env) ->
         if method == "GET":
             # The same request signed in works: the refusal was the sign-in's.
             response = researcher.get(url, follow_redirects=False)
-            assert response.status_code == 200, f"{method} {path}: {response.status_code}"
+            expected = 404 if path in ABSENT_HERE else 200
+            assert response.status_code == expected, f"{method} {path}: {response.status_code}"
     exports = [p for _, p in checked if "export" in p]
     assert exports and ("GET", "/researcher") in checked and len(checked) >= 4
     # Every export file, not only the one the route table walk used.
@@ -73,6 +75,13 @@ def test_participant_api_needs_the_participant_session(sqlite_env: Env) -> None:
     api = [(m, p) for m, p in routes(app) if p.startswith(PARTICIPANT_PREFIX + "/api/")]
     assert len(api) >= 4
     for method, path in api:
+        if method == "WEBSOCKET":  # a socket without the session is closed before anything is sent
+            url = fill(path, sqlite_env.study.slug)
+            with (nobody.websocket_connect(url, headers={"origin": "http://testserver"}) as socket,
+                  pytest.raises(WebSocketDisconnect) as closed):
+                socket.receive_json()
+            assert closed.value.code == 4401, (path, closed.value.code)
+            continue
         response = nobody.request(method, fill(path, sqlite_env.study.slug), json={})
         assert response.status_code in (401, 403, 422), (method, path, response.status_code)
         if response.status_code != 422:

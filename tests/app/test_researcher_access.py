@@ -22,7 +22,10 @@ from tests.app.researcher_client import sign_in
 from tests.app.study_env import Env, start_refused
 
 PUBLIC_RESEARCHER = {("/researcher/sign-in", "GET"), ("/researcher/sign-in", "POST")}
-SAMPLE_PARAMS = {"slug": "test-study", "name": "trials.csv"}
+SAMPLE_PARAMS = {"slug": "test-study", "name": "trials.csv", "participant_id": "p0", "trial_index": "1"}
+ABSENT_HERE = {"/researcher/studies/{slug}/probe/{participant_id}/{trial_index}.npz"}
+"""Routes for an object this study lacks (it has no probe trials): signed in, 404 instead of 200;
+tests/app/test_probe_exports.py downloads a real probe record."""
 PARTICIPANT_PREFIX = "/study/{slug}"
 
 
@@ -87,7 +90,7 @@ def test_every_route_is_participant_static_or_guarded(roomy_env: Env) -> None:
     assert sign_in(researcher, "test-researcher-token").status_code == 303
     for path, method in guarded:
         if method == "GET":
-            assert researcher.get(fill(path)).status_code == 200, path
+            assert researcher.get(fill(path)).status_code == (404 if path in ABSENT_HERE else 200), path
 
 
 def test_downloads_after_sign_in(roomy_env: Env) -> None:
