@@ -54,8 +54,8 @@ nav:
       - how-to/prolific.md
       - how-to/backup.md
       - how-to/own-controller.md
-  - Reference:
       - how-to/probe-trials.md
+  - Reference:
       - reference/index.md
       - reference/cli.md
       - reference/study-file.md

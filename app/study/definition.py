@@ -200,6 +200,9 @@ class StudyDefinition(StrictModel):
 
     @model_validator(mode="after")
     def _catch(self) -> StudyDefinition:
+        if self.assignment.replace_excluded and (self.catch_trials == 0 or self.exclude_if_catch_failed == 0):
+            raise ValueError("[assignment] replace_excluded = true needs an exclusion rule to replace "
+                             "by: catch_trials > 0 and exclude_if_catch_failed at least 1")
         if self.catch_trials == 0:
             if self.exclude_if_catch_failed not in (None, 0):
                 raise ValueError("exclude_if_catch_failed: the study has no catch trials "

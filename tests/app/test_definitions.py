@@ -109,3 +109,13 @@ def test_consent_text_reads_as_paragraphs_not_as_the_files_wrapping() -> None:
     default = load_study_definition(DEFAULT_STUDY_FILE).consent
     assert len(default.paragraphs) > 3 and not any("\n" in p for p in default.paragraphs)
     assert any("moving together and, for each one" in p for p in default.paragraphs)
+
+
+def test_replace_excluded_needs_an_exclusion_rule(tmp_path: Path) -> None:
+    path = write_study_file(tmp_path / "s.toml", tmp_path)
+    text = path.read_text()
+    assert "participants_per_condition = 3" in text and "catch_trials" not in text
+    path.write_text(text.replace("participants_per_condition = 3",
+                                 "participants_per_condition = 3\nreplace_excluded = true"))
+    with pytest.raises(ValueError, match="replace_excluded = true needs an exclusion rule"):
+        load_study_definition(path)
