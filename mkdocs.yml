@@ -22,6 +22,9 @@ markdown_extensions:
   - pymdownx.details
   - pymdownx.superfences
   - pymdownx.highlight
+  - pymdownx.snippets:
+      base_path: [.]
+      check_paths: true
 plugins:
   - search
   - mkdocstrings:
