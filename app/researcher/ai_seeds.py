@@ -90,7 +90,8 @@ def seed_accuracy_table(ai_table: Table, conditions: Sequence[str], by_seed: dic
                 condition, measure, len(mine), len({r["stimulus_id"] for r in mine}), human,
                 " ".join(map(str, seeds)), len(seeds), mean, sd, low, high,
                 f"95% t over {len(seeds)} seeds" if len(seeds) >= 2 else f"{len(seeds)} seed",
-                "; ".join(f"seed {s}: {v:.4f}" for s, v in zip(seeds, figures, strict=True)),
+                # A condition without scored answers here (none assigned yet) has no figures.
+                "; ".join(f"seed {s}: {v:.4f}" for s, v in zip(seeds, figures, strict=True)) if figures else "",
                 None if mean is None or human is None else human - mean])
     return table
 

@@ -182,6 +182,7 @@ async def export_file(slug: str, name: str, site: Site = Depends(get_site)) -> R
                 body, media_type = await site.monitor.human_vs_ai(study.slug, name)
             except ValueError as exc:
                 raise Conflict(str(exc)) from None
+            site.monitor.give_download()  # made whole in memory: its place is free again
             return Response(body, media_type=media_type, headers={
                 "Content-Disposition": f'{_disposition(media_type)}; filename="{slug}-{name}"'})
         study, snapshot = await _snapshot(site, slug, None if figure else site.monitor.export_max_age_s)

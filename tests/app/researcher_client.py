@@ -37,7 +37,7 @@ def export_csvs(client: TestClient, *names: str, slug: str = "test-study") -> di
     files = {}
     for name in names:
         response = client.get(f"/researcher/studies/{slug}/export/{name}")
-        assert response.status_code == 200, (name, response.text[:300])
+        assert response.status_code == 200, (name, response.status_code, _said(response.text))
         files[name] = list(csv.DictReader(io.StringIO(response.text)))
     return files
 
@@ -56,3 +56,9 @@ def export_command(env: Any, monkeypatch: pytest.MonkeyPatch, out: Path) -> None
     finally:
         get_settings.cache_clear()
         env.db.dispose()
+
+
+def _said(page: str) -> str:
+    """What an error page or a JSON error says, without the page's head."""
+    start = page.find("<main")
+    return page[start:start + 600] if start >= 0 else page[:600]

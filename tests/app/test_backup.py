@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import threading
+import time
 from contextlib import ExitStack
 from pathlib import Path
 
@@ -121,6 +122,12 @@ def test_backup_mid_study_restores_every_acknowledged_answer_and_sessions_go_on(
         done = _cli(["backup", str(tmp_path / "site.tar.gz"), "--study", str(study_file)], env_a,
                     site_a)
         during = ledger.acknowledged()[len(before):]
+        # Answers acknowledged after the backup returned are certainly after its snapshot: wait for
+        # some, so that the check below does not hang on how fast the snapshot was taken.
+        returned, deadline = len(ledger.acknowledged()), time.monotonic() + 60
+        while (len(ledger.acknowledged()) < returned + PEOPLE // 2 and not ledger.errors
+               and time.monotonic() < deadline):
+            threading.Event().wait(0.05)
         stop.set()
         _join(threads)
         assert done.returncode == 0, done.stdout + done.stderr

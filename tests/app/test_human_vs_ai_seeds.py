@@ -137,3 +137,15 @@ def test_the_monitor_serves_the_seeds_file(ai_env: Env, monkeypatch: pytest.Monk
     assert [float(r["ai_accuracy_mean"]) for r in rows] == pytest.approx([r["ai_accuracy_mean"] for r in expected])
     png, kind = human_vs_ai_bytes(ai_env.db.url, "k", ai_env.study.slug, "human-vs-ai.png")
     assert kind == "image/png" and png[:4] == b"\x89PNG"
+
+
+def test_a_condition_without_scored_answers_gets_an_empty_row() -> None:
+    from app.researcher.ai_seeds import seed_accuracy_table
+    from app.researcher.human_vs_ai import COLUMNS
+    from app.researcher.tables import Table
+
+    table = seed_accuracy_table(Table("human-vs-ai.csv", list(COLUMNS)), ["naive"], {0: {}, 1: {}})
+    rows = table.dicts()
+    assert [r["condition"] for r in rows] == ["naive", "naive"]
+    assert all(r["answers"] == 0 and r["ai_accuracy_mean"] is None and r["ai_accuracy_by_seed"] == ""
+               for r in rows)

@@ -18,11 +18,14 @@ from tests.app.researcher_client import sign_in
 from tests.app.study_env import Env
 
 IDENTITY_WORDS = ("worker", "assignment", "hit_id", "prolific", "turk")
+STUDY_LEVEL = {("studies", "prolific_study_id")}
+"""Platform ids of a study, not of a person: the Prolific study a study is linked to (issue 43)."""
 
 
 def test_platform_identities_only_in_their_own_table() -> None:
     for table in Base.metadata.sorted_tables:
-        named = [c.name for c in table.columns if any(w in c.name for w in IDENTITY_WORDS)]
+        named = [c.name for c in table.columns if any(w in c.name for w in IDENTITY_WORDS)
+                 and (table.name, c.name) not in STUDY_LEVEL]
         if table.name == "worker_identities":
             assert {"worker_id", "assignment_id", "hit_id", "turk_submit_to"} <= set(named)
         else:
