@@ -20,30 +20,10 @@ BATCH = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 @contextmanager
 def _study(slug: str) -> Iterator[tuple[Any, Any, Any]]:
     """(settings, session, study context) of ``slug``, in a read transaction."""
-    from sqlalchemy import inspect, select
+    from app.researcher.study_lookup import open_study
 
-    from app.settings import get_settings
-    from app.storage.db import Database
-    from app.storage.models import Study
-    from app.study.store import StudyContext
-
-    settings = get_settings()
-    url = settings.resolved_database_url()
-    db = Database(url, pool_size=2, max_overflow=0)
-    try:
-        if not inspect(db.engine).has_table("studies"):
-            raise ValueError(f"the database at {url.split('@')[-1]} holds no study yet; start the site "
-                             f"with `leaderid serve` (or run `leaderid migrate`) and check "
-                             f"LEADERID_DATA_DIR / DATABASE_URL")
-        with db.read() as session:
-            row = session.scalar(select(Study).where(Study.slug == slug))
-            if row is None:
-                names = session.scalars(select(Study.slug).order_by(Study.slug)).all()
-                raise ValueError(f"no study {slug!r} in the database at {url.split('@')[-1]}; it has: "
-                                 f"{', '.join(names) or 'none'}")
-            yield settings, session, StudyContext.from_row(row)
-    finally:
-        db.dispose()
+    with open_study(slug) as (settings, db, study, _), db.read() as session:
+        yield settings, session, study
 
 
 def export(args: argparse.Namespace) -> int:
@@ -247,10 +227,10 @@ def _mturk_reconciled(args: argparse.Namespace, settings: Any, db: Any, study: A
 
 
 def mturk_review(args: argparse.Namespace) -> int:
-    from app.researcher.prolific.commands import _site
     from app.researcher.reconcile import print_table, write_csv
+    from app.researcher.study_lookup import open_study
 
-    with _site(args.study) as (settings, db, study, _):
+    with open_study(args.study) as (settings, db, study, _):
         _, rows, _ = _mturk_reconciled(args, settings, db, study)
     print(f"assignments of study {study.slug!r} on {_where(args)}")
     print_table(rows)
@@ -261,11 +241,11 @@ def mturk_review(args: argparse.Namespace) -> int:
 def mturk_bonus(args: argparse.Namespace) -> int:
     from app.researcher.ledger import parse_rate
     from app.researcher.mturk_review import pay_recorded
-    from app.researcher.prolific.commands import _site
+    from app.researcher.study_lookup import open_study
 
     amount = parse_rate(args.amount, "--amount") if args.amount else None
     per_point = parse_rate(args.per_point, "--per-point") if args.per_point else None
-    with _site(args.study) as (settings, db, study, _):
+    with open_study(args.study) as (settings, db, study, _):
         client, rows, workers = _mturk_reconciled(args, settings, db, study)
         if args.assignment:
             rows = [r for r in rows if r.recipient in set(args.assignment)]

@@ -13,7 +13,7 @@ import pytest
 from app.probe.storage import load_record, record_path
 from tests.app.flow import Person
 from tests.app.probe_env import probe_env, probe_set
-from tests.app.test_reliability_leaks import LEADER_WORD, Recorder, leaks, secrets_of
+from tests.app.test_reliability_leaks import LEADER_WORD, leaks, recorded_task, secrets_of
 
 
 @pytest.fixture(scope="module")
@@ -25,14 +25,7 @@ def test_nothing_before_a_probe_answer_names_its_leader_or_goal(tmp_path: Path, 
                                                                stimuli: Path) -> None:
     with probe_env(tmp_path, sqlite_url, stimuli) as env:
         person = Person(env.client.app)
-        recorder = Recorder(person)
-        person.enter_mturk()
-        person.consent()
-        person.pass_check()
-        task = person.follow("/task")
-        person.page_csrf("/task")
-        for asset in re.findall(r'(?:src|href)="(/static/[^"]+)"', task.text):
-            assert person.client.get(asset).status_code == 200
+        recorder = recorded_task(person)
         answered: set[str] = set()
         while True:
             state = person.trial().json()

@@ -127,9 +127,9 @@ def leaks(recorder: Recorder, secret: dict, answered_urls: set[str], media: Path
     return found
 
 
-def test_nothing_fetched_before_an_answer_reveals_its_leader(leak_env: Env) -> None:
-    env = leak_env
-    person = Person(env.client.app)
+def recorded_task(person: Person) -> Recorder:
+    """A participant brought to the task page as a browser is (entry, consent, check, the page and
+    its assets), every response recorded from the first."""
     recorder = Recorder(person)
     person.enter_mturk()
     person.consent()
@@ -138,6 +138,13 @@ def test_nothing_fetched_before_an_answer_reveals_its_leader(leak_env: Env) -> N
     person.page_csrf("/task")
     for asset in re.findall(r'(?:src|href)="(/static/[^"]+)"', task.text):
         assert person.client.get(asset).status_code == 200
+    return recorder
+
+
+def test_nothing_fetched_before_an_answer_reveals_its_leader(leak_env: Env) -> None:
+    env = leak_env
+    person = Person(env.client.app)
+    recorder = recorded_task(person)
     answered_urls: set[str] = set()
     seen_tokens = []
     while True:

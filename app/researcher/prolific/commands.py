@@ -11,42 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import re
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from app.researcher.study_lookup import open_study
+
 BATCH = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 MIN_REJECTION_MESSAGE = 100  # Prolific's minimum for a rejection's message
-
-
-@contextmanager
-def _site(slug: str) -> Iterator[tuple[Any, Any, Any, str | None]]:
-    """(settings, database, study context, Prolific study id) of ``slug``."""
-    from sqlalchemy import inspect, select
-
-    from app.settings import get_settings
-    from app.storage.db import Database
-    from app.storage.models import Study
-    from app.study.store import StudyContext
-
-    settings = get_settings()
-    url = settings.resolved_database_url()
-    db = Database(url, pool_size=2, max_overflow=0)
-    try:
-        if not inspect(db.engine).has_table("studies"):
-            raise ValueError(f"the database at {url.split('@')[-1]} holds no study yet; start the site "
-                             f"with `leaderid serve` (or run `leaderid migrate`)")
-        with db.read() as session:
-            row = session.scalar(select(Study).where(Study.slug == slug))
-            if row is None:
-                names = session.scalars(select(Study.slug).order_by(Study.slug)).all()
-                raise ValueError(f"no study {slug!r} in the database at {url.split('@')[-1]}; it has: "
-                                 f"{', '.join(names) or 'none'}")
-            study, prolific_id = StudyContext.from_row(row), row.prolific_study_id
-        yield settings, db, study, prolific_id
-    finally:
-        db.dispose()
 
 
 def _api(settings: Any) -> Any:
@@ -69,7 +40,7 @@ def create(args: argparse.Namespace) -> int:
     from app.researcher.prolific.study import draft_payload
     from app.storage.models import Study
 
-    with _site(args.study) as (settings, db, study, prolific_id):
+    with open_study(args.study) as (settings, db, study, prolific_id):
         payload = draft_payload(study, settings.public_url, reward_cents=args.reward,
                                 minutes=args.minutes, places=args.places, max_minutes=args.max_minutes)
         if args.dry_run:
@@ -93,7 +64,7 @@ def transition(args: argparse.Namespace) -> int:
     from app.researcher.prolific.study import TRANSITIONS
 
     action = TRANSITIONS[args.prolific_command]
-    with _site(args.study) as (settings, _, study, prolific_id):
+    with open_study(args.study) as (settings, _, study, prolific_id):
         answer = _api(settings).transition_study(_linked(study, prolific_id), action)
     print(f"Prolific study {prolific_id}: {action} sent; it is now {answer.get('status', '?')}")
     return 0
@@ -103,7 +74,7 @@ def status(args: argparse.Namespace) -> int:
     from app.researcher.recruitment import places_to_add, record_snapshot, site_counts
     from app.storage.models import utcnow
 
-    with _site(args.study) as (settings, db, study, prolific_id):
+    with open_study(args.study) as (settings, db, study, prolific_id):
         api = _api(settings)
         pid = _linked(study, prolific_id)
         remote, counts = api.study(pid), api.submission_counts(pid)
@@ -150,7 +121,7 @@ def review(args: argparse.Namespace) -> int:
         raise ValueError(f"--reject-failed-checks needs --message with at least "
                          f"{MIN_REJECTION_MESSAGE} characters (Prolific's rule; it is shown to "
                          f"the participant); got {len(message)}")
-    with _site(args.study) as (settings, db, study, prolific_id):
+    with open_study(args.study) as (settings, db, study, prolific_id):
         api, _, rows = _reconciled(settings, db, study, _linked(study, prolific_id))
         print_table(rows)
         path = write_csv(rows, Path(args.csv or f"{study.slug}-prolific-review.csv"))
@@ -175,7 +146,7 @@ def approve(args: argparse.Namespace) -> int:
     from app.researcher.reconcile import record_statuses
     from app.storage.models import utcnow
 
-    with _site(args.study) as (settings, db, study, prolific_id):
+    with open_study(args.study) as (settings, db, study, prolific_id):
         api, _, rows = _reconciled(settings, db, study, _linked(study, prolific_id))
         ready = [r for r in rows if r.verdict == "approve"]
         ids = [r.recipient for r in ready]
@@ -209,7 +180,7 @@ def bonus(args: argparse.Namespace) -> int:
 
     amount = parse_rate(args.amount, "--amount") if args.amount else None
     per_point = parse_rate(args.per_point, "--per-point") if args.per_point else None
-    with _site(args.study) as (settings, db, study, prolific_id):
+    with open_study(args.study) as (settings, db, study, prolific_id):
         pid = _linked(study, prolific_id)
         api, _, rows = _reconciled(settings, db, study, pid)
         owed, skipped = [], []
