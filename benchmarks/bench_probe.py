@@ -21,6 +21,7 @@ import json
 import math
 import os
 import random
+import shlex
 import sys
 import tempfile
 import time
@@ -177,16 +178,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backends", default="sqlite,postgres")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="also write the figures here (JSON)")
+    parser.add_argument("--load", default="", help="what else the machine runs (goes in the results)")
     args = parser.parse_args(argv)
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} before the run "
-          f"(a training job may hold a core)", flush=True)
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} before the run; "
+          f"what else runs: {args.load or 'not stated (--load)'}", flush=True)
     results = []
     for backend in args.backends.split(","):
         result = run_backend(backend, args)
         results.append(result)
         print(json.dumps(result), flush=True)
     if args.out:
-        args.out.write_text(json.dumps(results, indent=2) + "\n")
+        command = "python benchmarks/bench_probe.py " + shlex.join(argv if argv is not None else sys.argv[1:])
+        record = {"command": command, "cpus": os.cpu_count(), "load": args.load,
+                  "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "results": results}
+        args.out.write_text(json.dumps(record, indent=2) + "\n")
     return 0 if all(r["targets_met"] and not r["errors"] and not math.isnan(r["answer_p50_ms"])
                     for r in results) else 1
 

@@ -87,18 +87,18 @@ def page(results: dict, bench: list[dict] | None) -> str:
               "trajectories unlike its training data, so its probe column says how much pushing "
               "disturbs a watcher, not how well a trained prober could do.", ""]
     if bench:
+        load = bench["load"] or "not stated"
         lines += ["## The probe loop under load", "",
-                  "`python benchmarks/bench_probe.py --participants 200 --seconds 30 --out "
-                  "benchmarks/results/probe/bench_probe.json`: simulated participants on WebSockets "
+                  f"`{bench['command']}` ({bench['finished']}; {bench['cpus']} cores; what else ran: "
+                  f"{load}): simulated participants on WebSockets "
                   "sending targets at 20 Hz against one `leaderid serve` process (targets: step p99 "
-                  "≤ 20 ms, frames sent more than 150 ms after their step ≤ 1 %). The machine had 2 "
-                  "cores shared with a training job and other work (load average in the table). "
+                  "≤ 20 ms, frames sent more than 150 ms after their step ≤ 1 %). "
                   "Every participant stops and answers at the same instant at the end, so the stop "
                   "and answer latencies are those of 200 writes queued at once.", "",
                   "| Backend | Participants | Step p50 / p99 (ms) | Frames late | Server CPU (share of a core) "
                   "| Per participant (ms CPU / s) | Stop p50 / p99 (ms) | Answer p50 / p99 (ms) | Load average | Targets met |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
-        for b in bench:
+        for b in bench["results"]:
             lines.append(f"| {b['backend']} | {b['participants']} | {b['step_p50_ms']} / {b['step_p99_ms']} | "
                          f"{100 * b['frames_late_share']:.2f} % | {b['server_cpu_core_share']} | "
                          f"{b['server_cpu_ms_per_participant_s']} | {b['stop_p50_ms']} / {b['stop_p99_ms']} | "

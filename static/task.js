@@ -168,7 +168,8 @@
   }
   function label(tr) {
     var part = !tr.is_demo && tr.blocks > 1 ? "Part " + tr.block + " of " + tr.blocks + " · " : "";
-    return part + (tr.is_demo ? "Practice " : "Video ") + tr.number + " of " + tr.of +
+    var kind = tr.mode === "probe" ? "Trial " : "Video ";
+    return part + (tr.is_demo ? "Practice " : kind) + tr.number + " of " + tr.of +
       (tr.is_demo ? " (not scored)" : "");
   }
   function showChoices() {
@@ -369,7 +370,7 @@
     $("total-score").textContent = data.total_score;
     show($("feedback"), true);
     show($("review-replay"), false);
-    $("next").textContent = data.next_stage === "task" ? "Next video" : "Continue";
+    $("next").textContent = data.next_stage === "task" ? (probe ? "Next trial" : "Next video") : "Continue";
     if (probe) { probe.review(data.replay); } else { setSources(data.review, null); video.play().catch(function () { show($("review-replay"), true); }); }
     $("next").focus();
   }

@@ -83,7 +83,8 @@ async def entry(slug: str, request: Request, site: Site = Depends(get_site)) -> 
         return study, outcome, current
 
     study, outcome, current = await site.write(run)
-    context = {"study": study, "definition": study.definition, "participant": None}
+    context = {"study": study, "definition": study.definition, "participant": None,
+               "modes": sorted({spec.mode for spec in study.specs})}
     if outcome.kind == "preview":
         return site.render(request, "preview.html", context)
     if outcome.kind == "refused":

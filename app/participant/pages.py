@@ -138,7 +138,12 @@ def _instructions_extra(site: Site, token: str | None):  # noqa: ANN202
                          token) if first and token else None)
         if illustration_source(session, study) is not None:
             url = study_url(study.slug, "illustration.png")
-        return {"poster_url": url, "attempts": participant.comprehension_attempts}
+        # The kinds of trial this participant meets (a mode factor between subjects: one of them).
+        conditions = session.scalars(select(Stimulus.condition_id).join(Trial, Trial.stimulus_id == Stimulus.id)
+                                     .where(Trial.participant_id == participant.id).distinct()).all()
+        by_id = {cid: spec.mode for (cid, _), spec in zip(study.conditions, study.specs, strict=True)}
+        modes = sorted({by_id[c] for c in conditions if c in by_id} or set(by_id.values()))
+        return {"poster_url": url, "attempts": participant.comprehension_attempts, "modes": modes}
     return extra
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from app.researcher.columns import AI_SEED_COLUMNS
+from app.researcher.human_vs_ai_probe import prediction_key
 from app.researcher.records import CATCH_ALGORITHM
 from app.researcher.stats import Estimate
 from app.researcher.tables import Table
@@ -40,10 +41,11 @@ def _probabilities(algorithm: str, n_agents: int, seed: int, observer: str) -> n
 
 
 def seed_predictions(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str], checked: dict,
-                     observers: dict[int, Path] | None = None) -> dict[int, dict]:
+                     observers: dict[int, Path] | None = None, runs: dict | None = None) -> dict[int, dict]:
     """``{seed: {stimulus key: AIPrediction}}`` for every seed's observer, on the stimuli of ``checked``
-    (``predict_stimuli``'s answer: only episodes proven to be the ones the people saw)."""
-    from app.study.artifacts import observer_seeds
+    (``predict_stimuli``'s answer: only episodes proven to be the ones the people saw), and on the
+    probe trials' records of ``runs`` (``{probe key: positions}``, keyed as in ``checked``)."""
+    from app.study.artifacts import observer_seeds, scalable_lstm_probabilities
 
     observers = observer_seeds() if observers is None else observers
     stimuli = [s for s in stimuli if s.stimulus_key in checked]
@@ -55,6 +57,8 @@ def seed_predictions(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str], 
             # The checked prediction with this seed's probabilities (the numbering and leader are the episode's).
             mine[s.stimulus_key] = replace(checked[s.stimulus_key], probs=_probabilities(
                 algorithm, int(s.n_agents), int(s.seed), str(path)))
+        for key, positions in (runs or {}).items():
+            mine[key] = replace(checked[key], probs=scalable_lstm_probabilities(positions, path))
         out[int(seed)] = mine
     return out
 
@@ -62,7 +66,7 @@ def seed_predictions(stimuli: Iterable[Stimulus], algorithm_of: dict[int, str], 
 def _accuracy(rows: Sequence[dict], predictions: dict, measure: str) -> float:
     right = 0
     for r in rows:
-        ai = predictions[r["stimulus_id"]]
+        ai = predictions[prediction_key(r)]
         frame = ai.steps if measure == "full" else int(r["ai_frames_at_stop"]) - 1
         right += ai.at(frame)[0] == r["true_leader"]
     return right / len(rows)

@@ -51,26 +51,33 @@ GOAL_TOLERANCE = 1e-4
 _TRIAL = {c.name: c for c in TRIAL_COLUMNS}
 COLUMNS = [
     _TRIAL["participant_id"], _TRIAL["condition"], _TRIAL["stimulus_id"], _TRIAL["stimulus_seed"],
-    _TRIAL["trial_index"], _TRIAL["phase"], _TRIAL["true_leader"],
+    _TRIAL["trial_index"], _TRIAL["phase"], _TRIAL["mode"], _TRIAL["true_leader"],
     Column("human_choice", "integer", "agent number", "The participant's choice (trials.csv choice)."),
     Column("human_correct", "0/1", "", "1 if the participant was right."),
     Column("human_confidence", "integer", "slider 0-100", "The participant's confidence."),
     Column("human_score", "integer", "points", "The participant's points."),
     seconds_column("watched_s", "Video time the participant had seen at the space press "
-                   "(video length minus time_left_scored_s)."),
+                   "(video length minus time_left_scored_s); in a probe trial, the time the run "
+                   "ran until the participant stopped it (or until it ended)."),
     Column("ai_frames_at_stop", "integer", "frames", "Simulation frames (10 Hz, of 51) the participant "
-           "had seen at the space press; the AI guess at stop uses exactly these."),
+           "had seen at the space press; the AI guess at stop uses exactly these. In a probe trial the "
+           "AI reads the trial's own record (the run the participant pushed), up to the stop."),
     Column("ai_choice_at_stop", "integer", "agent number", "The bundled Scalable-LSTM's guess from the "
            "frames the participant had seen."),
     Column("ai_correct_at_stop", "0/1", "", "1 if ai_choice_at_stop is the leader."),
     Column("ai_confidence_at_stop", "float", "0-100", "100 x the model's probability of its own guess "
            "(chance level is 100 / n_agents)."),
     Column("ai_p_leader_at_stop", "float", "probability 0-1", "The model's probability of the true leader."),
-    Column("ai_choice_full", "integer", "agent number", "The model's guess from the whole video."),
+    Column("ai_choice_full", "integer", "agent number", "The model's guess from the whole video (a "
+           "probe trial: its whole record, which ends at the stop, so the same as at stop)."),
     Column("ai_correct_full", "0/1", "", "1 if ai_choice_full is the leader."),
     Column("ai_confidence_full", "float", "0-100", "100 x the model's probability of its guess, whole video."),
     Column("ai_p_leader_full", "float", "probability 0-1", "Probability of the true leader, whole video."),
     Column("agree_at_stop", "0/1", "", "1 if the participant and the model (at stop) chose the same agent."),
+    Column("ai_push_choice", "integer", "agent number", "Probe trials: the push-response reader's guess "
+           "from the participant's own pushes (training.adversary.probing: the robot whose shoves the "
+           "others follow); empty for watch trials and for a probe that touched no robot."),
+    Column("ai_push_correct", "0/1", "", "1 if ai_push_choice is the leader (empty where it is)."),
 ]
 
 
@@ -178,39 +185,58 @@ def human_vs_ai_tables(session: Session, study: StudyContext, secret: str,
     """``human-vs-ai.csv`` and ``human-vs-ai-seeds.csv`` (every kept seed's Scalable-LSTM)."""
     from app.researcher.ai_seeds import seed_accuracy_table, seed_predictions
 
-    table, stimuli, algorithm_of, predictions = _answers_table(session, study, secret, progress)
-    by_seed = seed_predictions(stimuli, algorithm_of, predictions)
+    table, stimuli, algorithm_of, predictions, runs = _answers_table(session, study, secret, progress)
+    by_seed = seed_predictions(stimuli, algorithm_of, predictions, runs=runs)
     return table, seed_accuracy_table(table, [a for _, a in study.conditions], by_seed)
 
 
 def _answers_table(session: Session, study: StudyContext, secret: str,
-                   progress: bool) -> tuple[Table, list[Stimulus], dict[int, str], dict[str, AIPrediction]]:
+                   progress: bool) -> tuple[Table, list[Stimulus], dict[int, str], dict[str, AIPrediction],
+                                            dict[str, np.ndarray]]:
+    from app.probe.loop import DT
+    from app.researcher.human_vs_ai_probe import probe_key, probe_readings
+    from app.study.artifacts import scalable_lstm_probabilities
+
     rows = answer_rows(session, study)
-    ids = sorted({a.stimulus_id for a in rows})
+    specs = {a.algorithm: study.spec_named(a.algorithm) for a in rows}
+    probing = {name for name, spec in specs.items() if spec is not None and spec.mode == "probe"}
+    # Watch answers are judged on their stimulus's episode, probe answers on their own record.
+    ids = sorted({a.stimulus_id for a in rows if a.algorithm not in probing})
     stimuli = session.scalars(select(Stimulus).where(Stimulus.id.in_(ids))).all() if ids else []
     manifest_path = manifest_path_of(session, study)
     # A condition's controller is its algorithm (with [factors] the name says more than that).
     algorithm_of = {cid: spec.algorithm for (cid, _), spec in zip(study.conditions, study.specs,
                                                                   strict=True)}
     predictions = predict_stimuli(stimuli, algorithm_of, manifest_path, progress)
+    keys = {id(a): probe_key(pseudonym(secret, a.public_id), a.trial_position + 1)
+            for a in rows if a.algorithm in probing}
+    readings = probe_readings(((keys[id(a)], a, specs[a.algorithm].algorithm) for a in rows if id(a) in keys),
+                              study.probe_dir, study.slug)
+    for key, r in readings.items():
+        predictions[key] = AIPrediction(key, r.labels, r.leader_label, scalable_lstm_probabilities(r.positions))
     table = Table("human-vs-ai.csv", list(COLUMNS))
     for a in rows:
-        spec = study.spec_named(a.algorithm)
-        seconds = spec.seconds if spec is not None else study.seconds  # the video's own length
-        ai = predictions[a.stimulus_key]
-        watched = min(max(seconds - a.time_left_used, 0.0), seconds)
-        frame = min(ai.steps, math.floor(watched / seconds * ai.steps + 1e-9))
+        spec = specs[a.algorithm]
+        if id(a) in keys:
+            ai = predictions[keys[id(a)]]
+            frame, push = ai.steps, readings[keys[id(a)]].push_choice
+            watched = frame * DT
+        else:
+            seconds = spec.seconds if spec is not None else study.seconds  # the video's own length
+            ai, push = predictions[a.stimulus_key], None
+            watched = min(max(seconds - a.time_left_used, 0.0), seconds)
+            frame = min(ai.steps, math.floor(watched / seconds * ai.steps + 1e-9))
         stop_choice, stop_conf, stop_p = ai.at(frame)
         full_choice, full_conf, full_p = ai.at(ai.steps)
         table.rows.append([
             pseudonym(secret, a.public_id), condition_of(study, a), a.stimulus_key, a.stimulus_seed,
-            a.trial_position + 1, phase_of(a),
+            a.trial_position + 1, phase_of(a), "probe" if id(a) in keys else "watch",
             a.leader_label,
             a.choice_label, a.correct, a.confidence, a.score, watched, frame + 1,
             stop_choice, stop_choice == a.leader_label, stop_conf, stop_p,
             full_choice, full_choice == a.leader_label, full_conf, full_p,
-            a.choice_label == stop_choice])
-    return table, list(stimuli), algorithm_of, predictions
+            a.choice_label == stop_choice, push, None if push is None else push == a.leader_label])
+    return table, list(stimuli), algorithm_of, predictions, {k: r.positions for k, r in readings.items()}
 
 
 def human_vs_ai_png(table: Table, conditions: Iterable[str], seeds: Table | None = None) -> bytes:

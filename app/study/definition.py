@@ -49,11 +49,16 @@ __all__ = ["Consent", "ScoreRule", "StudyDefinition", "load_study_definition"]
 SLUG_PATTERN = r"^[a-z0-9][a-z0-9-]{0,62}$"
 
 
+WATCH_DESCRIPTION = "Watch short videos of a robot team and guess which robot is the leader."
+PROBE_DESCRIPTION = "Push a robot team with a disc, watch how it answers, and guess which robot is the leader."
+MIXED_DESCRIPTION = "Watch a robot team, or push it with a disc, and guess which robot is the leader."
+
+
 class StudyDefinition(StrictModel):
     name: str = Field(pattern=SLUG_PATTERN, description="URL slug of the study: /study/NAME.")
     title: str = Field(min_length=1, max_length=200, description="Title on the study's pages.")
-    description: str = Field("Watch short videos of a robot team and guess which robot is the leader.",
-                             description="One-line description on the landing page.")
+    description: str = Field(WATCH_DESCRIPTION, description="One-line description on the landing "
+                             "page (the default of a study with probe trials says so).")
     conditions: Literal["auto"] | tuple[str, ...] = Field(
         "auto", description="The algorithms (controllers) shown, a list of names; \"auto\": those "
         "of the authors' study (scripted_pd, zheng, naive, ours) that are bundled.")
@@ -168,6 +173,9 @@ class StudyDefinition(StrictModel):
     def _probe(self) -> StudyDefinition:
         if not self.has_probe:
             return self
+        if "description" not in self.model_fields_set:
+            mixed = "watch" in (self.factors.mode or ())
+            object.__setattr__(self, "description", MIXED_DESCRIPTION if mixed else PROBE_DESCRIPTION)
         if self.video.clutter != "none" or (self.factors.clutter and set(self.factors.clutter) != {"none"}):
             raise ValueError("mode: probe trials draw the arena without distractor shapes; a study "
                              "with probe trials keeps clutter = \"none\"")
