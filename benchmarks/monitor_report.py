@@ -91,6 +91,7 @@ def _other_runs() -> list[str]:
             f"`{run['command']}` ({run['finished']}, load: {run['load'] or 'not stated'}; "
             f"results: `{path.relative_to(ROOT)}`).",
             "",
+            *([run["note"], ""] if run.get("note") else []),
         ]
         if thread:
             lines += ["The same measurement with `LEADERID_MONITOR_WORKER=thread`: the statistics on "

@@ -16,6 +16,8 @@ Members, under one folder ``<study>-bundle/``:
 - ``version.json``: the git commit of the code (and whether the tree had uncommitted changes), the
   package's version, Python's and the main libraries';
 - ``metrics.json``: the bundled training artifacts' metrics (``training/bundled/metrics.json``);
+- ``probe/<participant_id>-<trial_index>.npz``: a probe study's records (``app.probe.storage``),
+  one per answered probe trial, named as ``trials.csv`` names the trial;
 - ``bundle.json``: every other member's size and SHA-256; ``README.txt``: how to check.
 """
 
@@ -49,7 +51,7 @@ from app.study.definition import load_study_definition
 from app.study.store import StudyContext
 
 __all__ = ["ARCHIVE_SUFFIXES", "BUNDLE_INDEX", "Bundle", "StimulusFile", "archive_kind",
-           "code_version", "file_sha256", "read_stimulus_files",
+           "code_version", "file_sha256", "probe_record_files", "read_stimulus_files",
            "stimulus_files_table", "write_bundle"]
 
 ARCHIVE_SUFFIXES = {".zip": "zip", ".tar.gz": "tar.gz", ".tgz": "tar.gz"}
@@ -135,6 +137,23 @@ def read_stimulus_files(session: Session, study: StudyContext) -> list[StimulusF
                 index=stimulus.index, seed=stimulus.seed, kind=kind, format=fmt,
                 path=study.media_dir / f"{token}.{fmt}",
                 participants_issued=int(issued.get(stimulus.id, 0))))
+    return found
+
+
+def probe_record_files(session: Session, study: StudyContext, secret: str) -> dict[str, Path]:
+    """``{"<participant_id>-<trial_index>.npz": record}`` of every answered probe trial whose
+    record is on disk (the participant by the exports' pseudonym)."""
+    from app.researcher.records import answer_rows
+    from app.security import pseudonym
+
+    if study.probe_dir is None:
+        return {}
+    found = {}
+    for a in answer_rows(session, study):
+        spec = study.spec_named(a.algorithm)
+        path = Path(study.probe_dir) / f"{a.trial_token}.npz"
+        if spec is not None and spec.mode == "probe" and path.is_file():
+            found[f"{pseudonym(secret, a.public_id)}-{a.trial_position + 1}.npz"] = path
     return found
 
 
@@ -227,7 +246,8 @@ stimulus set's manifest (leaders, goals, episode seeds): `leaderid episodes --co
 CONDITION --episodes 1 --goal-at-top --seed SEED` rolls an episode out again.
 study-definition.json is the design the site ran; version.json the code; metrics.json the
 bundled training artifacts' evaluation. data-dictionary.csv explains every column.
-bundle.json lists every member's SHA-256.
+bundle.json lists every member's SHA-256. A probe trial's record (every step's robots and
+probe, the probe's targets, the team's actions) is probe/<participant_id>-<trial_index>.npz.
 
 This bundle holds the true leaders and the stimulus seeds: share it only once the study is closed.
 """
@@ -235,8 +255,10 @@ This bundle holds the true leaders and the stimulus seeds: share it only once th
 
 def write_bundle(archive: str | Path, export: StudyExport, files: Sequence[StimulusFile], *,
                  manifest_path: Path, study_files: Sequence[Path] = (),
-                 extra: Sequence[Table] = (), figures: dict[str, bytes] | None = None) -> Bundle:
-    """Write the bundle of ``export`` to ``archive`` (replaced atomically if it exists)."""
+                 extra: Sequence[Table] = (), figures: dict[str, bytes] | None = None,
+                 records: dict[str, Path] | None = None) -> Bundle:
+    """Write the bundle of ``export`` to ``archive`` (replaced atomically if it exists);
+    ``records``: the probe trials' records by member name (``probe_record_files``)."""
     archive = Path(archive)
     kind = archive_kind(archive)
     if archive.is_dir():
@@ -263,6 +285,8 @@ def write_bundle(archive: str | Path, export: StudyExport, files: Sequence[Stimu
             members[table.name] = path
         for name, data in (figures or {}).items():
             members[name] = data
+        for name, path in sorted((records or {}).items()):
+            members[f"probe/{name}"] = path
         members["stimulus-manifest.json"] = manifest_path
         members["study-definition.json"] = _study_snapshot(export, study_file, study_file_note)
         if study_file is not None:

@@ -63,10 +63,11 @@ def export(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 ai_error = exc
         if bundle is not None:
-            from app.researcher.bundle import read_stimulus_files
+            from app.researcher.bundle import probe_record_files, read_stimulus_files
             from app.researcher.records import manifest_path_of
 
             stimulus_files = read_stimulus_files(session, study)
+            records = probe_record_files(session, study, settings.secret())
             manifest = manifest_path_of(session, study)
     extra = [ai_table, seeds_table] if ai_table else []
     figures: dict[str, bytes] = {}
@@ -90,7 +91,7 @@ def export(args: argparse.Namespace) -> int:
 
         made = write_bundle(bundle, export, stimulus_files, manifest_path=manifest,
                             study_files=[*study_files, *settings.study_files], extra=extra,
-                            figures=figures)
+                            figures=figures, records=records)
         written.append(made.path)
     print(f"study {study.slug!r}: {len(export.participants.rows)} participants, "
           f"{len(export.trials.rows)} answers")

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
+import os
 import shutil
 import threading
 import time
@@ -69,14 +71,19 @@ class MonitorCache:
         if self._pool is None:
             # spawn: a fork of a threaded server with open database connections is unsafe.
             self._pool = cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=worker_init, initargs=(self.nice,))
+                                                initializer=worker_init, initargs=(self.nice, os.getpid()))
         return self._pool
 
     def close(self) -> None:
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:
+            # A snapshot being built is not waited for: its worker process is ended with the pool.
+            workers = list(getattr(pool, "_processes", {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
+            for process in workers:
+                with contextlib.suppress(Exception):
+                    process.terminate()
 
     # ------------------------------------------------------------------ snapshots
     def _start(self, slug: str) -> tuple[datetime, cf.Future]:

@@ -8,14 +8,16 @@ and the downloads are both read off that one snapshot, so they cannot disagree, 
 process that answers the participants never runs the statistics (their CPU time and the garbage
 they leave would hold its GIL while answers wait).
 
-The participant list is rendered here too (a table of thousands of rows is the costliest part of
-the page): the page inserts the fragment as it is.
+The recruitment panel is read here too, and the participant list is rendered here (a table of thousands of rows is the costliest part of
+the page): the page inserts the fragment as it is, and a view of the monitor reads nothing from
+the database, whatever the study's size.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import time
 import zipfile
 from dataclasses import dataclass, field
@@ -56,6 +58,9 @@ class MonitorSnapshot:
     n_participants: int = 0
     # The power planning of the form's defaults (the page without a query), made by the worker.
     power_default: Any = None
+    # The recruitment panel (``app.researcher.recruitment``): what the platforms last said, the
+    # bonuses paid, everyone's platform status; read here so that a view reads nothing.
+    recruitment: list[Any] = field(default_factory=list)
 
     def summary_for(self, sample: str, exclusions: str = "none") -> list[ConditionSummary]:
         return [s for s in self.summaries if s.sample == sample and s.exclusions == exclusions]
@@ -86,11 +91,22 @@ class MonitorSnapshot:
         return max((now - self.created_at).total_seconds(), 0.0)
 
 
-def worker_init(nice: int = 19) -> None:
-    """The worker yields the CPU to the server process (which answers the participants)."""
+def worker_init(nice: int = 19, parent: int | None = None) -> None:
+    """The worker yields the CPU to the server process (which answers the participants), and ends
+    when that process is gone: a server killed mid-snapshot must not leave it behind, busy or
+    blocked on a pipe nobody reads. ``parent``: the server's pid (given, since it may be gone
+    before the worker gets here)."""
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)
+    parent = os.getppid() if parent is None else parent
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _database(url: str) -> Any:
@@ -161,6 +177,7 @@ def _write_files(export: Any, folder: Path) -> dict[str, str]:
 def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> MonitorSnapshot:
     """Read the study, compute everything, write the files; the monitor's figures."""
     from app.researcher.power_planning import accuracies_by_condition, monitor_power
+    from app.researcher.recruitment import recruitment_panel
     from app.storage.models import utcnow
 
     started = time.perf_counter()
@@ -169,6 +186,7 @@ def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> Mo
     with db.read() as session:
         study = _study(session, slug)
         monitor = study_monitor(session, study, secret, now)
+        recruitment = recruitment_panel(session, study, secret)
     export = monitor.export
     files = _write_files(export, Path(folder))
     catch = export.catch.dicts() if export.catch is not None else None
@@ -179,7 +197,7 @@ def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> Mo
         contrasts=export.contrasts,
         accuracies={flag: accuracies_by_condition(export, flag) for flag in (False, True)},
         participants_html=_participants_html(monitor), n_participants=len(monitor.participants),
-        power_default=monitor_power(export, None, None, None))
+        power_default=monitor_power(export, None, None, None), recruitment=recruitment)
 
 
 def human_vs_ai_bytes(database_url: str, secret: str, slug: str, name: str) -> tuple[bytes, str]:

@@ -1,7 +1,8 @@
 """The study a researcher's command names, looked up in the settings' database.
 
 ``open_study(slug)`` gives ``(settings, database, study context, Prolific study id)`` and disposes
-of the database at the end; a database without studies, or without that one, is a ``ValueError``
+of the database at the end (a probe study's records are read from the settings' data folder);
+a database without studies, or without that one, is a ``ValueError``
 that says what to do (the commands print it, nothing is changed).
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import Any
 
 __all__ = ["open_study"]
@@ -39,6 +41,10 @@ def open_study(slug: str) -> Iterator[tuple[Any, Any, Any, str | None]]:
                 raise ValueError(f"no study {slug!r} in the database at {where}; it has: "
                                  f"{', '.join(names) or 'none'}")
             study, prolific_id = StudyContext.from_row(row), row.prolific_study_id
+        if any(spec.mode == "probe" for spec in study.specs):
+            # The probe records are where these settings' site writes them (a restored data
+            # folder may sit elsewhere than the one the study was last synced with).
+            study = replace(study, probe_dir=(settings.data_dir / "probe" / study.slug).resolve())
         yield settings, db, study, prolific_id
     finally:
         db.dispose()

@@ -100,13 +100,6 @@ async def _power(site: Site, study: StudyContext, snapshot: MonitorSnapshot, a: 
     return found
 
 
-async def _recruitment(site: Site, slug: str) -> list:
-    """The recruitment panel: what the platforms last said, as the prolific/mturk commands left it."""
-    from app.researcher.recruitment import recruitment_panel
-
-    return await site.read(lambda session: recruitment_panel(session, site.study(session, slug), site.secret))
-
-
 @router.get("/studies/{slug}", name="researcher_study")
 async def study_page(slug: str, request: Request, a: str | None = POWER_A,
                      b: str | None = POWER_B, difference: str | None = DIFFERENCE,
@@ -127,7 +120,7 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
         "progress": progress_lines(study, snapshot), "refresh_s": site.settings.monitor_refresh_s,
         "export_max_age_s": site.settings.export_max_age_s,
         "files": (*FILES, *WITHIN_FILES) if study.within else FILES, "slug": slug, "power": power,
-        "power_level": POWER, "power_alpha": ALPHA, "recruitment": await _recruitment(site, slug)},
+        "power_level": POWER, "power_alpha": ALPHA, "recruitment": snapshot.recruitment},
         422 if power.bad_input else 200)
 
 

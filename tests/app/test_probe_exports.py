@@ -3,13 +3,18 @@ researcher-only .npz download, and a mixed design (mode as a factor) synced and 
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from app.researcher.bundle import probe_record_files, read_stimulus_files, write_bundle
 from app.researcher.exports import collect
+from app.researcher.records import manifest_path_of
 from app.storage.models import utcnow
 from app.study.definition import load_study_definition
 from app.study.stimulus_set import load_stimulus_set
@@ -54,6 +59,19 @@ def test_trials_csv_has_the_probe_columns_and_the_record_downloads(tmp_path: Pat
         stats = researcher.get("/researcher/probe/stats").json()
         assert stats["ticks"] >= last["step"] and stats["frames"] >= 1
         assert person.client.get("/researcher/probe/stats", follow_redirects=False).status_code != 200
+        # The study bundle carries the record, named as trials.csv names the trial.
+        with env.db.read() as s:
+            export = collect(s, study, env.settings.secret(), utcnow())
+            made = write_bundle(tmp_path / "bundle.zip", export, read_stimulus_files(s, study),
+                                manifest_path=manifest_path_of(s, study),
+                                records=probe_record_files(s, study, env.settings.secret()))
+        member = f"test-study-bundle/probe/{row['participant_id']}-{row['trial_index']}.npz"
+        assert member in made.members
+        with zipfile.ZipFile(made.path) as archive:
+            carried = archive.read(member)
+            index = json.loads(archive.read("test-study-bundle/bundle.json"))
+        assert carried == got.content
+        assert index["members"][member.split("/", 1)[1]]["sha256"] == hashlib.sha256(carried).hexdigest()
 
 
 def test_mode_as_a_factor_crosses_watch_and_probe(tmp_path: Path, sqlite_url: str, stimuli: Path) -> None:
