@@ -105,6 +105,11 @@ class Settings(BaseSettings):
     monitor_max_age_s: float = Field(default=600.0, ge=0)
     export_max_age_s: float = Field(default=120.0, ge=0)
     download_concurrency: int = Field(default=2, ge=1)
+    # At most this share of the time goes to building snapshots while a researcher watches: the
+    # next refresh starts no sooner than (the last one's build time / monitor_duty) after the last
+    # one began, so a study that takes 4 s to read is refreshed every 16 s at most (0.25), and a
+    # researcher who keeps the monitor open never keeps a core busy.
+    monitor_duty: float = Field(default=0.25, gt=0, le=1)
     # Niceness the monitor's worker process adds to the server's (0-19): the participants first
     # (at 19 it gets the CPU only while the server leaves it: measured in docs/benchmarks.md).
     monitor_worker_nice: int = Field(default=19, ge=0, le=19)

@@ -133,9 +133,9 @@ class Researcher:
 
 
 async def participants_for(base: str, n: int, seconds: float, think: float, ramp: float,
-                           seed: int) -> Stats:
+                           seed: int, stats: Stats | None = None) -> Stats:
     """``n`` participants arriving over ``ramp`` s, each taking the study, stopped after ``seconds``."""
-    stats = Stats()
+    stats = Stats() if stats is None else stats
     rng = random.Random(seed)
 
     async def one(i: int) -> None:
@@ -161,6 +161,10 @@ async def sample_memory(pid: int, into: list[tuple[float, float]], stop: asyncio
 
 
 async def run_phases(base: str, pid: int, args: argparse.Namespace) -> dict:
+    """Alone, then watched: two cohorts of ``args.live`` participants one after the other (or,
+    with ``--alternate``, one cohort and the researcher in alternate windows)."""
+    if args.alternate:
+        return await run_alternating(base, pid, args)
     warm = args.ramp + 2 * args.think
     alone = await participants_for(base, args.live, args.phase_s, args.think, args.ramp, args.seed)
     researcher = Researcher(base)
@@ -178,8 +182,50 @@ async def run_phases(base: str, pid: int, args: argparse.Namespace) -> dict:
     watched = await watched_task
     stop.set()
     await sampler
+    return await _figures(researcher, answers_after(alone, warm), answers_after(watched, warm),
+                          first_ms, memory, before, alone.errors + watched.errors)
+
+
+async def run_alternating(base: str, pid: int, args: argparse.Namespace) -> dict:
+    """One cohort for ``2 * phase_s`` after its warm-up; the researcher watches in every other
+    window of ``args.alternate`` s (alone first). A drift of the machine's speed then falls on both
+    sides alike. Answers in the first ``settle`` s of an alone window are left out (a snapshot the
+    last view started may still be being built)."""
+    warm = args.ramp + 2 * args.think
+    researcher = Researcher(base)
+    await researcher.sign_in()
+    stats = Stats()
+    cohort = asyncio.create_task(participants_for(base, args.live, warm + 2 * args.phase_s, args.think,
+                                                  args.ramp, args.seed, stats))
+    await researcher.view()  # the first snapshot, built during the warm-up
+    first_ms = researcher.page_ms.pop()
+    await asyncio.sleep(max(0.0, warm - (time.perf_counter() - stats.start)))
+    memory: list[tuple[float, float]] = []
+    before = tree_rss_mb(pid)
+    stop = asyncio.Event()
+    sampler = asyncio.create_task(sample_memory(pid, memory, stop))
+    windows = []
+    for i in range(max(2, round(2 * args.phase_s / args.alternate))):
+        start = time.perf_counter() - stats.start
+        if i % 2:
+            await researcher.watch(args.alternate, args.monitor_every, args.zip_every)
+        else:
+            await asyncio.sleep(args.alternate)
+        windows.append((start, time.perf_counter() - stats.start, i % 2 == 1))
+    await cohort
+    stop.set()
+    await sampler
+
+    def inside(watched: bool) -> list[float]:
+        return [ms for at, ms in zip(stats.answer_at, stats.answer_ms, strict=True)
+                if any(w == watched and a + (0 if w else args.settle) <= at < b for a, b, w in windows)]
+    result = await _figures(researcher, inside(False), inside(True), first_ms, memory, before, stats.errors)
+    return {"alternate_s": args.alternate, "settle_s": args.settle, "windows": len(windows), **result}
+
+
+async def _figures(researcher: Researcher, a: list[float], b: list[float], first_ms: float,
+                   memory: list[tuple[float, float]], before: tuple[float, float], errors: list[str]) -> dict:
     built = (await researcher.json())["built_in_s"]
-    a, b = answers_after(alone, warm), answers_after(watched, warm)
     p99_a, p99_b = percentile(a, 99), percentile(b, 99)
     result = {
         "answers_alone": len(a), "answers_watched": len(b),
@@ -197,8 +243,8 @@ async def run_phases(base: str, pid: int, args: argparse.Namespace) -> dict:
         "snapshot_build_s": built,
         "server_rss_growth_mb": round(max((m[0] for m in memory), default=0) - before[0], 1),
         "server_and_worker_rss_growth_mb": round(max((m[1] for m in memory), default=0) - before[1], 1),
-        "errors": len(alone.errors) + len(watched.errors) + len(researcher.errors),
-        "error_examples": (alone.errors + watched.errors + researcher.errors)[:5],
+        "errors": len(errors) + len(researcher.errors),
+        "error_examples": (errors + researcher.errors)[:5],
     }
     await researcher.client.aclose()
     return result
@@ -265,6 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--think", type=float, default=8.0, help="seconds per trial (people: ~8)")
     parser.add_argument("--phase-s", type=float, default=150.0, help="seconds of each phase")
     parser.add_argument("--ramp", type=float, default=16.0, help="seconds over which they arrive")
+    parser.add_argument("--alternate", type=float, default=0.0, help="one cohort, and the researcher "
+                        "watching in every other window of this many seconds (0: two phases, alone "
+                        "then watched, each with its own cohort)")
+    parser.add_argument("--settle", type=float, default=10.0, help="with --alternate: seconds left "
+                        "out at the start of each alone window")
     parser.add_argument("--monitor-every", type=float, default=3.0)
     parser.add_argument("--zip-every", type=float, default=60.0)
     parser.add_argument("--large", type=int, default=5000, help="completed participants of the "

@@ -102,6 +102,17 @@ def _other_runs() -> list[str]:
     return lines
 
 
+def _design(r: dict) -> str:
+    """How the alone and watched answers were taken, in words."""
+    if r.get("alternate_s"):
+        return (f"one cohort over {2 * r['phase_s']:g} s in {r['windows']} alternate windows of "
+                f"{r['alternate_s']:g} s, alone first, then watched, and so on (so that a change in "
+                f"the machine's speed falls on both sides alike; the first {r['settle_s']:g} s of each "
+                "alone window are left out, while a snapshot started by the last view may still be "
+                "built)")
+    return f"over two phases of {r['phase_s']:g} s, each with its own participants: alone, then watched"
+
+
 def render_docs(run: dict) -> Path:
     """Write docs/benchmarks.md from ``run`` (the results file's contents) and, if it is there,
     the thread comparison's file; returns the page's path."""
@@ -116,8 +127,8 @@ def render_docs(run: dict) -> Path:
         "",
         f"`{run['command']}` ({run['finished']}): {first['completed']:,} completed participants in "
         f"the database (3 demos + 50 videos each) and {first['live']} participants taking the study "
-        f"at once, {first['think_s']:g} s per trial, over two phases of {first['phase_s']:g} s: "
-        "alone, then with a signed-in researcher who reloads the monitor every "
+        f"at once, {first['think_s']:g} s per trial, {_design(first)}: a signed-in researcher "
+        "reloads the monitor every "
         f"{first.get('monitor_every_s', 3):g} s and downloads `export.zip` every "
         f"{first.get('zip_every_s', 60):g} s. Answer latencies count from the end of the participants' "
         "arrival. Then completed participants are added up to "

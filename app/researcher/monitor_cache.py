@@ -1,8 +1,8 @@
 """The monitor's snapshots, per server process: built in a worker process, served from the last one.
 
 A view of the monitor never runs the export itself. It gets the last snapshot of the study
-(``app.researcher.snapshot``) with its age, and when that is older than ``monitor_refresh_s`` it
-starts a refresh in the background; a view waits only when there is no snapshot yet or the last
+(``app.researcher.snapshot``) with its age, and when that is older than ``monitor_refresh_s`` (and
+than its own build time over ``monitor_duty``) it starts a refresh in the background; a view waits only when there is no snapshot yet or the last
 is older than ``monitor_max_age_s``. Downloads wait for one no older than ``export_max_age_s``.
 At most one snapshot is built at a time per server process (a single worker process, niced, so
 the participants' requests come first on a busy machine), and views that need the same refresh
@@ -46,11 +46,12 @@ class Busy(Exception):
 class MonitorCache:
     def __init__(self, database_url: str, secret: str, folder: Path, *, refresh_s: float,
                  max_age_s: float, export_max_age_s: float, downloads: int, nice: int = 19,
-                 in_thread: bool = False) -> None:
+                 in_thread: bool = False, duty: float = 1.0) -> None:
         self.database_url = database_url
         self.secret = secret
         self.folder = folder
         self.refresh_s = refresh_s
+        self.duty = duty
         self.max_age_s = max_age_s
         self.export_max_age_s = export_max_age_s
         self.nice = nice
@@ -130,7 +131,7 @@ class MonitorCache:
             with self._lock:
                 latest = self._latest.get(slug)
                 if latest is not None and latest.created_at >= asked - timedelta(seconds=limit):
-                    if latest.age_s(asked) >= self.refresh_s:
+                    if latest.age_s(asked) >= self.refresh_after(latest):
                         self._start(slug)
                     return latest
                 _, future = self._start(slug)
@@ -139,6 +140,11 @@ class MonitorCache:
                 await asyncio.wrap_future(future)
             except cf.CancelledError:
                 raise RuntimeError("the monitor's worker was shut down") from None
+
+    def refresh_after(self, snapshot: MonitorSnapshot) -> float:
+        """The age at which a view of ``snapshot`` starts the next one: ``refresh_s``, or later so
+        that building takes at most ``duty`` of the time (a study slow to read is read less often)."""
+        return max(self.refresh_s, snapshot.took_s / self.duty)
 
     def last(self, slug: str) -> MonitorSnapshot | None:
         with self._lock:

@@ -117,7 +117,7 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
     return site.render(request, "researcher/study.html", {
         "study": None, "participant": None, "m": snapshot, "s": study, "statuses": STATUSES,
         "links": links, "prolific_code": code, "age_s": snapshot.age_s(site.now()),
-        "progress": progress_lines(study, snapshot), "refresh_s": site.settings.monitor_refresh_s,
+        "progress": progress_lines(study, snapshot), "refresh_s": round(site.monitor.refresh_after(snapshot), 1),
         "export_max_age_s": site.settings.export_max_age_s,
         "files": (*FILES, *WITHIN_FILES) if study.within else FILES, "slug": slug, "power": power,
         "power_level": POWER, "power_alpha": ALPHA, "recruitment": snapshot.recruitment},

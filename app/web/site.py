@@ -75,6 +75,7 @@ class Site:
                                                  settings.sign_in_window_s, settings.redis_prefix),
                     monitor=MonitorCache(db.url, secret, settings.data_dir / "monitor",
                                          refresh_s=settings.monitor_refresh_s,
+                                         duty=settings.monitor_duty,
                                          max_age_s=settings.monitor_max_age_s,
                                          export_max_age_s=settings.export_max_age_s,
                                          downloads=settings.download_concurrency,

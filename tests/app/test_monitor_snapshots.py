@@ -10,11 +10,13 @@ import io
 import random
 import re
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
 
+from app.storage.models import utcnow
 from app.web.main import create_app
 from tests.app.flow import Person
 from tests.app.research_env import play, roomy, simulate
@@ -85,7 +87,8 @@ def test_views_are_served_from_the_last_snapshot(roomy_env: Env) -> None:
 def test_a_stale_view_starts_one_refresh_and_does_not_wait(roomy_env: Env) -> None:
     env = roomy_env
     simulate(env, seed=4, completed=1)
-    with _client(env, monitor_refresh_s=0.0, monitor_max_age_s=3600.0) as client:
+    # duty 1: a snapshot is stale as soon as it is as old as it took to build.
+    with _client(env, monitor_refresh_s=0.0, monitor_max_age_s=3600.0, monitor_duty=1.0) as client:
         site = client.app.state.site
         client.get("/researcher/studies/test-study")
         assert site.monitor.refreshes == 1
@@ -134,3 +137,27 @@ def test_downloads_are_bounded_and_busy_gets_503(roomy_env: Env) -> None:
         missing = client.get("/researcher/studies/test-study/export/repeated-measures.csv")
         assert missing.status_code == 404
         assert client.get("/researcher/studies/test-study/export/trials.csv").status_code == 200
+
+
+def test_a_slow_study_is_refreshed_less_often(roomy_env: Env) -> None:
+    """The worker builds at most monitor_duty of the time: a view starts no refresh of a snapshot
+    younger than its build time over the duty, and does once it is older."""
+    env = roomy_env
+    simulate(env, seed=5, completed=1)
+    with _client(env, monitor_refresh_s=0.0, monitor_max_age_s=3600.0, monitor_duty=0.25) as client:
+        monitor = client.app.state.site.monitor
+        client.get("/researcher/studies/test-study")
+        assert monitor.refreshes == 1
+        first = monitor.last("test-study")
+        age = first.age_s(utcnow())
+        # As if it had taken 100 s to build: the next refresh waits until it is 400 s old.
+        monitor._latest["test-study"] = replace(first, took_s=100.0)
+        page = client.get("/researcher/studies/test-study")
+        assert page.status_code == 200 and not monitor._running
+        assert "older than 400.0 s asks for new ones" in page.text
+        # Built in a fraction of its age so far: the view asks for a new one.
+        monitor._latest["test-study"] = replace(first, took_s=age / 8)
+        client.get("/researcher/studies/test-study")
+        assert len(monitor._running) == 1
+        monitor._running["test-study"][1].result(timeout=120)
+        assert monitor.refreshes == 2
