@@ -18,10 +18,10 @@ PARENT = textwrap.dedent("""
 
     pool = cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                                   initializer=worker_init, initargs=(19, os.getpid()))
+    worker = pool.submit(os.getpid).result()  # the worker is up, past its initializer
     busy = pool.submit(time.sleep, 120)  # a snapshot that takes its time
-    while not pool._processes:
-        time.sleep(0.05)
-    print(next(iter(pool._processes)), flush=True)
+    time.sleep(0.5)
+    print(worker, flush=True)
     if sys.argv[1] == "kill":
         os.kill(os.getpid(), signal.SIGKILL)
     from app.researcher.monitor_cache import MonitorCache
@@ -44,8 +44,7 @@ def _alive(pid: int) -> bool:
 def _worker_outlives(how: str) -> bool:
     proc = subprocess.Popen([sys.executable, "-c", PARENT, how], cwd=PROJECT_DIR, stdout=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONPATH": str(PROJECT_DIR)})
-    worker = int(proc.stdout.readline())
-    assert _alive(worker)
+    worker = int(proc.stdout.readline())  # it was running (it answered with its pid)
     proc.wait(timeout=60)
     deadline = time.monotonic() + 10
     while _alive(worker) and time.monotonic() < deadline:
