@@ -135,12 +135,12 @@ def render_docs(run: dict) -> Path:
         f"{first.get('large_completed', 0):,} and the monitor is timed again. One server process "
         "(`leaderid serve`) per database.",
         "",
-        f"Machine: {run['cpus']} CPU cores shared with other work: {run['load'] or 'not stated'} "
+        f"Machine: {run['cpus']} CPU cores; what else ran: {run['load'] or 'not stated'} "
         f"(load average at the end of each run: "
         f"{', '.join(str(r['load_average']) for r in run['results'])}); niceness of the benchmark "
-        f"and its server {run['nice']}. ✓ / ✗: the target met / missed in this run. Other work "
-        "on the machine (other sessions' PostgreSQL tests share the database server) moves these "
-        "figures from run to run: compare the two phases of one run, and the runs below.",
+        f"and its server {run['nice']}. ✓ / ✗: the target met / missed in this run. The speed of "
+        "this shared virtual machine drifts from run to run (and within one: the alternate windows "
+        "put both sides under the same drift): compare the two sides of one run, and the runs below.",
         "",
         *_markdown_table(run),
         "",
