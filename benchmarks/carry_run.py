@@ -24,6 +24,9 @@ from pathlib import Path
 LEFT_OUT_DIRS = {"data", "observers_data"}
 """Folders a finished stage does not read again (the adversary's and observers' training episodes)."""
 LEFT_OUT_NAMES = (".claim", ".tmp")
+EPISODE_FILES = ("train.npz", "test.npz")
+"""Episode files of a finished stage's observer runs (the table's: up to 18 MB each, three copies of
+the same episodes); nothing reads them once the stage is done."""
 MAX_FILE_BYTES = 20_000_000
 
 
@@ -50,6 +53,8 @@ def carried(run: Path) -> list[Path]:
         if any(part in LEFT_OUT_DIRS for part in rel.parts) or path.name.endswith(LEFT_OUT_NAMES):
             continue
         if path.name.startswith("events.out.tfevents") or path.stat().st_size > MAX_FILE_BYTES:
+            continue
+        if path.name in EPISODE_FILES and (run / rel.parts[0] / "stage.json").is_file():
             continue
         if rel.parts[0] == "pipeline.json" or not _unfinished(rel, run):
             out.append(rel)
