@@ -28,7 +28,7 @@ import numpy as np
 
 from app.probe.engine import ProbeRun
 
-__all__ = ["CONTACT_DISTANCE", "load_record", "record_path", "save_run", "summary"]
+__all__ = ["CONTACT_DISTANCE", "load_record", "record_path", "save_run", "study_record", "summary"]
 
 CONTACT_DISTANCE = 0.1 + 0.005
 """Centre distance at which the probe touches a robot: two radii (0.05 each) and a 5-mm margin
@@ -40,6 +40,11 @@ def record_path(data_dir: Path, slug: str, token: str) -> Path:
     if not token or set(token) - _TOKEN_OK or set(slug) - _TOKEN_OK:
         raise ValueError(f"not a trial token: {token!r}")
     return Path(data_dir) / "probe" / slug / f"{token}.npz"
+
+
+def study_record(probe_dir: Path | None, token: str) -> Path | None:
+    """A trial's record in a study's probe folder (``StudyContext.probe_dir``; None without one)."""
+    return None if probe_dir is None else Path(probe_dir) / f"{token}.npz"
 
 
 def save_run(data_dir: Path, slug: str, run: ProbeRun) -> Path:

@@ -143,6 +143,7 @@ def read_stimulus_files(session: Session, study: StudyContext) -> list[StimulusF
 def probe_record_files(session: Session, study: StudyContext, secret: str) -> dict[str, Path]:
     """``{"<participant_id>-<trial_index>.npz": record}`` of every answered probe trial whose
     record is on disk (the participant by the exports' pseudonym)."""
+    from app.probe.storage import study_record
     from app.researcher.records import answer_rows
     from app.security import pseudonym
 
@@ -151,7 +152,7 @@ def probe_record_files(session: Session, study: StudyContext, secret: str) -> di
     found = {}
     for a in answer_rows(session, study):
         spec = study.spec_named(a.algorithm)
-        path = Path(study.probe_dir) / f"{a.trial_token}.npz"
+        path = study_record(study.probe_dir, a.trial_token)
         if spec is not None and spec.mode == "probe" and path.is_file():
             found[f"{pseudonym(secret, a.public_id)}-{a.trial_position + 1}.npz"] = path
     return found

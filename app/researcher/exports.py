@@ -111,9 +111,9 @@ def probe_values(study: StudyContext, spec: Any, token: str, public_id: str, ind
     mode = spec.mode if spec is not None else "watch"
     if mode != "probe":
         return [mode] + [None] * 6
-    from app.probe.storage import load_record, summary
+    from app.probe.storage import load_record, study_record, summary
 
-    path = study.probe_dir / f"{token}.npz" if study.probe_dir is not None else None
+    path = study_record(study.probe_dir, token)
     values = summary(load_record(path) if path is not None else None)
     url = f"/researcher/studies/{study.slug}/probe/{pid(public_id)}/{index}.npz"
     return [mode, values["probe_steps"], values["probe_path_length"], values["probe_contacts"],

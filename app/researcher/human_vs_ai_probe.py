@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from app.probe.storage import CONTACT_DISTANCE, load_record
+from app.probe.storage import CONTACT_DISTANCE, load_record, study_record
 
 __all__ = ["ProbeReading", "prediction_key", "probe_key", "probe_readings", "pushed_slots"]
 
@@ -81,7 +81,8 @@ def probe_readings(answers: Iterable[tuple[str, Any, str]], probe_dir: Path | No
     problems: list[str] = []
     for key, a, algorithm in answers:
         where = f"trial {a.trial_position + 1} of participant {a.public_id} ({algorithm}, seed {a.stimulus_seed})"
-        record = load_record(Path(probe_dir) / f"{a.trial_token}.npz") if probe_dir is not None else None
+        path = study_record(probe_dir, a.trial_token)
+        record = load_record(path) if path is not None else None
         if record is None:
             problems.append(f"{where}: no probe record (the data folder's probe/{slug}/ lost it?)")
             continue
