@@ -29,10 +29,14 @@ from app.researcher.gee import GeeContrast
 from app.researcher.monitor import STATUSES, ConditionStatus, study_monitor
 from app.researcher.results import ConditionSummary
 
-__all__ = ["MonitorSnapshot", "build_snapshot", "human_vs_ai_bytes", "worker_init"]
+__all__ = ["INLINE_ROWS", "PARTICIPANT_ROWS", "MonitorSnapshot", "build_snapshot", "human_vs_ai_bytes", "worker_init"]
 
 # The participant list shows this many (the most recently active); participants.csv has everyone.
 PARTICIPANT_ROWS = 500
+# A list of at most this many rows comes with the monitor page, unfolded; a longer one is fetched
+# (``/researcher/studies/<slug>/participants``) only when the researcher unfolds it, so that a
+# view of a large study sends a few kilobytes instead of the whole list.
+INLINE_ROWS = 20
 ZIP_NAME = "export.zip"
 
 _databases: dict[str, Any] = {}
@@ -54,8 +58,9 @@ class MonitorSnapshot:
     # Per exclusion rule applied (False / True): each condition's completed participants'
     # accuracies, what the power planning works from.
     accuracies: dict[bool, dict[str, list[float]]] = field(default_factory=dict)
-    participants_html: str = ""
+    participants_html: str = ""   # the participant list's table (the shown rows)
     n_participants: int = 0
+    n_shown: int = 0               # rows in participants_html (at most PARTICIPANT_ROWS)
     # The power planning of the form's defaults (the page without a query), made by the worker.
     power_default: Any = None
     # The recruitment panel (``app.researcher.recruitment``): what the platforms last said, the
@@ -197,6 +202,7 @@ def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> Mo
         contrasts=export.contrasts,
         accuracies={flag: accuracies_by_condition(export, flag) for flag in (False, True)},
         participants_html=_participants_html(monitor), n_participants=len(monitor.participants),
+        n_shown=min(len(monitor.participants), PARTICIPANT_ROWS),
         power_default=monitor_power(export, None, None, None), recruitment=recruitment)
 
 

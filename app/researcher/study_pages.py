@@ -15,7 +15,13 @@ from pathlib import Path
 from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
+from fastapi.responses import (
+    FileResponse,
+    HTMLResponse,
+    JSONResponse,
+    PlainTextResponse,
+    StreamingResponse,
+)
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
@@ -25,7 +31,7 @@ from app.researcher.monitor import STATUSES
 from app.researcher.monitor_cache import Busy
 from app.researcher.power_planning import ALPHA, POWER, PowerView, monitor_power
 from app.researcher.progress import progress_lines
-from app.researcher.snapshot import MonitorSnapshot
+from app.researcher.snapshot import INLINE_ROWS, MonitorSnapshot
 from app.study.store import StudyContext
 from app.web.site import Site, get_site
 
@@ -120,8 +126,23 @@ async def study_page(slug: str, request: Request, a: str | None = POWER_A,
         "progress": progress_lines(study, snapshot), "refresh_s": round(site.monitor.refresh_after(snapshot), 1),
         "export_max_age_s": site.settings.export_max_age_s,
         "files": (*FILES, *WITHIN_FILES) if study.within else FILES, "slug": slug, "power": power,
-        "power_level": POWER, "power_alpha": ALPHA, "recruitment": snapshot.recruitment},
+        "power_level": POWER, "power_alpha": ALPHA, "recruitment": snapshot.recruitment,
+        "inline_rows": INLINE_ROWS},
         422 if power.bad_input else 200)
+
+
+@router.get("/studies/{slug}/participants", name="researcher_participants")
+async def participants_list(slug: str, request: Request, fragment: bool = False,
+                            site: Site = Depends(get_site)) -> Response:
+    """The monitor's participant list, from the page's snapshot: the table alone with
+    ``?fragment=1`` (what the page fetches when the list is unfolded), else a page of its own."""
+    study, snapshot = await _snapshot(site, slug)
+    if fragment:
+        return HTMLResponse(snapshot.participants_html,
+                            headers={"X-Snapshot-Age": f"{snapshot.age_s(site.now()):.1f}"})
+    return site.render(request, "researcher/participants_page.html", {
+        "study": None, "participant": None, "m": snapshot, "s": study, "slug": slug,
+        "age_s": snapshot.age_s(site.now())})
 
 
 @router.get("/api/studies/{slug}/monitor", name="researcher_monitor_json")
