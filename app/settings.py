@@ -113,6 +113,10 @@ class Settings(BaseSettings):
     # Niceness the monitor's worker process adds to the server's (0-19): the participants first
     # (at 19 it gets the CPU only while the server leaves it: measured in docs/benchmarks.md).
     monitor_worker_nice: int = Field(default=19, ge=0, le=19)
+    # Pause the monitor's worker process (SIGSTOP / SIGCONT) while a participant's request is
+    # being served, so that building the figures never slows an answer, even where niceness
+    # cannot help (two vCPUs on one physical core); see app/researcher/worker_gate.py.
+    monitor_give_way: bool = True
     # Where snapshots are built: "process" (a worker process of its own); "thread" builds them on
     # a thread of the server process, kept to compare with (benchmarks/bench_monitor.py --worker
     # thread): the statistics then hold the GIL that the participants' answers need.

@@ -4,9 +4,9 @@ A view of the monitor never runs the export itself. It gets the last snapshot of
 (``app.researcher.snapshot``) with its age, and when that is older than ``monitor_refresh_s`` (and
 than its own build time over ``monitor_duty``) it starts a refresh in the background; a view waits only when there is no snapshot yet or the last
 is older than ``monitor_max_age_s``. Downloads wait for one no older than ``export_max_age_s``.
-At most one snapshot is built at a time per server process (a single worker process, niced, so
-the participants' requests come first on a busy machine), and views that need the same refresh
-share it.
+At most one snapshot is built at a time per server process (a single worker process, niced, and
+paused while a participant's request is served: ``app.researcher.worker_gate``), and views that
+need the same refresh share it.
 
 Why a process: the statistics are pure Python and numpy under the GIL. Run on a thread of the
 server they hold the GIL for seconds in slices, and every answer request waits for them (measured
@@ -31,6 +31,7 @@ from datetime import datetime, timedelta
 from pathlib import Path
 
 from app.researcher.snapshot import MonitorSnapshot, build_snapshot, human_vs_ai_bytes, worker_init
+from app.researcher.worker_gate import WorkerGate
 from app.storage.models import utcnow
 
 __all__ = ["Busy", "MonitorCache"]
@@ -46,7 +47,7 @@ class Busy(Exception):
 class MonitorCache:
     def __init__(self, database_url: str, secret: str, folder: Path, *, refresh_s: float,
                  max_age_s: float, export_max_age_s: float, downloads: int, nice: int = 19,
-                 in_thread: bool = False, duty: float = 1.0) -> None:
+                 in_thread: bool = False, duty: float = 1.0, give_way: bool = True) -> None:
         self.database_url = database_url
         self.secret = secret
         self.folder = folder
@@ -57,6 +58,9 @@ class MonitorCache:
         self.nice = nice
         self.in_thread = in_thread
         self._pool: cf.Executor | None = None
+        self.gate = WorkerGate(enabled=give_way and not in_thread)
+        self._jobs = 0  # jobs submitted to the worker and not finished
+        self._jobs_lock = threading.Lock()  # not self._lock: _start runs with that one held
         self._lock = threading.Lock()
         self._latest: dict[str, MonitorSnapshot] = {}
         self._running: dict[str, tuple[datetime, cf.Future]] = {}
@@ -70,14 +74,36 @@ class MonitorCache:
         if self._pool is None and self.in_thread:
             self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="monitor")
         if self._pool is None:
-            # spawn: a fork of a threaded server with open database connections is unsafe.
+            # spawn: a fork of a threaded server with open database connections is unsafe. The
+            # worker is started by the thread that submits first; when that is the main thread
+            # (the server's event loop) the kernel may tie the worker's life to it.
+            main = threading.current_thread() is threading.main_thread()
             self._pool = cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=worker_init, initargs=(self.nice, os.getpid()))
+                                                initializer=worker_init,
+                                                initargs=(self.nice, os.getpid(), main))
         return self._pool
+
+    def _submit(self, fn: object, *args: object) -> cf.Future:
+        """``fn(*args)`` in the worker; while it runs the worker gives way to the participants."""
+        future = self._executor().submit(fn, *args)  # type: ignore[arg-type]
+        with self._jobs_lock:
+            self._jobs += 1
+        pids = list(getattr(self._pool, "_processes", None) or {})
+        self.gate.busy(pids[0] if pids else None)
+        future.add_done_callback(self._job_done)
+        return future
+
+    def _job_done(self, _: cf.Future) -> None:
+        with self._jobs_lock:
+            self._jobs -= 1
+            done = self._jobs <= 0
+        if done:
+            self.gate.idle()
 
     def close(self) -> None:
         with self._lock:
             pool, self._pool = self._pool, None
+        self.gate.idle()  # a stopped worker would not hear the end below
         if pool is not None:
             # A snapshot being built is not waited for: its worker process is ended with the pool.
             workers = list(getattr(pool, "_processes", {}).values())
@@ -95,8 +121,7 @@ class MonitorCache:
         self._serial += 1
         folder = self.folder / slug / f"{time.strftime('%Y%m%dT%H%M%S')}-{self._serial}"
         started = utcnow()
-        future = self._executor().submit(build_snapshot, self.database_url, self.secret, slug,
-                                         str(folder))
+        future = self._submit(build_snapshot, self.database_url, self.secret, slug, str(folder))
         self._running[slug] = (started, future)
         future.add_done_callback(lambda done: self._finished(slug, done))
         return started, future
@@ -151,8 +176,7 @@ class MonitorCache:
             return self._latest.get(slug)
 
     async def human_vs_ai(self, slug: str, name: str) -> tuple[bytes, str]:
-        future = self._executor().submit(human_vs_ai_bytes, self.database_url, self.secret, slug,
-                                         name)
+        future = self._submit(human_vs_ai_bytes, self.database_url, self.secret, slug, name)
         return await asyncio.wrap_future(future)
 
     # ------------------------------------------------------------------ downloads

@@ -96,11 +96,17 @@ class MonitorSnapshot:
         return max((now - self.created_at).total_seconds(), 0.0)
 
 
-def worker_init(nice: int = 19, parent: int | None = None) -> None:
+def worker_init(nice: int = 19, parent: int | None = None, tied: bool = False) -> None:
     """The worker yields the CPU to the server process (which answers the participants), and ends
     when that process is gone: a server killed mid-snapshot must not leave it behind, busy or
     blocked on a pipe nobody reads. ``parent``: the server's pid (given, since it may be gone
-    before the worker gets here)."""
+    before the worker gets here). ``tied``: the worker was started by the server's main thread,
+    so the kernel can kill it with that thread, which also ends a worker the server had stopped
+    (``app.researcher.worker_gate``) when the server was killed."""
+    if tied:
+        from app.researcher.worker_gate import die_with_parent
+
+        die_with_parent()
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)

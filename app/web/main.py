@@ -22,6 +22,7 @@ from app.probe import socket as probe_socket
 from app.probe.loop import ProbeLoop
 from app.researcher import landing as researcher
 from app.researcher import study_pages as research
+from app.researcher.worker_gate import GiveWay
 from app.settings import Settings, get_settings
 from app.storage.db import Database
 from app.web import errors
@@ -115,6 +116,8 @@ def create_app(settings: Settings | None = None, db: Database | None = None) -> 
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(SameOriginWrites, public_url=settings.public_url)
     app.add_middleware(SecurityHeaders, csp=content_security_policy(settings))
+    # Outermost: the monitor's worker is paused for the whole of a participant's request.
+    app.add_middleware(GiveWay, gate=app.state.site.monitor.gate)
     if own_process:
         from app.logs import freeze_startup_objects
 

@@ -80,7 +80,8 @@ class Site:
                                          export_max_age_s=settings.export_max_age_s,
                                          downloads=settings.download_concurrency,
                                          nice=settings.monitor_worker_nice,
-                                         in_thread=settings.monitor_worker == "thread"))
+                                         in_thread=settings.monitor_worker == "thread",
+                                         give_way=settings.monitor_give_way))
 
     @staticmethod
     def now() -> datetime:
