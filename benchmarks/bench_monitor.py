@@ -329,6 +329,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--worker", choices=["process", "thread"], default="process",
                         help="where the server builds the monitor's snapshots (thread: on a thread "
                         "of the server process, to measure what the GIL costs the participants)")
+    parser.add_argument("--no-give-way", action="store_true",
+                        help="the server's worker does not give way to the participants "
+                        "(LEADERID_MONITOR_GIVE_WAY=false), to measure what that costs them")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help=f"write the results here (e.g. {RESULTS})")
     parser.add_argument("--docs", action="store_true", help="then write docs/benchmarks.md")
@@ -339,6 +342,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {render_docs(json.loads((ROOT / RESULTS).read_text()))}")
         return 0
     os.environ["LEADERID_MONITOR_WORKER"] = args.worker  # the server started below reads it
+    os.environ["LEADERID_MONITOR_GIVE_WAY"] = "false" if args.no_give_way else "true"
     if args.short:
         args.completed, args.live, args.phase_s, args.large, args.ramp = 200, 50, 60.0, 1000, 8.0
     if args.nice:
@@ -347,13 +351,14 @@ def main(argv: list[str] | None = None) -> int:
     results = [run_backend(b, args) for b in backends]
     run = {"command": shlex.join(["python", "benchmarks/bench_monitor.py", *(argv or sys.argv[1:])]),
            "cpus": os.cpu_count(), "nice": args.nice, "load": args.load, "worker": args.worker,
-           "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "results": results}
+           "give_way": not args.no_give_way, "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "results": results}
     print(table(run))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(run, indent=1) + "\n")
         if args.docs:
-            main_run = run if args.worker == "process" else json.loads((ROOT / RESULTS).read_text())
+            main_run = (run if args.worker == "process" and not args.no_give_way
+                        else json.loads((ROOT / RESULTS).read_text()))
             print(f"wrote {render_docs(main_run)}")
     return 0
 

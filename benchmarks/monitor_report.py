@@ -93,6 +93,9 @@ def _other_runs() -> list[str]:
             "",
             *([run["note"], ""] if run.get("note") else []),
         ]
+        if run.get("give_way") is False:
+            lines += ["The same measurement with `LEADERID_MONITOR_GIVE_WAY=false`: the worker, "
+                      "though niced, is not paused while the participants' requests are served.", ""]
         if thread:
             lines += ["The same measurement with `LEADERID_MONITOR_WORKER=thread`: the statistics on "
                       "a thread of the server process that answers the participants. They are pure "
@@ -147,8 +150,14 @@ def render_docs(run: dict) -> Path:
         "How the monitor gets there: every view is served from the study's last snapshot, which a "
         "worker process builds (the whole export, its tests and figure and every download file) "
         "at most one at a time; a view of a snapshot older than `LEADERID_MONITOR_REFRESH_S` "
-        "starts the next one in the background, and downloads stream the snapshot's files "
-        "(`app/researcher/monitor_cache.py`).",
+        "(and than its build time over `LEADERID_MONITOR_DUTY`) starts the next one in the "
+        "background, and downloads stream the snapshot's files "
+        "(`app/researcher/monitor_cache.py`). A view reads nothing from the database, and a study "
+        "of more than 20 participants sends its participant list only when it is unfolded. The "
+        "worker is niced and, since niceness cannot keep it off the answers where two vCPUs share "
+        "a physical core (on this machine a nice-19 CPU job on the other vCPU made a Python loop "
+        "take 1.8 times as long), it is paused while a participant's request is served "
+        "(`app/researcher/worker_gate.py`, `LEADERID_MONITOR_GIVE_WAY`).",
         "",
         *_other_runs(),
         "Other benchmarks (training, rendering, the study site alone): "

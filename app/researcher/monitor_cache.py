@@ -160,11 +160,14 @@ class MonitorCache:
                         self._start(slug)
                     return latest
                 _, future = self._start(slug)
+            self.gate.waiting(+1)  # someone waits: the worker is not held meanwhile
             try:
                 # Then look again: a refresh that had begun before the window is followed by one more.
                 await asyncio.wrap_future(future)
             except cf.CancelledError:
                 raise RuntimeError("the monitor's worker was shut down") from None
+            finally:
+                self.gate.waiting(-1)
 
     def refresh_after(self, snapshot: MonitorSnapshot) -> float:
         """The age at which a view of ``snapshot`` starts the next one: ``refresh_s``, or later so
@@ -177,7 +180,11 @@ class MonitorCache:
 
     async def human_vs_ai(self, slug: str, name: str) -> tuple[bytes, str]:
         future = self._submit(human_vs_ai_bytes, self.database_url, self.secret, slug, name)
-        return await asyncio.wrap_future(future)
+        self.gate.waiting(+1)
+        try:
+            return await asyncio.wrap_future(future)
+        finally:
+            self.gate.waiting(-1)
 
     # ------------------------------------------------------------------ downloads
     def take_download(self) -> None:

@@ -8,6 +8,8 @@ and the worker has a job, the worker is stopped (``SIGSTOP``), and it is continu
 as soon as no such request is in flight. A hold lasts at most ``max_hold_s``; the worker then
 runs for at least ``min_run_s`` before the next, so that a site never idle still gets its figures
 (the worker keeps at least ``min_run_s / (min_run_s + max_hold_s)`` of the time while it builds).
+A job that someone waits for (the first view of a study, a download that needs newer files) is
+not held at all: it runs as it did before the gate, for as long as it is waited for.
 
 Every method is called on the server's event loop or on the executor's callback thread; a lock
 keeps the counts. The worker is always continued when its job ends and when the server closes,
@@ -44,6 +46,7 @@ class WorkerGate:
         self._held_at: float | None = None
         self._hold_serial = 0
         self._no_hold_before = 0.0
+        self._waited_for = 0              # requests waiting for the worker's job
         self.holds = 0                    # how many times the worker was stopped (tests read it)
         self.held_s = 0.0                 # for how long in all
 
@@ -61,7 +64,7 @@ class WorkerGate:
     def _hold(self, loop: asyncio.AbstractEventLoop | None) -> None:
         now = time.monotonic()
         if (self._pid is None or self._held_at is not None or now < self._no_hold_before
-                or not self._signal(signal.SIGSTOP)):
+                or self._waited_for or not self._signal(signal.SIGSTOP)):
             return
         self._held_at = now
         self._hold_serial += 1
@@ -98,6 +101,14 @@ class WorkerGate:
         with self._lock:
             self._release()
             self._pid = None
+
+    def waiting(self, delta: int) -> None:
+        """A request begins (+1) or stops (-1) waiting for the worker's job: while any waits, the
+        worker is not held."""
+        with self._lock:
+            self._waited_for = max(self._waited_for + delta, 0)
+            if self._waited_for:
+                self._release()
 
     # ------------------------------------------------------------------ participants' requests
     def enter(self, loop: asyncio.AbstractEventLoop | None = None) -> None:

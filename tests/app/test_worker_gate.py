@@ -105,15 +105,15 @@ def test_a_disabled_gate_never_stops_the_worker(worker: int) -> None:
 
 def test_only_participants_requests_hold_the_worker(worker: int) -> None:
     gate = WorkerGate()
-    seen: list[str] = []
+    seen: list[bool] = []  # whether the worker was stopped while each request was served
 
     async def page(request):  # noqa: ANN001, ANN202
-        seen.append(state(worker))
+        seen.append(settled(worker, stopped=True))
         return PlainTextResponse("ok")
 
     async def socket(ws):  # noqa: ANN001, ANN202
         await ws.accept()
-        seen.append(state(worker))
+        seen.append(settled(worker, stopped=True))
         await ws.close()
 
     app = Starlette(routes=[Route("/study/s", page), Route("/api/x", page, methods=["POST"]),
@@ -127,14 +127,14 @@ def test_only_participants_requests_hold_the_worker(worker: int) -> None:
         time.sleep(0.01)
     assert client.get("/study/s").status_code == 200
     assert client.post("/api/x").status_code == 200
-    assert seen == ["T", "T"] and gate.holds == 2
+    assert seen == [True, True] and gate.holds == 2
     assert settled(worker, stopped=False)
     seen.clear()
     assert client.get("/researcher/studies/s").status_code == 200
     assert client.get("/static/a.css").status_code == 200
     with client.websocket_connect("/study/s/probe"):
         pass
-    assert "T" not in seen and len(seen) == 3 and gate.holds == 2
+    assert seen == [False, False, False] and gate.holds == 2
 
 
 def test_the_site_holds_its_worker_for_a_participants_page(env: Env, worker: int) -> None:
@@ -148,3 +148,21 @@ def test_the_site_holds_its_worker_for_a_participants_page(env: Env, worker: int
         assert gate.holds == 1
     finally:
         gate.idle()
+
+
+def test_a_job_someone_waits_for_is_not_held(worker: int) -> None:
+    gate = WorkerGate()
+    gate.busy(worker)
+    gate.enter()
+    assert settled(worker, stopped=True)
+    gate.waiting(+1)  # the first view of a study, or a download that needs newer files
+    assert settled(worker, stopped=False)
+    gate.enter()  # participants' requests meanwhile do not hold it
+    assert state(worker) != "T" and gate.holds == 1
+    gate.leave()
+    gate.leave()
+    gate.waiting(-1)  # nobody waits any more: held again by the next request
+    gate.enter()
+    assert settled(worker, stopped=True) and gate.holds == 2
+    gate.leave()
+    assert settled(worker, stopped=False)
