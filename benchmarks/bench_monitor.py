@@ -207,7 +207,7 @@ async def run_alternating(base: str, pid: int, args: argparse.Namespace) -> dict
     windows = []
     for i in range(max(2, round(2 * args.phase_s / args.alternate))):
         start = time.perf_counter() - stats.start
-        if i % 2:
+        if i % 2 and not args.placebo:
             await researcher.watch(args.alternate, args.monitor_every, args.zip_every)
         else:
             await asyncio.sleep(args.alternate)
@@ -220,7 +220,8 @@ async def run_alternating(base: str, pid: int, args: argparse.Namespace) -> dict
         return [ms for at, ms in zip(stats.answer_at, stats.answer_ms, strict=True)
                 if any(w == watched and a + (0 if w else args.settle) <= at < b for a, b, w in windows)]
     result = await _figures(researcher, inside(False), inside(True), first_ms, memory, before, stats.errors)
-    return {"alternate_s": args.alternate, "settle_s": args.settle, "windows": len(windows), **result}
+    return {"alternate_s": args.alternate, "settle_s": args.settle, "windows": len(windows),
+            "placebo": args.placebo, **result}
 
 
 async def _figures(researcher: Researcher, a: list[float], b: list[float], first_ms: float,
@@ -332,6 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-give-way", action="store_true",
                         help="the server's worker does not give way to the participants "
                         "(LEADERID_MONITOR_GIVE_WAY=false), to measure what that costs them")
+    parser.add_argument("--placebo", action="store_true",
+                        help="with --alternate: nobody watches in the researcher's windows either, "
+                        "so the ratio shows what the machine's own noise gives (an A/A test)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help=f"write the results here (e.g. {RESULTS})")
     parser.add_argument("--docs", action="store_true", help="then write docs/benchmarks.md")
@@ -357,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(run, indent=1) + "\n")
         if args.docs:
-            main_run = (run if args.worker == "process" and not args.no_give_way
+            main_run = (run if args.worker == "process" and not (args.no_give_way or args.placebo)
                         else json.loads((ROOT / RESULTS).read_text()))
             print(f"wrote {render_docs(main_run)}")
     return 0

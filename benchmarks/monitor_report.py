@@ -93,6 +93,9 @@ def _other_runs() -> list[str]:
             "",
             *([run["note"], ""] if run.get("note") else []),
         ]
+        if any(r.get("placebo") for r in run["results"]):
+            lines += ["An A/A run (`--placebo`): the windows alternate as above, but nobody watches "
+                      "in either, so its \"ratio\" is what this machine's own noise gives.", ""]
         if run.get("give_way") is False:
             lines += ["The same measurement with `LEADERID_MONITOR_GIVE_WAY=false`: the worker, "
                       "though niced, is not paused while the participants' requests are served.", ""]
