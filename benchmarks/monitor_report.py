@@ -158,9 +158,12 @@ def render_docs(run: dict) -> Path:
         "(`app/researcher/monitor_cache.py`). A view reads nothing from the database, and a study "
         "of more than 20 participants sends its participant list only when it is unfolded. The "
         "worker is niced and, since niceness cannot keep it off the answers where two vCPUs share "
-        "a physical core (on this machine a nice-19 CPU job on the other vCPU made a Python loop "
-        "take 1.8 times as long), it is paused while a participant's request is served "
-        "(`app/researcher/worker_gate.py`, `LEADERID_MONITOR_GIVE_WAY`).",
+        "a physical core, it is paused while a participant's request is served "
+        "(`app/researcher/worker_gate.py`, `LEADERID_MONITOR_GIVE_WAY`). On this machine a nice-19 "
+        "CPU job on the other vCPU made a Python loop take 1.8 times as long at one time of the "
+        "day and 1.0 times at another (`python benchmarks/sibling_cpu.py`, "
+        "`benchmarks/results/monitor/sibling_cpu.txt`): the host's placement of the vCPUs "
+        "changes, and with it the speed of every run on this page.",
         "",
         *_other_runs(),
         "Other benchmarks (training, rendering, the study site alone): "
