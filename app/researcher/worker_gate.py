@@ -3,8 +3,8 @@
 Niceness is not enough. Where two vCPUs share a physical core, a CPU-bound process at nice 19 on
 the *other* vCPU slows the server on the first: on this project's 2-vCPU machine it made a Python
 loop take 1.8 times as long at one time and 1.0 times at another, as the host placed the vCPUs
-(``benchmarks/sibling_cpu.py``). A snapshot worker at nice 19 may therefore still
-slows every answer that arrives while it builds. So while a participant's request is being served
+(``benchmarks/sibling_cpu.py``). A snapshot worker at nice 19 may therefore still slow
+every answer that arrives while it builds. So while a participant's request is being served
 and the worker has a job, the worker is stopped (``SIGSTOP``), and it is continued (``SIGCONT``)
 as soon as no such request is in flight. A hold lasts at most ``max_hold_s``; the worker then
 runs for at least ``min_run_s`` before the next, so that a site never idle still gets its figures
