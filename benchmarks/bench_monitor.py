@@ -355,7 +355,8 @@ def main(argv: list[str] | None = None) -> int:
     results = [run_backend(b, args) for b in backends]
     run = {"command": shlex.join(["python", "benchmarks/bench_monitor.py", *(argv or sys.argv[1:])]),
            "cpus": os.cpu_count(), "nice": args.nice, "load": args.load, "worker": args.worker,
-           "give_way": not args.no_give_way, "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "results": results}
+           "give_way": not args.no_give_way,
+           "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "results": results}
     print(table(run))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

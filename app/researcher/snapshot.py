@@ -29,7 +29,8 @@ from app.researcher.gee import GeeContrast
 from app.researcher.monitor import STATUSES, ConditionStatus, study_monitor
 from app.researcher.results import ConditionSummary
 
-__all__ = ["INLINE_ROWS", "PARTICIPANT_ROWS", "MonitorSnapshot", "build_snapshot", "human_vs_ai_bytes", "worker_init"]
+__all__ = ["INLINE_ROWS", "PARTICIPANT_ROWS", "MonitorSnapshot", "build_snapshot",
+           "human_vs_ai_bytes", "worker_init"]
 
 # The participant list shows this many (the most recently active); participants.csv has everyone.
 PARTICIPANT_ROWS = 500
@@ -60,12 +61,16 @@ class MonitorSnapshot:
     accuracies: dict[bool, dict[str, list[float]]] = field(default_factory=dict)
     participants_html: str = ""   # the participant list's table (the shown rows)
     n_participants: int = 0
-    n_shown: int = 0               # rows in participants_html (at most PARTICIPANT_ROWS)
     # The power planning of the form's defaults (the page without a query), made by the worker.
     power_default: Any = None
     # The recruitment panel (``app.researcher.recruitment``): what the platforms last said, the
     # bonuses paid, everyone's platform status; read here so that a view reads nothing.
     recruitment: list[Any] = field(default_factory=list)
+
+    @property
+    def n_shown(self) -> int:
+        """Rows in ``participants_html``: the most recently active, at most PARTICIPANT_ROWS."""
+        return min(self.n_participants, PARTICIPANT_ROWS)
 
     def summary_for(self, sample: str, exclusions: str = "none") -> list[ConditionSummary]:
         return [s for s in self.summaries if s.sample == sample and s.exclusions == exclusions]
@@ -208,7 +213,6 @@ def build_snapshot(database_url: str, secret: str, slug: str, folder: str) -> Mo
         contrasts=export.contrasts,
         accuracies={flag: accuracies_by_condition(export, flag) for flag in (False, True)},
         participants_html=_participants_html(monitor), n_participants=len(monitor.participants),
-        n_shown=min(len(monitor.participants), PARTICIPANT_ROWS),
         power_default=monitor_power(export, None, None, None), recruitment=recruitment)
 
 

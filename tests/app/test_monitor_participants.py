@@ -1,7 +1,7 @@
 """Issue 44: a large study's participant list is not sent with every monitor view. Up to
-``INLINE_ROWS`` participants it comes with the page, unfolded; beyond, the page sends a folded
-placeholder and the list is fetched from ``/researcher/studies/<slug>/participants`` (from the same
-snapshot, no database read) only when the researcher unfolds it, in Chromium too."""
+``INLINE_ROWS`` participants it comes with the page, unfolded; beyond, the page sends the list
+folded and empty, and the rows are fetched from ``/researcher/studies/<slug>/participants``
+(from the same snapshot, no database read) only when the researcher unfolds it, in Chromium too."""
 
 from __future__ import annotations
 
